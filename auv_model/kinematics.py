@@ -1,4 +1,4 @@
-"""Kinematics (Fossen 2011, §2.2; paper Eq. 1-2): eta_dot = J(eta) nu.
+"""Kinematics (Fossen 2011, Section 2.2; paper Eq. 1-2): eta_dot = J(eta) nu.
 
 zyx Euler angles Theta = (phi, theta, psi); R = R_z(psi) R_y(theta) R_x(phi).
 """

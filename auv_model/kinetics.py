@@ -1,4 +1,4 @@
-"""Kinetics (Fossen 2011, §6; paper Eq. 3-4): M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau.
+"""Kinetics (Fossen 2011, Chapter 6; paper Eq. 3-4): M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau.
 
 tau = [X, 0, 0, 0, M, N]: a single propeller and independent pitch and yaw moments. The
 actuated degrees of freedom are a = {u, q, r}, 0-based indices :data:`ACTUATED`.
@@ -40,9 +40,9 @@ def coriolis_from_mass(A: np.ndarray, nu) -> np.ndarray:
 
 
 class AUVModel:
-    """The 6-DOF AUV of MODEL_AND_CONTROLLER.md §2, with its matrices computed once.
+    """The 6-DOF AUV (docs/model.md), with its matrices computed once.
 
-    ``five_dof=True`` is the 5-DOF reduction of §2.5: phi = p = 0 are imposed, so their
+    ``five_dof=True`` is the 5-DOF reduction: phi = p = 0 are imposed, so their
     derivatives are zero and they are read as zero wherever they appear.
     """
 
@@ -72,13 +72,13 @@ class AUVModel:
 
     @staticmethod
     def restoring_forces(eta) -> np.ndarray:
-        """g(eta) = 0: neutrally buoyant with CB = CG (MODEL_AND_CONTROLLER.md §2.2)."""
+        """g(eta) = 0: neutrally buoyant with CB = CG, no restoring force or moment."""
         return np.zeros(6)
 
     # -- hot path -----------------------------------------------------------------------
     #
     # M, M^-1 and D_L of this vehicle are block-diagonal under the DOF permutation
-    # (u), (p), (v, r), (w, q): the couplings of §10 are the only off-diagonal entries a
+    # (u), (p), (v, r), (w, q): the test couplings are the only off-diagonal entries a
     # VehicleParameters can hold. The hot path spells the products out on those blocks in
     # plain floats; :func:`_sparse_coefficients` checks the structure once.
 

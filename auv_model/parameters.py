@@ -31,7 +31,7 @@ class VehicleParameters:
     The origin is the centre of gravity (r_g = 0) and the vehicle is neutrally buoyant
     with CB = CG, so g(eta) = 0. The eight coupling derivatives default to zero (the
     paper's model is diagonal); :meth:`with_couplings` adds the axisymmetric test
-    pattern of MODEL_AND_CONTROLLER.md §10.
+    pattern of the insensitivity study (docs/model.md).
     """
 
     m: float = _p(183.0, "kg", "mass")
@@ -109,7 +109,7 @@ class VehicleParameters:
         return np.diag([self.m, self.m, self.m, self.I_x, self.I_y, self.I_z])
 
     def added_mass_matrix(self) -> np.ndarray:
-        """M_A = -[added mass derivatives], with the couplings of §10 off the diagonal."""
+        """M_A = -[added mass derivatives], with the coupling derivatives off the diagonal."""
         MA = -np.diag([self.X_udot, self.Y_vdot, self.Z_wdot, self.K_pdot, self.M_qdot, self.N_rdot])
         MA[1, 5], MA[5, 1] = -self.Y_rdot, -self.N_vdot
         MA[2, 4], MA[4, 2] = -self.Z_qdot, -self.M_wdot
@@ -120,7 +120,7 @@ class VehicleParameters:
         return self.rigid_body_mass_matrix() + self.added_mass_matrix()
 
     def linear_damping_matrix(self) -> np.ndarray:
-        """D_L = -[linear damping derivatives], with the couplings of §10 off the diagonal."""
+        """D_L = -[linear damping derivatives], with the coupling derivatives off the diagonal."""
         DL = -np.diag([self.X_u, self.Y_v, self.Z_w, self.K_p, self.M_q, self.N_r])
         DL[1, 5], DL[5, 1] = -self.Y_r, -self.N_v
         DL[2, 4], DL[4, 2] = -self.Z_q, -self.M_w
@@ -140,7 +140,7 @@ class VehicleParameters:
         return dataclasses.replace(self, **changes)
 
     def with_couplings(self, scale: float = 1.0) -> "VehicleParameters":
-        """The axisymmetric off-diagonal test couplings of §10, multiplied by ``scale``.
+        """The axisymmetric off-diagonal test couplings, multiplied by ``scale``.
 
         M_A(2,6) = M_A(6,2) = 20, M_A(3,5) = M_A(5,3) = -20; D(2,6) = -30, D(6,2) = 40,
         D(3,5) = 30, D(5,3) = -40 (1-based indices).
@@ -168,7 +168,7 @@ def parameter_table() -> tuple[tuple[str, float, str, str], ...]:
     return tables.table(VehicleParameters)
 
 
-#: The §10 couplings at scale 1, as derivative values (M_A = -derivative).
+#: The test couplings at scale 1, as derivative values (M_A = -derivative).
 COUPLINGS: dict[str, float] = {
     "Y_rdot": -20.0, "N_vdot": -20.0, "Z_qdot": 20.0, "M_wdot": 20.0,
     "Y_r": 30.0, "N_v": -40.0, "Z_q": -30.0, "M_w": 40.0,
@@ -194,7 +194,7 @@ def vehicle_variant(name: str) -> VehicleParameters:
 
 @dataclass(frozen=True)
 class PlantSettings:
-    """How the plant is simulated: the 5-DOF switch of §2.5 and the internal RK4 substep."""
+    """How the plant is simulated: the 5-DOF switch (phi = p = 0) and the internal RK4 substep."""
 
     five_dof: bool = field(
         default=False, metadata={"unit": "", "description": "5-DOF reduction: impose phi = p = 0"}

@@ -1,6 +1,6 @@
 """Benchmarks of sweeps: ``python benchmarks/sweeps.py [--quick] [--json FILE]``.
 
-1. FMU instance reuse (COSIMULATION.md §6, pitfall 9): N one-step runs of the spiral system in
+1. FMU instance reuse (docs/fmi-notes.md, instance reuse): N one-step runs of the spiral system in
    one fresh process, with fresh instances (instantiate/free per run, what ``Master`` does by
    default) and with a :class:`cosim.pool.InstancePool` (``fmi2Reset`` per run): time per run
    and peak resident memory, and whether the process survives.

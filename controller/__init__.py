@@ -1,11 +1,11 @@
 """controller: reference trajectories, kinematic guidance and backstepping control of the AUV.
 
-Pure numpy/scipy, built on :mod:`auv_model`; knows nothing of FMI. Layers (MODEL_AND_CONTROLLER.md):
+Pure numpy/scipy, built on :mod:`auv_model`; knows nothing of FMI. Layers (docs/control.md):
 
-* :mod:`controller.reference`: p_d(t) with analytic derivatives (the spiral of §9).
-* :mod:`controller.guidance`: step 0, position error -> (u_d, theta_d, psi_d) (§4).
+* :mod:`controller.reference`: p_d(t) with analytic derivatives (the nominal spiral, a straight line).
+* :mod:`controller.guidance`: step 0, position error -> (u_d, theta_d, psi_d).
 * :mod:`controller.backstepping`: steps 1-2, attitude and dynamic backstepping with the
-  tracking differentiators of §8 -> tau_a = (X, M, N).
+  tracking differentiators -> tau_a = (X, M, N).
 * :mod:`controller.closed_loop`: the loop without FMI, continuous-time and sampled-data.
 """
 

@@ -1,4 +1,4 @@
-"""Steps 1 and 2: attitude and dynamic backstepping with tracking differentiators (§5, §6, §8).
+"""Steps 1 and 2: attitude and dynamic backstepping with tracking differentiators (docs/control.md).
 
 :class:`BacksteppingController` is a pure function of its inputs and its five filter states
 z = [theta_f, theta_f_dot, psi_f, psi_f_dot, u_f]: :meth:`BacksteppingController.evaluate`
@@ -20,7 +20,7 @@ from auv_model.kinematics import check_theta
 from .guidance import guidance, wrap
 from .parameters import NOMINAL, ControllerParameters
 
-#: Names of the five tracking-differentiator states (§8), in state-vector order.
+#: Names of the five tracking-differentiator states, in state-vector order.
 FILTER_STATES = ("theta_f", "theta_f_dot", "psi_f", "psi_f_dot", "u_f")
 
 _INPUT_NAMES = (
@@ -50,9 +50,9 @@ class BacksteppingController:
     """Guidance + attitude backstepping + dynamic backstepping for the underactuated AUV.
 
     ``model`` is the controller's model of the vehicle (M_hat, D_hat), which may differ from
-    the plant. The control law is the general SPD form of §6,
+    the plant. The control law is the general SPD form,
     tau_a = W_aa^-1 (alpha - W_a: f_hat(nu)) with W = M_hat^-1; ``diagonal_form=True`` uses
-    the scalar form of §6 instead, which is valid only for a diagonal model.
+    the scalar form instead, which is valid only for a diagonal model.
     """
 
     def __init__(
@@ -82,7 +82,7 @@ class BacksteppingController:
     # -- filters ------------------------------------------------------------------------
 
     def initial_filter_state(self, eta, nu, p_d, p_d_dot) -> tuple[float, float, float, float, float]:
-        """z(t0): the filters start at the raw commands with zero rates (§8)."""
+        """z(t0): the filters start at the raw commands with zero rates."""
         cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=float(eta[5]))
         return (cmd.theta_d, 0.0, cmd.psi_d, 0.0, cmd.u_d)
 
@@ -100,7 +100,7 @@ class BacksteppingController:
         """tau_a, diagnostics and the filter-state derivative for the given inputs and filter state.
 
         ``p_d_ddot`` is part of the interface (the reference provides it); the filtered
-        derivative estimates of §8 do not need it.
+        derivative estimates do not need it.
         """
         c = self.params
         values = (*eta, *nu, *p_d, *p_d_dot)
@@ -118,7 +118,7 @@ class BacksteppingController:
         else:
             th_r, psi_r, u_r = cmd.theta_d, cmd.psi_d, cmd.u_d
 
-        # attitude backstepping (§5)
+        # attitude backstepping: (theta_d, psi_d) -> (q_d, r_d)
         u, v, w, p, q, r = nu
         phi, theta, psi = eta[3], eta[4], eta[5]
         if c.five_dof:
@@ -149,7 +149,7 @@ class BacksteppingController:
             - sphi * A_dot + cphi * cth * B_dot
         )
 
-        # dynamic backstepping (§6)
+        # dynamic backstepping: (u_d, q_d, r_d) -> tau_a
         e_u, e_q, e_r = u - u_r, q - q_d, r - r_d
         alpha_u = u_f_dot - c.k_u * e_u
         alpha_q = q_d_dot - c.k_q * e_q
@@ -203,7 +203,7 @@ class BacksteppingController:
         return entry
 
     def filter_derivative(self, z, theta_d: float, psi_d: float, u_d: float) -> tuple[float, float, float, float, float]:
-        """z_dot of the tracking differentiators (§8) driven by the raw commands.
+        """z_dot of the tracking differentiators driven by the raw commands.
 
         theta_f_ddot = w_f^2 (theta_d - theta_f) - 2 zeta w_f theta_f_dot, the same for psi with
         wrap(psi_d - psi_f), and u_f_dot = w_u (u_d - u_f).
@@ -228,6 +228,6 @@ class BacksteppingController:
         )
 
     def _diagonal_law(self, alpha_u: float, alpha_q: float, alpha_r: float, f) -> tuple[float, float, float]:
-        """The scalar form of §6: X = m11 alpha_u - f_1, M = m55 alpha_q - f_5, N = m66 alpha_r - f_6."""
+        """The scalar form for a diagonal model: X = m11 alpha_u - f_1, M = m55 alpha_q - f_5, N = m66 alpha_r - f_6."""
         m11, m55, m66 = self._m_diag
         return (m11 * alpha_u - f[0], m55 * alpha_q - f[4], m66 * alpha_r - f[5])

@@ -23,7 +23,7 @@ from auv_model.integrators import rk4_steps
 from .backstepping import BacksteppingController
 from .reference import Trajectory
 
-#: Columns of the controller record, after tau: the diagnostics of COSIMULATION.md §1.
+#: Columns of the controller record, after tau: the controller FMU's diagnostic outputs.
 DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
 
 
@@ -61,7 +61,7 @@ class ClosedLoop:
         if plant.five_dof != controller.params.five_dof:
             raise ParameterError(
                 f"plant five_dof={plant.five_dof} but controller five_dof={controller.params.five_dof}: "
-                "plant and controller must agree on the 5-DOF reduction (MODEL_AND_CONTROLLER.md §2.5)"
+                "plant and controller must agree on the 5-DOF reduction (phi = p = 0)"
             )
         self.plant = plant
         self.controller = controller

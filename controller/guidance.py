@@ -1,8 +1,8 @@
-"""Step 0, kinematic guidance (MODEL_AND_CONTROLLER.md §4): position error -> (u_d, theta_d, psi_d).
+"""Step 0, kinematic guidance (docs/control.md): position error -> (u_d, theta_d, psi_d).
 
-xi = p_d_dot - K sigma(e) is the inertial velocity that makes e_dot = -K e. The closed form of
-§4.2 solves R(phi, theta_d, psi_d) [u_d, v, w] = xi for the commanded surge u_d and the two
-angles, using the measured sway and heave; §4.3 adds the floors, the pitch clip and the
+xi = p_d_dot - K sigma(e) is the inertial velocity that makes e_dot = -K e. The closed form
+solves R(phi, theta_d, psi_d) [u_d, v, w] = xi for the commanded surge u_d and the two
+angles, using the measured sway and heave, then applies the floors, the pitch clip and the
 angle wrapping.
 """
 
@@ -37,7 +37,7 @@ def guidance(
     p, p_d, p_d_dot, phi: float, v: float, w: float, *,
     K, u_min: float, h_min: float, theta_max: float, e_sat: float | None, psi_hold: float,
 ) -> GuidanceCommand:
-    """The closed-form guidance of §4.2 with the limits of §4.3.
+    """The closed-form guidance with its floors, pitch clip and heading hold.
 
     ``e_sat`` None means no error saturation. ``psi_hold`` is returned as psi_d when the
     horizontal part of xi is below ``h_min`` (a near-vertical command has no heading).

@@ -1,4 +1,4 @@
-"""Controller gains, filters and limits (MODEL_AND_CONTROLLER.md §4-§9): one frozen dataclass.
+"""Controller gains, filters and limits (docs/control.md): one frozen dataclass.
 
 Field metadata carry the FMU variable name (``K.x``), the unit and a description; the
 controller FMU, the SSP writer and the command line read their defaults from here.
@@ -24,7 +24,7 @@ def _g(default: Any, unit: str, description: str, name: str | None = None) -> An
 
 @dataclass(frozen=True)
 class ControllerParameters:
-    """Guidance, backstepping, tracking-differentiator and limit settings of §9 (the nominal values)."""
+    """Guidance, backstepping, tracking-differentiator and limit settings (defaults: the nominal values)."""
 
     K_x: float = _g(0.2, "1/s", "position gain k_x of the guidance law", "K.x")
     K_y: float = _g(0.2, "1/s", "position gain k_y of the guidance law", "K.y")

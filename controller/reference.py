@@ -1,7 +1,7 @@
 """Reference trajectories p_d(t) with analytic first and second derivatives.
 
 A trajectory is any object with ``evaluate(t) -> (p, p_dot, p_ddot)`` (three 3-tuples of
-floats, NED, m, m/s, m/s^2). :class:`Spiral` is the helix of MODEL_AND_CONTROLLER.md §9;
+floats, NED, m, m/s, m/s^2). :class:`Spiral` is the nominal helix (docs/control.md);
 :class:`StraightLine` shows how another shape plugs in.
 """
 

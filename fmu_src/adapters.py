@@ -204,7 +204,7 @@ class AdapterCore:
         self._dirty = True
 
     def exit_initialization_mode(self) -> None:
-        """Build the pure model from the parameters as set by the importer (pitfall 7).
+        """Build the pure model from the parameters as set by the importer (after construction).
 
         An invalid parameter is logged as an error and raised: the importer gets an error
         status from ExitInitializationMode and the message names the parameter.
@@ -220,7 +220,7 @@ class AdapterCore:
         self._dirty = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """One communication step. Exceptions never escape (pitfall 2): the traceback goes to
+        """One communication step. Exceptions never escape (pythonfmu would lose them): the traceback goes to
         the FMI logger and the step is refused (Discard), leaving the state as it was."""
         if self._phase != STEPPING:
             self.log_error(f"{self.modelName} '{self.instance_name}': do_step at t = {current_time!r} s "
@@ -251,7 +251,7 @@ class AdapterCore:
     def log_error(self, message: str) -> None:
         raise NotImplementedError("provided by the FMI binding (fmu_src.slave or fmu_src.slave3)")
 
-    # -- complete FMU state (pitfall 5) -----------------------------------------------
+    # -- complete FMU state (internal state included) -------------------------------------------
 
     def _get_fmu_state(self) -> dict[str, Any]:
         return {

@@ -3,7 +3,7 @@
 The adapter logic is :class:`fmu_src.adapters.PlantAdapter`, shared with the FMI 2.0 slave
 of ``fmu_src/auv_plant.py``; this script only binds it to pythonfmu3. Its module name differs
 from the FMI 2.0 script's because one interpreter serves every pythonfmu and pythonfmu3 FMU
-of a process (COSIMULATION.md §6, pitfall 3).
+of a process (docs/fmi-notes.md).
 """
 
 from fmu_src.adapters import PlantAdapter

@@ -5,11 +5,11 @@ Both flavours are built from the same adapters (:mod:`fmu_src.adapters`), bound 
 by the scripts ``auv_plant.py``, ... and to pythonfmu3 by ``auv_plant_fmi3.py``, ... Every FMU
 of either flavour bundles the same ``auv_model``, ``controller`` and ``fmu_src`` files, so
 that the one interpreter that serves all pythonfmu and pythonfmu3 FMUs of a process imports
-identical packages whichever FMU loads first (COSIMULATION.md §6, pitfall 3); the scripts,
+identical packages whichever FMU loads first (docs/fmi-notes.md); the scripts,
 the only files that differ, have distinct module names.
 
-pythonfmu 0.7.0 writes neither ``dependencies`` nor ``<InitialUnknowns>`` (COSIMULATION.md
-§2), no units and start values with 16 digits; pythonfmu3 0.3.4 writes ``<Output>`` and
+pythonfmu 0.7.0 writes neither ``dependencies`` nor ``<InitialUnknowns>``
+(docs/fmi-notes.md), no units and start values with 16 digits; pythonfmu3 0.3.4 writes ``<Output>`` and
 ``<InitialUnknown>`` without ``dependencies``. :func:`complete_model_description` adds, for
 either FMI version, the ``<ModelStructure>`` that says which outputs depend on which inputs,
 ``<UnitDefinitions>`` with ``unit`` attributes, and repr-exact start values from the
@@ -226,7 +226,7 @@ def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object
 
 #: What the FMUs need of fmu_src: the same files in every FMU of either FMI version, so that
 #: the one interpreter all pythonfmu and pythonfmu3 FMUs of a process share imports an
-#: identical ``fmu_src`` whichever loads first (pitfall 3).
+#: identical ``fmu_src`` whichever loads first.
 FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "slave.py", "slave3.py"})
 
 
@@ -234,7 +234,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
               *, fmi_version: int = 2) -> Path:
     """Build one of the three FMUs (``AUVPlant``, ``BacksteppingController``,
     ``SpiralReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
-    (pitfalls 3 and 4): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
+    (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
     FMU with pythonfmu3.
 
     ``start_values`` ({parameter name: value}) builds the FMU with other parameter defaults

@@ -1,4 +1,4 @@
-"""The FMU interfaces of COSIMULATION.md §1: one tuple of names per port group.
+"""The FMU interfaces (docs/cosimulation.md): one tuple of names per port group.
 
 Every adapter, the native plant, the SSP writer and the master read their variable names
 from here, so a name is typed exactly once. Names are FMI *structured* names.

@@ -1,7 +1,7 @@
 """Build ``AUVPlantC.fmu``: the plant of :mod:`auv_model` as a native C FMI 2.0 co-simulation FMU.
 
 The FMU is a drop-in replacement for the pythonfmu plant ``AUVPlant``: the same variable
-names, causalities, types, parameters and step semantics (COSIMULATION.md §1-§2), written in
+names, causalities, types, parameters and step semantics (docs/cosimulation.md), written in
 C (``native/auv_plant.c``) so that it needs no Python at run time.
 
 Nothing is typed twice: the variable list, units, descriptions and start values come from
@@ -201,7 +201,7 @@ def model_description_xml(variables: Sequence[NativeVariable], guid: str) -> byt
             type_attributes["start"] = _start_text(v.start)
         ET.SubElement(scalar, v.type, type_attributes)
 
-    # Outputs at t_k are the state at t_k: they depend on no input (COSIMULATION.md §2). In
+    # Outputs at t_k are the state at t_k: they depend on no input. In
     # initialization mode each output is its initial-state parameter (eta.x = eta0.x, ...).
     index = {v.name: i for i, v in enumerate(variables, start=1)}
     initial_state = dict(zip(ETA + NU, ETA0 + NU0))

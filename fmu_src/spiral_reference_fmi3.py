@@ -2,7 +2,7 @@
 
 The adapter logic is :class:`fmu_src.adapters.ReferenceAdapter`, shared with the FMI 2.0
 slave of ``fmu_src/spiral_reference.py``; this script only binds it to pythonfmu3 (its own
-module name: COSIMULATION.md §6, pitfall 3).
+module name: one interpreter serves all the process's FMUs).
 """
 
 from fmu_src.adapters import ReferenceAdapter

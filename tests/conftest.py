@@ -65,7 +65,7 @@ def faulty_plant(tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("faulty_src")
     pkg = work / "fmu_src"
     pkg.mkdir()
-    for f in sorted(FMU_SRC_RUNTIME):  # the same fmu_src as the project's FMUs (pitfall 3)
+    for f in sorted(FMU_SRC_RUNTIME):  # the same fmu_src as the project's FMUs (one interpreter per process)
         shutil.copy2(Path(fmu_src.__file__).parent / f, pkg / f)
     script = work / "script" / src.name
     script.parent.mkdir()

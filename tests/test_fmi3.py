@@ -1,5 +1,5 @@
 """FMI 3.0: the three blocks built with pythonfmu3 from the same adapters, the master on FMI 3.0
-and mixed systems, and the pythonfmu pitfalls 1 and 2 for the FMI 3.0 FMUs."""
+and mixed systems, and the clean exit and the caught step exceptions for the FMI 3.0 FMUs."""
 
 from __future__ import annotations
 
@@ -118,7 +118,7 @@ def test_fmi3_plant_standalone_equals_fmi2_plant(fmu_dir, fmi3_dir):
 
 
 def test_fmi3_controller_state_round_trip(fmi3_dir):
-    """Pitfall 5 with FMI 3.0: get state -> steps -> set state -> the same steps, also through
+    """The complete FMU state with FMI 3.0: get state -> steps -> set state -> the same steps, also through
     serialization, give identical outputs; the filter states are part of the state."""
     ctrl = Standalone(path(fmi3_dir, "BacksteppingController"), "controller")
     p, v, a = Spiral().evaluate(0.0)
@@ -161,7 +161,7 @@ def test_one_process_instantiates_an_fmu_again_and_again(fmu_dir, fmi3_dir, vers
     assert module.__name__ == script and module.SpiralReference.__name__ == "SpiralReference"
 
 
-# ------------------------------------------------------------------- pitfall 2 for FMI 3.0
+# ------------------------------------------- exceptions in a step for FMI 3.0
 
 
 def test_fmi3_log_messages_keep_percent_signs(fmi3_dir):
@@ -175,7 +175,7 @@ def test_fmi3_log_messages_keep_percent_signs(fmi3_dir):
     assert "%%" not in str(info.value)
 
 
-# ------------------------------------------------------------------- pitfall 1 for FMI 3.0
+# ------------------------------------------- clean process exit for FMI 3.0
 
 SUBPROCESS = textwrap.dedent(
     """
@@ -199,7 +199,7 @@ SUBPROCESS = textwrap.dedent(
 
 
 def test_processes_that_load_fmi3_and_fmi2_fmus_exit_cleanly(fmu_dir, fmi3_dir):
-    """Pitfall 1 with pythonfmu3 libraries (and a pythonfmu one in the same process): twenty
+    """The clean exit with pythonfmu3 libraries (and a pythonfmu one in the same process): twenty
     fresh processes load, simulate and free the FMUs; all exit with 0."""
     code = SUBPROCESS.format(tests=str(Path(__file__).parent), d3=str(fmi3_dir), d2=str(fmu_dir))
     codes = []
@@ -238,7 +238,7 @@ VALGRIND_SCRIPT = textwrap.dedent(
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 def test_exit_guard_removes_the_pythonfmu3_use_after_free_at_exit(fmi3_dir, tmp_path):
-    """Pitfall 1 made visible: pythonfmu3's library destructor reads freed memory in
+    """The crash at exit made visible: pythonfmu3's library destructor reads freed memory in
     ``finalizePythonInterpreter`` during ``_dl_fini`` (measured with the guard unregistered:
     six invalid reads there); with the guard valgrind reports none."""
     log = tmp_path / "valgrind.txt"
@@ -278,7 +278,7 @@ def test_mixed_system_fmi3_controller_fmi2_plant_gives_the_same_result(fmu_dir, 
     mixed = spiral_system(fmu_dir).replace_component("controller", path(fmi3_dir, "BacksteppingController"))
     versions = {c.name: read_model_description(str(mixed.source_path(c.name))).fmiVersion for c in mixed.components}
     assert versions == {"plant": "2.0", "controller": "3.0", "reference": "2.0"}
-    # one interpreter serves both kinds of FMU: they must ship identical packages (pitfall 3)
+    # one interpreter serves both kinds of FMU: they must ship identical packages
     assert check_system(mixed, validate_fmus=True) == []
     run = cosim(mixed, "mixed")
     fmi2 = cosim(spiral_system(fmu_dir), "fmi2")

@@ -180,7 +180,7 @@ def test_reference_equals_the_analytic_spiral(fmu_dir):
 
 
 def test_start_values_set_through_the_importer_take_effect(fmu_dir):
-    """Pitfall 7: parameters set after construction are what the model is built from."""
+    """Parameters set after construction are what the model is built from."""
     heavy = Standalone(path(fmu_dir, "AUVPlant"), "plant", {"X_u": -98.0, "X_uu": 0.0, "eta0.x": 5.0})
     heavy.initialize()
     assert heavy.get(["eta.x"])[0] == 5.0
@@ -213,7 +213,7 @@ def test_two_instances_in_one_process_are_independent(fmu_dir):
 
 @pytest.mark.parametrize("name", FMUS)
 def test_state_round_trip_restores_internal_state(fmu_dir, name):
-    """get state -> step -> set state -> step gives identical outputs (pitfall 5), also through
+    """get state -> step -> set state -> step gives identical outputs, also through
     serialization; the controller's filter states are part of the state."""
     fmu = Standalone(path(fmu_dir, name), "x", {"eta0.x": -3.0, "eta0.y": 17.0} if name == "AUVPlant" else {})
     md = fmu.inst.md
@@ -338,7 +338,7 @@ SUBPROCESS = textwrap.dedent(
 
 
 def test_processes_that_load_the_fmus_exit_cleanly(fmu_dir):
-    """Pitfall 1: twenty fresh processes load, simulate and free the FMUs; all exit with 0."""
+    """The clean exit: twenty fresh processes load, simulate and free the FMUs; all exit with 0."""
     from pathlib import Path
 
     code = SUBPROCESS.format(tests=str(Path(__file__).parent), d=str(fmu_dir))

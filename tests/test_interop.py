@@ -399,7 +399,7 @@ def in_process_script(ssp: Path, guarded: bool) -> str:
 
 def test_a_process_that_ran_both_tools_in_process_exits_cleanly(libcosim_runtime, ecos_runtime,
                                                                 probe_ssp):
-    """COSIMULATION.md §6 pitfall 1: the exit status after in-process runs."""
+    """No crash at exit (docs/fmi-notes.md): the exit status after in-process runs."""
     for _ in range(3):
         proc = subprocess.run([sys.executable, "-c", in_process_script(probe_ssp, True)],
                               capture_output=True, text=True, timeout=300, env=python_env(),

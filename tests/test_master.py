@@ -1,4 +1,4 @@
-"""The co-simulation master on the spiral system: COSIMULATION.md §3, semantics and errors."""
+"""The co-simulation master on the spiral system: semantics, sampled-data bias and errors."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from fmu_src.build import build_fmu
 
 ETA0, NU0 = [-3.0, 17.0, 2.0, 0.0, 0.0, 0.0], [0.0] * 6
 
-# COSIMULATION.md §3: h -> (|e|(300 s), max |e| for t >= 100 s)
-SECTION_3 = {0.2: (0.153, 0.156), 0.1: (0.0698, 0.0698), 0.05: (0.0335, 0.0335), 0.02: (0.0131, 0.0131),
+# the sampled-data bias of docs/cosimulation.md: h -> (|e|(300 s), max |e| for t >= 100 s)
+SAMPLED_DATA_BIAS = {0.2: (0.153, 0.156), 0.1: (0.0698, 0.0698), 0.05: (0.0335, 0.0335), 0.02: (0.0131, 0.0131),
              0.01: (0.0065, 0.0065)}
 
 _runs: dict = {}
@@ -38,22 +38,22 @@ def errors(result):
     return e[-1], e[t >= 100 - 1e-9].max()
 
 
-@pytest.mark.parametrize("h", sorted(SECTION_3, reverse=True))
-def test_section_3_sampled_data_bias_gauss_seidel(fmu_dir, h):
+@pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
+def test_sampled_data_bias_gauss_seidel(fmu_dir, h):
     run = cosim(fmu_dir, h)
     assert run.completed and run.steps == round(300 / h)
     final, max_after = errors(run.result)
-    want_final, want_max = SECTION_3[h]
+    want_final, want_max = SAMPLED_DATA_BIAS[h]
     assert final == pytest.approx(want_final, rel=0.15)
     assert max_after == pytest.approx(want_max, rel=0.15)
 
 
-@pytest.mark.parametrize("h", sorted(SECTION_3, reverse=True))
-def test_section_3_sampled_data_bias_jacobi(fmu_dir, h):
+@pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
+def test_sampled_data_bias_jacobi(fmu_dir, h):
     """Jacobi adds one step of delay through the controller. On this loop the delay partly
     offsets the zero-order-hold bias: measured -27 % at h = 0.2 s, -15 % at 0.1, -7.7 % at
-    0.05, -3.2 % at 0.02, -1.6 % at 0.01 against the Gauss-Seidel figures of §3 (a relative
-    difference proportional to h, not the "less than 1 %" §3 suggests). The test asserts the
+    0.05, -3.2 % at 0.02, -1.6 % at 0.01 against the Gauss-Seidel figures (a relative
+    difference proportional to h, not "less than 1 %"). The test asserts the
     table within 15 % where h <= 0.05 s, and for every h that the relative difference to
     Gauss-Seidel is 1.5 h (1/s) within 20 %."""
     run = cosim(fmu_dir, h, "jacobi")
@@ -62,7 +62,7 @@ def test_section_3_sampled_data_bias_jacobi(fmu_dir, h):
     gs_final, _ = errors(cosim(fmu_dir, h).result)
     assert (gs_final - final) / gs_final == pytest.approx(1.5 * h, rel=0.2)
     if h <= 0.05:
-        want_final, want_max = SECTION_3[h]
+        want_final, want_max = SAMPLED_DATA_BIAS[h]
         assert final == pytest.approx(want_final, rel=0.15)
         assert max_after == pytest.approx(want_max, rel=0.15)
 
@@ -147,7 +147,7 @@ def coupled_plant(tmp_path_factory, fmu_dir):
 
 
 def test_replace_plant_with_another_vehicle_changes_the_result_as_the_physics_says(fmu_dir, coupled_plant):
-    """A plant FMU built with the §10 couplings, under the diagonal controller: the result is
+    """A plant FMU built with the test couplings, under the diagonal controller: the result is
     the pure sampled-data loop of that plant, and the couplings cost a few millimetres."""
     system = spiral_system(fmu_dir).replace_component("plant", coupled_plant)
     run = cosim(fmu_dir, 0.05, system=system)

@@ -62,7 +62,7 @@ def test_coriolis_is_skew_and_does_no_work(params):
 
 
 def test_munk_moments_kept_in_scalar_form():
-    """§2.3: m55 q_dot = M + (m33 - m11) u w + ..., m66 r_dot = N + (m11 - m22) u v + ..."""
+    """Scalar form: m55 q_dot = M + (m33 - m11) u w + ..., m66 r_dot = N + (m11 - m22) u v + ..."""
     model = AUVModel()
     u, v, w = 1.0, 0.1, 0.07
     acc = model.acceleration((u, v, w, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))

@@ -1,4 +1,4 @@
-"""Reused FMU instances (COSIMULATION.md §6, pitfall 9): reset between runs, same results."""
+"""Reused FMU instances: reset between runs, same results."""
 
 from __future__ import annotations
 

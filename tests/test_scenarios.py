@@ -1,4 +1,4 @@
-"""Scenarios A-G of MODEL_AND_CONTROLLER.md §10 in the continuous-time closed loop (solve_ivp)."""
+"""Scenarios A-G of docs/control.md in the continuous-time closed loop (solve_ivp)."""
 
 import math
 from functools import cache
@@ -62,7 +62,7 @@ def metrics(r):
 def test_A_nominal():
     r = run("A")
     m = metrics(r)
-    assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # §10: 4.4e-7, 7.4e-7
+    assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # independent solve_ivp: 4.4e-7, 7.4e-7
     assert m["settle10"] == pytest.approx(20.6, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
     assert np.allclose(m["peak"], [680, 94, 195], rtol=0.02)
     assert m["mean"][0] == pytest.approx(66.2, abs=1.5)
@@ -71,7 +71,7 @@ def test_A_nominal():
     e, t = r.position_error, r.time
     assert e[t >= 25].max() <= 0.1 and e[t >= 40].max() <= 0.01
     assert m["emax"] <= 1.05 * E0
-    # steady state of §10
+    # steady state
     assert np.abs(r.nu[after, 0] - 1.004).max() < 0.01
     assert np.abs(np.degrees(r.eta[after, 4]) + 5.7).max() < 0.2
     # transients: |X| < 100 N after 2 s; rate and attitude peaks
@@ -79,7 +79,7 @@ def test_A_nominal():
     assert np.abs(r.nu[:, 4]).max() == pytest.approx(0.13, abs=0.02)
     assert np.abs(r.nu[:, 5]).max() == pytest.approx(0.25, abs=0.03)
     assert np.degrees(np.abs(r.eta[:, 4]).max()) == pytest.approx(10, abs=1.5)
-    # roll: p stays at round-off, phi drifts by the helix geometry (§2.5)
+    # roll: p stays at round-off, phi drifts by the helix geometry (Euler kinematics)
     assert np.abs(r.nu[:, 3]).max() < 1e-12
     assert r.eta[-1, 3] == pytest.approx(1.44, abs=0.03)
 
@@ -87,7 +87,7 @@ def test_A_nominal():
 def test_A5_five_dof():
     r = run("A5")
     m = metrics(r)
-    assert m["final"] < 1e-9 and m["max_after"] < 1e-7  # §10: 1.1e-11, 1.6e-8
+    assert m["final"] < 1e-9 and m["max_after"] < 1e-7  # independent solve_ivp: 1.1e-11, 1.6e-8
     assert m["settle10"] == pytest.approx(20.6, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
     assert np.allclose(m["peak"], [680, 94, 195], rtol=0.02)
     assert m["mean"][0] == pytest.approx(66.2, abs=1.5)
@@ -104,7 +104,7 @@ def test_B_lambda_added_masses_in_the_plant():
 
 def test_C_couplings_known_to_the_controller():
     m = metrics(run("C"))
-    assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # §10: 3.2e-7, 5.7e-7
+    assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # independent solve_ivp: 3.2e-7, 5.7e-7
     assert m["settle1"] == pytest.approx(32.3, abs=0.5)
     assert np.allclose(m["peak"], [680, 94, 194], rtol=0.02)
     assert m["mean"][0] == pytest.approx(66.0, abs=1.5)

@@ -310,7 +310,7 @@ for name in ("src", "snk"):
             value = observer.last_real_values(index, [variable.reference])[0]
             values[name + "." + variable.name.decode()] = value
 print(json.dumps(values), flush=True)
-os._exit(0)  # skip pythonfmu's crash-prone interpreter teardown (COSIMULATION.md section 6.1)
+os._exit(0)  # skip pythonfmu's crash-prone interpreter teardown (docs/fmi-notes.md)
 """
 
 ECOS_RUN = """

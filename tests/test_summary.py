@@ -102,7 +102,7 @@ def test_summary_of_an_exponential_error():
 
 
 def test_final_error_of_a_biased_run():
-    # the sampled-data bias of COSIMULATION.md §3 at h = 0.05 s
+    # the sampled-data bias at h = 0.05 s
     summary = run_summary(spiral_result(lambda t: nominal(t) + 0.0335))
     assert summary["final_error_m"] == pytest.approx(0.0335, rel=1e-10)
     assert summary["max_error_after_100s_m"] == pytest.approx(0.0335 + E0 * math.exp(-20.0), rel=1e-10)

@@ -23,8 +23,8 @@ from cosim.cli import main
 from cosim.summary import SUMMARY_KEYS
 from cosim.sweep_report import log_fits
 
-# COSIMULATION.md §3, radius 20 m: h -> (|e|(300 s), max |e| for t >= 100 s)
-SECTION_3 = {0.05: (0.0335, 0.0335), 0.1: (0.0698, 0.0698)}
+# the sampled-data bias, radius 20 m: h -> (|e|(300 s), max |e| for t >= 100 s)
+SAMPLED_DATA_BIAS = {0.05: (0.0335, 0.0335), 0.1: (0.0698, 0.0698)}
 
 KINDS = {"plant": {"m": "Real", "five_dof": "Boolean"}, "reference": {"radius": "Real"},
          "controller": {"K.x": "Real"}}
@@ -120,7 +120,7 @@ def grid_2x2(spiral_ssp, tmp_path_factory):
     return folder, args, out, err
 
 
-def test_2x2_sweep_on_a_local_cluster_gives_the_section_3_errors_for_radius_20(grid_2x2):
+def test_2x2_sweep_on_a_local_cluster_gives_the_sampled_data_bias_for_radius_20(grid_2x2):
     folder, _, out, err = grid_2x2
     rows = table(folder)
     assert len(rows) == 4 and all(r["status"] == "ok" and r["error"] is None for r in rows)
@@ -130,7 +130,7 @@ def test_2x2_sweep_on_a_local_cluster_gives_the_section_3_errors_for_radius_20(g
     for r in rows:
         assert r["steps"] == round(300 / r["step"]) and r["step_s"] == r["step"] and r["algorithm"] == "gauss-seidel"
         if r["reference.radius"] == 20.0:
-            want_final, want_max = SECTION_3[r["step"]]
+            want_final, want_max = SAMPLED_DATA_BIAS[r["step"]]
             assert r["final_error_m"] == pytest.approx(want_final, rel=0.15)
             assert r["max_error_after_100s_m"] == pytest.approx(want_max, rel=0.15)
     assert len({r["worker"] for r in rows}) >= 1 and all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows)
@@ -345,8 +345,8 @@ def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(spira
     assert set(rows) == {0.0, 1.0}
     zero, one = rows[0.0], rows[1.0]
     assert zero["reference_max_error_m"] < 1e-5  # the diagonal plant: the continuous loop converges
-    assert one["reference_max_error_m"] == pytest.approx(3.3e-3, rel=0.15)  # §10 scenario D
-    assert zero["sampled_data_bias_m"] == zero["cosim_max_error_m"] == pytest.approx(0.0335, rel=0.15)  # §3
+    assert one["reference_max_error_m"] == pytest.approx(3.3e-3, rel=0.15)  # scenario D
+    assert zero["sampled_data_bias_m"] == zero["cosim_max_error_m"] == pytest.approx(0.0335, rel=0.15)  # h = 0.05 s
     # "plus": the error vectors add; what their sum leaves unexplained is < 5 % of the coupling bias
     assert one["superposition_residual_m"] < 0.05 * one["reference_max_error_m"]
     assert one["cosim_max_error_m"] == pytest.approx(one["predicted_cosim_max_error_m"], rel=0.01)

@@ -257,7 +257,7 @@ def test_gauss_seidel_master_with_the_native_plant_equals_the_pythonfmu_plant(na
     assert len(native) == len(python) == ROWS
     for name in PLANT_OUTPUTS + CONTROLLER_TAU:
         np.testing.assert_allclose(native[name], python[name], rtol=0, atol=1e-9, err_msg=name)
-    assert final_error(native) == pytest.approx(0.0335, rel=0.15)  # COSIMULATION.md §3, h = 0.05 s
+    assert final_error(native) == pytest.approx(0.0335, rel=0.15)  # sampled-data bias at h = 0.05 s
 
 
 def test_native_plant_alone_matches_the_pythonfmu_plant_under_the_same_tau(native_plant, project_runs):

@@ -2,7 +2,7 @@
  * AUVPlantC: the 6-DOF AUV plant of auv_model as a native FMI 2.0 co-simulation FMU.
  *
  * A drop-in replacement for the pythonfmu plant AUVPlant: the same variables, parameters,
- * integrator and step semantics (MODEL_AND_CONTROLLER.md §2, COSIMULATION.md §2).
+ * integrator and step semantics (docs/model.md, docs/cosimulation.md).
  *
  * Model (Fossen 2011 notation, SI units, NED frame, zyx Euler angles, 0-based indices):
  *
@@ -196,7 +196,7 @@ static int check_mode(const Plant *plant, const char *function, unsigned int all
 
 static const double *vehicle(const PlantState *s) { return &s->real[AUV_VR_VEHICLE]; }
 
-/* M = M_RB + M_A (Eq. 3), with the added-mass couplings of §10 off the diagonal. */
+/* M = M_RB + M_A (Eq. 3), with the added-mass couplings off the diagonal. */
 static void mass_matrix(const double *p, double M[N_DOF][N_DOF]) {
     const double M_RB[N_DOF] = {p[AUV_P_m], p[AUV_P_m], p[AUV_P_m], p[AUV_P_I_x], p[AUV_P_I_y], p[AUV_P_I_z]};
     const double added[N_DOF] = {p[AUV_P_X_udot], p[AUV_P_Y_vdot], p[AUV_P_Z_wdot],
@@ -212,7 +212,7 @@ static void mass_matrix(const double *p, double M[N_DOF][N_DOF]) {
         for (j = 0; j < N_DOF; j++) M[i][j] = (i == j ? M_RB[i] : 0.0) + M_A[i][j];
 }
 
-/* D_L = -[linear damping derivatives], with the damping couplings of §10 off the diagonal. */
+/* D_L = -[linear damping derivatives], with the damping couplings off the diagonal. */
 static void linear_damping_matrix(const double *p, double D[N_DOF][N_DOF]) {
     const double linear[N_DOF] = {p[AUV_P_X_u], p[AUV_P_Y_v], p[AUV_P_Z_w], p[AUV_P_K_p], p[AUV_P_M_q], p[AUV_P_N_r]};
     int i, j;
