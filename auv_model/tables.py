@@ -42,8 +42,3 @@ def from_values(cls: type[T], values: Mapping[str, Any], base: T | None = None) 
     if base is None:
         return cls(**changes)
     return dataclasses.replace(base, **changes)
-
-
-def to_values(obj: Any) -> dict[str, Any]:
-    """The FMU-named values of a parameter dataclass instance."""
-    return {fmu_name(f): getattr(obj, f.name) for f in dataclasses.fields(obj)}

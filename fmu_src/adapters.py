@@ -32,7 +32,7 @@ from auv_model import parameter_table as vehicle_table
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.integrators import rk4_steps
 from auv_model.tables import from_values, names
-from controller import BacksteppingController as Law, ControllerParameters
+from controller import BacksteppingController, ControllerParameters
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
@@ -380,14 +380,14 @@ class ControllerAdapter(AdapterCore):
         self._out = self.register_ports(CONTROLLER_OUTPUTS, OUTPUT)
         self.register_table(controller_table())
         self.register_table(vehicle_table())
-        self.law: Law | None = None
+        self.law: BacksteppingController | None = None
         self.z: tuple | None = None  # filter state; None until the first step fixes it
         self._last: tuple | None = None  # (filter state, output) of the current inputs
 
     def _initialize(self, keep_state: bool = False) -> None:
         params = from_values(ControllerParameters, self.parameter_values(CONTROLLER_NAMES))
         model = VehicleParameters(**self.parameter_values(VEHICLE_NAMES))
-        self.law = Law(params, model)
+        self.law = BacksteppingController(params, model)
         if not keep_state:
             self.z = None
 

@@ -75,7 +75,6 @@ def _start_values(*tables) -> dict[str, object]:
 
 
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
-_PLANT_PARAMS = tuple(r[0] for r in parameter_table()) + tuple(r[0] for r in settings_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
 
 ADAPTERS: dict[str, AdapterSpec] = {
