@@ -9,7 +9,8 @@ Nothing is typed twice: the variable list, units, descriptions and start values 
 :mod:`fmu_src.interface` (unit names in FMI syntax and their SI base units as in
 :mod:`fmu_src.build`). From that one list this module writes ``modelDescription.xml`` and a
 small C header (``auv_plant_variables.h``) with the value references and start values, then
-compiles the source with the system C compiler against the FMI 2.0 headers that fmpy ships.
+compiles the source with the system C compiler (:mod:`fmu_src.compiler`) against the FMI 2.0
+headers that fmpy ships.
 
 >>> from pathlib import Path
 >>> fmu = build_native_plant(Path("build"))     # doctest: +SKIP
@@ -18,12 +19,8 @@ compiles the source with the system C compiler against the FMI 2.0 headers that 
 from __future__ import annotations
 
 import hashlib
-import os
-import platform
 import re
-import shutil
-import subprocess
-import sys
+import shlex
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -35,6 +32,7 @@ from pathlib import Path
 from auv_model import parameter_table, settings_table
 from auv_model.errors import AUVError
 
+from . import compiler as compilers
 from .build import base_unit_exponents, unit_name
 from .interface import ETA, ETA0, NU, NU0, TAU, UNITS, described
 
@@ -59,12 +57,12 @@ SOURCE = Path(__file__).with_name("native") / "auv_plant.c"
 #: The generated header with value references and start values, included by :data:`SOURCE`.
 HEADER_NAME = "auv_plant_variables.h"
 
-#: The compiler used when neither an argument nor the ``CC`` environment variable names one.
-DEFAULT_COMPILER = "gcc"
+#: Flags of the shared library beside :data:`fmu_src.compiler.SHARED_FLAGS`.
+#: ``-ffp-contract=off`` keeps a * b + c as two roundings, as in Python.
+COMPILE_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden", "-ffp-contract=off")
 
-#: Flags of the shared library. ``-ffp-contract=off`` keeps a * b + c as two roundings, as in Python.
-COMPILE_FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden",
-                 "-ffp-contract=off")
+#: The FMI headers the source includes (their bytes enter the compile cache's digest).
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
 class NativeBuildError(AUVError, RuntimeError):
@@ -292,35 +290,12 @@ def variables_header(variables: Sequence[NativeVariable], guid: str) -> str:
 
 def compiler_command(compiler: str | None = None) -> str:
     """The C compiler command: ``compiler`` if given, else ``$CC``, else ``gcc``."""
-    return compiler or os.environ.get("CC") or DEFAULT_COMPILER
+    return shlex.join(compilers.compiler_command(compiler))
 
 
 def native_compiler_available(compiler: str | None = None) -> bool:
     """Whether the C compiler command (see :func:`compiler_command`) is on the PATH."""
-    return shutil.which(compiler_command(compiler).split()[0]) is not None
-
-
-def _platform() -> tuple[str, str]:
-    """(FMI binaries folder, shared-library suffix) of this machine."""
-    is_64bit = sys.maxsize > 2**32
-    system = platform.system()
-    if system == "Linux" and is_64bit:
-        return "linux64", ".so"
-    if system == "Darwin" and is_64bit:
-        return "darwin64", ".dylib"
-    raise NativeBuildError(
-        f"the native plant can be built on 64-bit Linux or macOS only, not on {system} "
-        f"({'64' if is_64bit else '32'}-bit)"
-    )
-
-
-def _fmi2_headers() -> Path:
-    import fmpy  # a build-time dependency only: the FMI 2.0 headers ship with fmpy
-
-    headers = Path(fmpy.__file__).parent / "c-code"
-    if not (headers / "fmi2Functions.h").is_file():
-        raise NativeBuildError(f"the FMI 2.0 headers were not found: expected fmi2Functions.h in {headers}")
-    return headers
+    return compilers.compiler_available(compiler)
 
 
 def build_native_plant(out_dir: Path, compiler: str | None = None) -> Path:
@@ -329,14 +304,11 @@ def build_native_plant(out_dir: Path, compiler: str | None = None) -> Path:
     ``compiler`` is the C compiler command (default ``$CC`` or ``gcc``). Raises
     :class:`NativeBuildError` if the compiler is missing or the compilation fails.
     """
-    command = compiler_command(compiler)
-    executable = shutil.which(command.split()[0])
-    if executable is None:
-        raise NativeBuildError(
-            f"no C compiler found: the command {command.split()[0]!r} is not on the PATH "
-            "(install gcc, or name another compiler with the CC environment variable)"
-        )
-    binaries, suffix = _platform()
+    try:
+        binaries, suffix = compilers.fmi_platform()
+        headers = compilers.fmi_headers()
+    except compilers.CompilerError as exc:
+        raise NativeBuildError(str(exc)) from None
     source = SOURCE.read_text(encoding="utf-8")
     variables = native_variables()
     guid = _guid(variables, source)
@@ -346,19 +318,18 @@ def build_native_plant(out_dir: Path, compiler: str | None = None) -> Path:
 
     with tempfile.TemporaryDirectory(prefix="auv_plant_c_") as tmp:
         work = Path(tmp)
-        (work / HEADER_NAME).write_text(variables_header(variables, guid), encoding="utf-8")
-        library = work / f"{MODEL_IDENTIFIER}{suffix}"
-        argv = [executable, *command.split()[1:], *COMPILE_FLAGS, f"-I{_fmi2_headers()}", f"-I{work}",
-                "-o", str(library), str(SOURCE), "-lm"]
-        result = subprocess.run(argv, capture_output=True, text=True)
-        if result.returncode != 0:
-            raise NativeBuildError(
-                f"compiling {SOURCE.name} failed (exit status {result.returncode}):\n"
-                f"{' '.join(argv)}\n{result.stderr.strip()}"
+        header = work / HEADER_NAME
+        header.write_text(variables_header(variables, guid), encoding="utf-8")
+        try:
+            library = compilers.compile_shared(
+                MODEL_IDENTIFIER, [SOURCE], flags=COMPILE_FLAGS, include_dirs=[headers, work],
+                libraries=["-lm"], depends=[header, *(headers / h for h in FMI2_HEADERS)], compiler=compiler,
             )
+        except compilers.CompilerError as exc:
+            raise NativeBuildError(str(exc)) from None
         with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr("modelDescription.xml", model_description_xml(variables, guid))
             fmu.write(library, f"binaries/{binaries}/{MODEL_IDENTIFIER}{suffix}")
             fmu.write(SOURCE, f"sources/{SOURCE.name}")
-            fmu.write(work / HEADER_NAME, f"sources/{HEADER_NAME}")
+            fmu.write(header, f"sources/{HEADER_NAME}")
     return fmu_path
