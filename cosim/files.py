@@ -1,0 +1,347 @@
+"""Writing output files so that a folder never holds half a file.
+
+Every output of the package (CSV, JSON, PNG, Parquet, cross-check files, built FMUs and SSP
+archives) is written to a temporary file in the folder of its final name, flushed to disk
+(``fsync``) and renamed over the final name (``os.replace``). A reader, or the folder left
+behind by a run killed at any instant or by a full disk, therefore sees either the previous
+complete file or the new complete one, never an empty or cut file.
+
+A final name that is a symbolic link is never written through: the rename replaces the link
+itself, so a link planted in an output folder cannot redirect a write to a file outside it.
+
+:func:`check_output_dir` checks an output folder before a long computation (it exists or can
+be made, is a folder, and a file can be created in it) and raises :class:`OutputError` with one
+line naming the folder and the cause.
+
+The temporary names are ``.<name>.<random>.tmp``; :func:`remove_temporaries` deletes the ones a
+killed process left behind.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import secrets
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from os import PathLike
+from pathlib import Path
+from typing import IO, Any
+
+from .errors import CosimError
+
+__all__ = [
+    "AtomicFile", "OutputError", "TEMPORARY_SUFFIX", "atomic_path", "atomic_write",
+    "check_output_dir", "remove_temporaries",
+]
+
+#: The suffix of every temporary file this module creates.
+TEMPORARY_SUFFIX = ".tmp"
+
+
+class OutputError(CosimError, OSError):
+    """An output file or folder that cannot be written; the message names it and the cause.
+
+    ``errno`` is the error number of the failed system call, when there was one.
+    """
+
+    def __init__(self, code: int | None, message: str) -> None:
+        super().__init__(message)
+        self.errno = code
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _reason(error: OSError) -> str:
+    """``[Errno 28] No space left on device: 'x'`` -> ``no space left on device``."""
+    text = error.strerror or str(error)
+    return text[:1].lower() + text[1:]
+
+
+def _temporary_name(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{secrets.token_hex(4)}{TEMPORARY_SUFFIX}")
+
+
+def _create_temporary(path: Path) -> tuple[int, Path]:
+    """A new temporary file beside ``path``: (descriptor, its path).
+
+    Created exclusively (``O_EXCL``: never an existing file or a link) with mode 0666 less the
+    umask, the permissions an ordinary ``open(path, "w")`` gives.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        temporary = _temporary_name(path)
+        try:
+            return os.open(temporary, flags, 0o666), temporary
+        except FileExistsError:
+            continue
+    raise OutputError(errno.EEXIST, f"cannot create a temporary file beside {path}")
+
+
+def _prepare(path: Path) -> None:
+    """Make ``path``'s folder and refuse a final name that is an existing folder."""
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputError(errno.ENOTDIR, f"cannot write {path}: {_nearest_file(folder)} is a "
+                                         f"file, expected a folder") from None
+    except OSError as error:
+        raise OutputError(error.errno, f"cannot write {path}: cannot make the folder {folder} "
+                                       f"({_reason(error)})") from None
+    if path.is_dir() and not path.is_symlink():
+        raise OutputError(errno.EISDIR, f"cannot write {path}: it is a folder, expected a file "
+                                        f"or no file")
+
+
+def _nearest_file(folder: Path) -> Path:
+    """The first component of ``folder`` that exists and is not a folder."""
+    for candidate in (*reversed(folder.parents), folder):
+        if candidate.exists() and not candidate.is_dir():
+            return candidate
+    return folder
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every file system allows it)."""
+    try:
+        handle = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(handle)
+    except OSError:
+        pass
+    finally:
+        os.close(handle)
+
+
+def _replace(temporary: Path, path: Path, *, durable: bool) -> None:
+    try:
+        os.replace(temporary, path)  # replaces a link at ``path``, never its target
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise OutputError(error.errno, f"cannot write {path}: {_reason(error)}") from None
+    if durable:
+        _fsync_folder(path.parent)
+
+
+class AtomicFile:
+    """A file being written to a temporary name, renamed to ``path`` by :meth:`commit`.
+
+    ``mode`` is ``"w"`` (text, ``encoding`` and ``newline`` as :func:`open`) or ``"wb"``. Write
+    through :attr:`file`. :meth:`commit` flushes, syncs to disk and renames the file into
+    place; :meth:`discard` deletes it and leaves whatever ``path`` held. As a context manager it
+    commits on a normal exit and discards on an exception. A write error (a full disk) is an
+    :class:`OutputError` naming ``path``; the previous file stays.
+    """
+
+    def __init__(self, path: str | PathLike[str], mode: str = "w", *, encoding: str = "utf-8",
+                 newline: str | None = "", durable: bool = True) -> None:
+        if mode not in ("w", "wb"):
+            raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+        self.path = Path(path)
+        self.durable = durable
+        _prepare(self.path)
+        try:
+            handle, self.temporary = _create_temporary(self.path)
+        except OutputError:
+            raise
+        except OSError as error:
+            raise OutputError(error.errno, f"cannot write {self.path}: {_reason(error)}") from None
+        if mode == "wb":
+            self.file: IO[Any] = os.fdopen(handle, "wb")
+        else:
+            self.file = os.fdopen(handle, "w", encoding=encoding, newline=newline)
+        self.closed = False
+
+    def write(self, data: Any) -> int:
+        try:
+            return self.file.write(data)
+        except OSError as error:
+            self.discard()
+            raise OutputError(error.errno, f"cannot write {self.path}: {_reason(error)} (the "
+                                           f"previous file, if any, is kept)") from None
+
+    def flush(self) -> None:
+        try:
+            self.file.flush()
+        except OSError as error:
+            self.discard()
+            raise OutputError(error.errno, f"cannot write {self.path}: {_reason(error)} (the "
+                                           f"previous file, if any, is kept)") from None
+
+    def commit(self) -> Path:
+        """Sync the file to disk and rename it to :attr:`path`; returns :attr:`path`."""
+        if self.closed:
+            return self.path
+        self.closed = True
+        try:
+            self.file.flush()
+            if self.durable:
+                os.fsync(self.file.fileno())
+            self.file.close()
+        except OSError as error:
+            self._close_quietly()
+            self.temporary.unlink(missing_ok=True)
+            raise OutputError(error.errno, f"cannot write {self.path}: {_reason(error)} (the "
+                                           f"previous file, if any, is kept)") from None
+        _replace(self.temporary, self.path, durable=self.durable)
+        return self.path
+
+    def discard(self) -> None:
+        """Delete the temporary file; :attr:`path` keeps what it held."""
+        if self.closed:
+            return
+        self.closed = True
+        self._close_quietly()
+        self.temporary.unlink(missing_ok=True)
+
+    def _close_quietly(self) -> None:
+        try:
+            self.file.close()
+        except OSError:
+            pass
+
+    def __enter__(self) -> AtomicFile:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def atomic_write(path: str | PathLike[str], data: bytes | str | Callable[[IO[Any]], None], *,
+                 encoding: str = "utf-8", durable: bool = True) -> Path:
+    """Write ``data`` (bytes, text, or a function that writes to a binary file) to ``path``
+    atomically (see the module doc); returns ``path``."""
+    if isinstance(data, str):
+        data = data.encode(encoding)
+    with AtomicFile(path, "wb", durable=durable) as out:
+        if callable(data):
+            try:
+                data(out.file)
+            except OSError as error:
+                if isinstance(error, OutputError):
+                    raise
+                raise OutputError(error.errno, f"cannot write {out.path}: {_reason(error)} (the "
+                                               f"previous file, if any, is kept)") from None
+        else:
+            out.write(data)
+    return Path(path)
+
+
+@contextmanager
+def atomic_path(path: str | PathLike[str], *, durable: bool = True) -> Iterator[Path]:
+    """A temporary path beside ``path`` for a writer that takes a file name (matplotlib,
+    pyarrow, zipfile, an FMU builder); renamed to ``path`` when the block ends normally,
+    deleted when it raises.
+
+    The temporary file exists (empty) when the block starts, so the writer must truncate it,
+    as writers that take a name do.
+    """
+    path = Path(path)
+    _prepare(path)
+    try:
+        handle, temporary = _create_temporary(path)
+    except OSError as error:
+        if isinstance(error, OutputError):
+            raise
+        raise OutputError(error.errno, f"cannot write {path}: {_reason(error)}") from None
+    os.close(handle)
+    try:
+        yield temporary
+        if temporary.is_symlink() or not temporary.is_file():
+            raise OutputError(errno.ENOENT, f"cannot write {path}: the writer left no file at "
+                                            f"{temporary}")
+        if durable:
+            _fsync_file(temporary)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        if isinstance(error, OutputError):
+            raise
+        raise OutputError(error.errno, f"cannot write {path}: {_reason(error)} (the previous "
+                                       f"file, if any, is kept)") from None
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    _replace(temporary, path, durable=durable)
+
+
+def _fsync_file(path: Path) -> None:
+    handle = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    try:
+        os.fsync(handle)
+    finally:
+        os.close(handle)
+
+
+def check_output_dir(path: str | PathLike[str], option: str = "--out") -> Path:
+    """Make sure ``path`` is a folder that outputs can be written to, before any work.
+
+    It may exist (a folder, or a link to one) or be creatable; a file of that name, a file in
+    the way of its parents, or a folder where no file can be created is an :class:`OutputError`
+    with one line naming ``option``, the path and the cause. Returns ``path``. The folder is
+    created if it did not exist.
+    """
+    folder = Path(path)
+    label = f"{option} {folder}" if option else str(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(errno.ENOTDIR, f"{label}: is an existing file, expected a folder "
+                                         f"(or a path where one can be made)")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputError(errno.ENOTDIR, f"{label}: cannot make the folder: "
+                                         f"{_nearest_file(folder)} is a file") from None
+    except OSError as error:
+        raise OutputError(error.errno, f"{label}: cannot make the folder ({_reason(error)})") \
+            from None
+    try:
+        handle, probe = _create_temporary(folder / "write-check")
+    except OSError as error:
+        if isinstance(error, OutputError):
+            raise
+        raise OutputError(error.errno, f"{label}: the folder is not writable "
+                                       f"({_reason(error)})") from None
+    os.close(handle)
+    probe.unlink(missing_ok=True)
+    return folder
+
+
+def remove_temporaries(folder: str | PathLike[str], *, older_than_s: float = 0.0,
+                       empty_only: bool = False) -> list[Path]:
+    """Delete the temporary files (``.*.tmp``) that killed writers left in ``folder``.
+
+    Only files last modified more than ``older_than_s`` seconds ago are removed (so that a
+    writer still at work elsewhere keeps its file); ``empty_only`` restricts it to 0-byte
+    files. Returns the removed paths; a folder that does not exist has none.
+    """
+    folder = Path(folder)
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    for entry in entries:
+        if not (entry.name.startswith(".") and entry.name.endswith(TEMPORARY_SUFFIX)):
+            continue
+        try:
+            info = entry.stat(follow_symlinks=False)
+            if not entry.is_file(follow_symlinks=False):
+                continue
+            if empty_only and info.st_size:
+                continue
+            if now - info.st_mtime < older_than_s:
+                continue
+            os.unlink(entry.path)
+        except FileNotFoundError:
+            continue
+        removed.append(Path(entry.path))
+    return removed
