@@ -1,14 +1,21 @@
 """Set-up for the interoperability tests: the third-party masters, test FMUs and an SSP file.
 
-:func:`ensure_libcosim_runtime` and :func:`ensure_ecos_runtime` bring a fresh machine to the
-state the tests need and do nothing on a machine that is already there:
+The third-party masters need more than ``pip install -e ".[test]"`` gives:
 
-* ``libcosimpy`` (OSP's libcosim, self-contained wheel) from PyPI, pinned;
-* ``ecospy`` (Vico/ecos) from PyPI, pinned; its native library needs Debian's ``libtbb12``,
-  and its bundled ``ecos`` and ``proxyfmu`` programs are shipped without the execute bit.
+* ``libcosimpy`` (OSP's libcosim, self-contained wheel), pinned;
+* ``ecospy`` (Vico/ecos), pinned; its native library needs Debian's ``libtbb12``, and its
+  bundled ``ecos`` and ``proxyfmu`` programs are shipped without the execute bit.
 
-Each returns what it found and the actions it took, and raises :class:`RuntimeSetupError`
-naming the step that failed and how to do it by hand.
+Bringing a machine there is an explicit step, run by ``.ci/run`` before the tests::
+
+    .ci/setup        # = python tests/interop_setup.py
+
+It installs what is missing (``apt-get`` only as root on a Debian-like system), prints every
+action it took and every step it could not take with the command to take it by hand. The tests
+never install anything: their fixtures call :func:`ensure_libcosim_runtime` and
+:func:`ensure_ecos_runtime` with ``install=False`` and :func:`require` turns a missing piece
+(:class:`MissingSetup`) into a skip whose reason is the command to run; anything else that is
+wrong with a runtime is a :class:`RuntimeSetupError` and fails the test.
 
 :func:`build_test_fmus` builds three tiny pythonfmu FMUs (a source ``y = b + a*t``, a gain
 ``y = k*u`` with direct feedthrough, an integrator without feedthrough) whose results can be
@@ -23,15 +30,18 @@ import importlib
 import importlib.metadata
 import importlib.util
 import os
+import shutil
 import stat
 import subprocess
 import sys
 import textwrap
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
+import pytest
 from lxml import etree
 
 LIBCOSIMPY_VERSION = "0.0.6"  # bundles libcosim/libcosimc 0.11.2
@@ -39,6 +49,8 @@ ECOSPY_VERSION = "0.7.2"  # bundles ecos 0.7.2
 TBB_LIBRARY = "libtbb.so.12"
 TBB_PACKAGE = "libtbb12"
 ECOS_PROGRAMS = ("ecos", "proxyfmu")
+#: The set-up step, as the user types it from the repository root.
+SETUP_COMMAND = ".ci/setup"
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -47,6 +59,15 @@ SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 class RuntimeSetupError(RuntimeError):
     """A third-party master could not be installed or does not work; the message says the fix."""
+
+
+class MissingSetup(RuntimeSetupError):
+    """A piece the set-up step installs is missing; ``command`` installs it by hand."""
+
+    def __init__(self, what: str, command: str) -> None:
+        self.what = what
+        self.command = command
+        super().__init__(f"{what}: run {SETUP_COMMAND} (or by hand: {command})")
 
 
 @dataclass(frozen=True)
@@ -91,11 +112,16 @@ def _installed_version(distribution: str) -> str | None:
         return None
 
 
-def ensure_pip_package(distribution: str, version: str) -> tuple[str, ...]:
-    """Install ``distribution==version`` into this interpreter unless it is there already."""
-    if _installed_version(distribution) == version:
+def ensure_pip_package(distribution: str, version: str, install: bool = True) -> tuple[str, ...]:
+    """``distribution==version`` in this interpreter; with ``install``, pip-installed if not."""
+    found = _installed_version(distribution)
+    if found == version:
         return ()
     requirement = f"{distribution}=={version}"
+    command = f"{sys.executable} -m pip install {requirement}"
+    if not install:
+        have = "not installed" if found is None else f"{found} is installed"
+        raise MissingSetup(f"{distribution} {version} is needed, {have}", command)
     _run([sys.executable, "-m", "pip", "install", "--disable-pip-version-check", requirement],
          f"installing {requirement} from PyPI")
     importlib.invalidate_caches()
@@ -114,13 +140,24 @@ def _loads(library: str | os.PathLike[str]) -> OSError | None:
     return None
 
 
-def ensure_debian_library(library: str, package: str) -> tuple[str, ...]:
-    """``apt-get install`` the Debian ``package`` if the shared ``library`` does not load."""
+def debian_install_command(package: str) -> str:
+    return f"apt-get update && apt-get install -y {package}"
+
+
+def ensure_debian_library(library: str, package: str, install: bool = True) -> tuple[str, ...]:
+    """The shared ``library`` loads; with ``install`` (and root and apt-get), ``apt-get
+    install`` Debian's ``package`` if it does not. Raises :class:`MissingSetup` naming the
+    command when the library is missing and cannot be installed here."""
     if _loads(library) is None:
         return ()
-    manual = f"apt-get update && apt-get install -y {package}"
+    manual = debian_install_command(package)
+    if not install:
+        raise MissingSetup(f"{library} (Debian package {package}) is not installed", manual)
+    if shutil.which("apt-get") is None:
+        raise MissingSetup(f"{library} is missing and this system has no apt-get",
+                           f"install the package that provides {library} ({package} on Debian)")
     if os.geteuid() != 0:
-        raise RuntimeSetupError(f"{library} is missing and installing it needs root: {manual}")
+        raise MissingSetup(f"{library} is missing and installing it needs root", f"sudo {manual}")
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
     lock = ["-o", "DPkg::Lock::Timeout=300"]
     _run(["apt-get", *lock, "update"], f"apt-get update (for {package})", env)
@@ -133,13 +170,16 @@ def ensure_debian_library(library: str, package: str) -> tuple[str, ...]:
     return (f"apt-get install -y {package}",)
 
 
-def ensure_executable(paths: Sequence[Path]) -> tuple[str, ...]:
-    """Add the execute bits to each file that lacks them (ecospy's wheel drops them)."""
+def ensure_executable(paths: Sequence[Path], install: bool = True) -> tuple[str, ...]:
+    """Each file is executable; with ``install``, add the execute bits where they lack
+    (ecospy's wheel drops them)."""
     actions = []
     for path in paths:
         if not path.is_file():
             raise RuntimeSetupError(f"{path} is missing")
         if not os.access(path, os.X_OK):
+            if not install:
+                raise MissingSetup(f"{path} is not executable", f"chmod +x {path}")
             try:
                 path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
             except OSError as exc:
@@ -149,9 +189,9 @@ def ensure_executable(paths: Sequence[Path]) -> tuple[str, ...]:
     return tuple(actions)
 
 
-def ensure_libcosim_runtime() -> LibcosimRuntime:
+def ensure_libcosim_runtime(install: bool = True) -> LibcosimRuntime:
     """libcosimpy, pinned, importable with its native library."""
-    actions = ensure_pip_package("libcosimpy", LIBCOSIMPY_VERSION)
+    actions = ensure_pip_package("libcosimpy", LIBCOSIMPY_VERSION, install)
     try:
         from libcosimpy.CosimExecution import CosimExecution  # noqa: F401  (loads libcosimc.so)
     except (ImportError, OSError) as exc:
@@ -160,18 +200,18 @@ def ensure_libcosim_runtime() -> LibcosimRuntime:
     return LibcosimRuntime(LIBCOSIMPY_VERSION, actions)
 
 
-def ensure_ecos_runtime() -> EcosRuntime:
+def ensure_ecos_runtime(install: bool = True) -> EcosRuntime:
     """ecospy, pinned, with libtbb12 and executable ``ecos``/``proxyfmu`` programs."""
-    actions = list(ensure_pip_package("ecospy", ECOSPY_VERSION))
+    actions = list(ensure_pip_package("ecospy", ECOSPY_VERSION, install))
     spec = importlib.util.find_spec("ecospy")  # no import yet: it loads the native library
     if spec is None or not spec.submodule_search_locations:
         raise RuntimeSetupError("ecospy is installed but its package folder is not found")
     binaries = Path(next(iter(spec.submodule_search_locations))) / "binaries"
-    actions += ensure_debian_library(TBB_LIBRARY, TBB_PACKAGE)
+    actions += ensure_debian_library(TBB_LIBRARY, TBB_PACKAGE, install)
     error = _loads(binaries / "libecosc.so")
     if error is not None:
         raise RuntimeSetupError(f"ecos's native library does not load: {error}")
-    actions += ensure_executable([binaries / name for name in ECOS_PROGRAMS])
+    actions += ensure_executable([binaries / name for name in ECOS_PROGRAMS], install)
     for name in ECOS_PROGRAMS:
         proc = _run([str(binaries / name), "--version" if name == "ecos" else "-v"],
                     f"running {name}")
@@ -183,6 +223,51 @@ def ensure_ecos_runtime() -> EcosRuntime:
     except (ImportError, OSError) as exc:
         raise RuntimeSetupError(f"ecospy {ECOSPY_VERSION} does not import: {exc}") from None
     return EcosRuntime(ECOSPY_VERSION, binaries, tuple(actions))
+
+
+_Runtime = TypeVar("_Runtime")
+
+
+def require(check: Callable[..., _Runtime]) -> _Runtime:
+    """``check(install=False)`` for a test fixture: a :class:`MissingSetup` skips the test with
+    the command that sets the machine up; any other problem fails it."""
+    try:
+        return check(install=False)
+    except MissingSetup as missing:
+        pytest.skip(str(missing))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The set-up step: install what the interoperability tests need, saying what was done.
+
+    ``--check`` installs nothing and says what is missing. Exit status 1 if a runtime is broken
+    (not merely missing) or, with ``--check``, if anything is missing.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    check_only = args == ["--check"]
+    if args and not check_only:
+        print(f"usage: {SETUP_COMMAND} [--check]", file=sys.stderr)
+        return 2
+    print("auv-cosim test set-up: the third-party masters (libcosimpy, ecospy) and what they "
+          "need beyond pip" + (" (checking only)" if check_only else ""))
+    status = 0
+    for label, ensure in (("libcosim", ensure_libcosim_runtime), ("ecos", ensure_ecos_runtime)):
+        try:
+            runtime = ensure(install=not check_only)
+        except MissingSetup as missing:
+            print(f"  {label}: NOT SET UP: {missing.what}; by hand: {missing.command} "
+                  f"(the {label} tests skip until then)")
+            status = 1 if check_only else status
+            continue
+        except RuntimeSetupError as exc:
+            print(f"  {label}: FAILED: {exc}")
+            status = 1
+            continue
+        for action in runtime.actions:
+            print(f"  {label}: did: {action}")
+        if not runtime.actions:
+            print(f"  {label}: {runtime.version} ready, nothing to do")
+    return status
 
 
 # --------------------------------------------------------------------------------------
@@ -402,3 +487,7 @@ CHAIN_CONNECTIONS = (
 def write_chain_ssp(path: Path, fmus: Mapping[str, Path], **options) -> Path:
     """The chain system of :data:`CHAIN_COMPONENTS` (``options`` as :func:`write_ssp`)."""
     return write_ssp(path, CHAIN_COMPONENTS, CHAIN_CONNECTIONS, fmus, **options)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

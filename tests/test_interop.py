@@ -47,12 +47,12 @@ def python_env() -> dict[str, str]:
 
 @pytest.fixture(scope="session")
 def libcosim_runtime():
-    return setup.ensure_libcosim_runtime()
+    return setup.require(setup.ensure_libcosim_runtime)
 
 
 @pytest.fixture(scope="session")
 def ecos_runtime():
-    return setup.ensure_ecos_runtime()
+    return setup.require(setup.ensure_ecos_runtime)
 
 
 @pytest.fixture(scope="session")
@@ -110,27 +110,28 @@ def assert_exact(result: np.ndarray, want: dict[str, np.ndarray]) -> None:
 # ---------------------------------------------------------------------- set-up helpers
 
 
-def test_libcosim_runtime_is_pinned_and_set_up_idempotently(libcosim_runtime):
-    again = setup.ensure_libcosim_runtime()
-    assert again.version == libcosim_runtime.version == setup.LIBCOSIMPY_VERSION
-    assert again.actions == ()
+def test_libcosim_runtime_is_pinned_and_set_up(libcosim_runtime):
+    assert libcosim_runtime.version == setup.LIBCOSIMPY_VERSION
+    assert libcosim_runtime.actions == ()  # the tests check, the set-up step installs
 
 
-def test_ecos_runtime_is_pinned_and_set_up_idempotently(ecos_runtime):
-    again = setup.ensure_ecos_runtime()
-    assert again.actions == ()
-    assert again.version == setup.ECOSPY_VERSION
-    for program in (again.ecos, again.proxyfmu):
+def test_ecos_runtime_is_pinned_and_set_up(ecos_runtime):
+    assert ecos_runtime.actions == ()
+    assert ecos_runtime.version == setup.ECOSPY_VERSION
+    for program in (ecos_runtime.ecos, ecos_runtime.proxyfmu):
         assert os.access(program, os.X_OK), program
-    assert setup.ensure_debian_library(setup.TBB_LIBRARY, setup.TBB_PACKAGE) == ()
+    assert setup.ensure_debian_library(setup.TBB_LIBRARY, setup.TBB_PACKAGE, install=False) == ()
 
 
 def test_ensure_executable_restores_the_bit_the_wheel_drops(ecos_runtime, tmp_path):
     copy = tmp_path / "proxyfmu"
     shutil.copyfile(ecos_runtime.proxyfmu, copy)  # copyfile: no mode, like the wheel
     copy.chmod(0o644)
+    with pytest.raises(setup.MissingSetup) as missing:
+        setup.ensure_executable([copy], install=False)
+    assert missing.value.command == f"chmod +x {copy}"
     assert setup.ensure_executable([copy]) == (f"chmod +x {copy}",)
-    assert setup.ensure_executable([copy]) == ()
+    assert setup.ensure_executable([copy], install=False) == ()
     out = subprocess.run([str(copy), "-v"], capture_output=True, text=True, check=True).stdout
     assert out.strip() == f"v{setup.ECOSPY_VERSION}"
 
@@ -138,6 +139,37 @@ def test_ensure_executable_restores_the_bit_the_wheel_drops(ecos_runtime, tmp_pa
 def test_setup_reports_what_cannot_be_done(tmp_path):
     with pytest.raises(setup.RuntimeSetupError, match="missing"):
         setup.ensure_executable([tmp_path / "absent"])
+
+
+def test_a_test_lacking_a_system_package_skips_with_the_command_to_run():
+    """What a fixture does on a machine without libtbb12, shown on a library no machine has."""
+    def runtime(install):
+        setup.ensure_debian_library("libauv-cosim-absent.so.7", "libauvcosimabsent7", install)
+
+    with pytest.raises(pytest.skip.Exception) as skipped:
+        setup.require(runtime)
+    assert str(skipped.value) == (
+        "libauv-cosim-absent.so.7 (Debian package libauvcosimabsent7) is not installed: run "
+        ".ci/setup (or by hand: apt-get update && apt-get install -y libauvcosimabsent7)")
+
+
+def test_a_broken_runtime_fails_instead_of_skipping():
+    def runtime(install):
+        raise setup.RuntimeSetupError("ecos's native library does not load: bad ELF")
+
+    with pytest.raises(setup.RuntimeSetupError, match="bad ELF"):
+        setup.require(runtime)
+
+
+def test_the_set_up_step_reports_a_machine_that_is_set_up():
+    """``--check``: the test changes nothing, also on a machine that is not set up."""
+    proc = subprocess.run([str(REPO / ".ci" / "setup"), "--check"], capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("auv-cosim test set-up:") and lines[0].endswith("(checking only)")
+    assert f"  libcosim: {setup.LIBCOSIMPY_VERSION} ready, nothing to do" in lines
+    assert f"  ecos: {setup.ECOSPY_VERSION} ready, nothing to do" in lines
 
 
 # ---------------------------------------------------------------------- step semantics

@@ -93,12 +93,12 @@ def assert_every_point_agrees(tool: np.ndarray, ours: np.ndarray, label: str) ->
 
 @pytest.fixture(scope="module")
 def libcosim_runtime():
-    return setup.ensure_libcosim_runtime()
+    return setup.require(setup.ensure_libcosim_runtime)
 
 
 @pytest.fixture(scope="module")
 def ecos_runtime():
-    return setup.ensure_ecos_runtime()
+    return setup.require(setup.ensure_ecos_runtime)
 
 
 @pytest.fixture(scope="module")
