@@ -149,3 +149,43 @@ def test_documented_examples_run(page, blocks, fmu_dir, tmp_path, monkeypatch):
     namespace: dict[str, object] = {"__name__": f"docs_{page.removesuffix('.md')}"}
     for number, code in enumerate(blocks, start=1):
         run_block(page, number, code, namespace)
+
+
+# ------------------------------------------------------------- the README's command synopses
+
+README = DOCS.parent / "README.md"
+
+
+def readme_synopses() -> dict[str, set[str]]:
+    """{command: its --options} from the synopsis block of the README's "The command line"."""
+    text = README.read_text(encoding="utf-8")
+    section = text.split("## The command line", 1)[1]
+    block = section.split("```", 2)[1]
+    synopses: dict[str, set[str]] = {}
+    command = None
+    for line in block.splitlines():
+        if line.startswith("auv-cosim "):
+            words = line.split()[1:]
+            command = " ".join(w for w in words[:2] if re.fullmatch(r"[a-z]+", w))
+            synopses[command] = set()
+        if command is not None:
+            synopses[command] |= set(re.findall(r"--[a-z][a-z0-9-]*", line))
+    return synopses
+
+
+def help_options(command: str, capsys) -> set[str]:
+    from cosim.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main([*command.split(), "--help"])
+    assert exit_.value.code == 0
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", capsys.readouterr().out)) - {"--help"}
+
+
+def test_readme_lists_every_command():
+    assert set(readme_synopses()) == {"build", "run", "reference", "validate", "sweep", "study insensitivity"}
+
+
+@pytest.mark.parametrize("command", sorted(readme_synopses()))
+def test_readme_synopsis_matches_the_help(command, capsys):
+    assert readme_synopses()[command] == help_options(command, capsys)

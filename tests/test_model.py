@@ -39,7 +39,7 @@ def test_mass_matrix_symmetric_positive_definite(params):
     assert np.linalg.eigvalsh(M).min() > 0
 
 
-def test_coupling_pattern_of_section_10():
+def test_coupling_pattern():
     P = CANONICAL.with_couplings()
     MA, D = P.added_mass_matrix(), P.linear_damping_matrix()
     assert MA[1, 5] == MA[5, 1] == 20 and MA[2, 4] == MA[4, 2] == -20
