@@ -11,8 +11,8 @@ from pathlib import Path
 
 import fmpy
 
-from cosim.ssp import write_ssp
-from cosim.system import Component, Connection, System
+from cosim.ssp.archive import write_ssp
+from cosim.engine.system import Component, Connection, System
 
 HERE = Path(__file__).parent
 MODEL = "PassThrough"

@@ -131,9 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     repeats = 3 if args.quick else 7
     sections = {int(s) for s in args.sections.split(",")}
 
-    from cosim.build import build_project
-    from cosim.spiral import spiral_system
-    from cosim.ssp import write_ssp
+    from cosim.spiral.build import build_project
+    from cosim.spiral.scenario import spiral_system
+    from cosim.ssp.archive import write_ssp
 
     results: dict = {"repeats": repeats}
     with tempfile.TemporaryDirectory(prefix="auv-cosim-bench-") as tmp:

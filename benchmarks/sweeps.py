@@ -2,7 +2,7 @@
 
 1. FMU instance reuse (docs/fmi-notes.md, instance reuse): N one-step runs of the spiral system in
    one fresh process, with fresh instances (instantiate/free per run, what ``Master`` does by
-   default) and with a :class:`cosim.pool.InstancePool` (``fmi2Reset`` per run): time per run
+   default) and with a :class:`cosim.studies.pool.InstancePool` (``fmi2Reset`` per run): time per run
    and peak resident memory, and whether the process survives.
 2. Sweep throughput: a sweep of 300-s spiral cases at h = 0.05 s on a LocalCluster of 1 and 2
    worker processes: cases per minute (cluster start-up included, and in steady state from
@@ -26,9 +26,9 @@ sys.path.insert(0, str(HERE.parent))
 _CYCLES = """
 import json, resource, sys, time
 from fmpy import read_model_description
-from cosim.master import Master, RunSettings
-from cosim.pool import InstancePool
-from cosim.ssp import read_system
+from cosim.engine.master import Master, RunSettings
+from cosim.studies.pool import InstancePool
+from cosim.ssp.archive import read_system
 system = read_system(sys.argv[1])
 mds = {c.name: read_model_description(str(system.source_path(c.name))) for c in system.components}
 pool = InstancePool() if sys.argv[2] == "pooled" else None
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer runs and cases")
     p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = p.parse_args(argv)
-    from cosim.build import SPIRAL_SSP, cached_build
+    from cosim.spiral.build import SPIRAL_SSP, cached_build
 
     ssp = cached_build() / SPIRAL_SSP
     with tempfile.TemporaryDirectory(prefix="auv-cosim-bench-sweeps-") as tmp:

@@ -19,8 +19,8 @@ NANOSECONDS = 1_000_000_000
 
 
 def time_master(ssp: str, step: float, stop: float, algorithm: str, stream: str | None) -> tuple[float, int]:
-    from cosim.master import Master, RunSettings
-    from cosim.ssp import read_system
+    from cosim.engine.master import Master, RunSettings
+    from cosim.ssp.archive import read_system
 
     settings = RunSettings(step=step, stop_time=stop, algorithm=algorithm,
                            stream_to=Path(stream) if stream else None)
@@ -38,7 +38,7 @@ def time_direct(ssp: str, step: float, stop: float) -> tuple[float, int]:
     from auv_model import AUVModel
     from auv_model.integrators import rk4_steps
     from controller import BacksteppingController, Spiral
-    from cosim.spiral import NOMINAL_BINDINGS
+    from cosim.spiral.scenario import NOMINAL_BINDINGS
 
     plant, law, spiral = AUVModel(), BacksteppingController(), Spiral()
     x = [NOMINAL_BINDINGS.get(f"plant.eta0.{c}", 0.0) for c in ("x", "y", "z", "phi", "theta", "psi")] + [0.0] * 6
@@ -83,7 +83,7 @@ def time_ecos(ssp: str, step: float, stop: float) -> tuple[float, int]:
 
     if saved is not None:
         os.environ["PATH"] = saved
-    from cosim.ssp import PARAMETER_SET_NAME
+    from cosim.ssp.archive import PARAMETER_SET_NAME
 
     ecospy.EcosLib.set_log_level("err")
     simulation = ecospy.EcosSimulation(step_size=step, ssp_path=ssp)

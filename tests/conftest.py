@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).parent / "fmus"))
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
     """AUVPlant.fmu, BacksteppingController.fmu, SpiralReference.fmu and spiral.ssp."""
-    from cosim.build import build_project
+    from cosim.spiral.build import build_project
 
     out = tmp_path_factory.mktemp("fmus")
     build_project(out, native=False)
@@ -31,7 +31,7 @@ def spiral_ssp(fmu_dir) -> Path:
 def fmi3_dir(tmp_path_factory) -> Path:
     """The three FMUs as FMI 3.0 (pythonfmu3) and their spiral.ssp, as ``build --fmi 3`` writes
     them into ``OUT/fmi3``."""
-    from cosim.build import build_fmu_set
+    from cosim.spiral.build import build_fmu_set
 
     out = tmp_path_factory.mktemp("fmi3")
     build_fmu_set(out, fmi_version=3)
@@ -41,7 +41,7 @@ def fmi3_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def cross_check_dirs(tmp_path_factory, fmu_dir, fmi3_dir) -> dict[int, Path]:
     """FMI version -> the cross-check folder (``<ModelName>/`` subfolders) of that FMU set."""
-    from cosim.crosscheck import write_cross_check
+    from cosim.spiral.crosscheck import write_cross_check
 
     out = {}
     for version, folder in ((2, fmu_dir), (3, fmi3_dir)):

@@ -1,11 +1,11 @@
-"""Drive a single FMU, FMI 2.0 or 3.0, through cosim.fmi (which also guards against pythonfmu's
+"""Drive a single FMU, FMI 2.0 or 3.0, through cosim.engine.fmi (which also guards against pythonfmu's
 and pythonfmu3's exit crash)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from cosim.fmi import RealBuffer, instance_for
+from cosim.engine.fmi import RealBuffer, instance_for
 
 
 class Standalone:

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from cosim.cli import main
-from cosim.results import read_csv
-from cosim.spiral import spiral_system
-from cosim.ssp import read_system
-from cosim.summary import SUMMARY_KEYS
+from cosim.cli.commands import main
+from cosim.engine.results import read_csv
+from cosim.spiral.scenario import spiral_system
+from cosim.ssp.archive import read_system
+from cosim.spiral.summary import SUMMARY_KEYS
 
 
 def run_cli(args, capsys):
@@ -149,8 +149,8 @@ def test_run_of_a_system_without_the_tracking_columns_writes_its_results(tmp_pat
     """Any SSP runs: results.csv is written; the tracking summary and figures are left out, said so."""
     from fmu_factory import build, declare
 
-    from cosim.ssp import write_ssp
-    from cosim.system import Component, Connection, System
+    from cosim.ssp.archive import write_ssp
+    from cosim.engine.system import Component, Connection, System
 
     a = declare(build("cosim_test_mixed.py", tmp_path / "raw"), tmp_path / "A.fmu", dependencies={"c": [], "y": ["u"]})
     b = declare(build("cosim_test_controller.py", tmp_path / "raw"), tmp_path / "B.fmu", dependencies={"y": ["r", "u"]})

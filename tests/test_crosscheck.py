@@ -11,9 +11,9 @@ from fmpy import read_model_description
 from fmpy.util import read_ref_opt_file
 
 from controller import Spiral
-from cosim.cli import main
-from cosim.crosscheck import MAX_CSV_BYTES, CrossCheckSettings, check_cross_check
-from cosim.results import read_csv, write_csv
+from cosim.cli.commands import main
+from cosim.spiral.crosscheck import MAX_CSV_BYTES, CrossCheckSettings, check_cross_check
+from cosim.engine.results import read_csv, write_csv
 from fmu_src import interface as io
 
 MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")

@@ -17,12 +17,12 @@ from fmpy.validation import validate_fmu
 
 from controller import Spiral
 from cosim.errors import FMUError
-from cosim.fmi import Fmi2Instance, Fmi3Instance, instance_for
-from cosim.master import Master, RunSettings, SimulationError
-from cosim.preflight import check_system
-from cosim.reference import PARAMETER_TABLES
-from cosim.spiral import spiral_system
-from cosim.ssp import read_system
+from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, instance_for
+from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.engine.preflight import check_system
+from cosim.spiral.reference import PARAMETER_TABLES
+from cosim.spiral.scenario import spiral_system
+from cosim.ssp.archive import read_system
 from fmu_src import interface as io
 
 from fmi_helpers import Standalone
@@ -211,7 +211,7 @@ def test_processes_that_load_fmi3_and_fmi2_fmus_exit_cleanly(fmu_dir, fmi3_dir):
 
 
 def test_the_exit_guard_covers_pythonfmu3_libraries(fmi3_dir):
-    from cosim import fmi
+    from cosim.engine import fmi
 
     fmu = Standalone(path(fmi3_dir, "SpiralReference"), "ref")
     library = Path(fmu.inst.fmu.dll._name).resolve()

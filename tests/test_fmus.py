@@ -15,7 +15,7 @@ from fmpy.validation import validate_fmu
 from auv_model import CANONICAL, AUVModel, rk4_integrate
 from controller import NOMINAL, BacksteppingController, Spiral
 from cosim.errors import FMUError
-from cosim.reference import PARAMETER_TABLES, run_reference
+from cosim.spiral.reference import PARAMETER_TABLES, run_reference
 from fmu_src import interface as io
 
 from fmi_helpers import Standalone
@@ -354,7 +354,7 @@ GUARD = textwrap.dedent(
     """
     import ctypes, gc, sys
     sys.path.insert(0, {tests!r})
-    from cosim.fmi import Fmi2Instance
+    from cosim.engine.fmi import Fmi2Instance
     for i in range(5):
         inst = Fmi2Instance(f"bad{{i}}", {fmu!r})
         inst.instantiate()

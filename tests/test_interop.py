@@ -23,7 +23,7 @@ import interop_setup as setup
 import numpy as np
 import pytest
 
-from cosim.interop import (
+from cosim.interop.runners import (
     InteropError,
     pythonfmu_host_env,
     run_ecos,
@@ -222,7 +222,7 @@ def test_in_process_runs_match_and_leave_a_pythonfmu_library_loaded(libcosim_run
     out = tmp_path / "in_process.npz"
     code = textwrap.dedent(f"""
         import numpy as np
-        from cosim.interop import finalize_pythonfmu_libraries, run_ecos, run_libcosim
+        from cosim.interop.runners import finalize_pythonfmu_libraries, run_ecos, run_libcosim
         ssp, record = {str(chain["inline"])!r}, {list(RECORD)!r}
         lc = run_libcosim(ssp, {H}, {STOP}, record, isolated=False)
         ec = run_ecos(ssp, {H}, {STOP}, record, isolated=False)
@@ -254,8 +254,8 @@ def test_project_master_in_jacobi_mode_matches_both_tools_on_the_spiral(
     out = tmp_path / "master.npy"
     code = textwrap.dedent(f"""
         import numpy as np
-        from cosim.master import RunSettings, run_system
-        from cosim.ssp import read_ssp
+        from cosim.engine.master import RunSettings, run_system
+        from cosim.ssp.archive import read_ssp
         settings = RunSettings(step={step}, stop_time={stop}, algorithm="jacobi")
         np.save({str(out)!r}, run_system(read_ssp({str(spiral_ssp)!r}), settings).result)
     """)
@@ -418,10 +418,10 @@ def in_process_script(ssp: Path, guarded: bool) -> str:
     return textwrap.dedent(f"""
         import atexit
         import scipy.integrate
-        import cosim.fmi
-        import cosim.interop as interop
+        import cosim.engine.fmi
+        import cosim.interop.runners as interop
         if not {guarded!r}:
-            atexit.unregister(cosim.fmi._at_exit)  # no exit guard
+            atexit.unregister(cosim.engine.fmi._at_exit)  # no exit guard
         for run in (interop.run_libcosim, interop.run_ecos):
             result = run({str(ssp)!r}, {H}, {STOP}, ["probe.y", "integ.x"], isolated=False)
             assert result["probe.y"][-1] == 3.0 and result["integ.x"][-1] == {final_x!r}

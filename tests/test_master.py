@@ -8,10 +8,10 @@ import pytest
 from auv_model import CANONICAL, AUVModel, PlantSettings
 from controller import BacksteppingController, ClosedLoop, Spiral, simulate_sampled
 from cosim.errors import SystemCheckError
-from cosim.master import Master, RunSettings, SimulationError
-from cosim.reference import run_reference
-from cosim.spiral import spiral_system
-from cosim.summary import error_norm
+from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.spiral.reference import run_reference
+from cosim.spiral.scenario import spiral_system
+from cosim.spiral.summary import error_norm
 from fmu_src.build import build_fmu
 
 ETA0, NU0 = [-3.0, 17.0, 2.0, 0.0, 0.0, 0.0], [0.0] * 6
@@ -202,7 +202,7 @@ def test_an_fmu_error_stops_the_run_keeps_the_results_and_names_fmu_and_time(fmu
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_compiled_loop_and_python_loop_agree_exactly(fmu_dir, algorithm):
-    from cosim.loop import native_loop_library, unavailable_reason
+    from cosim.engine.loop import native_loop_library, unavailable_reason
 
     assert native_loop_library() is not None, unavailable_reason()
     system = spiral_system(fmu_dir)
@@ -217,7 +217,7 @@ def test_compiled_loop_and_python_loop_agree_exactly(fmu_dir, algorithm):
 
 @pytest.mark.parametrize("native_loop", [True, False])
 def test_streamed_results_equal_the_in_memory_ones(fmu_dir, tmp_path, native_loop):
-    from cosim.results import read_csv
+    from cosim.engine.results import read_csv
 
     system = spiral_system(fmu_dir)
     kept = Master(system, RunSettings(step=0.1, stop_time=30.0), native_loop=native_loop).run()
@@ -248,7 +248,7 @@ def mixed_system(tmp_path_factory):
     B.y drives A.u, so B's output is only right if A's independent output is read first."""
     from fmu_factory import build, declare
 
-    from cosim.system import Component, Connection, System
+    from cosim.engine.system import Component, Connection, System
 
     out = tmp_path_factory.mktemp("mixed")
     a = declare(build("cosim_test_mixed.py", out / "raw"), out / "A.fmu", dependencies={"c": [], "y": ["u"]})

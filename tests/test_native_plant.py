@@ -509,8 +509,8 @@ def test_replaces_the_python_plant_in_the_spiral_system(tmp_path):
         f"""
         from pathlib import Path
         import numpy as np
-        from cosim.master import RunSettings, run_system
-        from cosim.spiral import spiral_system
+        from cosim.engine.master import RunSettings, run_system
+        from cosim.spiral.scenario import spiral_system
         from fmu_src.build import build_all
         from fmu_src.native_plant import build_native_plant
         folder = Path({str(tmp_path)!r})

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.plots import FIGURE_FILES, DPI, controls_figure, errors_figure, plot_all, trajectory_figure
-from cosim.results import MissingColumnsError, ResultsError, from_arrays
-from cosim.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TAU_COLUMNS
+from cosim.spiral.figures import FIGURE_FILES, DPI, controls_figure, errors_figure, plot_all, trajectory_figure
+from cosim.engine.results import MissingColumnsError, ResultsError, from_arrays
+from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TAU_COLUMNS
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -117,9 +117,9 @@ def test_plotting_does_not_import_pyplot(tmp_path):
     script = (
         "import sys\n"
         "import numpy as np\n"
-        "from cosim.plots import plot_all\n"
-        "from cosim.results import from_arrays\n"
-        "from cosim.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TAU_COLUMNS\n"
+        "from cosim.spiral.figures import plot_all\n"
+        "from cosim.engine.results import from_arrays\n"
+        "from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TAU_COLUMNS\n"
         "t = np.linspace(0.0, 10.0, 51)\n"
         "r = from_arrays(t, {n: np.sin(t + i) for i, n in enumerate(POSITION_COLUMNS + REFERENCE_COLUMNS"
         " + TAU_COLUMNS)})\n"

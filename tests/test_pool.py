@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.master import Master, RunSettings, SimulationError
-from cosim.pool import InstancePool
-from cosim.spiral import spiral_system
+from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.studies.pool import InstancePool
+from cosim.spiral.scenario import spiral_system
 
 SHORT = RunSettings(step=0.05, stop_time=5.0)
 

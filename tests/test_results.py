@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cosim.errors import CosimError
-from cosim.results import (
+from cosim.engine.results import (
     MissingColumnsError,
     Recorder,
     ResultsError,

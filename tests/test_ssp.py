@@ -14,9 +14,9 @@ import pytest
 from lxml import etree
 
 from cosim.errors import SSPError, SystemCheckError
-from cosim.ssp import (PARAMETER_SET_NAME, SSC_NAMESPACE, SSD_NAMESPACE, SSV_NAMESPACE, read_ssd,
+from cosim.ssp.archive import (PARAMETER_SET_NAME, SSC_NAMESPACE, SSD_NAMESPACE, SSV_NAMESPACE, read_ssd,
                        read_ssp, read_system, write_ssd, write_ssp)
-from cosim.system import Component, Connection, System
+from cosim.engine.system import Component, Connection, System
 
 import fmu_factory  # tests/fmus, on the path through conftest.py
 

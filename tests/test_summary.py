@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.results import MissingColumnsError, from_arrays
-from cosim.summary import (
+from cosim.engine.results import MissingColumnsError, from_arrays
+from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
     SUMMARY_KEYS,

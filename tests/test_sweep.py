@@ -18,10 +18,10 @@ import pyarrow.parquet as pq
 import pytest
 from dask_cluster import LoopbackCluster
 
-from cosim.cases import Case, SweepDefinitionError, SweepSettings, define_cases
-from cosim.cli import main
-from cosim.summary import SUMMARY_KEYS
-from cosim.sweep_report import log_fits
+from cosim.studies.cases import Case, SweepDefinitionError, SweepSettings, define_cases
+from cosim.cli.commands import main
+from cosim.spiral.summary import SUMMARY_KEYS
+from cosim.studies.report import log_fits
 
 # the sampled-data bias, radius 20 m: h -> (|e|(300 s), max |e| for t >= 100 s)
 SAMPLED_DATA_BIAS = {0.05: (0.0335, 0.0335), 0.1: (0.0698, 0.0698)}
@@ -155,7 +155,7 @@ def test_a_rerun_of_a_finished_sweep_recomputes_nothing(grid_2x2, monkeypatch):
     def no_cluster(*_, **__):
         raise AssertionError("a finished sweep must not start a cluster")
 
-    monkeypatch.setattr("cosim.sweep._open_client", no_cluster)
+    monkeypatch.setattr("cosim.studies.sweep._open_client", no_cluster)
     code, out, err = sweep([*args, "--no-plot"])
     assert code == 0, err
     assert "4 of 4 cases finished, 4 of them before this run; 0 failed" in out
@@ -246,7 +246,7 @@ def loopback_cluster(tmp_path_factory):
 
 
 def test_a_sweep_on_an_existing_cluster_ships_the_fmus_to_the_workers(spiral_ssp, loopback_cluster, tmp_path):
-    from cosim.sweep import SystemPackage
+    from cosim.studies.sweep import SystemPackage
 
     folder = tmp_path / "remote"
     code, _, err = sweep(["sweep", "--system", spiral_ssp, "--scheduler", loopback_cluster.address,
@@ -318,7 +318,7 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loop
 def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
     from distributed import Client
 
-    from cosim.sweep import _restart_worker
+    from cosim.studies.sweep import _restart_worker
 
     with Client(loopback_cluster.address, timeout="30s") as client:
         before = client.run(os.getpid)
@@ -364,7 +364,7 @@ def test_a_case_rewritten_after_the_table_is_read_from_its_own_file(tmp_path):
 
     import pyarrow.parquet as pq
 
-    from cosim.casestore import CaseStore
+    from cosim.studies.store import CaseStore
 
     store = CaseStore(tmp_path)
     store.add({"case_id": "c1", "status": "failed", "error": "boom"})

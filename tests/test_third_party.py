@@ -3,12 +3,12 @@
 Everything here runs the 300-s spiral at h = 0.05 s (6000 communication steps) on built
 artefacts: ``spiral.ssp`` as ``auv-cosim build`` writes it, and the same system with
 ``AUVPlantC.fmu`` as ``plant``. libcosim and ecos run in isolated worker processes
-(:mod:`cosim.interop`), the project's master and the standalone FMU runs in one process of
+(:mod:`cosim.interop.runners`), the project's master and the standalone FMU runs in one process of
 their own (:func:`project_runs`); no FMU is loaded into pytest's process by a test that
-involves a third-party tool. The ``auv-cosim`` command is called through ``cosim.cli.main``,
+involves a third-party tool. The ``auv-cosim`` command is called through ``cosim.cli.commands.main``,
 as ``tests/test_cli.py`` does.
 
-How the tools' rows line up with the project's (``cosim/interop.py`` has the semantics; the
+How the tools' rows line up with the project's (``cosim/interop/runners.py`` has the semantics; the
 checks below make each alignment explicit):
 
 * Row ``k`` is communication point ``t_k = k*h`` in all three; row 0 is the state after
@@ -40,11 +40,11 @@ import interop_setup as setup
 import numpy as np
 import pytest
 
-from cosim.cli import main
-from cosim.interop import run_ecos, run_libcosim
-from cosim.results import read_csv
-from cosim.spiral import spiral_system
-from cosim.ssp import write_ssp
+from cosim.cli.commands import main
+from cosim.interop.runners import run_ecos, run_libcosim
+from cosim.engine.results import read_csv
+from cosim.spiral.scenario import spiral_system
+from cosim.ssp.archive import write_ssp
 from fmu_src.interface import ETA, NU, TAU
 from fmu_src.native_plant import build_native_plant, native_compiler_available
 
@@ -123,9 +123,9 @@ PROJECT_RUNS = textwrap.dedent("""
     import sys
     import numpy as np
     from fmi_helpers import Standalone
-    from cosim.master import RunSettings, run_system
-    from cosim.spiral import NOMINAL_BINDINGS
-    from cosim.ssp import read_ssp
+    from cosim.engine.master import RunSettings, run_system
+    from cosim.spiral.scenario import NOMINAL_BINDINGS
+    from cosim.ssp.archive import read_ssp
     from fmu_src.interface import ETA, NU, TAU
 
     step, stop, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]

@@ -17,7 +17,7 @@ from typing import Any
 import matplotlib
 from matplotlib.ticker import FuncFormatter
 
-from .plots import _STYLE, _new_figure, save_figure
+from cosim.spiral.figures import _STYLE, _new_figure, save_figure
 
 #: Metrics drawn against each varied parameter: (column, axis label).
 PLOTTED_METRICS = (

@@ -41,7 +41,7 @@ from fmpy.fmi2 import calloc as fmi2_calloc, free as fmi2_free
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
-from .errors import FMUError
+from cosim.errors import FMUError
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
@@ -329,7 +329,7 @@ class Fmi2Instance(_Instance):
 
     def native_handles(self) -> tuple[int, int, int, int, int]:
         """(FMI major version, instance, fmi2GetReal, fmi2SetReal, fmi2DoStep) as addresses,
-        for the compiled stepping loop of :mod:`cosim.loop`."""
+        for the compiled stepping loop of :mod:`cosim.engine.loop`."""
         return (2, self._c, *(ctypes.cast(f, ctypes.c_void_p).value for f in (self._get_real, self._set_real, self._do_step)))
 
 
@@ -439,7 +439,7 @@ class Fmi3Instance(_Instance):
 
     def native_handles(self) -> tuple[int, int, int, int, int]:
         """(FMI major version, instance, fmi3GetFloat64, fmi3SetFloat64, fmi3DoStep) as
-        addresses, for the compiled stepping loop of :mod:`cosim.loop`."""
+        addresses, for the compiled stepping loop of :mod:`cosim.engine.loop`."""
         return (3, self._c, *(ctypes.cast(f, ctypes.c_void_p).value
                               for f in (self._get_float64, self._set_float64, self._do_step)))
 

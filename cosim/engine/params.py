@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
-from .errors import CosimError
+from cosim.errors import CosimError
 
 ParameterValue = float | int | bool | str
 

@@ -21,8 +21,8 @@ from matplotlib.lines import Line2D
 
 from fmu_src.interface import UNITS
 
-from .results import TIME, ResultsError, require_columns
-from .summary import (
+from cosim.engine.results import TIME, ResultsError, require_columns
+from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
     SETTLE_THRESHOLDS_M,

@@ -23,7 +23,7 @@ from typing import IO
 import numpy as np
 from numpy.lib import recfunctions
 
-from .errors import CosimError
+from cosim.errors import CosimError
 
 TIME = "time"
 

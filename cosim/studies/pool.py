@@ -7,7 +7,7 @@ of a run it is terminated instead of freed, and at the start of the next one
 ``fmi2Reset`` (``fmi3Reset``) brings it back to the state right after instantiation (parameters and start
 values at their defaults; pythonfmu re-creates the Python slave object).
 
-:class:`InstancePool` is an instance factory for :class:`~cosim.master.Master`
+:class:`InstancePool` is an instance factory for :class:`~cosim.engine.master.Master`
 (``Master(system, settings, instance_factory=pool)``). An instance that reported an error
 or a fatal status during a run is freed at its end (fatal: abandoned, nothing may be called)
 and replaced by a fresh one in the next run, so only failed cases cost a free/instantiate
@@ -30,8 +30,8 @@ from pathlib import Path
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
-from .errors import FMUError
-from .fmi import WARNING, Fmi2Instance, Fmi3Instance
+from cosim.errors import FMUError
+from cosim.engine.fmi import WARNING, Fmi2Instance, Fmi3Instance
 
 
 @dataclass

@@ -1,4 +1,4 @@
-/* The co-simulation master's stepping loop in C (cosim/loop.py builds and drives it).
+/* The co-simulation master's stepping loop in C (cosim/engine/loop.py builds and drives it).
  *
  * Python sets everything up (instances, value references, connections, order) and hands over
  * one array of Node structs; this loop then runs communication steps without any Python in

@@ -48,7 +48,7 @@ values win, as SSP specifies), any namespace prefixes, and relative or ``file:``
 raises :class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a truncated
 or corrupt archive, a missing ``SystemStructure.ssd``, a component whose FMU is missing,
 unknown or unsupported types and elements, and connections to undeclared connectors.
-Connectors are not part of :class:`~cosim.system.System`: the FMUs' model descriptions are the
+Connectors are not part of :class:`~cosim.engine.system.System`: the FMUs' model descriptions are the
 authority on ports, and the writer derives connectors from them.
 """
 
@@ -72,10 +72,10 @@ from urllib.request import url2pathname
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from lxml import etree
 
-from .errors import SSPError, SystemCheckError
-from .preflight import (FMUInterface, check_system, load_interfaces, si_unit, value_kind,
+from cosim.errors import SSPError, SystemCheckError
+from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, si_unit, value_kind,
                         variable_unit)
-from .system import Component, Connection, ParameterValue, System
+from cosim.engine.system import Component, Connection, ParameterValue, System
 
 __all__ = [
     "PARAMETER_SET_NAME", "SSD_FILE_NAME", "read_ssd", "read_ssp", "read_system", "write_ssd",
@@ -298,7 +298,7 @@ def write_ssd(system: System, path: str | PathLike[str],
     """Write ``system`` as a ``.ssd`` file; FMU sources are written relative to its directory.
 
     Connectors are taken from the FMUs (or ``model_descriptions``, by component name). With
-    ``check`` the system must pass :func:`cosim.preflight.check_system` (without FMU
+    ``check`` the system must pass :func:`cosim.engine.preflight.check_system` (without FMU
     validation) first, else :class:`SystemCheckError`.
     """
     path = Path(path)

@@ -30,9 +30,9 @@ import controller
 import fmu_src
 from fmu_src.build import FMI_VERSIONS, BuildError, build_all
 
-from .errors import CosimError
-from .spiral import FMU_NAMES, spiral_system
-from .ssp import write_ssp
+from cosim.errors import CosimError
+from cosim.spiral.scenario import FMU_NAMES, spiral_system
+from cosim.ssp.archive import write_ssp
 
 SPIRAL_SSP = "spiral.ssp"
 
@@ -76,7 +76,7 @@ def build_fmu_set(folder: Path, *, fmi_version: int = 2,
                   start_values: Mapping[str, Mapping[str, object]] | None = None,
                   cross_check: bool = False) -> FmuSet:
     """The three FMUs of one FMI version and ``spiral.ssp`` in ``folder``; with
-    ``cross_check`` also ``folder/cross-check/`` (:func:`cosim.crosscheck.write_cross_check`).
+    ``cross_check`` also ``folder/cross-check/`` (:func:`cosim.spiral.crosscheck.write_cross_check`).
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
@@ -88,7 +88,7 @@ def build_fmu_set(folder: Path, *, fmi_version: int = 2,
     ssp = write_ssp(_spiral_system_of_build(folder, start_values or {}), folder / SPIRAL_SSP)
     folders = None
     if cross_check:
-        from .crosscheck import write_cross_check
+        from cosim.spiral.crosscheck import write_cross_check
 
         folders = {model: written.folder for model, written in write_cross_check(folder).items()}
     return FmuSet(fmi_version, folder, fmus, ssp, folders)

@@ -17,7 +17,7 @@ import numpy as np
 
 from fmu_src.interface import ETA, P_D, TAU
 
-from .results import TIME, column, require_columns
+from cosim.engine.results import TIME, column, require_columns
 
 #: Component names of the spiral system (COSIMULATION.md §7).
 PLANT = "plant"
@@ -114,7 +114,7 @@ def summarize(
     """The metrics of COSIMULATION.md §7 for one run, as a dict with the keys :data:`SUMMARY_KEYS`.
 
     ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
-    :data:`TAU_COLUMNS` (a :class:`~cosim.results.MissingColumnsError` names any that are absent).
+    :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).
     ``stop_time``, ``step``, ``algorithm`` (``"reference"`` for the continuous-time reference run),
     ``wall_time_s`` (of the simulation loop alone) and ``steps`` are copied into the summary.
 

@@ -19,7 +19,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .params import (
+from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
     parse_value,

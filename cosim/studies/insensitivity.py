@@ -33,9 +33,9 @@ import numpy as np
 
 from auv_model.parameters import COUPLINGS
 
-from .cases import REFERENCE, Case, SweepSettings
-from .errors import CosimError
-from .summary import TRANSIENT_END_S
+from cosim.studies.cases import REFERENCE, Case, SweepSettings
+from cosim.errors import CosimError
+from cosim.spiral.summary import TRANSIENT_END_S
 
 STUDY_TABLE = "insensitivity.csv"
 STUDY_FIGURE = "insensitivity.png"
@@ -80,8 +80,8 @@ class InsensitivityStudy:
 
 
 def _error_vectors(folder: Path, case_id: str) -> tuple[np.ndarray, np.ndarray]:
-    from .results import read_csv
-    from .summary import POSITION_COLUMNS, REFERENCE_COLUMNS, position_error
+    from cosim.engine.results import read_csv
+    from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, position_error
 
     result = read_csv(folder / "results" / case_id / "results.csv", columns=POSITION_COLUMNS + REFERENCE_COLUMNS)
     return result["time"], position_error(result)
@@ -161,7 +161,7 @@ def write_table(rows: Sequence[dict[str, float | None]], path: Path) -> Path:
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
     import matplotlib
 
-    from .plots import _STYLE, _new_figure, save_figure
+    from cosim.spiral.figures import _STYLE, _new_figure, save_figure
 
     s = [r[SCALE] for r in rows]
     with matplotlib.rc_context(_STYLE):
@@ -194,11 +194,11 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
                       step: float = 0.05, stop_time: float = 300.0, workers: int | None = None,
                       scheduler: str | None = None, progress: bool = True, plot: bool = True) -> InsensitivityStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    from .cases import kind_of
-    from .cli import _system_parameter_kinds
-    from .master import step_count
-    from .ssp import read_system
-    from .sweep import SystemPackage, run_sweep
+    from cosim.studies.cases import kind_of
+    from cosim.cli.commands import _system_parameter_kinds
+    from cosim.engine.master import step_count
+    from cosim.ssp.archive import read_system
+    from cosim.studies.sweep import SystemPackage, run_sweep
 
     scales = sorted({0.0, *(float(s) for s in scales)})
     if stop_time < TRANSIENT_END_S:

@@ -21,9 +21,9 @@ from controller import (
 )
 from fmu_src import interface as io
 
-from .params import ParameterValue, parameter_kinds_of_tables
-from .results import from_arrays
-from .spiral import FMU_NAMES, NOMINAL_BINDINGS
+from cosim.engine.params import ParameterValue, parameter_kinds_of_tables
+from cosim.engine.results import from_arrays
+from cosim.spiral.scenario import FMU_NAMES, NOMINAL_BINDINGS
 
 
 #: The parameters of each component, as its FMU exposes them (name, default, unit, description).

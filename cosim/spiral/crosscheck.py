@@ -47,12 +47,12 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
-from .errors import CosimError
-from .fmi import RealBuffer, extracted, finalize_at_exit, instance_for
-from .master import Master, RunSettings
-from .results import from_arrays, write_csv
-from .spiral import spiral_system
-from .system import System
+from cosim.errors import CosimError
+from cosim.engine.fmi import RealBuffer, extracted, finalize_at_exit, instance_for
+from cosim.engine.master import Master, RunSettings
+from cosim.engine.results import from_arrays, write_csv
+from cosim.spiral.scenario import spiral_system
+from cosim.engine.system import System
 
 CROSS_CHECK_DIR = "cross-check"
 

@@ -1,8 +1,8 @@
 """The typed system model: components (FMU instances), connections and parameter bindings.
 
 A :class:`System` says *what* is wired to what; the FMUs' own model descriptions say what each
-port is (type, causality, unit). :mod:`cosim.ssp` reads and writes it as SSP,
-:mod:`cosim.preflight` checks it against the FMUs.
+port is (type, causality, unit). :mod:`cosim.ssp.archive` reads and writes it as SSP,
+:mod:`cosim.engine.preflight` checks it against the FMUs.
 
 Names: a component name never contains a dot, so ``component.variable`` is unambiguous when
 split at the first dot although FMI structured variable names contain dots
@@ -23,7 +23,7 @@ from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
 
-from .errors import SystemCheckError
+from cosim.errors import SystemCheckError
 
 ParameterValue = float | int | bool | str
 
@@ -174,7 +174,7 @@ class System:
         """A copy with ``{"plant.eta0.x": 1.0, ...}`` bound on top of the current bindings.
 
         Every malformed key and unknown component is reported at once; whether the variable
-        exists in the FMU is for :func:`cosim.preflight.check_system` to say.
+        exists in the FMU is for :func:`cosim.engine.preflight.check_system` to say.
         """
         by_component: dict[str, dict[str, ParameterValue]] = {}
         problems = []

@@ -1,4 +1,4 @@
-"""Pre-flight check of a :class:`~cosim.system.System` against its FMUs, and execution order.
+"""Pre-flight check of a :class:`~cosim.engine.system.System` against its FMUs, and execution order.
 
 :func:`check_system` collects every problem instead of stopping at the first: unknown
 components and variables, causality, type and unit mismatches, inputs driven twice or left
@@ -37,8 +37,8 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
-from .errors import SystemCheckError
-from .system import Component, Connection, ParameterValue, System
+from cosim.errors import SystemCheckError
+from cosim.engine.system import Component, Connection, ParameterValue, System
 
 __all__ = [
     "FMUInterface", "SIUnit", "assert_valid", "check_system", "execution_order",

@@ -1,7 +1,7 @@
 """The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3`` (COSIMULATION.md §2).
 
 A system may mix FMI 2.0 and FMI 3.0 components: each gets the instance class of its model
-description's ``fmiVersion`` (:func:`cosim.fmi.instance_for`), and Real (FMI 2.0) and
+description's ``fmiVersion`` (:func:`cosim.engine.fmi.instance_for`), and Real (FMI 2.0) and
 Float64 (FMI 3.0) ports connect to each other.
 
 Time is an integer tick count: t_k = t0 + k h. Two algorithms:
@@ -34,12 +34,12 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
-from .errors import CosimError, FMUError, SystemCheckError
-from .fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
-from .loop import STEP, TERMINATED, NativeLoop, native_loop_library
-from .preflight import check_system, execution_order, output_dependencies
-from .results import Recorder, result_dtype
-from .system import System
+from cosim.errors import CosimError, FMUError, SystemCheckError
+from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
+from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library
+from cosim.engine.preflight import check_system, execution_order, output_dependencies
+from cosim.engine.results import Recorder, result_dtype
+from cosim.engine.system import System
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -126,9 +126,9 @@ class Master:
                  validate_fmus: bool = False, instance_factory: InstanceFactory | None = None,
                  native_loop: bool = True) -> None:
         self.system = system
-        # run the communication points in the compiled loop of cosim.loop where it builds
+        # run the communication points in the compiled loop of cosim.engine.loop where it builds
         self.use_native_loop = native_loop
-        # how the instances of a run are made: a reusing cosim.pool.InstancePool, say (pitfall 9)
+        # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say (pitfall 9)
         self.instance_factory = instance_factory or instance_for
         self.settings = settings
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
@@ -312,7 +312,7 @@ class Master:
             self.steps_done = k + 1
 
     def _native_loop(self, lib, nodes: Sequence[_Node], recorder: Recorder) -> None:
-        """The communication points in the compiled loop of :mod:`cosim.loop`, writing the rows
+        """The communication points in the compiled loop of :mod:`cosim.engine.loop`, writing the rows
         straight into the recorder's buffer, a block at a time; same semantics as
         :meth:`_python_loop`."""
         s = self.settings

@@ -1,4 +1,4 @@
-"""The master's stepping loop compiled to C (``cosim/native/master_loop.c``), driven by ctypes.
+"""The master's stepping loop compiled to C (``cosim/engine/native/master_loop.c``), driven by ctypes.
 
 The Python master sets up a run (instances, value references, connections, order,
 initialization); :class:`NativeLoop` then runs the communication points in C: exchange,

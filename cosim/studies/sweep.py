@@ -17,7 +17,7 @@ How the FMUs get to the workers
 
 How workers reuse FMU instances (pitfall 9)
     A worker process reads the archive and the model descriptions once per system and keeps
-    one :class:`~cosim.pool.InstancePool`: every case after the first resets the instances of
+    one :class:`~cosim.studies.pool.InstancePool`: every case after the first resets the instances of
     the previous case (``fmi2Reset``) instead of instantiating new ones. Only an instance that
     failed is freed and replaced. Measured in one process (spiral system, 2000 one-step runs):
     fresh instances cost 33 ms a run and the resident memory grew 93 -> 194 MB (about 17 kB
@@ -33,7 +33,7 @@ A worker whose FMU failed fatally
     without a nanny is retired instead).
 
 What is kept
-    See :mod:`cosim.casestore`: one row per case in ``DIR/cases.parquet``, written as each
+    See :mod:`cosim.studies.store`: one row per case in ``DIR/cases.parquet``, written as each
     case finishes and rebuilt from ``DIR/cases/`` after an interruption. Case ids hash all
     that decides a result, so a rerun runs only the cases it lacks. A worker killed mid-case
     makes the scheduler run that case again elsewhere; its row is written once, by the client.
@@ -59,15 +59,15 @@ from typing import TYPE_CHECKING, Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from .cases import REFERENCE, Case, SweepSettings, unique_cases
-from .casestore import ID, CaseStore, _temporary_sibling
-from .errors import CosimError
+from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
+from cosim.studies.store import ID, CaseStore, _temporary_sibling
+from cosim.errors import CosimError
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelDescription
 
-    from .pool import InstancePool
-    from .system import System
+    from cosim.studies.pool import InstancePool
+    from cosim.engine.system import System
 
 #: Folder of the shipped systems inside a worker's local directory.
 SYSTEMS_DIR = "auv-cosim-systems"
@@ -100,7 +100,7 @@ class SystemPackage:
     @classmethod
     def from_path(cls, path: Path) -> SystemPackage:
         """An ``.ssp`` as it is; an ``.ssd`` or a folder packed with its FMUs (reproducibly)."""
-        from .ssp import read_system, write_ssp
+        from cosim.ssp.archive import read_system, write_ssp
 
         path = Path(path)
         if path.is_file() and (path.suffix.lower() == ".ssp"):
@@ -198,8 +198,8 @@ def _worker_system(digest: str) -> _WorkerSystem:
         return _WORKER_SYSTEMS[digest]
     from fmpy import read_model_description
 
-    from .pool import InstancePool
-    from .ssp import read_system
+    from cosim.studies.pool import InstancePool
+    from cosim.ssp.archive import read_system
 
     path = _SYSTEM_FILES.get(digest)
     if path is None:
@@ -241,8 +241,8 @@ def _metric_template() -> dict[str, Any]:
     """The flattened summary of a run, every value None: the metric columns, in order."""
     import numpy as np
 
-    from .results import from_arrays
-    from .summary import TRACKING_COLUMNS, summarize
+    from cosim.engine.results import from_arrays
+    from cosim.spiral.summary import TRACKING_COLUMNS, summarize
 
     dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in TRACKING_COLUMNS})
     flat = flatten(summarize(dummy, stop_time=0.0, step=1.0, algorithm="", wall_time_s=0.0, steps=0))
@@ -272,9 +272,9 @@ def metric_columns() -> tuple[str, ...]:
 def run_case(job: CaseJob) -> CaseOutcome:
     """Run one case and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
-    from .master import Master, RunSettings, SimulationError
-    from .results import ResultsError
-    from .summary import summarize
+    from cosim.engine.master import Master, RunSettings, SimulationError
+    from cosim.engine.results import ResultsError
+    from cosim.spiral.summary import summarize
 
     if _poisoned() and _worker_address() is not None:
         from distributed import Reschedule
@@ -286,7 +286,7 @@ def run_case(job: CaseJob) -> CaseOutcome:
     context = None
     try:
         if job.algorithm == REFERENCE:
-            from .reference import run_reference
+            from cosim.spiral.reference import run_reference
 
             result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
             steps = len(result) - 1
@@ -325,7 +325,7 @@ def run_case(job: CaseJob) -> CaseOutcome:
     row["worker"] = _worker_address() or f"pid {os.getpid()}"
     csv = None
     if job.keep_results and result is not None:
-        from .results import write_csv
+        from cosim.engine.results import write_csv
 
         fd, tmp = tempfile.mkstemp(prefix="auv_cosim_case_", suffix=".csv")
         os.close(fd)
@@ -368,14 +368,14 @@ def _check_manifest(folder: Path, settings: SweepSettings, names: Sequence[str])
             raise SweepError(f"{folder} holds a sweep with other settings ({detail}); "
                              f"give another --out or remove the folder")
         names = list(dict.fromkeys([*old.get("names", []), *names]))
-    from .build import package_version
+    from cosim.spiral.build import package_version
 
     text = json.dumps({"settings": identity, "names": list(names), "version": package_version()}, indent=2)
     path.write_text(text + "\n", encoding="utf-8")
 
 
 def _write_case_results(folder: Path, outcome: CaseOutcome) -> None:
-    from .summary import write_summary
+    from cosim.spiral.summary import write_summary
 
     target = folder / RESULTS_DIR / outcome.row[ID]
     target.parent.mkdir(parents=True, exist_ok=True)

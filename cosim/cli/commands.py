@@ -7,9 +7,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import sweep_cli
-from .errors import CosimError
-from .params import split_assignments, typed_parameters
+from cosim.cli import sweep as sweep_cli
+from cosim.errors import CosimError
+from cosim.engine.params import split_assignments, typed_parameters
 
 SUMMARY_LINES = (
     ("final error", "final_error_m", "m"),
@@ -68,15 +68,15 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _write_outputs(out: Path, result, summary, plot: bool, title: str) -> list[Path]:
-    from .results import write_csv
-    from .summary import write_summary
+    from cosim.engine.results import write_csv
+    from cosim.spiral.summary import write_summary
 
     out.mkdir(parents=True, exist_ok=True)
     written = [write_csv(result, out / "results.csv")]
     if summary is not None:
         written.append(write_summary(summary, out / "summary.json"))
     if plot and len(result) > 1:
-        from .plots import plot_all
+        from cosim.spiral.figures import plot_all
 
         written += plot_all(result, out, title=title)
     return written
@@ -92,9 +92,9 @@ def _print_summary(summary) -> None:
 
 
 def cmd_build(args) -> int:
-    from .build import build_project
+    from cosim.spiral.build import build_project
 
-    from .reference import PARAMETER_KINDS
+    from cosim.spiral.reference import PARAMETER_KINDS
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
@@ -123,10 +123,10 @@ def _system_parameter_kinds(system) -> dict[str, dict[str, str]]:
 
 
 def cmd_run(args) -> int:
-    from .build import SPIRAL_SSP, cache_dir, cached_build
-    from .master import Master, RunSettings, SimulationError
-    from .ssp import read_system
-    from .summary import TRACKING_COLUMNS, missing_columns, summarize
+    from cosim.spiral.build import SPIRAL_SSP, cache_dir, cached_build
+    from cosim.engine.master import Master, RunSettings, SimulationError
+    from cosim.ssp.archive import read_system
+    from cosim.spiral.summary import TRACKING_COLUMNS, missing_columns, summarize
 
     if args.system is None:
         if not (cache_dir() / SPIRAL_SSP).is_file():
@@ -165,8 +165,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_reference(args) -> int:
-    from .reference import PARAMETER_KINDS, run_reference
-    from .summary import summarize
+    from cosim.spiral.reference import PARAMETER_KINDS, run_reference
+    from cosim.spiral.summary import summarize
 
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     result, record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
@@ -183,15 +183,15 @@ def cmd_reference(args) -> int:
 def cmd_validate(args) -> int:
     from fmpy.validation import validate_fmu
 
-    from .preflight import check_system
-    from .ssp import read_system
+    from cosim.engine.preflight import check_system
+    from cosim.ssp.archive import read_system
 
     failed = 0
     for path in args.files:
         if not path.exists():
             problems = [f"no such file: {path}"]
         elif path.is_dir():
-            from .crosscheck import check_cross_check
+            from cosim.spiral.crosscheck import check_cross_check
 
             problems = check_cross_check(path).problems
         elif path.suffix.lower() == ".fmu":

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from fmu_src import interface as io
 
-from .system import Component, Connection, System
+from cosim.engine.system import Component, Connection, System
 
 #: Model identifier of each component's FMU.
 FMU_NAMES = {"plant": "AUVPlant", "controller": "BacksteppingController", "reference": "SpiralReference"}

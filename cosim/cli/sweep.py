@@ -1,7 +1,7 @@
-"""``auv-cosim sweep`` and ``auv-cosim study``: the command-line side of :mod:`cosim.sweep`.
+"""``auv-cosim sweep`` and ``auv-cosim study``: the command-line side of :mod:`cosim.studies.sweep`.
 
 :func:`add_parsers` adds the subcommands to the ``auv-cosim`` parser; :data:`COMMANDS` maps
-them to their functions (``main`` of :mod:`cosim.cli` dispatches to them).
+them to their functions (``main`` of :mod:`cosim.cli.commands` dispatches to them).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import CosimError
+from cosim.errors import CosimError
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
@@ -67,7 +67,7 @@ def add_parsers(sub) -> None:
 
 
 def _system_path(path: Path | None) -> Path:
-    from .build import SPIRAL_SSP, cache_dir, cached_build
+    from cosim.spiral.build import SPIRAL_SSP, cache_dir, cached_build
 
     if path is not None:
         return path
@@ -77,7 +77,7 @@ def _system_path(path: Path | None) -> Path:
 
 
 def _check_steps(cases, settings, start_time: float) -> None:
-    from .master import step_count
+    from cosim.engine.master import step_count
 
     problems = []
     for h in sorted({c.step(settings) for c in cases}):
@@ -99,12 +99,12 @@ def _report_line(report) -> str:
 
 
 def cmd_sweep(args) -> int:
-    from .cases import SweepSettings, define_cases, kind_of
-    from .cli import _system_parameter_kinds
-    from .params import split_assignments, typed_parameters
-    from .ssp import read_system
-    from .sweep import SystemPackage, run_sweep
-    from .sweep_report import summary_table, sweep_figures
+    from cosim.studies.cases import SweepSettings, define_cases, kind_of
+    from cosim.cli.commands import _system_parameter_kinds
+    from cosim.engine.params import split_assignments, typed_parameters
+    from cosim.ssp.archive import read_system
+    from cosim.studies.sweep import SystemPackage, run_sweep
+    from cosim.studies.report import summary_table, sweep_figures
 
     path = _system_path(args.system)
     system = read_system(path)
@@ -133,7 +133,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from .studies import run_insensitivity
+    from cosim.studies.insensitivity import run_insensitivity
 
     scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})
     study = run_insensitivity(_system_path(args.system), args.out, scales=scales, step=args.step,

@@ -55,7 +55,7 @@ crashing FMU, the ``sys.modules`` that all pythonfmu FMUs of a process share and
 libraries that stay loaded then stay out of the caller's process, and the worker ends
 without interpreter finalization once its result is saved (after ecos has unloaded the
 project's FMUs, finalization can crash; see :func:`_worker_exit`). In-process runs rely on the exit
-guard of :mod:`cosim.fmi` (:func:`finalize_pythonfmu_libraries` at exit): a pythonfmu library (the first one
+guard of :mod:`cosim.engine.fmi` (:func:`finalize_pythonfmu_libraries` at exit): a pythonfmu library (the first one
 the process loaded) stays mapped after the tool has freed its instances, and at exit its
 destructor reads memory that C++ static destruction has already freed
 (``spec/COSIMULATION.md`` §6, pitfall 1; valgrind shows it, the guard removes it).
@@ -83,7 +83,7 @@ import numpy as np
 from lxml import etree
 
 from cosim.errors import CosimError
-from cosim.fmi import finalize_pythonfmu_libraries
+from cosim.engine.fmi import finalize_pythonfmu_libraries
 
 __all__ = [
     "InteropError",
@@ -632,7 +632,7 @@ WORKER_TIMEOUT_S = 1800.0
 
 
 def _run_isolated(tool: str, plan: _Plan) -> np.ndarray:
-    root = Path(__file__).resolve().parent.parent  # the folder holding the cosim package
+    root = Path(__file__).resolve().parents[2]  # the folder holding the cosim package
     env = dict(os.environ)
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     env["PYTHONPATH"] = os.pathsep.join([str(root), *paths])
@@ -643,7 +643,7 @@ def _run_isolated(tool: str, plan: _Plan) -> np.ndarray:
         # a session of its own, so that processes the tool leaves behind (proxyfmu) can be
         # ended with the worker
         proc = subprocess.Popen(
-            [sys.executable, "-m", "cosim.interop", "--worker", tool, str(plan_file),
+            [sys.executable, "-m", "cosim.interop.runners", "--worker", tool, str(plan_file),
              str(out_file)],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             start_new_session=True)
@@ -698,6 +698,6 @@ def _worker_exit(status: int) -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "--worker":
         _worker_exit(_worker_main(sys.argv[2:]))
-    print("usage: python -m cosim.interop --worker TOOL PLAN.json OUT.npy (internal)",
+    print("usage: python -m cosim.interop.runners --worker TOOL PLAN.json OUT.npy (internal)",
           file=sys.stderr)
     raise SystemExit(2)
