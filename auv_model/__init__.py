@@ -1,4 +1,9 @@
-"""auv_model: the 6-DOF underactuated AUV of the paper (pure numpy; knows nothing of FMI).
+"""auv_model: the 6-DOF underactuated AUV of the paper (pure Python; knows nothing of FMI).
+
+The hot path (state derivative, RK4 steps, parameter checks) computes with plain floats and
+needs nothing beyond the standard library: that is what the FMUs run. The functions and
+attributes that return numpy arrays (``mass_matrix``, ``AUVModel.M_inv``, ``rotation_matrix``,
+``rk4_integrate``, ...) import numpy on first use.
 
 Notation (Fossen 2011 / SNAME):
 

@@ -2,17 +2,20 @@
 reference simulations.
 
 The steppers work on plain lists of floats (the state vectors here have 5 to 17 entries, too
-few for numpy to pay off per call); :func:`rk4_integrate` accepts and returns numpy arrays.
+few for numpy to pay off per call, and the FMUs run them without numpy); :func:`rk4_integrate`
+accepts and returns numpy arrays.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import NonFiniteError, ParameterError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 Derivative = Callable[[float, Sequence[float]], Sequence[float]]
 
@@ -53,4 +56,6 @@ def rk4_steps(f: Derivative, t: float, x: Sequence[float], h: float, max_substep
 
 def rk4_integrate(f: Derivative, t: float, x, h: float, max_substep: float) -> np.ndarray:
     """:func:`rk4_steps` for array states: ``x`` is any sequence, the result a numpy array."""
+    import numpy as np  # deferred: the list-based hot path (the FMUs' runtime) runs without numpy
+
     return np.array(rk4_steps(f, t, [float(xi) for xi in x], h, max_substep))

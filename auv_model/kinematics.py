@@ -6,10 +6,12 @@ zyx Euler angles Theta = (phi, theta, psi); R = R_z(psi) R_y(theta) R_x(phi).
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import SingularityError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: |cos(theta)| below this is treated as the theta = +-90 deg singularity of T_Theta.
 COS_THETA_MIN = 1e-6
@@ -17,6 +19,8 @@ COS_THETA_MIN = 1e-6
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """R_b^n(Theta): body-fixed to NED linear velocity (MSS ``Rzyx``)."""
+    import numpy as np  # deferred: the list-based hot path (the FMUs' runtime) runs without numpy
+
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -42,6 +46,8 @@ def check_theta(theta: float) -> float:
 
 def attitude_transform(phi: float, theta: float) -> np.ndarray:
     """T_Theta(Theta): body angular rates to Euler-angle rates (MSS ``Tzyx``); singular at theta = +-90 deg."""
+    import numpy as np
+
     cth = check_theta(theta)
     cphi, sphi = math.cos(phi), math.sin(phi)
     tth = math.sin(theta) / cth
@@ -56,6 +62,8 @@ def attitude_transform(phi: float, theta: float) -> np.ndarray:
 
 def kinematics_matrix(eta) -> np.ndarray:
     """J(eta) = blkdiag(R_b^n, T_Theta), 6 x 6."""
+    import numpy as np
+
     J = np.zeros((6, 6))
     J[:3, :3] = rotation_matrix(eta[3], eta[4], eta[5])
     J[3:, 3:] = attitude_transform(eta[3], eta[4])

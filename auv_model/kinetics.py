@@ -7,12 +7,15 @@ actuated degrees of freedom are a = {u, q, r}, 0-based indices :data:`ACTUATED`.
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 from .errors import NonFiniteError
 from .kinematics import eta_dot
-from .parameters import CANONICAL, VehicleParameters
+from .parameters import BLOCK_ENTRIES, CANONICAL, PAIRS, VehicleParameters
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: 0-based indices of the actuated DOFs (surge, pitch, yaw) in nu and tau.
 ACTUATED = (0, 4, 5)
@@ -20,6 +23,8 @@ ACTUATED = (0, 4, 5)
 
 def skew(x) -> np.ndarray:
     """S(x), with S(x) y = x cross y."""
+    import numpy as np  # deferred: the list-based hot path (the FMUs' runtime) runs without numpy
+
     return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
 
 
@@ -28,6 +33,8 @@ def coriolis_from_mass(A: np.ndarray, nu) -> np.ndarray:
 
     a = A11 nu1 + A12 nu2, b = A21 nu1 + A22 nu2, C = [[0, -S(a)], [-S(a), -S(b)]].
     """
+    import numpy as np
+
     nu = np.asarray(nu, dtype=float)
     A = 0.5 * (A + A.T)
     a = A[:3, :3] @ nu[:3] + A[:3, 3:] @ nu[3:]
@@ -40,27 +47,58 @@ def coriolis_from_mass(A: np.ndarray, nu) -> np.ndarray:
 
 
 class AUVModel:
-    """The 6-DOF AUV (docs/model.md), with its matrices computed once.
+    """The 6-DOF AUV of MODEL_AND_CONTROLLER.md §2, with its matrices computed once.
 
-    ``five_dof=True`` is the 5-DOF reduction: phi = p = 0 are imposed, so their
+    ``five_dof=True`` is the 5-DOF reduction of §2.5: phi = p = 0 are imposed, so their
     derivatives are zero and they are read as zero wherever they appear.
+
+    The hot path (:meth:`hydrodynamic_forces`, :meth:`acceleration`, :meth:`derivative_list`)
+    works on plain floats: ``M_entries``, ``M_inv_entries`` and ``D_L_entries`` hold the
+    entries of M, M^-1 and D_L on their blocks (u), (p), (v, r), (w, q) (by 0-based
+    (row, column); every other entry is zero), M^-1 from the closed-form inverses of the
+    blocks. The 6 x 6 numpy arrays ``M``, ``M_inv``, ... are computed on first access.
     """
 
     def __init__(self, params: VehicleParameters = CANONICAL, five_dof: bool = False) -> None:
         self.params = params
         self.five_dof = bool(five_dof)
-        self.M_RB = params.rigid_body_mass_matrix()
-        self.M_A = params.added_mass_matrix()
-        self.M = self.M_RB + self.M_A
-        self.M_inv = np.linalg.inv(self.M)
-        self.D_L = params.linear_damping_matrix()
-        self.d_quadratic = params.quadratic_damping()
-        for arr in (self.M, self.M_inv, self.D_L, self.d_quadratic):
-            arr.setflags(write=False)
+        self.M_entries = params.mass_entries()
+        self.M_inv_entries = invert_blocks(self.M_entries)
+        self.D_L_entries = params.linear_damping_entries()
         self.is_diagonal = params.is_diagonal
-        self._coefficients = _sparse_coefficients(self.M, self.M_inv, self.D_L, self.d_quadratic)
+        pick = lambda entries: tuple(entries[ij] for ij in BLOCK_ENTRIES)  # noqa: E731
+        self._coefficients = (
+            pick(self.M_entries) + pick(self.D_L_entries) + params.quadratic_damping_coefficients()
+            + pick(self.M_inv_entries)
+        )
 
-    # -- matrices (for tests, diagnostics and readers) ----------------------------------
+    # -- matrices (for tests, diagnostics and readers; numpy arrays, read-only) -------------
+
+    @cached_property
+    def M_RB(self) -> np.ndarray:
+        return _frozen(self.params.rigid_body_mass_matrix())
+
+    @cached_property
+    def M_A(self) -> np.ndarray:
+        return _frozen(self.params.added_mass_matrix())
+
+    @cached_property
+    def M(self) -> np.ndarray:
+        return _frozen(self.M_RB + self.M_A)
+
+    @cached_property
+    def M_inv(self) -> np.ndarray:
+        import numpy as np
+
+        return _frozen(np.linalg.inv(self.M))
+
+    @cached_property
+    def D_L(self) -> np.ndarray:
+        return _frozen(self.params.linear_damping_matrix())
+
+    @cached_property
+    def d_quadratic(self) -> np.ndarray:
+        return _frozen(self.params.quadratic_damping())
 
     def coriolis_matrix(self, nu) -> np.ndarray:
         """C(nu) = C_RB(nu) + C_A(nu), Munk moments kept (Fossen 2011, Thm 3.2)."""
@@ -68,11 +106,15 @@ class AUVModel:
 
     def damping_matrix(self, nu) -> np.ndarray:
         """D(nu) = D_L + diag(d_i |nu_i|)."""
+        import numpy as np
+
         return self.D_L + np.diag(self.d_quadratic * np.abs(np.asarray(nu, dtype=float)))
 
     @staticmethod
     def restoring_forces(eta) -> np.ndarray:
-        """g(eta) = 0: neutrally buoyant with CB = CG, no restoring force or moment."""
+        """g(eta) = 0: neutrally buoyant with CB = CG (MODEL_AND_CONTROLLER.md §2.2)."""
+        import numpy as np
+
         return np.zeros(6)
 
     # -- hot path -----------------------------------------------------------------------
@@ -141,22 +183,30 @@ class AUVModel:
         return out
 
     def derivative(self, x, tau_a) -> np.ndarray:
-        """x_dot for the 12-state x = [eta, nu] under the actuated input tau_a = (X, M, N)."""
+        """x_dot for the 12-state x = [eta, nu] under the actuated input tau_a = (X, M, N), as an array."""
+        import numpy as np
+
         return np.array(self.derivative_list([float(xi) for xi in x], [float(t) for t in tau_a]))
 
 
-#: (row, column) of the entries of M, M^-1 and D_L that the hot path reads, in its order.
-_BLOCK_ENTRIES = ((0, 0), (1, 1), (1, 5), (2, 2), (2, 4), (3, 3), (4, 2), (4, 4), (5, 1), (5, 5))
+def invert_blocks(entries: dict[tuple[int, int], float]) -> dict[tuple[int, int], float]:
+    """The inverse of a block-diagonal matrix given by its entries on :data:`BLOCK_ENTRIES`:
+    1 / x for the 1 x 1 blocks and each diagonal 2 x 2 block, the closed form
+    [[a, b], [c, d]]^-1 = [[d, -b], [-c, a]] / (a d - b c) for each coupled 2 x 2 block.
+
+    Raises ZeroDivisionError for a singular matrix (a validated mass matrix is positive definite).
+    """
+    inverse = {(0, 0): 1.0 / entries[0, 0], (3, 3): 1.0 / entries[3, 3]}
+    for i, j in PAIRS:
+        a, b, c, d = entries[i, i], entries[i, j], entries[j, i], entries[j, j]
+        if b == 0.0 and c == 0.0:
+            inverse.update({(i, i): 1.0 / a, (i, j): 0.0, (j, i): 0.0, (j, j): 1.0 / d})
+        else:
+            det = a * d - b * c
+            inverse.update({(i, i): d / det, (i, j): -b / det, (j, i): -c / det, (j, j): a / det})
+    return inverse
 
 
-def _sparse_coefficients(M, M_inv, D_L, d_quadratic) -> tuple[float, ...]:
-    """The block entries of M and D_L, the quadratic coefficients, and the block entries of M^-1,
-    as one flat tuple of floats; checks that nothing lies outside the blocks."""
-    mask = np.zeros((6, 6), dtype=bool)
-    for i, j in _BLOCK_ENTRIES:
-        mask[i, j] = True
-    for name, A in (("M", M), ("M^-1", M_inv), ("D_L", D_L)):
-        if np.any(A[~mask] != 0.0):
-            raise ValueError(f"{name} has entries outside the (u), (p), (v, r), (w, q) blocks")
-    pick = lambda A: tuple(float(A[i, j]) for i, j in _BLOCK_ENTRIES)  # noqa: E731
-    return pick(M) + pick(D_L) + tuple(float(x) for x in d_quadratic) + pick(M_inv)
+def _frozen(A: np.ndarray) -> np.ndarray:
+    A.setflags(write=False)
+    return A

@@ -11,13 +11,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from . import tables
 from .errors import ParameterError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+#: (row, column), 0-based, of the entries of M, M^-1 and D_L that can be nonzero: the blocks
+#: (u), (p), (v, r), (w, q). Every other entry is zero for every parameter set.
+BLOCK_ENTRIES = ((0, 0), (1, 1), (1, 5), (2, 2), (2, 4), (3, 3), (4, 2), (4, 4), (5, 1), (5, 5))
+
+#: The 2 x 2 blocks, as (row/column of the first DOF, of the second).
+PAIRS = ((1, 5), (2, 4))
 
 
 def _p(default: float, unit: str, description: str) -> Any:
@@ -80,55 +89,83 @@ class VehicleParameters:
                     f"vehicle parameter {name} must be <= 0 (a positive quadratic damping derivative "
                     f"generates energy), got {getattr(self, name)}"
                 )
-        M = self.mass_matrix()
-        if not np.allclose(M, M.T, rtol=0.0, atol=1e-9 * max(1.0, np.abs(M).max())):
+        M = self.mass_entries()
+        tol = 1e-9 * max(1.0, max(abs(x) for x in M.values()))
+        if abs(M[1, 5] - M[5, 1]) > tol or abs(M[2, 4] - M[4, 2]) > tol:
             raise ParameterError(
                 "the mass matrix must be symmetric: added mass couplings must satisfy "
                 f"Y_rdot == N_vdot and Z_qdot == M_wdot, got Y_rdot={self.Y_rdot}, N_vdot={self.N_vdot}, "
                 f"Z_qdot={self.Z_qdot}, M_wdot={self.M_wdot}"
             )
-        eig_m = np.linalg.eigvalsh(M)
-        if eig_m[0] <= 0.0:
+        eig_m = smallest_eigenvalue(M)
+        if eig_m <= 0.0:
             raise ParameterError(
                 f"the mass matrix M = M_RB + M_A must be positive definite; its smallest eigenvalue is "
-                f"{eig_m[0]:.6g} (check m, I_x, I_y, I_z and the added mass derivatives X_udot ... N_rdot)"
+                f"{eig_m:.6g} (check m, I_x, I_y, I_z and the added mass derivatives X_udot ... N_rdot)"
             )
-        D = self.linear_damping_matrix()
-        eig_d = np.linalg.eigvalsh(0.5 * (D + D.T))
-        if eig_d[0] < -1e-12 * max(1.0, np.abs(D).max()):
+        D = self.linear_damping_entries()
+        eig_d = smallest_eigenvalue(D)
+        if eig_d < -1e-12 * max(1.0, max(abs(x) for x in D.values())):
             raise ParameterError(
                 "the linear damping matrix must be positive semidefinite (damping that generates energy); "
-                f"the smallest eigenvalue of its symmetric part is {eig_d[0]:.6g} "
+                f"the smallest eigenvalue of its symmetric part is {eig_d:.6g} "
                 "(check X_u ... N_r and the couplings Y_r, N_v, Z_q, M_w)"
             )
 
     # -- derived matrices ---------------------------------------------------------------
+    #
+    # M_RB, M_A, M and D_L are block-diagonal under the DOF permutation (u), (p), (v, r),
+    # (w, q): the couplings of §10 are the only off-diagonal entries a parameter set can hold.
+    # The ``*_entries`` methods give the entries on those blocks as plain floats (the form the
+    # plant and the controller compute with, without numpy); the ``*_matrix`` methods give the
+    # full 6 x 6 numpy arrays.
+
+    def rigid_body_mass_entries(self) -> dict[tuple[int, int], float]:
+        """M_RB = diag(m, m, m, I_x, I_y, I_z) (origin at the CG), on :data:`BLOCK_ENTRIES`."""
+        diagonal = (self.m, self.m, self.m, self.I_x, self.I_y, self.I_z)
+        return {(i, j): diagonal[i] if i == j else 0.0 for i, j in BLOCK_ENTRIES}
+
+    def added_mass_entries(self) -> dict[tuple[int, int], float]:
+        """M_A = -[added mass derivatives], with the couplings of §10 off the diagonal."""
+        return _entries(
+            (self.X_udot, self.Y_vdot, self.Z_wdot, self.K_pdot, self.M_qdot, self.N_rdot),
+            self.Y_rdot, self.N_vdot, self.Z_qdot, self.M_wdot,
+        )
+
+    def mass_entries(self) -> dict[tuple[int, int], float]:
+        """M = M_RB + M_A (Eq. 3), on :data:`BLOCK_ENTRIES`."""
+        rigid, added = self.rigid_body_mass_entries(), self.added_mass_entries()
+        return {ij: rigid[ij] + added[ij] for ij in BLOCK_ENTRIES}
+
+    def linear_damping_entries(self) -> dict[tuple[int, int], float]:
+        """D_L = -[linear damping derivatives], with the couplings of §10 off the diagonal."""
+        return _entries((self.X_u, self.Y_v, self.Z_w, self.K_p, self.M_q, self.N_r), self.Y_r, self.N_v, self.Z_q, self.M_w)
+
+    def quadratic_damping_coefficients(self) -> tuple[float, float, float, float, float, float]:
+        """The six coefficients d_i >= 0 of D_NL = diag(d_i |nu_i|)."""
+        return (-self.X_uu, -self.Y_vv, -self.Z_ww, -self.K_pp, -self.M_qq, -self.N_rr)
 
     def rigid_body_mass_matrix(self) -> np.ndarray:
-        """M_RB = diag(m, m, m, I_x, I_y, I_z) (origin at the CG)."""
-        return np.diag([self.m, self.m, self.m, self.I_x, self.I_y, self.I_z])
+        """M_RB as a 6 x 6 array."""
+        return _matrix(self.rigid_body_mass_entries())
 
     def added_mass_matrix(self) -> np.ndarray:
-        """M_A = -[added mass derivatives], with the coupling derivatives off the diagonal."""
-        MA = -np.diag([self.X_udot, self.Y_vdot, self.Z_wdot, self.K_pdot, self.M_qdot, self.N_rdot])
-        MA[1, 5], MA[5, 1] = -self.Y_rdot, -self.N_vdot
-        MA[2, 4], MA[4, 2] = -self.Z_qdot, -self.M_wdot
-        return MA
+        """M_A as a 6 x 6 array."""
+        return _matrix(self.added_mass_entries())
 
     def mass_matrix(self) -> np.ndarray:
-        """M = M_RB + M_A (Eq. 3)."""
+        """M = M_RB + M_A as a 6 x 6 array."""
         return self.rigid_body_mass_matrix() + self.added_mass_matrix()
 
     def linear_damping_matrix(self) -> np.ndarray:
-        """D_L = -[linear damping derivatives], with the coupling derivatives off the diagonal."""
-        DL = -np.diag([self.X_u, self.Y_v, self.Z_w, self.K_p, self.M_q, self.N_r])
-        DL[1, 5], DL[5, 1] = -self.Y_r, -self.N_v
-        DL[2, 4], DL[4, 2] = -self.Z_q, -self.M_w
-        return DL
+        """D_L as a 6 x 6 array."""
+        return _matrix(self.linear_damping_entries())
 
     def quadratic_damping(self) -> np.ndarray:
-        """The six coefficients d_i >= 0 of D_NL = diag(d_i |nu_i|)."""
-        return -np.array([self.X_uu, self.Y_vv, self.Z_ww, self.K_pp, self.M_qq, self.N_rr])
+        """The six coefficients d_i >= 0 of D_NL = diag(d_i |nu_i|), as an array."""
+        import numpy as np  # deferred: the list-based hot path (the FMUs' runtime) runs without numpy
+
+        return np.array(self.quadratic_damping_coefficients())
 
     # -- variants -----------------------------------------------------------------------
 
@@ -157,6 +194,36 @@ class VehicleParameters:
 
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
+
+
+def _entries(diagonal: tuple[float, ...], c15: float, c51: float, c24: float, c42: float) -> dict[tuple[int, int], float]:
+    """-[derivatives] on :data:`BLOCK_ENTRIES`: the diagonal ones, and (1, 5), (5, 1), (2, 4), (4, 2)."""
+    off = {(1, 5): c15, (5, 1): c51, (2, 4): c24, (4, 2): c42}
+    return {(i, j): -(diagonal[i] if i == j else off[i, j]) for i, j in BLOCK_ENTRIES}
+
+
+def _matrix(entries: dict[tuple[int, int], float]) -> np.ndarray:
+    """The 6 x 6 array with ``entries`` and zeros elsewhere."""
+    import numpy as np
+
+    A = np.zeros((6, 6))
+    for (i, j), x in entries.items():
+        A[i, j] = x
+    return A
+
+
+def smallest_eigenvalue(entries: dict[tuple[int, int], float]) -> float:
+    """The smallest eigenvalue of the symmetric part of the block-diagonal matrix ``entries``
+    (on :data:`BLOCK_ENTRIES`), from the closed form of each block."""
+    lowest = min(entries[0, 0], entries[3, 3])
+    for i, j in PAIRS:
+        a, d, b = entries[i, i], entries[j, j], 0.5 * (entries[i, j] + entries[j, i])
+        mean, radius = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)
+        # the larger root, then the smaller as det / larger (no cancellation when it is small)
+        high = mean + radius
+        low = (a * d - b * b) / high if high > 0.0 else mean - radius
+        lowest = min(lowest, low)
+    return lowest
 
 
 def parameter_names() -> tuple[str, ...]:
@@ -205,7 +272,8 @@ class PlantSettings:
     )
 
     def __post_init__(self) -> None:
-        if not isinstance(self.five_dof, (bool, np.bool_)):
+        numpy = sys.modules.get("numpy")  # a numpy Boolean can only come from a loaded numpy
+        if not (isinstance(self.five_dof, bool) or (numpy is not None and isinstance(self.five_dof, numpy.bool_))):
             raise ParameterError(f"plant setting five_dof must be a Boolean, got {self.five_dof!r}")
         object.__setattr__(self, "five_dof", bool(self.five_dof))
         if not (isinstance(self.max_substep, (int, float)) and math.isfinite(self.max_substep) and self.max_substep > 0):

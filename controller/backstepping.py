@@ -10,9 +10,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numpy as np
-from scipy.linalg import expm
-
 from auv_model import ACTUATED, AUVModel, CANONICAL, VehicleParameters
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.kinematics import check_theta
@@ -28,11 +25,6 @@ _INPUT_NAMES = (
     "nu.u", "nu.v", "nu.w", "nu.p", "nu.q", "nu.r",
     "p_d.x", "p_d.y", "p_d.z", "p_d_dot.x", "p_d_dot.y", "p_d_dot.z",
 )
-
-
-def _nonzero_rows(A: np.ndarray) -> tuple[tuple[tuple[int, float], ...], ...]:
-    """Each row of A as its (column, value) pairs with value != 0."""
-    return tuple(tuple((j, float(x)) for j, x in enumerate(row) if x != 0.0) for row in A)
 
 
 class ControlOutput(NamedTuple):
@@ -66,15 +58,18 @@ class BacksteppingController:
             raise ParameterError("the diagonal form of the control law needs a diagonal vehicle model (no couplings)")
         self.params = params
         self.model = AUVModel(model, five_dof=params.five_dof)
-        W = self.model.M_inv
-        a = list(ACTUATED)
-        W_aa_inv = np.linalg.inv(W[np.ix_(a, a)])
-        P = W_aa_inv @ W[a, :]  # tau_a = W_aa^-1 alpha - P f
-        # the law is evaluated on the nonzero entries only (most of W_aa^-1 and P is zero)
-        self._Waa_inv_rows = _nonzero_rows(W_aa_inv)
-        self._P_rows = _nonzero_rows(P)
-        M = self.model.M
-        self._m_diag = (float(M[0, 0]), float(M[4, 4]), float(M[5, 5]))
+        W = self.model.M_inv_entries  # M_hat^-1 on its blocks (u), (p), (v, r), (w, q)
+        # W_aa (rows and columns u, q, r) is diagonal: q and r lie in different blocks of W.
+        # tau_a = W_aa^-1 alpha - P f with P = W_aa^-1 W_a:, evaluated on the nonzero entries
+        # of W_aa^-1 and P only (row i of P is W_aa^-1[i, i] times row ACTUATED[i] of W).
+        W_aa_inv = [1.0 / W[a, a] for a in ACTUATED]
+        self._Waa_inv_rows = tuple(((i, w),) for i, w in enumerate(W_aa_inv))
+        self._P_rows = tuple(
+            tuple((k, x) for k in range(6) if (a, k) in W and (x := w * W[a, k]) != 0.0)
+            for a, w in zip(ACTUATED, W_aa_inv)
+        )
+        M = self.model.M_entries
+        self._m_diag = (M[0, 0], M[4, 4], M[5, 5])
         self.diagonal_form = diagonal_form
         self._e_sat = params.e_sat if params.saturate_error else None
         self._discrete: dict[float, tuple[float, float, float, float, float]] = {}  # h -> filter transition
@@ -172,9 +167,9 @@ class BacksteppingController:
         """z after h seconds with the raw commands held: the exact solution of the linear
         filter equations of :meth:`filter_derivative` (a zero-order-hold discretization).
 
-        With e = theta_f - theta_d, [e, e_dot] evolves by Phi = expm([[0, 1], [-w^2, -2 zeta w]] h);
-        psi is filtered towards psi_f + wrap(psi_d - psi_f) (the nearest turn of psi_d), and
-        u_f - u_d decays by exp(-w_u h). Phi is computed once per step size.
+        With e = theta_f - theta_d, [e, e_dot] evolves by Phi(h) = exp(A h), A = [[0, 1], [-w^2, -2 zeta w]]
+        (:func:`filter_transition`); psi is filtered towards psi_f + wrap(psi_d - psi_f) (the nearest
+        turn of psi_d), and u_f - u_d decays by exp(-w_u h). Phi is computed once per step size.
         """
         try:
             a00, a01, a10, a11, decay = self._discrete[h]
@@ -195,9 +190,7 @@ class BacksteppingController:
         if not (h > 0.0 and math.isfinite(h)):
             raise ParameterError(f"filter step must be a finite number > 0 s, got {h!r}")
         c = self.params
-        w, zeta = c.omega_f, c.zeta_f
-        phi = expm(np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]]) * h)
-        entry = (*(float(x) for x in phi.ravel()), math.exp(-c.omega_u * h))
+        entry = (*filter_transition(c.omega_f, c.zeta_f, h), math.exp(-c.omega_u * h))
         if len(self._discrete) < 64:  # a few step sizes per run; bounded all the same
             self._discrete[h] = entry
         return entry
@@ -231,3 +224,33 @@ class BacksteppingController:
         """The scalar form for a diagonal model: X = m11 alpha_u - f_1, M = m55 alpha_q - f_5, N = m66 alpha_r - f_6."""
         m11, m55, m66 = self._m_diag
         return (m11 * alpha_u - f[0], m55 * alpha_q - f[4], m66 * alpha_r - f[5])
+
+
+def filter_transition(omega: float, zeta: float, h: float) -> tuple[float, float, float, float]:
+    """exp(A h) for the second-order filter A = [[0, 1], [-w^2, -2 zeta w]] (w = omega > 0,
+    zeta > 0), as its entries (a00, a01, a10, a11), in closed form.
+
+    With s = zeta w and b^2 = s^2 - w^2 = w^2 (zeta^2 - 1), (A + s I)^2 = b^2 I, hence
+    exp(A h) = exp(-s h) [C I + S (A + s I)] with C = cosh(b h), S = sinh(b h) / b (overdamped),
+    C = cos(|b| h), S = sin(|b| h) / |b| (underdamped) and C = 1, S = h (critically damped,
+    zeta = 1), so that a00 = E (C + s S), a01 = E S, a10 = -w^2 E S, a11 = E (C - s S) with
+    E = exp(-s h).
+    """
+    w, s = omega, zeta * omega
+    if zeta == 1.0:
+        e = math.exp(-s * h)
+        ec, es = e, e * h
+    elif zeta < 1.0:
+        b = w * math.sqrt((1.0 - zeta) * (1.0 + zeta))
+        e = math.exp(-s * h)
+        ec, es = e * math.cos(b * h), e * math.sin(b * h) / b
+    else:
+        b = w * math.sqrt((zeta - 1.0) * (zeta + 1.0))
+        if b * h < 1.0:
+            e = math.exp(-s * h)
+            ec, es = e * math.cosh(b * h), e * math.sinh(b * h) / b
+        else:  # exp(-s h) cosh(b h) from the two decaying exponentials (no overflow for long steps)
+            slow = math.exp(-w / (zeta + math.sqrt((zeta - 1.0) * (zeta + 1.0))) * h)  # exp((b - s) h)
+            fast = math.exp(-(b + s) * h)
+            ec, es = 0.5 * (slow + fast), 0.5 * (slow - fast) / b
+    return (ec + s * es, es, -w * w * es, ec - s * es)
