@@ -47,9 +47,9 @@ def coriolis_from_mass(A: np.ndarray, nu) -> np.ndarray:
 
 
 class AUVModel:
-    """The 6-DOF AUV of MODEL_AND_CONTROLLER.md §2, with its matrices computed once.
+    """The 6-DOF AUV (docs/model.md), with its matrices computed once.
 
-    ``five_dof=True`` is the 5-DOF reduction of §2.5: phi = p = 0 are imposed, so their
+    ``five_dof=True`` is the 5-DOF reduction: phi = p = 0 are imposed, so their
     derivatives are zero and they are read as zero wherever they appear.
 
     The hot path (:meth:`hydrodynamic_forces`, :meth:`acceleration`, :meth:`derivative_list`)
@@ -112,7 +112,7 @@ class AUVModel:
 
     @staticmethod
     def restoring_forces(eta) -> np.ndarray:
-        """g(eta) = 0: neutrally buoyant with CB = CG (MODEL_AND_CONTROLLER.md §2.2)."""
+        """g(eta) = 0: neutrally buoyant with CB = CG, no restoring force or moment."""
         import numpy as np
 
         return np.zeros(6)

@@ -115,7 +115,7 @@ class VehicleParameters:
     # -- derived matrices ---------------------------------------------------------------
     #
     # M_RB, M_A, M and D_L are block-diagonal under the DOF permutation (u), (p), (v, r),
-    # (w, q): the couplings of §10 are the only off-diagonal entries a parameter set can hold.
+    # (w, q): the test couplings are the only off-diagonal entries a parameter set can hold.
     # The ``*_entries`` methods give the entries on those blocks as plain floats (the form the
     # plant and the controller compute with, without numpy); the ``*_matrix`` methods give the
     # full 6 x 6 numpy arrays.
@@ -126,7 +126,7 @@ class VehicleParameters:
         return {(i, j): diagonal[i] if i == j else 0.0 for i, j in BLOCK_ENTRIES}
 
     def added_mass_entries(self) -> dict[tuple[int, int], float]:
-        """M_A = -[added mass derivatives], with the couplings of §10 off the diagonal."""
+        """M_A = -[added mass derivatives], with the test couplings off the diagonal."""
         return _entries(
             (self.X_udot, self.Y_vdot, self.Z_wdot, self.K_pdot, self.M_qdot, self.N_rdot),
             self.Y_rdot, self.N_vdot, self.Z_qdot, self.M_wdot,
@@ -138,7 +138,7 @@ class VehicleParameters:
         return {ij: rigid[ij] + added[ij] for ij in BLOCK_ENTRIES}
 
     def linear_damping_entries(self) -> dict[tuple[int, int], float]:
-        """D_L = -[linear damping derivatives], with the couplings of §10 off the diagonal."""
+        """D_L = -[linear damping derivatives], with the test couplings off the diagonal."""
         return _entries((self.X_u, self.Y_v, self.Z_w, self.K_p, self.M_q, self.N_r), self.Y_r, self.N_v, self.Z_q, self.M_w)
 
     def quadratic_damping_coefficients(self) -> tuple[float, float, float, float, float, float]:

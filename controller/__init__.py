@@ -1,6 +1,6 @@
 """controller: reference trajectories, kinematic guidance and backstepping control of the AUV.
 
-Pure numpy/scipy, built on :mod:`auv_model`; knows nothing of FMI. Layers (docs/control.md):
+Pure Python, built on :mod:`auv_model`; knows nothing of FMI. Layers (docs/control.md):
 
 * :mod:`controller.reference`: p_d(t) with analytic derivatives (the nominal spiral, a straight line).
 * :mod:`controller.guidance`: step 0, position error -> (u_d, theta_d, psi_d).
