@@ -1,4 +1,4 @@
-"""The ``auv-cosim`` command (COSIMULATION.md §7)."""
+"""The ``auv-cosim`` command: build, run, reference, validate; sweep and study from :mod:`cosim.cli.sweep`."""
 
 from __future__ import annotations
 

@@ -52,8 +52,8 @@ def add_parsers(sub) -> None:
     studies = st.add_subparsers(dest="study", required=True, metavar="STUDY")
     i = studies.add_parser(
         "insensitivity",
-        help="off-diagonal plant couplings (MODEL_AND_CONTROLLER.md §10) against a diagonal controller model",
-        description="Scales the §10 off-diagonal couplings of the plant from 0 to 3 while the controller's "
+        help="off-diagonal plant couplings against a diagonal controller model",
+        description="Scales the off-diagonal mass and damping couplings of the plant from 0 to 3 while the controller's "
                     "model stays diagonal, in the continuous-time reference and in the co-simulation, and "
                     "writes OUT/insensitivity.csv and OUT/insensitivity.png.",
     )

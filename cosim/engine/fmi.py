@@ -9,8 +9,8 @@ with the same interface; :func:`instance_for` picks the class from the model des
 status is checked and a non-OK one raises :class:`~cosim.errors.FMUError` naming component,
 function, status, time and the FMU's last log message.
 
-pythonfmu pitfall 1 (COSIMULATION.md §6): pythonfmu's and pythonfmu3's library destructor
-crashes the host at exit. An ``atexit`` hook calls the exported ``finalizePythonInterpreter()``
+The exit guard (``docs/fmi-notes.md``, "Crash at process exit"): pythonfmu's and pythonfmu3's
+library destructor crashes the host at exit. An ``atexit`` hook calls the exported ``finalizePythonInterpreter()``
 of every pythonfmu or pythonfmu3 library loaded in the process
 (:func:`finalize_pythonfmu_libraries`), before C++ static destruction.
 """
@@ -209,7 +209,7 @@ class _Instance:
         self._check(function, fn(self._c, *args))
 
     def _instantiated_library(self) -> None:
-        """Book-keeping after a successful instantiation (exit guard of pitfall 1)."""
+        """Book-keeping after a successful instantiation (for the exit guard)."""
         self._instantiated = True
         if getattr(self.fmu, "dll", None) is not None and hasattr(self.fmu.dll, "finalizePythonInterpreter"):
             finalize_at_exit(self.fmu.dll._name)

@@ -1,4 +1,4 @@
-"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3`` (COSIMULATION.md §2).
+"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3`` (semantics: ``docs/cosimulation.md``).
 
 A system may mix FMI 2.0 and FMI 3.0 components: each gets the instance class of its model
 description's ``fmiVersion`` (:func:`cosim.engine.fmi.instance_for`), and Real (FMI 2.0) and
@@ -128,7 +128,7 @@ class Master:
         self.system = system
         # run the communication points in the compiled loop of cosim.engine.loop where it builds
         self.use_native_loop = native_loop
-        # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say (pitfall 9)
+        # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
         self.instance_factory = instance_factory or instance_for
         self.settings = settings
         self.t0 = system.start_time if settings.start_time is None else settings.start_time

@@ -6,59 +6,9 @@ and return a result in the project's layout: a numpy structured array, first fie
 (``plant.eta.x``). Row ``k`` holds what the tool reports at ``t_k = k*h``; row 0 is the
 state after initialization. ``record=()`` records every output of every component.
 
-What the tools compute (measured with libcosim 0.11.2 from libcosimpy 0.0.6 and ecos 0.7.2
-from ecospy 0.7.2 on pythonfmu FMUs, ``tests/test_interop.py``); ``y_k`` is a producer's
-output at ``t_k`` and ``g`` a block with direct feedthrough:
-
-* Both are fixed-step **Jacobi** masters: every FMU steps from ``t_k`` to ``t_{k+1}`` with
-  inputs held at its producers' outputs at ``t_k``, then all outputs are exchanged.
-* The output of a feedthrough block that is passed on at ``t_{k+1}`` is read right after
-  the block's own step, so it is ``g(y_k)`` computed from the input of the step just
-  finished: each feedthrough block in a chain adds one more step of delay.
-* Initialization propagates start values along the connections (inputs do not start at 0).
-* Both integrate exactly the same trajectory. The project's Jacobi mode ("read every output
-  after the step, then set every input") reproduces it.
-
-What they report at ``t_k`` differs for inputs and feedthrough outputs:
-
-* libcosim: the values read right after each FMU's step to ``t_k``. An input shows the value
-  used over ``[t_{k-1}, t_k]``; a feedthrough output shows ``g(y_{k-1})``, the value its
-  consumers receive.
-* ecos: the values read again after the new inputs have been set. An input shows the value
-  that will be used over ``[t_k, t_{k+1}]``; a feedthrough output shows ``g(y_k)``, which is
-  *not* the value its consumers receive.
-* Outputs without feedthrough: the state after the step to ``t_k``, in both.
-
-Time: libcosim counts integer nanoseconds and passes ``currentCommunicationPoint = t_k``
-and ``stepSize = fl(t_{k+1}) - fl(t_k)``; ecos keeps a float running sum ``t += h``, which
-is both its reported time and the ``currentCommunicationPoint`` it passes, with
-``stepSize = h``. The differences are round-off.
-
-SSP: both read inline bindings (``ssd:ParameterValues`` holding an ``ssv:ParameterSet``) and
-external ``.ssv`` files, take the namespace prefixes ``ssd:``, ``ssc:``, ``ssv:`` literally,
-and need ``version="1.0"`` and a ``name`` on every ParameterSet. libcosim applies each
-component's first ParameterSet and only logs a warning for a binding it cannot apply; ecos
-applies the one set named at initialization. These functions check after initialization
-that every bound Real or Integer parameter has its bound value. Start time must be 0.
-
-pythonfmu FMUs embed the host's Python. Loaded by libcosim or ecos inside a Python process
-they use the running interpreter and need nothing. A non-Python host (the ``ecos`` command
-line, or ecos's ``proxyfmu`` processes used for ``proxyfmu://`` component sources) needs
-:func:`pythonfmu_host_env`: ``LD_PRELOAD`` with the full path of this interpreter's
-libpython (the bare soname resolves to Debian's own Python, which lacks numpy; either way
-the host dies with a segmentation fault) and ``PYTHONEXECUTABLE``, which makes the embedded
-interpreter adopt this interpreter's environment (a virtualenv's site-packages are
-otherwise invisible). ``PYTHONHOME`` is not needed.
-
-A run happens by default in a fresh Python worker process (``isolated=True``): a failing or
-crashing FMU, the ``sys.modules`` that all pythonfmu FMUs of a process share and the
-libraries that stay loaded then stay out of the caller's process, and the worker ends
-without interpreter finalization once its result is saved (after ecos has unloaded the
-project's FMUs, finalization can crash; see :func:`_worker_exit`). In-process runs rely on the exit
-guard of :mod:`cosim.engine.fmi` (:func:`finalize_pythonfmu_libraries` at exit): a pythonfmu library (the first one
-the process loaded) stays mapped after the tool has freed its instances, and at exit its
-destructor reads memory that C++ static destruction has already freed
-(``spec/COSIMULATION.md`` §6, pitfall 1; valgrind shows it, the guard removes it).
+By default a run happens in a fresh Python worker process (``isolated=True``), so a failing
+or crashing FMU stays out of the caller's process. What each tool computes and reports, and
+why runs are isolated: ``docs/third-party-masters.md``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``auv-cosim build``: the project's FMUs and the spiral system, and the on-demand build cache.
 
-Layout of a build folder ``DIR`` (COSIMULATION.md §7, plus the optional parts)::
+Layout of a build folder ``DIR``::
 
     DIR/AUVPlant.fmu, BacksteppingController.fmu, SpiralReference.fmu   FMI 2.0 (pythonfmu)
     DIR/spiral.ssp                        the spiral system over the FMI 2.0 FMUs

@@ -246,7 +246,7 @@ def _readme(system: System, name: str, md: ModelDescription, input_names: Sequen
         "",
         f"Exported by {md.generationTool or 'auv-cosim'} for auv-cosim; the FMU embeds the host's "
         "Python 3 with numpy (a non-Python importer needs libpython preloaded, see the project's "
-        "COSIMULATION.md §5).",
+        "README, \"Using the FMUs in other tools\").",
         "",
         "## How the reference was produced",
         "",
@@ -389,7 +389,7 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
 
 
 def _guard_library(unzipdir: Path, md: ModelDescription) -> None:
-    """Register the FMU library's exit finalizer before FMPy loads it (pitfall 1)."""
+    """Register the FMU library's exit finalizer before FMPy loads it (the pythonfmu exit guard of cosim.engine.fmi)."""
     import fmpy
 
     platform = fmpy.platform_tuple if md.fmiVersion.startswith("3") else fmpy.platform

@@ -1,4 +1,4 @@
-"""The spiral scenario of MODEL_AND_CONTROLLER.md §9 as a system of three FMUs.
+"""The spiral scenario (``docs/control.md``, "The nominal scenario") as a system of three FMUs.
 
 Components ``plant`` (AUVPlant), ``controller`` (BacksteppingController) and ``reference``
 (SpiralReference), wired by name: every plant output and every reference output drives the

@@ -1,4 +1,4 @@
-"""Summary metrics of a tracking run: the ``summary.json`` of COSIMULATION.md §7.
+"""Summary metrics of a tracking run: ``summary.json`` (its keys: README, "Reading summary.json").
 
 The position error is e = plant (x, y, z) − reference p_d at the same time row, i.e. the
 columns :data:`POSITION_COLUMNS` minus :data:`REFERENCE_COLUMNS`. Time means the recorded
@@ -19,7 +19,7 @@ from fmu_src.interface import ETA, P_D, TAU
 
 from cosim.engine.results import TIME, column, require_columns
 
-#: Component names of the spiral system (COSIMULATION.md §7).
+#: Component names of the spiral system.
 PLANT = "plant"
 CONTROLLER = "controller"
 REFERENCE = "reference"
@@ -111,7 +111,7 @@ def summarize(
     wall_time_s: float,
     steps: int,
 ) -> dict[str, Any]:
-    """The metrics of COSIMULATION.md §7 for one run, as a dict with the keys :data:`SUMMARY_KEYS`.
+    """The metrics of ``summary.json`` for one run, as a dict with the keys :data:`SUMMARY_KEYS`.
 
     ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
     :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).

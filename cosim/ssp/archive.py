@@ -1,47 +1,9 @@
 """SSP 1.0 system files: read and write ``SystemStructure.ssd`` and ``.ssp`` archives.
 
-What is written (one dialect that libcosim and ecos both run unchanged):
-
-* Namespace prefixes exactly ``ssd``, ``ssc``, ``ssv``, declared on the root element. Both
-  tools look elements up by their *prefixed* name (libcosim with boost property_tree, ecos with
-  pugixml; neither resolves namespaces), so another prefix makes them see nothing.
-* ``version="1.0"``: ecos refuses any other version string.
-* Every component ``type="application/x-fmu-sharedlibrary"``, ``source="resources/X.fmu"``
-  (resolved against the directory holding the ``.ssd``; both tools extract the archive and
-  resolve it the same way).
-* Connectors for every input, output and parameter of the FMU, with ``kind`` and always a type
-  element (``ssc:Real unit=..``, ``ssc:Integer``, ``ssc:Boolean``, ``ssc:String``): libcosim
-  throws "A valid connector type was not found!" for a connector without one and rejects a
-  connection naming an undeclared connector (ecos checks the start connector only, and
-  refuses to connect connectors of different types). Enumeration, binary and clock variables
-  get no connector (libcosim aborts on ``ssc:Enumeration``). Units used are defined in
-  ``ssd:Units`` with their SI ``ssc:BaseUnit``; a unit that cannot be expressed in SI base units
-  is left off the connector.
-* One ``ssd:ParameterBinding`` per component with inline
-  ``ssd:ParameterValues/ssv:ParameterSet name="initialValues"``; values typed after the FMU
-  variable (``ssv:Real``/``Integer``/``Boolean``/``String``).
-* ``ssd:DefaultExperiment startTime= stopTime=``.
-
-What each tool accepts (read from libcosim ``src/cosim/ssp/ssp_parser.cpp`` and
-``ssp_loader.cpp``, ecos ``src/ecos/ssp/ssp.cpp`` and ``ssp_loader.cpp``, and checked by loading
-archives written here in libcosimpy 0.0.6 and ecospy 0.7.2, see ``tests/test_ssp.py``):
-
-* Parameter bindings: both accept the inline form (``ssd:ParameterValues`` holding an
-  ``ssv:ParameterSet``) and a separate ``.ssv`` file named by ``source`` (relative to the SSD's
-  directory); both give the same values.
-* libcosim (``CosimExecution.from_ssp_file``) applies each component's *first* parameter set
-  by default, whatever its name; a later binding of the same component is only used when its
-  set is selected by name. A binding that targets a variable of the wrong causality is logged
-  and ignored, not an error.
-* ecos (``EcosSimulation(ssp_path=...)``) applies **no** parameter set unless its name is
-  given: ``sim.init(parameter_set="initialValues")`` (CLI ``--parameterSet initialValues``);
-  without it every FMU runs on its own start values. Two bindings of one component with the
-  same set name: the later replaces the earlier entirely. Variables are named
-  ``component::variable`` in ecos, ``component.variable`` here.
-* Neither supports parameter mappings (``ssd:ParameterMapping``), ``prefix``, nested systems
-  or signal dictionaries; libcosim honours ``ssc:LinearTransformation`` on connections, ecos
-  too (Real only). This project writes none of these and its reader rejects them rather than
-  run a different model than the file describes.
+The writer writes one dialect that libcosim and ecos both run unchanged (namespace prefixes
+``ssd``/``ssc``/``ssv``, ``version="1.0"``, a typed connector for every input, output and
+parameter, one inline parameter set ``initialValues`` per component, a default experiment);
+``docs/ssp-notes.md`` says why each choice, and what each tool accepts.
 
 The reader accepts both binding forms (several bindings per component apply in order, later
 values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources; it

@@ -1,12 +1,13 @@
 """Built-in studies: sweeps with their own table and figure.
 
-``insensitivity`` (MODEL_AND_CONTROLLER.md §10, scenario D, and §11): the off-diagonal mass
-and damping couplings of §10 are scaled by s (0 to 3) in the plant, while the controller's
+``insensitivity``: the off-diagonal mass and damping couplings (``docs/model.md``, "Couplings
+for the insensitivity study") are scaled by s (0 to 3) in the plant, while the controller's
 model stays diagonal (its couplings are bound to 0). Every scale runs twice: as the
 continuous-time reference (``run_reference`` with ``plant.<coupling>`` bindings), which
-isolates the bias the ignored couplings cause (§10: 3.3 mm at s = 1, 4.4 mm at s = 3), and
+isolates the bias the ignored couplings cause (3.3 mm at s = 1, 4.4 mm at s = 3 in an
+independent simulation, ``docs/control.md``, "Closed-loop results"), and
 as a co-simulation at the communication step h, which adds the sampled-data bias of the zero-
-order hold (COSIMULATION.md §3: 0.0335 m at h = 0.05 s).
+order hold (0.0335 m at h = 0.05 s, ``docs/cosimulation.md``, "The sampled-data bias").
 
 How "the co-simulated error is the sampled-data bias plus the coupling bias" is checked:
 both biases are small perturbations of one exponentially stable loop, so their error
@@ -56,7 +57,7 @@ COLUMNS = (
 
 
 def coupling_bindings(scale: float, component: str = "plant") -> dict[str, float]:
-    """The §10 couplings times ``scale`` as ``component.<name>`` bindings."""
+    """The off-diagonal couplings times ``scale`` as ``component.<name>`` bindings."""
     return {f"{component}.{name}": float(value) * scale for name, value in COUPLINGS.items()}
 
 
@@ -170,7 +171,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
         left.plot(s, [1e3 * (r["reference_max_error_m"] or np.nan) for r in rows], marker="o",
                   label="continuous-time reference")
         left.plot([1.0, 3.0], [3.3, 4.4], linestyle="none", marker="x", markersize=8, color="black",
-                  label="§10 (scenario D; ×3)")
+                  label="independent simulation (s = 1, 3)")
         left.set_xlabel("coupling scale s (plant), controller model diagonal")
         left.set_ylabel("max |e| for t >= 100 s [mm]")
         left.set_title("bias of the ignored couplings")
@@ -185,7 +186,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
         right.set_ylabel("max |e| for t >= 100 s [mm]")
         right.set_title("co-simulated error")
         right.legend(loc="best")
-        figure.suptitle("Insensitivity to off-diagonal mass and damping terms (MODEL_AND_CONTROLLER.md §10-11)",
+        figure.suptitle("Insensitivity to off-diagonal mass and damping terms",
                         fontsize=11)
         return save_figure(figure, path)
 

@@ -1,6 +1,6 @@
 """FMU instances kept instantiated across runs in one process, reset between runs.
 
-COSIMULATION.md §6, pitfall 9: repeated ``fmi2Instantiate``/``fmi2FreeInstance`` cycles in one
+Repeated ``fmi2Instantiate``/``fmi2FreeInstance`` cycles in one
 process crash or hang after about a thousand with some FMUs, so a process that runs many
 cases (a sweep worker) keeps one instance per component and FMU, and reuses it: at the end
 of a run it is terminated instead of freed, and at the start of the next one

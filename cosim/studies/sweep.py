@@ -6,7 +6,7 @@ Each case is one co-simulation as ``auv-cosim run`` does it (or, for the algorit
 Where the cases run
     By default on a :class:`distributed.LocalCluster` of worker *processes* with one thread
     each (pythonfmu FMUs share one Python interpreter per process, so threads give nothing,
-    COSIMULATION.md §6 pitfall 8); with a scheduler address, on that existing cluster.
+    ``docs/fmi-notes.md``, "One interpreter per process"); with a scheduler address, on that existing cluster.
 
 How the FMUs get to the workers
     Never through a shared disk: the system is one ``.ssp`` archive (its FMUs inside), sent
@@ -15,7 +15,7 @@ How the FMUs get to the workers
     keeps the plugin, so a worker that joins or is restarted mid-sweep gets it too. Tasks
     carry only the digest and the case's values.
 
-How workers reuse FMU instances (pitfall 9)
+How workers reuse FMU instances
     A worker process reads the archive and the model descriptions once per system and keeps
     one :class:`~cosim.studies.pool.InstancePool`: every case after the first resets the instances of
     the previous case (``fmi2Reset``) instead of instantiating new ones. Only an instance that
