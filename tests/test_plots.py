@@ -5,9 +5,11 @@ from __future__ import annotations
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.lines import Line2D
 
 from cosim.spiral.figures import FIGURE_FILES, DPI, controls_figure, errors_figure, plot_all, trajectory_figure
 from cosim.engine.results import MissingColumnsError, ResultsError, from_arrays
@@ -129,3 +131,117 @@ def test_plotting_does_not_import_pyplot(tmp_path):
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["3", "False"]
+
+
+# --------------------------------------------------------- what the figures say about themselves
+
+
+def with_roll_drift(result: np.ndarray) -> np.ndarray:
+    """The synthetic run with the 6-DOF roll drift: phi grows at 0.005 rad/s, and the turning
+    moment moves from N to M as it does (M ~ sin(phi), N ~ cos(phi))."""
+    t = result["time"]
+    phi = 0.005 * t
+    columns = {name: result[name] for name in result.dtype.names[1:]}
+    columns["plant.eta.phi"] = phi
+    columns["controller.tau.M"] = result["controller.tau.M"] + 2.6 * np.sin(phi)
+    columns["controller.tau.N"] = result["controller.tau.N"] - 1.0 + 1.0 * np.cos(phi)
+    return from_arrays(t, columns)
+
+
+def legend_labels(ax) -> list[str]:
+    return [text.get_text() for text in ax.get_legend().get_texts()]
+
+
+def test_controls_figure_says_that_m_and_n_drift_with_the_roll_angle():
+    figure = controls_figure(with_roll_drift(spiral()))
+    zoom_x, zoom_m, zoom_n = figure.axes[1], figure.axes[3], figure.axes[5]
+    assert zoom_x.get_title(loc="left") == "t ≥ 100 s: mean X (dashed) = 66.2 N"  # X is steady
+    assert zoom_m.get_title(loc="left") == "t ≥ 100 s: M not steady, 1.25 → 2.59 N m"
+    assert zoom_n.get_title(loc="left").startswith("t ≥ 100 s: N not steady, ")
+    heading = figure.get_suptitle()
+    assert "roll angle φ drifts from 0.5 to 1.5 rad" in heading and "M and N drift with it" in heading
+    assert "docs/model.md" in heading
+
+
+def test_controls_figure_without_drift_offers_the_means():
+    figure = controls_figure(spiral())  # no roll column, M and N settle
+    titles = [figure.axes[i].get_title(loc="left") for i in (1, 3, 5)]
+    assert all(": mean " in title and "not steady" not in title for title in titles)
+    assert "drifts" not in figure.get_suptitle()
+
+
+def test_controls_legend_explains_the_shading_and_the_dashed_mean():
+    figure = controls_figure(spiral())
+    assert legend_labels(figure.axes[0]) == ["zero", "t ≥ 100 s (zoomed on the right)", "mean over t ≥ 100 s"]
+    short = controls_figure(spiral(stop=60.0, bias=0.0))
+    assert legend_labels(short.axes[0]) == ["zero"]  # no shading, no mean: nothing else to explain
+
+
+def test_errors_legend_explains_thresholds_and_settle_lines():
+    labels = legend_labels(errors_figure(spiral()).axes[0])
+    assert labels == ["|e|", "|e| = 10 cm", "settle time (|e| stays below from then on)", "|e| = 1 cm"]
+
+
+def test_trajectory_legend_explains_filled_and_hollow_markers():
+    legend = trajectory_figure(spiral()).axes[1].get_legend()
+    assert legend.get_title().get_text() == "markers: vehicle filled, reference hollow"
+    drawn = [line for line in legend.findobj(Line2D) if line.get_marker() in ("o", "s")]
+    # start and end each shown twice: the vehicle's filled marker and the reference's hollow one
+    assert [(line.get_marker(), line.get_markerfacecolor() == "none") for line in drawn] == [
+        ("o", False), ("o", True), ("s", False), ("s", True)]
+
+
+def sweep_rows(stop_time: float) -> list[dict]:
+    """Rows of a 4 x 2 sweep over step and reference.radius, as the case store holds them."""
+    rows = []
+    for h in (0.02, 0.05, 0.1, 0.2):
+        for radius in (20.0, 30.0):
+            error = 0.67 * h * radius / 20.0
+            rows.append({"status": "ok", "step": h, "reference.radius": radius, "final_error_m": error,
+                         "max_error_after_100s_m": error if stop_time >= 100 else None,
+                         "settle_time_10cm_s": 20.0 + 10.0 * h, "settle_time_1cm_s": None,
+                         "peak_abs_tau.X": 680.0})
+    rows.append({"status": "failed", "step": 0.5, "reference.radius": 20.0})
+    return rows
+
+
+def test_sweep_figures_label_both_axes_with_units(tmp_path, monkeypatch):
+    from cosim import sweep_report
+
+    figures = []
+    monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    paths = sweep_report.sweep_figures(sweep_rows(300.0), ["step", "reference.radius"], tmp_path,
+                                       {"reference.radius": "m"})
+    assert [p.name for p in paths] == ["metrics_vs_step.png", "metrics_vs_reference.radius.png"]
+    by_step, by_radius = figures
+    assert [ax.get_xlabel() for ax in by_step.axes] == ["step [s]"] * 4
+    assert [ax.get_xlabel() for ax in by_radius.axes] == ["reference.radius [m]"] * 4
+    assert [ax.get_ylabel() for ax in by_step.axes] == [
+        "|e| at the stop time [m]", "max |e| for t >= 100 s [m]", "|e| < 10 cm from [s]", "peak |X| [N]"]
+    # the legend names the other parameter's values with their unit, and says what a marker is
+    legend = by_step.axes[0].get_legend()
+    assert legend.get_title().get_text() == "each marker: one case"
+    assert legend_labels(by_step.axes[0]) == ["reference.radius = 20 m", "reference.radius = 30 m"]
+    assert legend_labels(by_radius.axes[0])[0] == "step = 0.02 s"
+
+
+def test_sweep_figures_of_a_short_run_have_no_empty_panel(tmp_path, monkeypatch):
+    from cosim import sweep_report
+
+    figures = []
+    monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    sweep_report.sweep_figures(sweep_rows(60.0), ["step"], tmp_path)
+    (figure,) = figures
+    assert len(figure.axes) == 3  # no "max |e| for t >= 100 s" panel: no case ran that long
+    assert "max |e| for t >= 100 s [m]" not in [ax.get_ylabel() for ax in figure.axes]
+    for ax in figure.axes:
+        assert ax.lines or ax.collections, ax.get_ylabel()
+    assert legend_labels(figure.axes[0]) == ["successful cases"]
+
+
+def test_sweep_parameter_units_come_from_the_fmus(fmu_dir):
+    from cosim.spiral import spiral_system
+    from cosim.sweep_report import parameter_units
+
+    units = parameter_units(spiral_system(fmu_dir), ["step", "reference.radius", "controller.K.x", "plant.m", "nope"])
+    assert units == {"step": "s", "reference.radius": "m", "controller.K.x": "1/s", "plant.m": "kg"}

@@ -17,7 +17,9 @@ import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from fmu_src.interface import UNITS
 
@@ -126,15 +128,26 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
         ax2.set_ylabel(f"north x [{_unit('eta.x')}]")
         ax2.set_title("plan view")
 
+        def ends(marker: str) -> tuple[Line2D, Line2D]:
+            """The vehicle's (filled) and the reference's (hollow) marker, shown side by side."""
+            pair = []
+            for color in (VEHICLE_COLOR, REFERENCE_COLOR):
+                style = _marker_style(marker, color)
+                pair.append(Line2D([], [], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
+                                   markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
+                                   markeredgewidth=style["linewidth"]))
+            return tuple(pair)
+
         handles = [
             Line2D([], [], color=VEHICLE_COLOR, label="vehicle p"),
             Line2D([], [], color=REFERENCE_COLOR, linestyle="--", linewidth=1.1, label="reference p_d"),
-            Line2D([], [], marker="o", color="black", markersize=5.5, linestyle="none",
-                   label=f"start (t = {result[TIME][0]:g} s)"),
-            Line2D([], [], marker="s", color="black", markersize=5.5, linestyle="none",
-                   label=f"end (t = {result[TIME][-1]:g} s)"),
+            ends("o"),
+            ends("s"),
         ]
-        ax2.legend(handles=handles, loc="best")
+        labels = ["vehicle p", "reference p_d", f"start (t = {result[TIME][0]:g} s)",
+                  f"end (t = {result[TIME][-1]:g} s)"]
+        legend = ax2.legend(handles=handles, labels=labels, loc="best", handler_map={tuple: HandlerTuple(ndivide=None)})
+        legend.set_title("markers: vehicle filled, reference hollow", prop={"size": 7.5})
         _suptitle(figure, "Trajectory", title)
     return figure
 
@@ -174,12 +187,15 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
         ax_norm.plot(time, norm, color="black", linewidth=1.3, label="|e|")
         if positive.size:
             ax_norm.set_yscale("log", nonpositive="mask")
+        settle_drawn = False
         for (key, threshold), style in zip(SETTLE_THRESHOLDS_M.items(), ("--", ":")):
             label = f"{threshold * 100:g} cm"
-            ax_norm.axhline(threshold, color=THRESHOLD_COLOR, linestyle=style, linewidth=1.0, label=label)
+            ax_norm.axhline(threshold, color=THRESHOLD_COLOR, linestyle=style, linewidth=1.0, label=f"|e| = {label}")
             settled = settle_time(time, norm, threshold)
             if settled is not None and settled > time[0]:
-                ax_norm.axvline(settled, color=THRESHOLD_COLOR, linestyle=style, linewidth=0.8, alpha=0.7)
+                ax_norm.axvline(settled, color=THRESHOLD_COLOR, linestyle=style, linewidth=0.8, alpha=0.7,
+                                label=None if settle_drawn else "settle time (|e| stays below from then on)")
+                settle_drawn = True
                 ax_norm.annotate(
                     f"< {label} from {settled:.3g} s", xy=(settled, threshold), xytext=(4, 3),
                     textcoords="offset points", fontsize=7.5, color=THRESHOLD_COLOR,
@@ -217,13 +233,52 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
     return figure
 
 
+#: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
+ROLL_COLUMN = "plant.eta.phi"
+
+#: A signal counts as steady for t >= 100 s when its range there is below this fraction of its
+#: size (the larger of |mean| and 1 % of its peak over the run).
+STEADY_TOLERANCE = 0.05
+
+#: A roll angle that moves by more than this over t >= 100 s is called a drift (rad).
+ROLL_DRIFT_RAD = 0.05
+
+
+def is_steady(values: np.ndarray, peak: float) -> bool:
+    """Whether ``values`` (a signal over t >= 100 s) stay within :data:`STEADY_TOLERANCE` of
+    their size; ``peak`` is the signal's peak |value| over the whole run."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return True
+    size = max(abs(float(np.mean(finite))), 0.01 * peak)
+    return float(np.ptp(finite)) <= STEADY_TOLERANCE * size
+
+
+def roll_drift(result: np.ndarray, steady: np.ndarray) -> tuple[float, float] | None:
+    """(phi at 100 s, phi at the end) if the result has the roll angle and it drifts by more
+    than :data:`ROLL_DRIFT_RAD` over t >= 100 s, else None."""
+    if ROLL_COLUMN not in (result.dtype.names or ()) or np.count_nonzero(steady) < 2:
+        return None
+    phi = np.asarray(result[ROLL_COLUMN], dtype=float)[steady]
+    if not np.all(np.isfinite(phi)) or np.ptp(phi) <= ROLL_DRIFT_RAD:
+        return None
+    return float(phi[0]), float(phi[-1])
+
+
 def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
-    """X, M and N over the whole run, and (right) zoomed on t >= 100 s with their means."""
+    """X, M and N over the whole run, and (right) zoomed on t >= 100 s with their means.
+
+    A signal that is not steady over t >= 100 s says so in its zoom title (with its first and
+    last value there) instead of offering its mean as a steady state. When the roll angle drifts
+    (6-DOF model: p stays 0, the Euler roll angle grows as psi_dot sin(theta) and nothing rights
+    the vehicle), the figure says that M and N drift with it.
+    """
     require_columns(result, TAU_COLUMNS, "controls_figure")
     _check_rows(result, "controls_figure")
     time = np.asarray(result[TIME], dtype=float)
     steady = _steady(time)
     show_steady = int(np.count_nonzero(steady)) >= 2
+    drift = roll_drift(result, steady)
 
     with matplotlib.rc_context(_STYLE):
         figure = _new_figure(11.0 if show_steady else 7.5, 7.0)
@@ -233,35 +288,55 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
         for row, name in enumerate(TAU_COLUMNS):
             port = name.split(".", 1)[1]  # "tau.X"
             symbol = port.split(".", 1)[1]
+            unit = _unit(port)
             values = np.asarray(result[name], dtype=float)
-            label = f"{symbol} [{_unit(port)}]"
+            label = f"{symbol} [{unit}]"
             ax = axes[row, 0]
             ax.plot(time, values, color=COMPONENT_COLORS[row])
             ax.axhline(0.0, color="black", linewidth=0.6)
             ax.set_ylabel(label)
             ax.set_xlim(time[0], time[-1])
             finite = np.abs(values[np.isfinite(values)])
+            peak = float(finite.max()) if finite.size else 0.0
             if finite.size:
-                ax.set_title(f"{symbol}: peak |{symbol}| = {finite.max():.4g} {_unit(port)}", loc="left")
+                ax.set_title(f"{symbol}: peak |{symbol}| = {peak:.4g} {unit}", loc="left")
             if row:
                 ax.sharex(axes[0, 0])
             if show_steady:
                 ax.axvspan(time[steady][0], time[-1], color="#e8e8e8", alpha=0.5, linewidth=0)
                 zoom = axes[row, 1]
-                mean = float(np.mean(values[steady]))
-                zoom.plot(time[steady], values[steady], color=COMPONENT_COLORS[row])
+                late = values[steady]
+                mean = float(np.mean(late))
+                zoom.plot(time[steady], late, color=COMPONENT_COLORS[row])
                 zoom.axhline(mean, color="black", linestyle="--", linewidth=0.9)
                 zoom.set_xlim(time[steady][0], time[-1])
                 zoom.ticklabel_format(axis="y", useOffset=False)
-                zoom.set_title(f"t ≥ {TRANSIENT_END_S:g} s: mean {symbol} (dashed) = {mean:.4g} {_unit(port)}",
-                               loc="left")
+                if is_steady(late, peak):
+                    text = f"t ≥ {TRANSIENT_END_S:g} s: mean {symbol} (dashed) = {mean:.4g} {unit}"
+                else:
+                    text = f"t ≥ {TRANSIENT_END_S:g} s: {symbol} not steady, {late[0]:.3g} → {late[-1]:.3g} {unit}"
+                zoom.set_title(text, loc="left")
                 if row:
                     zoom.sharex(axes[0, 1])
         for ax in axes[:-1].ravel():
             ax.tick_params(labelbottom=False)
         for ax in axes[-1]:
             ax.set_xlabel("time t [s]")
-        _suptitle(figure, "Control forces and moments τ = (X, M, N)", title)
+        handles = [Line2D([], [], color="black", linewidth=0.6, label="zero")]
+        if show_steady:
+            handles += [
+                Patch(color="#e8e8e8", alpha=0.5, linewidth=0,
+                      label=f"t ≥ {TRANSIENT_END_S:g} s (zoomed on the right)"),
+                Line2D([], [], color="black", linestyle="--", linewidth=0.9,
+                       label=f"mean over t ≥ {TRANSIENT_END_S:g} s"),
+            ]
+        axes[0, 0].legend(handles=handles, loc="upper right")
+        heading = "Control forces and moments τ = (X, M, N)"
+        if drift is not None:
+            heading += (f"\nthe roll angle φ drifts from {drift[0]:.3g} to {drift[1]:.3g} rad over "
+                        f"t ≥ {TRANSIENT_END_S:g} s (p ≈ 0, no restoring moment), and M and N drift with it: "
+                        "see docs/model.md")
+        _suptitle(figure, heading, title)
     return figure
 
 

@@ -91,10 +91,16 @@ def log_fits(values: Sequence[Any]) -> bool:
 
 
 def _log_axis(axis, set_scale) -> None:
+    """A log scale with plain numbers; of the minor ticks only 2 and 5 times a power of ten are
+    labelled (all nine crowd into each other)."""
     set_scale("log")
-    plain = FuncFormatter(lambda v, _: f"{v:g}")
-    axis.set_major_formatter(plain)
-    axis.set_minor_formatter(plain)
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+
+    def minor(v: float, _) -> str:
+        mantissa = v / 10.0 ** math.floor(math.log10(v) + 1e-9)
+        return f"{v:g}" if round(mantissa, 6) in (2.0, 5.0) else ""
+
+    axis.set_minor_formatter(FuncFormatter(minor))
 
 
 def _numeric(values: Sequence[Any]) -> bool:
@@ -105,46 +111,93 @@ def _file_name(name: str) -> str:
     return "metrics_vs_" + re.sub(r"[^A-Za-z0-9_.-]+", "_", name) + ".png"
 
 
-def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folder: Path) -> list[Path]:
+def parameter_units(system, names: Sequence[str]) -> dict[str, str]:
+    """{name: unit} of the varied ``names`` that are ``component.variable`` parameters of
+    ``system`` with a declared unit (from the FMUs' model descriptions); ``step`` is in s."""
+    from .preflight import load_interfaces, variable_unit
+    from .system import split_name
+
+    interfaces, _ = load_interfaces(system)
+    units = {"step": "s"}
+    for name in names:
+        try:
+            component, variable = split_name(name)
+        except ValueError:
+            continue
+        found = interfaces.get(component)
+        unit = variable_unit(found.variables[variable]) if found and variable in found.variables else None
+        if unit:
+            units[name] = unit
+    return units
+
+
+def axis_label(name: str, units: Mapping[str, str]) -> str:
+    """``reference.radius [m]``; a name without a known unit is shown alone."""
+    unit = units.get(name)
+    return f"{name} [{unit.replace('.', ' ')}]" if unit else name
+
+
+def _has_value(row: Mapping[str, Any], metric: str) -> bool:
+    value = row.get(metric)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folder: Path,
+                  units: Mapping[str, str] | None = None) -> list[Path]:
     """One figure per numeric varied parameter, ``figures/metrics_vs_<name>.png``: the
-    metrics of :data:`PLOTTED_METRICS` of the successful cases against it."""
+    metrics of :data:`PLOTTED_METRICS` of the successful cases against it.
+
+    ``units`` ({name: unit}, see :func:`parameter_units`; ``step`` is always in s) labels the
+    horizontal axes. A metric that no successful case has (the error after 100 s of runs
+    shorter than 100 s, a settle time never reached) gets no panel; a parameter with no
+    metric to draw gets no figure.
+    """
+    units = {"step": "s", **(units or {})}
     ok = [r for r in rows if r.get("status") == "ok"]
     written = []
     for name in names:
         xs = [r.get(name) for r in ok]
         if len(set(xs)) < 2 or not _numeric(xs):
             continue
+        metrics = [(metric, label) for metric, label in PLOTTED_METRICS if any(_has_value(r, metric) for r in ok)]
+        if not metrics:
+            continue
         others = [n for n in names if n != name]
         groups: dict[tuple, list[Mapping[str, Any]]] = {}
         for r in ok:
             groups.setdefault(tuple(r.get(n) for n in others), []).append(r)
         as_lines = len(groups) <= MAX_LINES and all(len(g) >= 2 for g in groups.values())
+        labelled = len(groups) <= MAX_LINES
+        n_rows, n_cols = (2, 2) if len(metrics) == 4 else (1, len(metrics))
         with matplotlib.rc_context(_STYLE):
-            figure = _new_figure(10.0, 7.0)
-            axes = figure.subplots(2, 2).ravel()
-            for ax, (metric, label) in zip(axes, PLOTTED_METRICS):
+            figure = _new_figure(10.0 if n_cols > 1 else 6.0, 7.0 if n_rows == 2 else 4.0)
+            axes = [figure.add_subplot(n_rows, n_cols, i + 1) for i in range(len(metrics))]
+            for ax, (metric, label) in zip(axes, metrics):
                 drawn = []
-                for key, group in groups.items():
-                    points = sorted((r[name], r.get(metric)) for r in group if isinstance(r.get(metric), (int, float)))
+                for index, (key, group) in enumerate(groups.items()):
+                    points = sorted((r[name], r[metric]) for r in group if _has_value(r, metric))
                     if not points:
                         continue
                     x, y = zip(*points)
                     drawn += y
-                    legend = ", ".join(f"{n} = {_text(v)}" for n, v in zip(others, key)) or None
+                    if others and labelled:
+                        legend = ", ".join(f"{n} = {_text(v)}{' ' + units[n].replace('.', ' ') if n in units else ''}"
+                                           for n, v in zip(others, key))
+                    elif not others:
+                        legend = "successful cases"
+                    else:  # too many combinations to name: one entry for all points
+                        legend = "successful cases (all combinations)" if index == 0 else None
                     if as_lines:
                         ax.plot(x, y, marker="o", markersize=4, label=legend)
                     else:
-                        ax.scatter(x, y, s=12, label=legend if len(groups) <= MAX_LINES else None)
-                if not drawn:
-                    ax.text(0.5, 0.5, "no case has a value", transform=ax.transAxes, ha="center", va="center")
+                        ax.scatter(x, y, s=12, label=legend)
                 if log_fits(xs):
                     _log_axis(ax.xaxis, ax.set_xscale)
                 if drawn and log_fits(drawn):
                     _log_axis(ax.yaxis, ax.set_yscale)
-                ax.set_xlabel(name)
+                ax.set_xlabel(axis_label(name, units))
                 ax.set_ylabel(label)
-                if others and len(groups) <= MAX_LINES and ax is axes[0]:
-                    ax.legend(loc="best")
+            axes[0].legend(loc="best", title="each marker: one case", title_fontsize=7.5)
             figure.suptitle(f"Sweep: metrics against {name} ({len(ok)} successful cases)", fontsize=11)
             folder.joinpath(FIGURES_DIR).mkdir(parents=True, exist_ok=True)
             written.append(save_figure(figure, folder / FIGURES_DIR / _file_name(name)))
