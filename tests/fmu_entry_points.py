@@ -27,7 +27,7 @@ SCRIPTS = {
 #: The value-getting and -setting methods of the bindings, by FMI version.
 ACCESSORS = {2: ("get_real", "set_real"), 3: ("get_float64", "set_float64")}
 
-#: The §10 couplings at scale 1 (auv_model.COUPLINGS), spelled out so this module imports nothing of the project.
+#: The test couplings at scale 1 (auv_model.COUPLINGS), spelled out so this module imports nothing of the project.
 COUPLINGS = {"Y_rdot": -20.0, "N_vdot": -20.0, "Z_qdot": 20.0, "M_wdot": 20.0,
              "Y_r": 30.0, "N_v": -40.0, "Z_q": -30.0, "M_w": 40.0}
 

@@ -206,7 +206,7 @@ def sweep_rows(stop_time: float) -> list[dict]:
 
 
 def test_sweep_figures_label_both_axes_with_units(tmp_path, monkeypatch):
-    from cosim import sweep_report
+    from cosim.studies import report as sweep_report
 
     figures = []
     monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
@@ -226,7 +226,7 @@ def test_sweep_figures_label_both_axes_with_units(tmp_path, monkeypatch):
 
 
 def test_sweep_figures_of_a_short_run_have_no_empty_panel(tmp_path, monkeypatch):
-    from cosim import sweep_report
+    from cosim.studies import report as sweep_report
 
     figures = []
     monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
@@ -240,8 +240,26 @@ def test_sweep_figures_of_a_short_run_have_no_empty_panel(tmp_path, monkeypatch)
 
 
 def test_sweep_parameter_units_come_from_the_fmus(fmu_dir):
-    from cosim.spiral import spiral_system
-    from cosim.sweep_report import parameter_units
+    from cosim.spiral.scenario import spiral_system
+    from cosim.studies.report import parameter_units
 
     units = parameter_units(spiral_system(fmu_dir), ["step", "reference.radius", "controller.K.x", "plant.m", "nope"])
     assert units == {"step": "s", "reference.radius": "m", "controller.K.x": "1/s", "plant.m": "kg"}
+
+
+def test_insensitivity_figure_labels_units_and_every_marker(tmp_path, monkeypatch):
+    from cosim.studies import insensitivity
+
+    figures = []
+    monkeypatch.setattr("cosim.spiral.figures.save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    rows = [{insensitivity.SCALE: s, "reference_max_error_m": 1e-3 * (3.3 * s + 1e-4),
+             "cosim_max_error_m": 1e-3 * (33.5 + 0.1 * s), "predicted_cosim_max_error_m": 1e-3 * (33.5 + 0.1 * s),
+             "sum_of_biases_m": 1e-3 * (33.5 + 3.3 * s)} for s in (0.0, 1.0, 3.0)]
+    insensitivity.insensitivity_figure(rows, tmp_path / "insensitivity.png", 0.05)
+    (figure,) = figures
+    left, right = figure.axes
+    for ax in (left, right):
+        assert "[1]" in ax.get_xlabel() and ax.get_ylabel().endswith("[mm]")
+        # every drawn line and marker has a legend entry
+        assert len(legend_labels(ax)) == len(ax.lines) and all(legend_labels(ax))
+    assert "docs/control.md" in legend_labels(left)[1]

@@ -104,7 +104,7 @@ def cmd_sweep(args) -> int:
     from cosim.engine.params import split_assignments, typed_parameters
     from cosim.ssp.archive import read_system
     from cosim.studies.sweep import SystemPackage, run_sweep
-    from cosim.studies.report import summary_table, sweep_figures
+    from cosim.studies.report import parameter_units, summary_table, sweep_figures
 
     path = _system_path(args.system)
     system = read_system(path)
@@ -122,7 +122,7 @@ def cmd_sweep(args) -> int:
     table = summary_table(report.rows, names)
     (args.out / "summary.txt").write_text(table + "\n", encoding="utf-8")
     if not args.no_plot:
-        sweep_figures(report.rows, names, args.out)
+        sweep_figures(report.rows, names, args.out, parameter_units(system, names))
     print(_report_line(report))
     print(table)
     if report.interrupted:

@@ -1,6 +1,6 @@
 """FMI cross-check artefacts for the project's FMUs, and the check that they reproduce.
 
-The FMI cross-check (repository ``modelica/fmi-cross-check``, rules 4.1 §9.1.4) publishes per
+The FMI cross-check (repository ``modelica/fmi-cross-check``, rules 4.1, section 9.1.4) publishes per
 exported FMU a folder with the FMU, the options to simulate it and a reference result.
 :func:`write_cross_check` writes that layout for the FMUs of a spiral build folder::
 

@@ -171,8 +171,8 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
         left.plot(s, [1e3 * (r["reference_max_error_m"] or np.nan) for r in rows], marker="o",
                   label="continuous-time reference")
         left.plot([1.0, 3.0], [3.3, 4.4], linestyle="none", marker="x", markersize=8, color="black",
-                  label="independent simulation (s = 1, 3)")
-        left.set_xlabel("coupling scale s (plant), controller model diagonal")
+                  label="independent simulation, s = 1 and 3 (docs/control.md)")
+        left.set_xlabel("coupling scale s [1] of the plant; controller model diagonal")
         left.set_ylabel("max |e| for t >= 100 s [mm]")
         left.set_title("bias of the ignored couplings")
         left.legend(loc="best")
@@ -182,7 +182,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
                    marker="+", markersize=8, label="sampled-data bias + coupling bias (vectors)")
         right.plot(s, [1e3 * (r["sum_of_biases_m"] or np.nan) for r in rows], linestyle=":",
                    label="sum of the two maxima")
-        right.set_xlabel("coupling scale s")
+        right.set_xlabel("coupling scale s [1]")
         right.set_ylabel("max |e| for t >= 100 s [mm]")
         right.set_title("co-simulated error")
         right.legend(loc="best")

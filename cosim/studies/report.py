@@ -17,6 +17,8 @@ from typing import Any
 import matplotlib
 from matplotlib.ticker import FuncFormatter
 
+from cosim.engine.preflight import load_interfaces, variable_unit
+from cosim.engine.system import split_name
 from cosim.spiral.figures import _STYLE, _new_figure, save_figure
 
 #: Metrics drawn against each varied parameter: (column, axis label).
@@ -114,9 +116,6 @@ def _file_name(name: str) -> str:
 def parameter_units(system, names: Sequence[str]) -> dict[str, str]:
     """{name: unit} of the varied ``names`` that are ``component.variable`` parameters of
     ``system`` with a declared unit (from the FMUs' model descriptions); ``step`` is in s."""
-    from .preflight import load_interfaces, variable_unit
-    from .system import split_name
-
     interfaces, _ = load_interfaces(system)
     units = {"step": "s"}
     for name in names:
