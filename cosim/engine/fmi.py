@@ -23,7 +23,9 @@ import os
 import shutil
 import sys
 import tempfile
+import itertools
 import threading
+import weakref
 from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
@@ -238,6 +240,22 @@ class _Instance:
             self.fmu.component = None
 
 
+def _fmi2_log_dispatch(env, instance_name, status, category, message) -> None:
+    instance = _FMI2_LOGGERS.get(env or 0)
+    if instance is not None:
+        instance._logger(env, instance_name, status, category, message)
+
+
+#: FMI 2.0 instances by the componentEnvironment their FMU passes back to the logger. fmpy's
+#: printf proxy (``addLoggerProxy``) keeps one logger for the whole process, the last one it
+#: was given, so every FMI 2.0 instance registers this one dispatcher, which hands each
+#: message to the instance it belongs to (a per-instance callback would receive the messages
+#: of every FMU instantiated before it).
+_FMI2_LOGGERS: weakref.WeakValueDictionary[int, Fmi2Instance] = weakref.WeakValueDictionary()
+_FMI2_LOGGER = fmi2CallbackLoggerTYPE(_fmi2_log_dispatch)
+_FMI2_ENVIRONMENTS = itertools.count(1)
+
+
 class Fmi2Instance(_Instance):
     """One FMI 2.0 co-simulation instance of a component."""
 
@@ -261,7 +279,10 @@ class Fmi2Instance(_Instance):
         """Instantiate; ``logging_on`` is passed on (pythonfmu FMUs deliver even their error
         messages only when it is true, so it is on by default)."""
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        callbacks.logger = _FMI2_LOGGER
+        self._environment = next(_FMI2_ENVIRONMENTS)
+        _FMI2_LOGGERS[self._environment] = self
+        callbacks.componentEnvironment = self._environment
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmi2_calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmi2_free)
         try:  # fmpy's C proxy formats the printf-style arguments of the log message
