@@ -22,6 +22,7 @@ from cosim.studies.cases import Case, SweepDefinitionError, SweepSettings, defin
 from cosim.cli.commands import main
 from cosim.spiral.summary import SUMMARY_KEYS
 from cosim.studies.report import log_fits
+from cosim.studies.store import read_cases
 
 # the sampled-data bias, radius 20 m: h -> (|e|(300 s), max |e| for t >= 100 s)
 SAMPLED_DATA_BIAS = {0.05: (0.0335, 0.0335), 0.1: (0.0698, 0.0698)}
@@ -219,8 +220,8 @@ def test_an_interrupted_sweep_keeps_its_finished_cases_and_a_rerun_completes_the
             process.wait()
     assert process.returncode == 130, err
     assert "interrupted" in err
-    done = table(folder)
-    assert 2 <= len(done) < 8 and len(done) == len(list((folder / "cases").glob("*.parquet")))
+    done = read_cases(folder)  # the table and any part written after it
+    assert 2 <= len(done) < 8 and len(done) == len(list((folder / "cases").glob("part-*.parquet")))
     assert all(r["status"] == "ok" for r in done)
     gone = psutil.wait_procs(list(workers), timeout=30)[1]  # the local cluster went with it
     assert not gone, f"worker processes left running: {gone}"
@@ -311,7 +312,7 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loop
     assert all(r["status"] == "ok" and r["steps"] == 6000 for r in rows)
     assert len(list((folder / "cases").glob("*.parquet"))) == 12
     # the case that was running on the killed worker was run again on a live one
-    lost = {k.removeprefix("auv-cosim-case-") for k in killed["keys"]}
+    lost = {k.rsplit("-", 1)[1] for k in killed["keys"]}  # auv-cosim-batch-<serial>-<first case id>
     assert lost and all(r["worker"] != killed["worker"] for r in rows if r["case_id"] in lost)
 
 
@@ -358,23 +359,3 @@ def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(spira
     assert len(cases) == 4 and {r["algorithm"] for r in cases} == {"reference", "gauss-seidel"}
 
 
-def test_a_case_rewritten_after_the_table_is_read_from_its_own_file(tmp_path):
-    """--retry-failed rewrites a case's file; the (throttled) table may still hold the old row."""
-    import os
-
-    import pyarrow.parquet as pq
-
-    from cosim.studies.store import CaseStore
-
-    store = CaseStore(tmp_path)
-    store.add({"case_id": "c1", "status": "failed", "error": "boom"})
-    store.write_table()
-    table_time = (tmp_path / "cases.parquet").stat().st_mtime
-    store._rewrite_cost = 1e9  # the table rewrite is not due yet
-    store.add({"case_id": "c1", "status": "ok", "error": None})  # the retry
-    assert pq.read_table(tmp_path / "cases.parquet").to_pylist()[0]["status"] == "failed"
-    case_file = next((tmp_path / "cases").glob("c1*.parquet"))
-    os.utime(case_file, (table_time + 5, table_time + 5))
-    os.utime(tmp_path / "cases.parquet", (table_time, table_time))
-    rows = CaseStore(tmp_path).load()
-    assert rows["c1"]["status"] == "ok" and rows["c1"]["error"] is None

@@ -1,20 +1,32 @@
-"""The table of a sweep's finished cases, safe against interruption.
+"""The table of a sweep's finished cases: append-only part files, consolidated on demand.
 
-Each finished case is written at once as a one-row Parquet file ``cases/<case id>.parquet``
-(to a temporary name, then renamed, so a file is either complete or absent); the table of all
-cases, ``cases.parquet``, is rewritten from them atomically, after every case while that is
-cheap and at least every few seconds otherwise (its rewrite is kept under a tenth of the
-time between two rewrites), and always when the sweep ends or is interrupted. The per-case
-files are the record: a sweep killed at any instant loses no finished case, and the next
-run's :meth:`CaseStore.load` rebuilds the table from them. A case id has one file, so a case
-can never appear twice.
+Layout of a sweep folder's record::
+
+    cases/part-<seq>-<random>.parquet   the rows of one batch of cases, written the moment the
+                                        batch finishes (a temporary name, synced, renamed: a part
+                                        is complete or absent)
+    cases.parquet                       the consolidated table: every finished case once
+
+Parts are numbered in the order they were written (``seq``). The consolidated table notes in
+its metadata the highest part number it includes, so reading the record is: the table, plus the
+few parts written after it. Where a case id appears more than once (a failed case run again
+with ``--retry-failed``), the row written last wins. Appending a part costs the same for the
+10th batch as for the 10 000th (one small file); the table is rewritten only when many parts
+have piled up since the last rewrite (:data:`CONSOLIDATE_AFTER_PARTS`, and then at most a
+tenth of the time since that rewrite), when the sweep ends or is interrupted, and never by a
+reader. A sweep killed at any instant loses no finished batch: the next :meth:`CaseStore.load`
+reads the parts the table lacks, and a damaged or missing table is rebuilt from the parts.
+
+Temporary files (``.*.tmp``) that a killed writer left behind are removed by
+:meth:`CaseStore.load`. Folders written by earlier versions (one ``cases/<case id>.parquet``
+per case) are read too; their rows count as written before any part.
 """
 
 from __future__ import annotations
 
-import os
+import re
+import secrets
 import time
-import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,12 +34,23 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..files import atomic_path, remove_temporaries
+
 CASES_DIR = "cases"
 TABLE = "cases.parquet"
 ID = "case_id"
 
-#: The table rewrite may take at most this share of the time since the last rewrite.
+#: Parts written since the last consolidation after which the table is rewritten during a sweep.
+CONSOLIDATE_AFTER_PARTS = 64
+
+#: A rewrite during a sweep may take at most this share of the time since the last one.
 _REWRITE_SHARE = 0.1
+
+#: Key of the consolidated table's metadata: the highest part number it includes.
+_THROUGH = b"auv_cosim.parts_through"
+
+_PART = re.compile(r"^part-(\d+)-[0-9a-f]+\.parquet$")
+_LEGACY = re.compile(r"^[0-9a-f]{16}\.parquet$")
 
 
 def _infer_type(values: Iterable[Any]):
@@ -43,115 +66,195 @@ def _infer_type(values: Iterable[Any]):
     return pa.string()
 
 
-def _temporary_sibling(path: Path) -> Path:
-    """A unique hidden name beside ``path`` (created with the usual permissions, not 0600)."""
-    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+def schema_for(columns: Sequence[str], types: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] = ()) -> pa.Schema:
+    """The schema of ``columns``: the type given in ``types``, else one inferred from ``rows``."""
+    return pa.schema([pa.field(c, types.get(c) or _infer_type(r.get(c) for r in rows)) for c in columns])
 
 
-def _atomic_write_table(table, path: Path) -> None:
-    tmp = _temporary_sibling(path)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+def rows_table(rows: Sequence[Mapping[str, Any]], schema: pa.Schema) -> pa.Table:
+    """``rows`` (dicts) as a table of ``schema`` (a missing value is null)."""
+    return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema}, schema=schema)
+
+
+def _concat(tables: Sequence[pa.Table]) -> pa.Table:
+    if len(tables) == 1:
+        return tables[0]
+    return pa.concat_tables(tables, promote_options="permissive")
+
+
+def _latest(table: pa.Table) -> pa.Table:
+    """``table`` with each case id once: its last row."""
+    ids = table.column(ID).to_pylist()
+    last = {case_id: k for k, case_id in enumerate(ids)}
+    if len(last) == len(ids):
+        return table
+    return table.take(sorted(last.values()))
 
 
 class CaseStore:
-    """The finished cases of the sweep in ``folder``, by case id (see module doc).
+    """The finished cases of the sweep in ``folder`` (see the module doc).
 
     ``types`` fixes the Arrow type of known columns (``{"final_error_m": pa.float64()}``);
     other columns get a type inferred from their values.
     """
 
-    def __init__(self, folder: Path, types: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, folder: Path | str, types: Mapping[str, Any] | None = None) -> None:
         self.folder = Path(folder)
         self.cases_dir = self.folder / CASES_DIR
         self.table_path = self.folder / TABLE
         self.types = dict(types or {})
-        self.rows: dict[str, dict[str, Any]] = {}
-        self._columns: list[str] = []
-        self._last_rewrite = 0.0
+        self.status: dict[str, str | None] = {}  # case id -> status of its latest row
+        self._merged: pa.Table | None = None  # the rows read or merged so far (ids may repeat)
+        self._pending: list[pa.Table] = []  # parts appended since the last merge
+        self._next_seq = 1
+        self._through = 0  # the highest part number whose rows are in memory
+        self._unconsolidated = 0  # parts written since the table was last written
+        self._last_rewrite = time.monotonic()
         self._rewrite_cost = 0.0
+
+    def __len__(self) -> int:
+        return len(self.status)
+
+    def __contains__(self, case_id: object) -> bool:
+        return case_id in self.status
 
     # -- reading ------------------------------------------------------------------------
 
-    def load(self) -> dict[str, dict[str, Any]]:
-        """Read the finished cases: the table where it is up to date, the per-case files for
-        the rest (cases finished after the table was last written)."""
-        self.cases_dir.mkdir(parents=True, exist_ok=True)
-        ids = {p.name[: -len(".parquet")] for p in self.cases_dir.iterdir()
-               if p.name.endswith(".parquet") and not p.name.startswith(".")}
-        rows: dict[str, dict[str, Any]] = {}
-        if self.table_path.is_file():
-            try:
-                written = self.table_path.stat().st_mtime
-                table = pq.read_table(self.table_path)
-                self._note_columns(table.column_names, table.schema)
-                for row in table.to_pylist():
-                    # a case rewritten after the table (a retried failure) is read from its own file
-                    if row.get(ID) in ids and (self.cases_dir / f"{row[ID]}.parquet").stat().st_mtime <= written:
-                        rows[row[ID]] = row
-            except (OSError, pa.ArrowException):  # a damaged table is rebuilt from the per-case files
-                rows = {}
-        for case_id in sorted(ids - rows.keys()):
-            table = pq.read_table(self.cases_dir / f"{case_id}.parquet")
-            self._note_columns(table.column_names, table.schema)
-            rows[case_id] = table.to_pylist()[0]
-        self.rows = rows
-        return rows
-
-    def _note_columns(self, names: Sequence[str], schema) -> None:
+    def _part_files(self) -> tuple[list[tuple[int, Path]], list[Path]]:
+        parts, legacy = [], []
+        try:
+            names = [p.name for p in self.cases_dir.iterdir()]
+        except FileNotFoundError:
+            return [], []
         for name in names:
-            if name not in self._columns:
-                self._columns.append(name)
-            self.types.setdefault(name, schema.field(name).type)
+            match = _PART.match(name)
+            if match:
+                parts.append((int(match.group(1)), self.cases_dir / name))
+            elif _LEGACY.match(name):
+                legacy.append(self.cases_dir / name)
+        parts.sort()
+        return parts, sorted(legacy)
+
+    def _read_table(self) -> tuple[pa.Table | None, int]:
+        """The consolidated table and the highest part it includes; (None, 0) if there is
+        none or it is damaged (then the parts are the record)."""
+        if not self.table_path.is_file():
+            return None, 0
+        try:
+            table = pq.read_table(self.table_path)
+        except (OSError, pa.ArrowException):
+            return None, 0
+        through = (table.schema.metadata or {}).get(_THROUGH)
+        if through is None:  # an earlier version's table: its per-case files are the record
+            return (None, 0) if self._part_files()[1] else (table.replace_schema_metadata(None), 0)
+        return table.replace_schema_metadata(None), int(through)
+
+    def load(self, *, clean: bool = True) -> dict[str, str | None]:
+        """Read the record: the table, then the parts written after it; returns
+        :attr:`status` (case id -> status of its latest row). ``clean`` removes the temporary
+        files a killed writer left (only the sweep that owns the folder may do that)."""
+        if clean:
+            remove_temporaries(self.folder)
+            remove_temporaries(self.cases_dir)
+        parts, legacy = self._part_files()
+        table, through = self._read_table()
+        tables = [] if table is None else [table]
+        if table is None and legacy:
+            tables += [pq.read_table(p) for p in legacy]
+        newer = [(seq, p) for seq, p in parts if seq > through]
+        tables += [pq.read_table(p) for _, p in newer]
+        self._through = max([through, *(seq for seq, _ in parts)])
+        self._next_seq = self._through + 1
+        self._unconsolidated = len(newer) + (len(legacy) if table is None else 0)
+        self._pending = []
+        self._merged = _latest(_concat(tables)) if tables else None
+        for name in (self._merged.column_names if self._merged is not None else ()):
+            self.types.setdefault(name, self._merged.schema.field(name).type)
+        self.status = {}
+        if self._merged is not None:
+            ids = self._merged.column(ID).to_pylist()
+            statuses = (self._merged.column("status").to_pylist() if "status" in self._merged.column_names
+                        else [None] * len(ids))
+            self.status = dict(zip(ids, statuses))
+        return self.status
+
+    def table(self, *, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> pa.Table:
+        """Every finished case once: the cases of ``order`` (case ids) first, in that order, then
+        the others in the order they were written; columns ``case_id``, ``column_order``, then
+        the others in the order they appeared."""
+        if self._pending:
+            self._merged = _latest(_concat([t for t in (self._merged, *self._pending) if t is not None]))
+            self._pending = []
+        if self._merged is None:
+            return schema_for([ID], self.types).empty_table()
+        table = self._merged
+        if order:
+            position = {case_id: k for k, case_id in enumerate(table.column(ID).to_pylist())}
+            ranked = [position[i] for i in dict.fromkeys(order) if i in position]
+            chosen = set(ranked)
+            ranked += [k for k in range(table.num_rows) if k not in chosen]
+            if ranked != list(range(table.num_rows)):
+                table = table.take(ranked)
+        first = [ID, *(c for c in column_order if c != ID and c in table.column_names)]
+        columns = first + [c for c in table.column_names if c not in first]
+        return table.select(columns)
+
+    def rows(self, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> list[dict[str, Any]]:
+        return self.table(order=order, column_order=column_order).to_pylist()
 
     # -- writing ------------------------------------------------------------------------
 
-    def _table(self, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]):
-        fields = []
-        for name in columns:
-            kind = self.types.get(name) or _infer_type(r.get(name) for r in rows)
-            fields.append(pa.field(name, kind))
-        schema = pa.schema(fields)
-        return pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows], schema=schema)
-
-    def columns(self, first: Sequence[str] = ()) -> list[str]:
-        """Every column: ``first`` in its order, then the others in the order they appeared."""
-        out = [ID] + [c for c in first if c != ID]
-        return out + [c for c in self._columns if c not in out]
-
-    def add(self, row: Mapping[str, Any], *, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> None:
-        """Record a finished case: its file at once, the table when due (see module doc)."""
-        row = dict(row)
-        case_id = row[ID]
-        for name in row:
-            if name not in self._columns:
-                self._columns.append(name)
-        self.cases_dir.mkdir(parents=True, exist_ok=True)
-        columns = [c for c in self.columns(column_order) if c in row]
-        _atomic_write_table(self._table([row], columns), self.cases_dir / f"{case_id}.parquet")
-        self.rows[case_id] = row
-        if time.monotonic() - self._last_rewrite >= self._rewrite_cost / _REWRITE_SHARE:
+    def append(self, table: pa.Table, *, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> Path | None:
+        """Record the rows of ``table`` (one batch of finished cases) as a new part, durable when
+        this returns; consolidate the table when due (see the module doc)."""
+        if table.num_rows == 0:
+            return None
+        for field in table.schema:
+            self.types.setdefault(field.name, field.type)
+        seq = self._next_seq
+        self._next_seq += 1
+        path = self.cases_dir / f"part-{seq:08d}-{secrets.token_hex(4)}.parquet"
+        with atomic_path(path) as temporary:
+            pq.write_table(table, temporary)
+        self._pending.append(table)
+        self._through = seq  # only now: a table written from memory must not claim a part it lacks
+        statuses = table.column("status").to_pylist() if "status" in table.column_names else [None] * table.num_rows
+        self.status.update(zip(table.column(ID).to_pylist(), statuses))
+        self._unconsolidated += 1
+        if (self._unconsolidated >= CONSOLIDATE_AFTER_PARTS
+                and time.monotonic() - self._last_rewrite >= self._rewrite_cost / _REWRITE_SHARE):
             self.write_table(order=order, column_order=column_order)
+        return path
+
+    def add_rows(self, rows: Sequence[Mapping[str, Any]], *, order: Sequence[str] = (),
+                 column_order: Sequence[str] = ()) -> Path | None:
+        """Record ``rows`` (dicts) as one part (columns typed by :attr:`types` or inferred)."""
+        names = list(dict.fromkeys([ID, *column_order, *(k for r in rows for k in r)]))
+        names = [n for n in names if any(n in r for r in rows)]
+        return self.append(rows_table(rows, schema_for(names, self.types, rows)), order=order,
+                           column_order=column_order)
 
     def write_table(self, *, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> Path:
-        """Rewrite ``cases.parquet`` atomically: the cases of ``order`` (case ids) first, in that
-        order, then any others in the order they finished."""
+        """Rewrite ``cases.parquet`` atomically from every finished case (see :meth:`table`)."""
         started = time.monotonic()
-        ranked = [i for i in order if i in self.rows]
-        ranked += [i for i in self.rows if i not in set(ranked)]
-        rows = [self.rows[i] for i in ranked]
-        self.folder.mkdir(parents=True, exist_ok=True)
-        _atomic_write_table(self._table(rows, self.columns(column_order)), self.table_path)
+        table = self.table(order=order, column_order=column_order)
+        metadata = {_THROUGH: str(self._through).encode()}
+        with atomic_path(self.table_path) as temporary:
+            pq.write_table(table.replace_schema_metadata(metadata), temporary)
+        self._unconsolidated = 0
         self._last_rewrite = time.monotonic()
         self._rewrite_cost = self._last_rewrite - started
         return self.table_path
 
 
-def read_cases(folder: Path | str) -> list[dict[str, Any]]:
-    """The rows of a sweep folder's cases (up to date even if the sweep was interrupted)."""
+def read_table(folder: Path | str) -> pa.Table:
+    """The table of a sweep folder's finished cases, complete even if the sweep was
+    interrupted (the consolidated table and any parts written after it); writes nothing."""
     store = CaseStore(Path(folder))
-    return list(store.load().values())
+    store.load(clean=False)
+    return store.table()
+
+
+def read_cases(folder: Path | str) -> list[dict[str, Any]]:
+    """The rows of a sweep folder's finished cases as dicts (see :func:`read_table`)."""
+    return read_table(folder).to_pylist()

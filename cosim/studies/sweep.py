@@ -5,42 +5,57 @@ Each case is one co-simulation as ``auv-cosim run`` does it (or, for the algorit
 
 Where the cases run
     By default on a :class:`distributed.LocalCluster` of worker *processes* with one thread
-    each (pythonfmu FMUs share one Python interpreter per process, so threads give nothing,
-    ``docs/fmi-notes.md``, "One interpreter per process"); with a scheduler address, on that existing cluster.
+    each (pythonfmu FMUs share one Python interpreter per process, so threads give nothing:
+    ``docs/fmi-notes.md``, "One interpreter per process").
+    On Linux the worker processes are forked from the client after it has imported what a
+    worker needs, which starts them in a fraction of the time fresh interpreters take. With a
+    scheduler address the cases run on that existing cluster, unchanged.
+
+Tasks are batches of cases
+    One Dask task runs a batch of cases one after the other and returns their rows as one
+    Arrow table (the summary of each case is computed on the worker, in the flattened form
+    the table keeps), so the scheduler, the network and the client see one round trip per
+    batch, not per case. Batches hold about :data:`BATCH_STEPS` communication steps (one case
+    at least), and shrink towards the end of the sweep (guided scheduling: a batch is at most
+    the remaining cases over twice the number of workers), so that the workers finish together.
+    A worker that joins mid-sweep takes the next batches the scheduler holds.
 
 How the FMUs get to the workers
     Never through a shared disk: the system is one ``.ssp`` archive (its FMUs inside), sent
     to every worker by a worker plugin (:class:`SystemFiles`, registered under a name keyed
-    by the archive's sha256) that writes it into the worker's local directory. The scheduler
-    keeps the plugin, so a worker that joins or is restarted mid-sweep gets it too. Tasks
-    carry only the digest and the case's values.
+    by the archive's sha256) that writes it into the worker's local directory and reads it
+    there. The scheduler keeps the plugin, so a worker that joins or is restarted mid-sweep
+    gets it too. Tasks carry only the digest and the cases' values.
 
-How workers reuse FMU instances
+How workers reuse what they can
     A worker process reads the archive and the model descriptions once per system and keeps
-    one :class:`~cosim.studies.pool.InstancePool`: every case after the first resets the instances of
-    the previous case (``fmi2Reset``) instead of instantiating new ones. Only an instance that
-    failed is freed and replaced. Measured in one process (spiral system, 2000 one-step runs):
-    fresh instances cost 33 ms a run and the resident memory grew 93 -> 194 MB (about 17 kB
-    per instantiate/free); pooled ones cost 16 ms a run at a flat 95 MB, with 3 instantiations
-    in all.
+    one :class:`~cosim.studies.pool.InstancePool`: every case after the first resets the
+    instances of the previous case (``fmi2Reset``) instead of instantiating new ones; only an
+    instance that failed is freed and replaced. The pre-flight check of the system runs once
+    per set of bound names and value types (what it depends on besides the system), not once
+    per case.
 
 A worker whose FMU failed fatally
     The case is recorded as failed with its message, and the worker replaces the abandoned
     instance by a fresh one at once. If that instantiation fails, the worker's interpreter is
     damaged (seen with pythonfmu 0.7.0 before the adapters balanced its reference counting:
-    every later instantiation failed in findClass): the worker then hands any further task back
-    to the scheduler (``Reschedule``) and the client restarts it through its nanny (a worker
-    without a nanny is retired instead).
+    every later instantiation failed in findClass): the worker returns the rest of its batch
+    unrun and hands any further task back to the scheduler (``Reschedule``); the client runs
+    the rest elsewhere and restarts the worker through its nanny (a worker without a nanny is
+    retired instead).
 
 What is kept
-    See :mod:`cosim.studies.store`: one row per case in ``DIR/cases.parquet``, written as each
-    case finishes and rebuilt from ``DIR/cases/`` after an interruption. Case ids hash all
-    that decides a result, so a rerun runs only the cases it lacks. A worker killed mid-case
-    makes the scheduler run that case again elsewhere; its row is written once, by the client.
+    See :mod:`cosim.studies.store`: each finished batch is one Parquet part file, durable
+    before the next batch is looked at; ``DIR/cases.parquet`` is the consolidated table. Case
+    ids hash all that decides a result, so a rerun runs only the cases it lacks. A worker
+    killed mid-batch makes the scheduler run that batch again elsewhere; its rows are written
+    once, by the client. A batch that kills workers repeatedly is split into single cases, so
+    that only the case at fault is recorded as failed.
 """
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import json
@@ -57,17 +72,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import pyarrow as pa
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
-from cosim.studies.store import ID, CaseStore, _temporary_sibling
+# What a worker runs, imported here so that forked worker processes start with it loaded.
+from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.engine.results import ResultsError
 from cosim.errors import CosimError
+from cosim.files import atomic_write
+from cosim.spiral.summary import summarize
+from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
+from cosim.studies.store import ID, CaseStore, rows_table, schema_for
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelDescription
 
-    from cosim.studies.pool import InstancePool
     from cosim.engine.system import System
+    from cosim.studies.pool import InstancePool
 
 #: Folder of the shipped systems inside a worker's local directory.
 SYSTEMS_DIR = "auv-cosim-systems"
@@ -76,8 +97,17 @@ SYSTEMS_DIR = "auv-cosim-systems"
 SYSTEM_FILE = "system.ssp"
 MANIFEST = "sweep.json"
 RESULTS_DIR = "results"
+LOCK_FILE = ".sweep.lock"
 
 OK, FAILED = "ok", "failed"
+
+#: Communication steps a batch of cases aims at (about a quarter of a second of the spiral's
+#: loop): a 300-s case at h = 0.05 s is a batch of its own, 1-s cases go 250 to a batch.
+BATCH_STEPS = 5000
+
+#: How worker processes of the local cluster are started: forked from the client where that is
+#: safe (Linux), fresh interpreters elsewhere.
+LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 
 class SweepError(CosimError, RuntimeError):
@@ -111,23 +141,10 @@ class SystemPackage:
             return cls(packed.read_bytes())
 
 
-def _write_bytes(path: Path, data: bytes) -> Path:
-    """Write ``path`` atomically (a temporary sibling renamed)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _temporary_sibling(path)
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def _store_package(folder: Path, digest: str, data: bytes) -> Path:
     """``folder/<digest>.ssp``, written unless it is already there."""
     path = Path(folder) / f"{digest}.ssp"
-    return path if path.is_file() else _write_bytes(path, data)
+    return path if path.is_file() else atomic_write(path, data, durable=False)
 
 
 #: digest -> the archive's path in this process (set by :class:`SystemFiles` on a worker).
@@ -145,6 +162,7 @@ class SystemFiles(WorkerPlugin):
     def setup(self, worker) -> None:
         path = _store_package(Path(worker.local_directory) / SYSTEMS_DIR, self.digest, self.data)
         _SYSTEM_FILES[self.digest] = path
+        _worker_system(self.digest)  # read it now, while the client is still submitting
 
     def teardown(self, worker) -> None:
         """Free the system's FMU instances in this worker (unless its interpreter is damaged)."""
@@ -158,7 +176,7 @@ def plugin_name(digest: str) -> str:
     return f"auv-cosim-system-{digest[:16]}"
 
 
-# ============================================================================ one case (worker side)
+# ============================================================================ cases (worker side)
 
 
 @dataclass(frozen=True)
@@ -172,6 +190,7 @@ class CaseJob:
     stop_time: float
     algorithm: str
     keep_results: bool = False
+    columns: Mapping[str, Any] = field(default_factory=dict)  # the case's own table columns (values, labels)
 
 
 @dataclass
@@ -182,11 +201,30 @@ class CaseOutcome:
     poisoned: bool = False  # the worker process must run nothing more (see InstancePool.poisoned)
 
 
+@dataclass(frozen=True)
+class BatchJob:
+    """Cases a worker runs one after the other, and the schema of their rows."""
+
+    cases: tuple[CaseJob, ...]
+    schema: pa.Schema
+
+
+@dataclass
+class BatchOutcome:
+    table: pa.Table  # one row per case run, in the batch's order
+    kept: dict[str, tuple[bytes | None, dict[str, Any] | None]]  # case id -> (results.csv, summary)
+    unrun: tuple[str, ...] = ()  # case ids left unrun because the worker's interpreter is damaged
+    poisoned: bool = False
+    worker: str = ""
+
+
 @dataclass
 class _WorkerSystem:
     system: System
     model_descriptions: dict[str, ModelDescription]
     pool: InstancePool
+    #: the bound names and value types the pre-flight check passed for (see :func:`_binding_key`)
+    checked: set[tuple[tuple[str, str], ...]] = field(default_factory=set)
 
 
 #: digest -> the system read once in this process, with its instance pool.
@@ -198,8 +236,8 @@ def _worker_system(digest: str) -> _WorkerSystem:
         return _WORKER_SYSTEMS[digest]
     from fmpy import read_model_description
 
-    from cosim.studies.pool import InstancePool
     from cosim.ssp.archive import read_system
+    from cosim.studies.pool import InstancePool
 
     path = _SYSTEM_FILES.get(digest)
     if path is None:
@@ -217,6 +255,12 @@ def _worker_system(digest: str) -> _WorkerSystem:
     mds = {c.name: read_model_description(str(system.source_path(c.name))) for c in system.components}
     _WORKER_SYSTEMS[digest] = _WorkerSystem(system, mds, InstancePool())
     return _WORKER_SYSTEMS[digest]
+
+
+def _binding_key(parameters: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
+    """What the pre-flight check of a system with these bindings depends on: the bound names
+    and the Python types of their values (a binding's value is checked only for its type)."""
+    return tuple(sorted((name, type(value).__name__) for name, value in parameters.items()))
 
 
 def _worker_address() -> str | None:
@@ -242,7 +286,7 @@ def _metric_template() -> dict[str, Any]:
     import numpy as np
 
     from cosim.engine.results import from_arrays
-    from cosim.spiral.summary import TRACKING_COLUMNS, summarize
+    from cosim.spiral.summary import TRACKING_COLUMNS
 
     dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in TRACKING_COLUMNS})
     flat = flatten(summarize(dummy, stop_time=0.0, step=1.0, algorithm="", wall_time_s=0.0, steps=0))
@@ -269,21 +313,32 @@ def metric_columns() -> tuple[str, ...]:
     return tuple(_metric_template())
 
 
+def _simulate(job: CaseJob):
+    """(result, error, steps, loop wall time) of one co-simulation case on this worker."""
+    context = _worker_system(job.system_digest)
+    try:
+        system = context.system.with_parameters(job.parameters)
+        settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
+        key = _binding_key(job.parameters)
+        check = key not in context.checked
+        master = Master(system, settings, context.model_descriptions, instance_factory=context.pool, check=check)
+        if check:
+            context.checked.add(key)
+        try:
+            run = master.run()
+            error = None
+        except SimulationError as exc:
+            run, error = exc.partial, str(exc)
+        return run.result, error, run.steps, run.wall_time_s
+    finally:
+        context.pool.settle()
+
+
 def run_case(job: CaseJob) -> CaseOutcome:
     """Run one case and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
-    from cosim.engine.master import Master, RunSettings, SimulationError
-    from cosim.engine.results import ResultsError
-    from cosim.spiral.summary import summarize
-
-    if _poisoned() and _worker_address() is not None:
-        from distributed import Reschedule
-
-        time.sleep(_RESCHEDULE_PAUSE_S)
-        raise Reschedule()  # to a sound worker; this one is being restarted
     started = time.perf_counter()
     result, error, steps, wall = None, None, 0, 0.0
-    context = None
     try:
         if job.algorithm == REFERENCE:
             from cosim.spiral.reference import run_reference
@@ -293,36 +348,21 @@ def run_case(job: CaseJob) -> CaseOutcome:
             if not record.completed:
                 error = f"reference run failed: {record.error}"
         else:
-            context = _worker_system(job.system_digest)
-            system = context.system.with_parameters(job.parameters)
-            settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
-            master = Master(system, settings, context.model_descriptions, instance_factory=context.pool)
-            try:
-                run = master.run()
-            except SimulationError as exc:
-                run, error = exc.partial, str(exc)
-            result, steps, wall = run.result, run.steps, run.wall_time_s
+            result, error, steps, wall = _simulate(job)
     except Exception as exc:  # the task boundary: whatever stopped the case is its recorded error
         error = str(exc).strip() or type(exc).__name__
-    finally:
-        if context is not None:
-            context.pool.settle()
-    metrics = dict.fromkeys(metric_columns())
-    metrics.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=steps,
-                   wall_time_s=float(wall))
+    row = {ID: job.case_id, **job.columns, "status": OK if error is None else FAILED, "error": error}
+    row.update(dict.fromkeys(metric_columns()))
+    row.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=steps,
+               wall_time_s=float(wall))
     summary = None
-    note = None
     if result is not None and len(result):
         try:
             summary = summarize(result, stop_time=job.stop_time, step=job.step, algorithm=job.algorithm,
                                 wall_time_s=wall, steps=steps)
-            metrics.update(flatten(summary))
+            row.update(flatten(summary))
         except ResultsError as exc:  # a system without the spiral's columns: no tracking metrics
-            note = f"no metrics: {exc}"
-    row = {ID: job.case_id, "status": OK if error is None else FAILED, "error": error or note}
-    row.update(metrics)
-    row["elapsed_s"] = time.perf_counter() - started
-    row["worker"] = _worker_address() or f"pid {os.getpid()}"
+            row["error"] = error or f"no metrics: {exc}"
     csv = None
     if job.keep_results and result is not None:
         from cosim.engine.results import write_csv
@@ -334,7 +374,34 @@ def run_case(job: CaseJob) -> CaseOutcome:
             csv = zlib.compress(Path(tmp).read_bytes(), 1)
         finally:
             os.unlink(tmp)
+    row["elapsed_s"] = time.perf_counter() - started
+    row["worker"] = _worker_address() or f"pid {os.getpid()}"
     return CaseOutcome(row, csv, summary, _poisoned())
+
+
+def run_batch(batch: BatchJob) -> BatchOutcome:
+    """Run the cases of ``batch`` in order; their rows as one table of ``batch.schema``.
+
+    A worker whose interpreter is damaged hands the task back to the scheduler before it
+    starts, and returns the cases it could not run after the damage as ``unrun``."""
+    worker = _worker_address()
+    if _poisoned() and worker is not None:
+        from distributed import Reschedule
+
+        time.sleep(_RESCHEDULE_PAUSE_S)
+        raise Reschedule()  # to a sound worker; this one is being restarted
+    rows, kept = [], {}
+    poisoned = False
+    for k, job in enumerate(batch.cases):
+        outcome = run_case(job)
+        rows.append(outcome.row)
+        if job.keep_results and (outcome.results_csv is not None or outcome.summary is not None):
+            kept[job.case_id] = (outcome.results_csv, outcome.summary)
+        if outcome.poisoned:
+            poisoned = True
+            break
+    unrun = tuple(job.case_id for job in batch.cases[len(rows):])
+    return BatchOutcome(rows_table(rows, batch.schema), kept, unrun, poisoned, worker or f"pid {os.getpid()}")
 
 
 # ============================================================================ the sweep (client side)
@@ -371,20 +438,20 @@ def _check_manifest(folder: Path, settings: SweepSettings, names: Sequence[str])
     from cosim.spiral.build import package_version
 
     text = json.dumps({"settings": identity, "names": list(names), "version": package_version()}, indent=2)
-    path.write_text(text + "\n", encoding="utf-8")
+    atomic_write(path, text + "\n")
 
 
-def _write_case_results(folder: Path, outcome: CaseOutcome) -> None:
+def _write_case_results(folder: Path, case_id: str, csv: bytes | None, summary: Mapping[str, Any] | None) -> None:
     from cosim.spiral.summary import write_summary
 
-    target = folder / RESULTS_DIR / outcome.row[ID]
+    target = folder / RESULTS_DIR / case_id
     target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{outcome.row[ID]}-", dir=target.parent))
+    staging = Path(tempfile.mkdtemp(prefix=f".{case_id}-", dir=target.parent))
     try:
-        if outcome.results_csv is not None:
-            (staging / "results.csv").write_bytes(zlib.decompress(outcome.results_csv))
-        if outcome.summary is not None:
-            write_summary(outcome.summary, staging / "summary.json")
+        if csv is not None:
+            (staging / "results.csv").write_bytes(zlib.decompress(csv))
+        if summary is not None:
+            write_summary(summary, staging / "summary.json")
         if target.exists():
             shutil.rmtree(target)
         os.replace(staging, target)
@@ -394,22 +461,27 @@ def _write_case_results(folder: Path, outcome: CaseOutcome) -> None:
 
 def column_types(names: Sequence[str], kinds: Mapping[str, str]) -> dict[str, Any]:
     """The Arrow type of each column of a sweep's table (varied names by their FMI type)."""
-    import pyarrow as pa
-
     arrow = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_(),
              "String": pa.string()}
     types = {ID: pa.string(), "status": pa.string(), "error": pa.string(), "algorithm": pa.string(),
-             "steps": pa.int64(), "worker": pa.string()}
+             "steps": pa.int64(), "worker": pa.string(), "elapsed_s": pa.float64()}
     for name in names:
-        types[name] = arrow.get(kinds.get(name, "Real"), pa.float64())
+        if name in kinds:
+            types[name] = arrow.get(kinds[name], pa.float64())
     for name in metric_columns():
         types.setdefault(name, pa.float64())
     return types
 
 
+def table_columns(names: Sequence[str]) -> list[str]:
+    """The columns of a sweep's table, in order."""
+    return [ID, *names, "status", "error", *metric_columns(), "elapsed_s", "worker"]
+
+
 def _open_client(workers: int | None, scheduler: str | None, wanted: int):
     """(client, cluster or None, worker count): a LocalCluster of processes, or the cluster
     at ``scheduler``."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -422,59 +494,111 @@ def _open_client(workers: int | None, scheduler: str | None, wanted: int):
         except TimeoutError:
             client.close()
             raise SweepError(f"the Dask cluster at {scheduler} has no workers (waited 60 s)") from None
-        return client, None, len(client.nthreads())
+        return client, None, sum(client.nthreads().values())
     n = workers or os.cpu_count() or 1
     n = max(1, min(n, wanted))
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    with dask.config.set({"distributed.worker.multiprocessing-method": LOCAL_START_METHOD}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
+
+
+def case_steps(case: Case, settings: SweepSettings) -> int:
+    """The communication steps of a case (for the size of batches)."""
+    return max(1, round(settings.stop_time / case.step(settings)))
+
+
+def batches(case_ids: Sequence[str], steps: Mapping[str, int], workers: int,
+            target_steps: int = BATCH_STEPS) -> list[list[str]]:
+    """``case_ids`` cut into consecutive batches (see the module doc): each about
+    ``target_steps`` steps (one case at least), none larger than the cases still to come over
+    twice the number of workers."""
+    out, k, n = [], 0, len(case_ids)
+    while k < n:
+        limit = max(1, math.ceil((n - k) / (2 * max(workers, 1))))
+        batch, total = [], 0
+        while k < n and len(batch) < limit and (not batch or total + steps[case_ids[k]] <= target_steps):
+            batch.append(case_ids[k])
+            total += steps[case_ids[k]]
+            k += 1
+        out.append(batch)
+    return out
+
+
+class _FolderLock:
+    """An exclusive lock on a sweep folder while a sweep writes it."""
+
+    def __init__(self, folder: Path) -> None:
+        self.path = folder / LOCK_FILE
+        self.handle = open(self.path, "a+")
+        try:
+            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.handle.close()
+            raise SweepError(f"another sweep is writing {folder} (it holds {self.path}); wait for it to end "
+                             f"or give another --out") from None
+
+    def release(self) -> None:
+        fcntl.flock(self.handle, fcntl.LOCK_UN)
+        self.handle.close()
 
 
 def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSettings, folder: Path, *,
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
               keep_results: bool = False, retry_failed: bool = False, progress: bool = True,
-              on_case: Callable[[dict[str, Any]], None] | None = None) -> SweepReport:
+              on_case: Callable[[dict[str, Any]], None] | None = None,
+              batch_steps: int = BATCH_STEPS) -> SweepReport:
     """Run the ``cases`` of a sweep into ``folder`` (see the module doc); returns what it did.
 
     ``kinds`` gives the FMI type of each varied name (for the table's column types);
     ``workers`` the size of the local cluster (default: one per core), ``scheduler`` the
     address of an existing cluster to use instead; ``keep_results`` keeps each case's
     ``results.csv`` (a finished case that lacks it is run again); ``retry_failed`` runs failed
-    cases again; ``on_case`` is called with each new row. A KeyboardInterrupt stops the sweep
-    cleanly: finished cases are kept, and the report says ``interrupted``.
+    cases again; ``on_case`` is called with each new row; ``batch_steps`` sizes the batches. A
+    KeyboardInterrupt stops the sweep cleanly: finished cases are kept, and the report says
+    ``interrupted``.
     """
     if settings.system_digest != package.digest:
         raise SweepError("the settings name another system than the package given")
     started = time.perf_counter()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    by_id = unique_cases(cases, settings)
-    names = list(dict.fromkeys(n for c in by_id.values() for n in (*c.labels, *c.values)))
-    _check_manifest(folder, settings, names)
-    if not (folder / SYSTEM_FILE).is_file():
-        _write_bytes(folder / SYSTEM_FILE, package.data)
-    store = CaseStore(folder, column_types(names, kinds or {}))
-    store.load()
-    order = list(by_id)
-
-    def finished(case_id: str) -> bool:
-        row = store.rows.get(case_id)
-        if row is None or (retry_failed and row.get("status") != OK):
-            return False
-        return not (keep_results and row.get("status") == OK and not (folder / RESULTS_DIR / case_id).is_dir())
-
-    todo = [i for i in order if not finished(i)]
-    tally = _Tally(skipped=len(order) - len(todo))
+    lock = _FolderLock(folder)
     try:
-        if todo:
-            _run_on_dask(package, settings, {i: by_id[i] for i in todo}, folder, store, tally,
-                         order=order, names=names, workers=workers, scheduler=scheduler, keep_results=keep_results,
-                         progress=progress, on_case=on_case)
-    except KeyboardInterrupt:
-        tally.interrupted = True
+        by_id = unique_cases(cases, settings)
+        names = list(dict.fromkeys(n for c in by_id.values() for n in (*c.labels, *c.values)))
+        _check_manifest(folder, settings, names)
+        if not (folder / SYSTEM_FILE).is_file():
+            atomic_write(folder / SYSTEM_FILE, package.data)
+        types = column_types(names, kinds or {})
+        store = CaseStore(folder, types)
+        store.load()
+        order = list(by_id)
+
+        def finished(case_id: str) -> bool:
+            status = store.status.get(case_id, False)
+            if status is False or (retry_failed and status != OK):
+                return False
+            return not (keep_results and status == OK and not (folder / RESULTS_DIR / case_id).is_dir())
+
+        todo = [i for i in order if not finished(i)]
+        tally = _Tally(skipped=len(order) - len(todo))
+        try:
+            if todo:
+                sample = [dict(by_id[i].labels) | dict(by_id[i].values) for i in todo[:1000]]
+                schema = schema_for(table_columns(names), types, sample)
+                _run_on_dask(package, settings, by_id, todo, schema, folder, store, tally, order=order, names=names,
+                             workers=workers, scheduler=scheduler, keep_results=keep_results, progress=progress,
+                             on_case=on_case, batch_steps=batch_steps)
+        except KeyboardInterrupt:
+            tally.interrupted = True
+        finally:
+            store.write_table(order=order, column_order=names)
+        table = store.table(order=order, column_order=names)
+        wanted = set(order)
+        rows = [r for r in table.to_pylist() if r[ID] in wanted]
     finally:
-        store.write_table(order=order, column_order=names)
-    rows = [store.rows[i] for i in order if i in store.rows]
+        lock.release()
     return SweepReport(folder, rows, len(order), tally.skipped, tally.ran, sum(r.get("status") != OK for r in rows),
                        tally.interrupted, time.perf_counter() - started, tally.workers)
 
@@ -487,51 +611,72 @@ class _Tally:
     interrupted: bool = False
 
 
-def _run_on_dask(package: SystemPackage, settings: SweepSettings, todo: Mapping[str, Case], folder: Path,
-                 store: CaseStore, tally: _Tally, *, order: Sequence[str], names: Sequence[str],
-                 workers: int | None, scheduler: str | None, keep_results: bool, progress: bool,
-                 on_case: Callable[[dict[str, Any]], None] | None) -> None:
-    """Submit the ``todo`` cases, record each as it finishes, always close what was opened."""
+def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping[str, Case], todo: Sequence[str],
+                 schema: pa.Schema, folder: Path, store: CaseStore, tally: _Tally, *, order: Sequence[str],
+                 names: Sequence[str], workers: int | None, scheduler: str | None, keep_results: bool,
+                 progress: bool, on_case: Callable[[dict[str, Any]], None] | None, batch_steps: int) -> None:
+    """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
+    what was opened."""
     from distributed import as_completed
     from tqdm import tqdm
 
+    def job(case_id: str) -> CaseJob:
+        case = by_id[case_id]
+        return CaseJob(case_id, package.digest, {**settings.fixed, **case.parameters()}, case.step(settings),
+                       settings.stop_time, case.algorithm_of(settings), keep_results,
+                       {**dict(case.labels), **dict(case.values)})
+
     client, cluster, tally.workers = _open_client(workers, scheduler, len(todo))
     plugin = SystemFiles(package)
-    futures: dict[str, Any] = {}
     bar = tqdm(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
-    failed = sum(store.rows[i].get("status") != OK for i in order if i in store.rows and i not in todo)
+    failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in set(todo))
+    pending = as_completed()
+    outstanding: dict[str, tuple[Any, tuple[str, ...]]] = {}  # task key -> (future, its case ids)
     try:
         client.register_plugin(plugin, name=plugin.name)
-        for case_id, case in todo.items():
-            job = CaseJob(case_id, package.digest, {**settings.fixed, **case.parameters()}, case.step(settings),
-                          settings.stop_time, case.algorithm_of(settings), keep_results)
-            futures[f"auv-cosim-case-{case_id}"] = client.submit(run_case, job, key=f"auv-cosim-case-{case_id}",
-                                                                  pure=False)
-        for future in as_completed(list(futures.values())):
-            case_id = future.key.removeprefix("auv-cosim-case-")
-            case = todo[case_id]
+        steps = {i: case_steps(by_id[i], settings) for i in todo}
+        serial = 0
+
+        def submit(ids: Sequence[str]) -> None:
+            nonlocal serial
+            serial += 1
+            future = client.submit(run_batch, BatchJob(tuple(job(i) for i in ids), schema),
+                                   key=f"auv-cosim-batch-{serial}-{ids[0]}", pure=False)
+            outstanding[future.key] = (future, tuple(ids))
+            pending.add(future)
+
+        for ids in batches(todo, steps, tally.workers, batch_steps):
+            submit(ids)
+        for future in pending:
+            _, ids = outstanding.pop(future.key)
             try:
                 outcome = future.result()
-            except Exception as exc:  # the task itself was lost (e.g. KilledWorker after repeated crashes)
-                outcome = CaseOutcome(_lost_row(case_id, case, settings, exc))
-            row = {ID: case_id, **dict(case.labels), **dict(case.values)}
-            row.update({k: v for k, v in outcome.row.items() if k != ID})
-            if keep_results and (outcome.results_csv is not None or outcome.summary is not None):
-                _write_case_results(folder, outcome)
-            store.add(row, order=order, column_order=names)
-            tally.ran += 1
-            failed += row["status"] != OK
-            bar.set_postfix(failed=failed, refresh=False)
-            bar.update(1)
-            if on_case is not None:
-                on_case(row)
+            except Exception as exc:  # the task was lost (e.g. KilledWorker after repeated crashes)
+                future.release()
+                if len(ids) > 1:  # find the case at fault: run them one by one
+                    for case_id in ids:
+                        submit([case_id])
+                    continue
+                outcome = BatchOutcome(rows_table([_lost_row(ids[0], by_id[ids[0]], settings, exc)], schema), {})
             future.release()
+            for case_id, (csv, summary) in outcome.kept.items():
+                _write_case_results(folder, case_id, csv, summary)
+            store.append(outcome.table, order=order, column_order=names)
+            tally.ran += outcome.table.num_rows
+            failed += outcome.table.num_rows - outcome.table.column("status").to_pylist().count(OK)
+            bar.set_postfix(failed=failed, refresh=False)
+            bar.update(outcome.table.num_rows)
+            if on_case is not None:
+                for row in outcome.table.to_pylist():
+                    on_case(row)
+            if outcome.unrun:
+                submit(list(outcome.unrun))
             if outcome.poisoned:
-                _restart_worker(client, outcome.row["worker"])
+                _restart_worker(client, outcome.worker)
     finally:
         bar.close()
-        for future in futures.values():
+        for future, _ in outstanding.values():
             future.cancel()
         try:
             client.unregister_worker_plugin(plugin.name)
@@ -562,7 +707,8 @@ def _restart_worker(client, address: str) -> None:
 
 
 def _lost_row(case_id: str, case: Case, settings: SweepSettings, exc: BaseException) -> dict[str, Any]:
-    row = {ID: case_id, "status": FAILED, "error": f"the case's task was lost: {type(exc).__name__}: {exc}"}
+    row = {ID: case_id, **dict(case.labels), **dict(case.values), "status": FAILED,
+           "error": f"the case's task was lost: {type(exc).__name__}: {exc}"}
     row.update(dict.fromkeys(metric_columns()))
     row.update(stop_time_s=float(settings.stop_time), step_s=case.step(settings), algorithm=case.algorithm_of(settings),
                steps=0)
@@ -570,15 +716,20 @@ def _lost_row(case_id: str, case: Case, settings: SweepSettings, exc: BaseExcept
 
 
 __all__ = [
+    "BATCH_STEPS",
+    "BatchJob",
+    "BatchOutcome",
     "CaseJob",
     "CaseOutcome",
     "SweepError",
     "SweepReport",
     "SystemFiles",
     "SystemPackage",
+    "batches",
     "column_types",
     "flatten",
     "metric_columns",
+    "run_batch",
     "run_case",
     "run_sweep",
 ]
