@@ -7,6 +7,9 @@
   ``fmus/`` holds the project's FMUs and ``spiral.ssp`` (as ``auv-cosim build --out fmus``
   writes them). A block written as an interactive session (``>>>`` prompts) runs as a doctest:
   what it prints must be what the page shows.
+* The README's command synopses list exactly the options of each command's ``--help``.
+* Every link between the README and the pages of ``docs/`` points at a file that exists and,
+  with ``#anchor``, at a heading of it.
 """
 
 from __future__ import annotations
@@ -189,3 +192,45 @@ def test_readme_lists_every_command():
 @pytest.mark.parametrize("command", sorted(readme_synopses()))
 def test_readme_synopsis_matches_the_help(command, capsys):
     assert readme_synopses()[command] == help_options(command, capsys)
+
+
+# ------------------------------------------------------------------ links between the pages
+
+_LINK = re.compile(r"\]\((?P<target>[^)\s]+)\)")
+
+
+def slug(heading: str) -> str:
+    """The anchor a Markdown renderer (GitHub) gives a heading."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def prose(page: Path) -> str:
+    """The page without its code blocks (no headings or links inside them)."""
+    return re.sub(r"```.*?```", "", page.read_text(encoding="utf-8"), flags=re.S)
+
+
+def anchors(page: Path) -> set[str]:
+    return {slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", prose(page), re.M)}
+
+
+def local_links() -> list[tuple[str, str]]:
+    """(page relative to the repository, link target) of every link that is not a URL."""
+    root = DOCS.parent
+    return [(str(page.relative_to(root)), m["target"]) for page in [README, *sorted(DOCS.glob("*.md"))]
+            for m in _LINK.finditer(prose(page)) if not re.match(r"[a-z]+:", m["target"])]
+
+
+@pytest.mark.parametrize("page, target", local_links())
+def test_links_between_pages_resolve(page, target):
+    source = DOCS.parent / page
+    path, _, anchor = target.partition("#")
+    file = (source.parent / path).resolve() if path else source
+    assert file.exists(), f"{page}: link to {target}: no file {file}"
+    if anchor:
+        assert anchor in anchors(file), f"{page}: link to {target}: {file.name} has no heading #{anchor}"
+
+
+def test_slug_is_what_the_renderer_makes():
+    assert slug("The roll angle drifts, and why") == "the-roll-angle-drifts-and-why"
+    assert slug("Parameters (Table 1)") == "parameters-table-1"
