@@ -159,6 +159,11 @@ def write_table(rows: Sequence[dict[str, float | None]], path: Path) -> Path:
     return path
 
 
+def _mm(value: float | None) -> float:
+    """An error in mm for a figure; a missing value (None) is a gap, a zero stays a zero."""
+    return np.nan if value is None else 1e3 * value
+
+
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
     import matplotlib
 
@@ -168,7 +173,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
     with matplotlib.rc_context(_STYLE):
         figure = _new_figure(10.5, 4.2)
         left, right = figure.subplots(1, 2)
-        left.plot(s, [1e3 * (r["reference_max_error_m"] or np.nan) for r in rows], marker="o",
+        left.plot(s, [_mm(r["reference_max_error_m"]) for r in rows], marker="o",
                   label="continuous-time reference")
         left.plot([1.0, 3.0], [3.3, 4.4], linestyle="none", marker="x", markersize=8, color="black",
                   label="independent simulation, s = 1 and 3 (docs/control.md)")
@@ -176,11 +181,11 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
         left.set_ylabel("max |e| for t >= 100 s [mm]")
         left.set_title("bias of the ignored couplings")
         left.legend(loc="best")
-        right.plot(s, [1e3 * (r["cosim_max_error_m"] or np.nan) for r in rows], marker="o",
+        right.plot(s, [_mm(r["cosim_max_error_m"]) for r in rows], marker="o",
                    label=f"co-simulation, h = {step:g} s")
-        right.plot(s, [1e3 * (r["predicted_cosim_max_error_m"] or np.nan) for r in rows], linestyle="--",
+        right.plot(s, [_mm(r["predicted_cosim_max_error_m"]) for r in rows], linestyle="--",
                    marker="+", markersize=8, label="sampled-data bias + coupling bias (vectors)")
-        right.plot(s, [1e3 * (r["sum_of_biases_m"] or np.nan) for r in rows], linestyle=":",
+        right.plot(s, [_mm(r["sum_of_biases_m"]) for r in rows], linestyle=":",
                    label="sum of the two maxima")
         right.set_xlabel("coupling scale s [1]")
         right.set_ylabel("max |e| for t >= 100 s [mm]")
