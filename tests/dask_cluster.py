@@ -57,14 +57,37 @@ class LoopbackCluster:
         time.sleep(0.2)  # the file is written in one go, but let it be complete
         self.address = json.loads(self.scheduler_file.read_text())["address"]
         assert self.address.startswith("tcp://127.0.0.1:"), self.address
+        self.workers: list[subprocess.Popen] = []
         for d in self.worker_dirs:
-            d.mkdir()
-            self._spawn(_dask("worker", self.address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1",
-                              "--no-dashboard", "--local-directory", str(d), "--death-timeout", "60"))
+            self._start_worker(d)
+        self.wait_for_workers(n_workers)
+
+    def _start_worker(self, folder: Path) -> subprocess.Popen:
+        folder.mkdir()
+        process = self._spawn(_dask("worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
+                                    "--nworkers", "1", "--no-dashboard", "--local-directory", str(folder),
+                                    "--death-timeout", "60"))
+        self.workers.append(process)
+        return process
+
+    def wait_for_workers(self, n: int) -> None:
         from distributed import Client
 
         with Client(self.address, timeout="30s") as client:
-            client.wait_for_workers(n_workers, timeout=STARTUP_TIMEOUT_S)
+            client.wait_for_workers(n, timeout=STARTUP_TIMEOUT_S)
+
+    def add_worker(self) -> int:
+        """Start one more ``dask worker`` (as a user would, mid-sweep); returns its index."""
+        self.worker_dirs.append(self.folder / f"worker-{len(self.worker_dirs)}")
+        self._start_worker(self.worker_dirs[-1])
+        return len(self.workers) - 1
+
+    def stop_worker(self, index: int) -> None:
+        """Stop a ``dask worker`` the way a user or a batch system does (SIGTERM): it leaves the
+        cluster, and the scheduler runs its unfinished tasks elsewhere."""
+        process = self.workers[index]
+        os.killpg(process.pid, signal.SIGTERM)
+        process.wait(timeout=60)
 
     def stop(self) -> None:
         for process in reversed(self.processes):

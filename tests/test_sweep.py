@@ -164,6 +164,31 @@ def test_a_rerun_of_a_finished_sweep_recomputes_nothing(grid_2x2, monkeypatch):
     assert {p.name: p.stat().st_mtime_ns for p in (folder / "cases").iterdir()} == stamps
 
 
+def test_300_short_cases_run_in_batches_and_a_rerun_skips_them_without_a_cluster(spiral_ssp, tmp_path, monkeypatch):
+    folder = tmp_path / "short"
+    args = ["sweep", "--system", spiral_ssp, "--samples", "300", "--seed", "5", "--uniform", "reference.radius=18,22",
+            "--stop-time", "1", "--workers", "2", "--no-progress", "--out", folder]
+    code, out, err = sweep(args)
+    assert code == 0, err
+    rows = table(folder)
+    assert len(rows) == 300 and len({r["case_id"] for r in rows}) == 300
+    assert all(r["status"] == "ok" and r["steps"] == 20 and 18 <= r["reference.radius"] < 22 for r in rows)
+    parts = list((folder / "cases").glob("part-*.parquet"))
+    assert 4 <= len(parts) <= 30  # one part per batch, not per case
+    assert sum(pq.read_metadata(p).num_rows for p in parts) == 300
+    assert len({r["worker"] for r in rows}) == 2
+    assert "300 cases: 300 ok" in out and (folder / "figures" / "metrics_vs_reference.radius.png").is_file()
+
+    def no_cluster(*_, **__):
+        raise AssertionError("a finished sweep must not start a cluster")
+
+    monkeypatch.setattr("cosim.studies.sweep._open_client", no_cluster)
+    code, out, err = sweep([*args, "--no-plot"])
+    assert code == 0, err
+    assert "300 of 300 cases finished, 300 of them before this run; 0 failed" in out
+    assert table(folder) == rows
+
+
 def test_the_same_folder_with_other_settings_is_refused(grid_2x2, tmp_path):
     folder, args, _, _ = grid_2x2
     code, _, err = sweep([*args[:-1], folder, "--stop-time", "200", "--no-plot"])
@@ -314,6 +339,57 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loop
     # the case that was running on the killed worker was run again on a live one
     lost = {k.rsplit("-", 1)[1] for k in killed["keys"]}  # auv-cosim-batch-<serial>-<first case id>
     assert lost and all(r["worker"] != killed["worker"] for r in rows if r["case_id"] in lost)
+
+
+def test_a_sweep_goes_on_while_a_worker_joins_and_another_leaves(spiral_ssp, tmp_path):
+    """A cluster of one ``dask worker``; once the first batch is in, a second worker is started
+    (as a user adds a node), and once it has finished a case, the first one is stopped with
+    SIGTERM (as a batch system ends a job). Every case is finished once, by both workers."""
+    (tmp_path / "dask").mkdir()
+    cluster = LoopbackCluster(tmp_path / "dask", n_workers=1)
+    folder = tmp_path / "elastic"
+    radii = [20.0 + 0.125 * i for i in range(120)]
+    args = ["sweep", "--system", spiral_ssp, "--scheduler", cluster.address,
+            "--vary", "reference.radius=" + ",".join(f"{r:g}" for r in radii), "--stop-time", "100",
+            "--no-plot", "--no-progress", "--out", folder]
+    events: dict[str, object] = {}
+
+    def finished_by() -> dict[str, int]:
+        by: dict[str, int] = {}
+        if (folder / "cases").is_dir():
+            for row in read_cases(folder):
+                by[row["worker"]] = by.get(row["worker"], 0) + 1
+        return by
+
+    def join_then_leave():
+        deadline = time.monotonic() + 240
+        while not finished_by() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        events["first"] = set(finished_by())
+        cluster.add_worker()
+        while time.monotonic() < deadline:
+            by = finished_by()
+            if set(by) - events["first"]:
+                events["joined"], events["done_when_left"] = set(by) - events["first"], sum(by.values())
+                cluster.stop_worker(0)
+                return
+            time.sleep(0.05)
+
+    helper = threading.Thread(target=join_then_leave)
+    try:
+        helper.start()
+        code, _, err = sweep(args)
+        helper.join(timeout=300)
+    finally:
+        cluster.stop()
+    assert code == 0, err
+    assert events.get("joined"), f"the added worker ran no case: {events}"
+    assert events["done_when_left"] < len(radii)  # the first worker left mid-sweep
+    rows = table(folder)
+    assert sorted(r["reference.radius"] for r in rows) == radii and len({r["case_id"] for r in rows}) == len(radii)
+    assert all(r["status"] == "ok" and r["steps"] == 2000 for r in rows)
+    workers = {r["worker"] for r in rows}
+    assert events["first"] <= workers and events["joined"] <= workers and len(workers) == 2
 
 
 def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
