@@ -3,16 +3,13 @@ own cost per communication step."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import tempfile
 import zipfile
 from pathlib import Path
 
-import fmpy
+from fmu_src.compiler import compile_shared, fmi_headers, fmi_platform
 
-from cosim.ssp.archive import write_ssp
 from cosim.engine.system import Component, Connection, System
+from cosim.ssp.archive import write_ssp
 
 HERE = Path(__file__).parent
 MODEL = "PassThrough"
@@ -36,15 +33,12 @@ MODEL_DESCRIPTION = f"""<?xml version="1.0" encoding="UTF-8"?>
 def build_passthrough(out_dir: Path) -> Path:
     """Compile ``passthrough.c`` into ``out_dir/PassThrough.fmu``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    headers = Path(fmpy.__file__).parent / "c-code"
+    platform, suffix = fmi_platform()
+    lib = compile_shared(MODEL, [HERE / "passthrough.c"], include_dirs=[fmi_headers()])
     fmu = out_dir / f"{MODEL}.fmu"
-    with tempfile.TemporaryDirectory() as tmp:
-        lib = Path(tmp) / f"{MODEL}.so"
-        subprocess.run([os.environ.get("CC", "gcc"), "-O2", "-shared", "-fPIC", f"-I{headers}",
-                        "-o", str(lib), str(HERE / "passthrough.c")], check=True)
-        with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", MODEL_DESCRIPTION)
-            z.write(lib, f"binaries/linux64/{MODEL}.so")
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", MODEL_DESCRIPTION)
+        z.write(lib, f"binaries/{platform}/{MODEL}{suffix}")
     return fmu
 
 

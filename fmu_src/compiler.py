@@ -31,6 +31,7 @@ __all__ = [
     "SHARED_FLAGS",
     "CompilerError",
     "cache_dir",
+    "cache_root",
     "compile_shared",
     "compiler_available",
     "compiler_command",
@@ -85,12 +86,19 @@ def compiler_available(compiler: str | None = None) -> bool:
     return True
 
 
-def cache_dir() -> Path:
-    """Where compiled libraries are kept: ``$AUV_COSIM_CACHE/native``, default
-    ``$XDG_CACHE_HOME/auv-cosim/native`` (``~/.cache/auv-cosim/native``)."""
+def cache_root() -> Path:
+    """The root of every cache of the project (compiled libraries, built FMUs, extracted SSP
+    archives): ``$AUV_COSIM_CACHE``, default ``$XDG_CACHE_HOME/auv-cosim``
+    (``~/.cache/auv-cosim``). Defined here, the lowest layer with a cache; ``cosim.cache``
+    hands it to the rest."""
     base = os.environ.get("AUV_COSIM_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "auv-cosim")
-    return Path(base) / "native"
+    return Path(base)
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept: ``native`` under :func:`cache_root`."""
+    return cache_root() / "native"
 
 
 def fmi_platform() -> tuple[str, str]:

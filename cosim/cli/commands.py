@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 from cosim.cli import sweep as sweep_cli
 from cosim.errors import CosimError
+from cosim.version import package_version
 from cosim.engine.params import split_assignments, typed_parameters
 
 SUMMARY_LINES = (
@@ -23,8 +25,10 @@ SUMMARY_LINES = (
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="auv-cosim",
-        description="Co-simulation of 3-D trajectory tracking for an underactuated AUV (FMI 2.0, SSP 1.0).",
+        description="Co-simulation of 3-D trajectory tracking for an underactuated AUV "
+                    "(FMI 2.0 and 3.0 co-simulation, SSP 1.0).",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", help="build the FMUs and spiral.ssp")
@@ -36,8 +40,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="3: also build the FMUs as FMI 3.0 (pythonfmu3) with their spiral.ssp into "
                         "OUT/fmi3 (the FMI 2.0 FMUs are always built)")
     b.add_argument("--cross-check", action="store_true",
-                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ "
-                        "(and OUT/fmi3/cross-check/ with --fmi 3)")
+                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ of the three "
+                        "pythonfmu FMUs AUVPlant, BacksteppingController and SpiralReference (not "
+                        "AUVPlantC.fmu), and OUT/fmi3/cross-check/ with --fmi 3")
 
     r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
     r.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
@@ -123,14 +128,14 @@ def _system_parameter_kinds(system) -> dict[str, dict[str, str]]:
 
 
 def cmd_run(args) -> int:
-    from cosim.spiral.build import SPIRAL_SSP, cache_dir, cached_build
+    from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
     from cosim.engine.master import Master, RunSettings, SimulationError
     from cosim.ssp.archive import read_system
     from cosim.spiral.summary import TRACKING_COLUMNS, missing_columns, summarize
 
     if args.system is None:
-        if not (cache_dir() / SPIRAL_SSP).is_file():
-            print(f"building the FMUs of this version into {cache_dir()} ...", file=sys.stderr)
+        if not (build_cache_dir() / SPIRAL_SSP).is_file():
+            print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
         system = read_system(cached_build() / SPIRAL_SSP)
     else:
         system = read_system(args.system)
@@ -151,7 +156,8 @@ def cmd_run(args) -> int:
         run, failure = exc.partial, exc
     tracking = not missing_columns(run.result, TRACKING_COLUMNS)  # a spiral-like system
     summary = summarize(run.result, stop_time=stop, step=args.step, algorithm=args.algorithm,
-                        wall_time_s=run.wall_time_s, steps=run.steps) if len(run.result) and tracking else None
+                        wall_time_s=run.wall_time_s, steps=run.steps,
+                        loop=run.loop) if len(run.result) and tracking else None
     title = f"co-simulation, h = {args.step:g} s, {args.algorithm}"
     _write_outputs(args.out, run.result, summary, not args.no_plot and failure is None and tracking, title)
     if failure is not None:
@@ -215,10 +221,16 @@ COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_reference, "val
             **sweep_cli.COMMANDS}
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"auv-cosim: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return COMMANDS[args.command](args)
     except (CosimError, ValueError, OSError) as exc:
         lines = str(exc).strip().splitlines() or [type(exc).__name__]
         print(f"auv-cosim {args.command}: error: {lines[0]}", file=sys.stderr)

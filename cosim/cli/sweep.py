@@ -67,12 +67,12 @@ def add_parsers(sub) -> None:
 
 
 def _system_path(path: Path | None) -> Path:
-    from cosim.spiral.build import SPIRAL_SSP, cache_dir, cached_build
+    from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 
     if path is not None:
         return path
-    if not (cache_dir() / SPIRAL_SSP).is_file():
-        print(f"building the FMUs of this version into {cache_dir()} ...", file=sys.stderr)
+    if not (build_cache_dir() / SPIRAL_SSP).is_file():
+        print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
     return cached_build() / SPIRAL_SSP
 
 

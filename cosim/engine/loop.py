@@ -2,25 +2,24 @@
 
 The Python master sets up a run (instances, value references, connections, order,
 initialization); :class:`NativeLoop` then runs the communication points in C: exchange,
-record, step, with no Python between FMI calls. The library is compiled with the system C
-compiler on first use into a cache keyed by the source's digest; where no compiler is found,
-:func:`native_loop_library` returns None and the master keeps its Python loop (same
-semantics, slower).
+record, step, with no Python between FMI calls. The library is compiled on first use with
+:func:`fmu_src.compiler.compile_shared` (``CC`` may carry arguments) into the ``native`` cache;
+where it cannot be built, :func:`native_loop_library` returns None, :func:`unavailable_reason`
+says why, and the master keeps its Python loop (same semantics, slower).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 import threading
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from fmu_src.compiler import CompilerError, compile_shared
+
+from cosim.cache import cache_dir
 
 SOURCE = Path(__file__).with_name("native") / "master_loop.c"
 GET, SET, STEP = 0, 1, 2
@@ -48,14 +47,9 @@ class Failure(ctypes.Structure):
     _fields_ = [("node", ctypes.c_int), ("function", ctypes.c_int), ("status", ctypes.c_int), ("tick", ctypes.c_long)]
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("AUV_COSIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "auv-cosim")
-    return Path(base) / "native"
-
-
 def native_loop_library() -> ctypes.PyDLL | None:
-    """The compiled loop (compiled on first use), or None if it cannot be built here.
+    """The compiled loop (compiled on first use), or None if it cannot be built here
+    (:func:`unavailable_reason` says why).
 
     Loaded as a PyDLL: the loop runs with the GIL held, which the pythonfmu FMUs it calls
     take at once (no release and re-acquire per call).
@@ -69,31 +63,16 @@ def native_loop_library() -> ctypes.PyDLL | None:
             return None
         try:
             _library = _load_or_build()
+        except CompilerError as exc:  # no compiler, or the source does not compile
+            _unavailable = str(exc)
         except OSError as exc:  # an unwritable cache, a library that does not load
             _unavailable = f"the compiled loop is unavailable: {exc}"
         return _library
 
 
-def _load_or_build() -> ctypes.PyDLL | None:
-    """The compiled loop from the cache, compiling it first if needed; None (with
-    ``_unavailable`` set) without a working compiler."""
-    global _unavailable
-    source = SOURCE.read_bytes()
-    target = _cache_dir() / f"master_loop-{hashlib.sha256(source).hexdigest()[:16]}.so"
-    if not target.is_file():
-        compiler = os.environ.get("CC", "gcc")
-        if shutil.which(compiler) is None:
-            _unavailable = f"no C compiler ({compiler!r} is not on the PATH)"
-            return None
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-            built = Path(tmp) / target.name
-            proc = subprocess.run([compiler, "-O2", "-shared", "-fPIC", "-o", str(built), str(SOURCE)],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                _unavailable = f"{compiler} failed: {proc.stderr.strip()[-500:]}"
-                return None
-            os.replace(built, target)
+def _load_or_build() -> ctypes.PyDLL:
+    """The compiled loop from the cache, compiling it first if needed."""
+    target = compile_shared("master_loop", [SOURCE], cache=cache_dir("native"))
     lib = ctypes.PyDLL(str(target))
     lib.run_points.restype = ctypes.c_long
     lib.run_points.argtypes = [
@@ -105,6 +84,7 @@ def _load_or_build() -> ctypes.PyDLL | None:
 
 
 def unavailable_reason() -> str | None:
+    """Why the compiled loop cannot be used here (None if it can)."""
     native_loop_library()
     return _unavailable
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +37,7 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
 from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
-from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library
+from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
 from cosim.engine.preflight import check_system, execution_order, output_dependencies
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
@@ -46,8 +47,26 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 #: The variable types the master exchanges (float64 in both FMI versions).
 REAL_TYPES = ("Real", "Float64")
 
+#: The stepping loops a run may use (:attr:`RunResult.loop`).
+COMPILED_LOOP, PYTHON_LOOP = "compiled", "python"
+
 #: Makes the instance of a component: (component, FMU path, model description) -> instance.
 InstanceFactory = Callable[[str, Path, ModelDescription], FmiInstance]
+
+
+class CompiledLoopWarning(RuntimeWarning):
+    """The compiled loop is not used for a run (the Python loop gives the same results, slower)."""
+
+
+_warned_reasons: set[str] = set()
+
+
+def _warn_once(reason: str) -> None:
+    """Say once per process and reason why the compiled loop is not used."""
+    if reason not in _warned_reasons:
+        _warned_reasons.add(reason)
+        warnings.warn(f"the compiled stepping loop is not used ({reason}); running the Python loop "
+                      "(same results, slower)", CompiledLoopWarning, stacklevel=3)
 
 
 class SimulationError(CosimError, RuntimeError):
@@ -103,6 +122,7 @@ class RunResult:
     error: str | None = None
     columns: tuple[str, ...] = field(default=())
     results_path: Path | None = None  # the streamed CSV, when RunSettings.stream_to was given
+    loop: str | None = None  # the stepping loop that ran: COMPILED_LOOP or PYTHON_LOOP (None: none ran)
 
 
 @dataclass
@@ -238,6 +258,7 @@ class Master:
         columns: tuple[str, ...] = ()
         recorder: Recorder | None = None
         self.steps_done = 0  # communication steps completed; the loops keep it current
+        self.loop = None  # the stepping loop, once chosen
         wall = 0.0
         try:
             nodes = self._build_nodes()
@@ -254,10 +275,11 @@ class Master:
             for node in nodes:
                 node.inst.exit_initialization_mode()
 
-            loop = native_loop_library() if self.use_native_loop else None
+            loop = self._compiled_loop(nodes)
+            self.loop = PYTHON_LOOP if loop is None else COMPILED_LOOP
             started = _time.perf_counter()
             try:
-                if loop is not None and all(hasattr(node.inst, "native_handles") for node in nodes):
+                if loop is not None:
                     self._native_loop(loop, nodes, recorder)
                 else:
                     self._python_loop(nodes, recorder)
@@ -275,6 +297,21 @@ class Master:
             if recorder is not None:
                 recorder.finish()
         return self._result(recorder, columns, self.steps_done, wall)
+
+    def _compiled_loop(self, nodes: Sequence[_Node]):
+        """The compiled loop library for this run, or None (saying why once, unless the caller
+        asked for the Python loop)."""
+        if not self.use_native_loop:
+            return None
+        lib = native_loop_library()
+        if lib is None:
+            _warn_once(unavailable_reason() or "the compiled loop is unavailable")
+            return None
+        lacking = [node.name for node in nodes if not hasattr(node.inst, "native_handles")]
+        if lacking:
+            _warn_once(f"the instances of {', '.join(lacking)} offer no native handles")
+            return None
+        return lib
 
     def _python_loop(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
         """The communication points in Python, keeping ``self.steps_done`` current (also when an
@@ -346,7 +383,7 @@ class Master:
         else:
             result = recorder.result()
         return RunResult(result, self.settings, steps, wall, error is None, error, columns,
-                         results_path=self.settings.stream_to)
+                         results_path=self.settings.stream_to, loop=self.loop)
 
 
 def _index(positions: list[int]) -> slice | np.ndarray:

@@ -17,11 +17,9 @@ tool that takes a build folder (``spiral_system``, ``write_cross_check``) takes 
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import tempfile
 from dataclasses import dataclass
-from importlib import metadata
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -30,9 +28,11 @@ import controller
 import fmu_src
 from fmu_src.build import FMI_VERSIONS, BuildError, build_all
 
+from cosim.cache import cache_dir
 from cosim.errors import CosimError
 from cosim.spiral.scenario import FMU_NAMES, spiral_system
 from cosim.ssp.archive import write_ssp
+from cosim.version import package_version
 
 SPIRAL_SSP = "spiral.ssp"
 
@@ -142,13 +142,6 @@ def build_project(out_dir: Path, *, native: bool = True,
     return BuildReport(out_dir, fmus, ssp, native_fmu, note, sets)
 
 
-def package_version() -> str:
-    try:
-        return metadata.version("auv-cosim")
-    except metadata.PackageNotFoundError:  # running from a source tree
-        return "0+unknown"
-
-
 def source_digest() -> str:
     """A digest of every source file the FMUs are built from, so a changed checkout rebuilds."""
     h = hashlib.sha256()
@@ -161,16 +154,14 @@ def source_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    base = os.environ.get("AUV_COSIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "auv-cosim"
-    )
-    return Path(base) / "fmus" / f"{package_version()}-{source_digest()}"
+def build_cache_dir() -> Path:
+    """The on-demand build of this version and these sources: ``fmus/<version>-<digest>`` in the cache."""
+    return cache_dir("fmus") / f"{package_version()}-{source_digest()}"
 
 
 def cached_build() -> Path:
     """The FMU folder of this version of the project, built on first use (atomically)."""
-    target = cache_dir()
+    target = build_cache_dir()
     if (target / SPIRAL_SSP).is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,7 @@ SUMMARY_KEYS = (
     "mean_tau_after_100s",
     "steps",
     "wall_time_s",
+    "loop",
 )
 
 
@@ -110,13 +111,15 @@ def summarize(
     algorithm: str,
     wall_time_s: float,
     steps: int,
+    loop: str | None = None,
 ) -> dict[str, Any]:
     """The metrics of ``summary.json`` for one run, as a dict with the keys :data:`SUMMARY_KEYS`.
 
     ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
     :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).
     ``stop_time``, ``step``, ``algorithm`` (``"reference"`` for the continuous-time reference run),
-    ``wall_time_s`` (of the simulation loop alone) and ``steps`` are copied into the summary.
+    ``wall_time_s`` (of the simulation loop alone), ``steps`` and ``loop`` (the master's stepping
+    loop, ``"compiled"`` or ``"python"``; None for the reference run) are copied into the summary.
 
     * ``final_error_m``: |e| at the last recorded row, which is the stop time unless the run
       failed early.
@@ -160,6 +163,7 @@ def summarize(
     }
     summary["steps"] = int(steps)
     summary["wall_time_s"] = float(wall_time_s)
+    summary["loop"] = loop
     return summary
 
 

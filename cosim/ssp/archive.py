@@ -24,7 +24,6 @@ import tempfile
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping
-from importlib import metadata
 from os import PathLike
 from pathlib import Path
 from typing import BinaryIO
@@ -34,7 +33,9 @@ from urllib.request import url2pathname
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from lxml import etree
 
+from cosim.cache import cache_dir
 from cosim.errors import SSPError, SystemCheckError
+from cosim.version import package_version
 from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, si_unit, value_kind,
                         variable_unit)
 from cosim.engine.system import Component, Connection, ParameterValue, System
@@ -103,10 +104,7 @@ def _typed_value(value: ParameterValue, variable: ModelVariable | None) -> tuple
 
 
 def _generation_tool() -> str:
-    try:
-        return f"auv-cosim {metadata.version('auv-cosim')}"
-    except metadata.PackageNotFoundError:
-        return "auv-cosim"
+    return f"auv-cosim {package_version()}"
 
 
 def _unit_definitions(interfaces: Mapping[str, FMUInterface]) -> dict[str, dict[str, str]]:
@@ -613,11 +611,6 @@ def read_ssd(path: str | PathLike[str]) -> System:
     return _read_document(_Document(file, str(path)))
 
 
-def _cache_root() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "auv-cosim" / "ssp"
-
-
 def _check_members(archive: zipfile.ZipFile, display: str) -> None:
     names = archive.namelist()
     for name in names:
@@ -660,7 +653,7 @@ def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None 
 
     The archive is extracted into ``extract_dir`` (replacing what is there), by default into a
     per-user cache directory keyed by the archive's content
-    (``$XDG_CACHE_HOME/auv-cosim/ssp/<sha256>``), so reading the same file again costs nothing
+    (``ssp/<sha256>`` under :func:`cosim.cache.cache_root`), so reading the same file again costs nothing
     and leaves no stray temporary directories.
     """
     file = Path(path)
@@ -671,7 +664,7 @@ def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None 
         with zipfile.ZipFile(file) as archive:
             _check_members(archive, display)
             cached = extract_dir is None
-            destination = (_cache_root() / _file_digest(file)[:32] if cached
+            destination = (cache_dir("ssp") / _file_digest(file)[:32] if cached
                            else Path(extract_dir)).resolve()
             _extract(archive, destination, reuse=cached)
     except (zipfile.BadZipFile, zlib.error, EOFError) as error:

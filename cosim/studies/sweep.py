@@ -314,7 +314,7 @@ def metric_columns() -> tuple[str, ...]:
 
 
 def _simulate(job: CaseJob):
-    """(result, error, steps, loop wall time) of one co-simulation case on this worker."""
+    """(result, error, steps, loop wall time, stepping loop) of one co-simulation case on this worker."""
     context = _worker_system(job.system_digest)
     try:
         system = context.system.with_parameters(job.parameters)
@@ -329,7 +329,7 @@ def _simulate(job: CaseJob):
             error = None
         except SimulationError as exc:
             run, error = exc.partial, str(exc)
-        return run.result, error, run.steps, run.wall_time_s
+        return run.result, error, run.steps, run.wall_time_s, run.loop
     finally:
         context.pool.settle()
 
@@ -338,7 +338,7 @@ def run_case(job: CaseJob) -> CaseOutcome:
     """Run one case and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
     started = time.perf_counter()
-    result, error, steps, wall = None, None, 0, 0.0
+    result, error, steps, wall, loop = None, None, 0, 0.0, None
     try:
         if job.algorithm == REFERENCE:
             from cosim.spiral.reference import run_reference
@@ -348,18 +348,18 @@ def run_case(job: CaseJob) -> CaseOutcome:
             if not record.completed:
                 error = f"reference run failed: {record.error}"
         else:
-            result, error, steps, wall = _simulate(job)
+            result, error, steps, wall, loop = _simulate(job)
     except Exception as exc:  # the task boundary: whatever stopped the case is its recorded error
         error = str(exc).strip() or type(exc).__name__
     row = {ID: job.case_id, **job.columns, "status": OK if error is None else FAILED, "error": error}
     row.update(dict.fromkeys(metric_columns()))
     row.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=steps,
-               wall_time_s=float(wall))
+               wall_time_s=float(wall), loop=loop)
     summary = None
     if result is not None and len(result):
         try:
             summary = summarize(result, stop_time=job.stop_time, step=job.step, algorithm=job.algorithm,
-                                wall_time_s=wall, steps=steps)
+                                wall_time_s=wall, steps=steps, loop=loop)
             row.update(flatten(summary))
         except ResultsError as exc:  # a system without the spiral's columns: no tracking metrics
             row["error"] = error or f"no metrics: {exc}"
@@ -435,7 +435,7 @@ def _check_manifest(folder: Path, settings: SweepSettings, names: Sequence[str])
             raise SweepError(f"{folder} holds a sweep with other settings ({detail}); "
                              f"give another --out or remove the folder")
         names = list(dict.fromkeys([*old.get("names", []), *names]))
-    from cosim.spiral.build import package_version
+    from cosim.version import package_version
 
     text = json.dumps({"settings": identity, "names": list(names), "version": package_version()}, indent=2)
     atomic_write(path, text + "\n")
@@ -464,7 +464,7 @@ def column_types(names: Sequence[str], kinds: Mapping[str, str]) -> dict[str, An
     arrow = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_(),
              "String": pa.string()}
     types = {ID: pa.string(), "status": pa.string(), "error": pa.string(), "algorithm": pa.string(),
-             "steps": pa.int64(), "worker": pa.string(), "elapsed_s": pa.float64()}
+             "steps": pa.int64(), "loop": pa.string(), "worker": pa.string(), "elapsed_s": pa.float64()}
     for name in names:
         if name in kinds:
             types[name] = arrow.get(kinds[name], pa.float64())
