@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 from auv_model import AUVModel
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.integrators import rk4_steps
+from auv_model.integrators import rk4_steps, step_count
 
 from .backstepping import BacksteppingController
 from .reference import Trajectory
@@ -120,26 +120,12 @@ class _Rows:
         )
 
 
-def _grid(t0: float, stop_time: float, h: float) -> int:
-    if not (h > 0 and math.isfinite(h)):
-        raise ParameterError(f"step must be a finite number > 0 s, got {h}")
-    if not (stop_time > t0 and math.isfinite(stop_time)):
-        raise ParameterError(f"stop time must be a finite number > start time {t0} s, got {stop_time}")
-    n = round((stop_time - t0) / h)
-    if abs(n * h - (stop_time - t0)) > 1e-9 * max(1.0, stop_time - t0):
-        raise ParameterError(
-            f"stop time {stop_time} s is not a whole number of steps of {h} s from {t0} s "
-            f"({(stop_time - t0) / h:.6g} steps)"
-        )
-    return n
-
-
 def simulate_continuous(
     loop: ClosedLoop, eta0, nu0, *, stop_time: float, output_step: float, t0: float = 0.0,
     rtol: float = 1e-8, atol: float = 1e-9, max_step: float = 0.05,
 ) -> LoopRecord:
     """The continuous-time closed loop in ``solve_ivp`` (RK45), sampled every ``output_step``."""
-    n = _grid(t0, stop_time, output_step)
+    n = step_count(t0, stop_time, output_step)
     t_eval = t0 + output_step * np.arange(n + 1)
     x0 = loop.initial_state(eta0, nu0, t0)
     try:
@@ -165,7 +151,7 @@ def simulate_sampled(
     filters advanced exactly, with the inputs held. ``plant_substep`` defaults to h (one RK4
     step).
     """
-    n = _grid(t0, stop_time, step)
+    n = step_count(t0, stop_time, step)
     x = loop.initial_state(eta0, nu0, t0).tolist()
     plant, ctrl, trajectory = loop.plant, loop.controller, loop.trajectory
     plant_substep = step if plant_substep is None else plant_substep

@@ -19,7 +19,6 @@ parameter tables.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import tempfile
 import zipfile
@@ -35,8 +34,9 @@ from auv_model import parameter_table, settings_table
 from controller import parameter_table as controller_table
 from controller.reference import reference_table
 
-from . import interface as io
+from . import interface
 from .adapters import START_VALUES_FILE
+from .units import si_unit, unit_name
 
 HERE = Path(__file__).parent
 
@@ -81,62 +81,41 @@ ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
         "AUVPlant",
         HERE / "auv_plant.py",
-        {name: () for name in io.PLANT_OUTPUTS},
-        {name: (name0,) for name, name0 in zip(io.PLANT_OUTPUTS, io.ETA0 + io.NU0)},
+        {name: () for name in interface.PLANT_OUTPUTS},
+        {name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
         HERE / "auv_plant_fmi3.py",
     ),
     "BacksteppingController": AdapterSpec(
         "BacksteppingController",
         HERE / "backstepping_controller.py",
         {
-            **{name: io.CONTROLLER_INPUTS for name in io.CONTROLLER_OUTPUTS},
+            **{name: interface.CONTROLLER_INPUTS for name in interface.CONTROLLER_OUTPUTS},
             **{f"e.{c}": (f"eta.{c}", f"p_d.{c}") for c in "xyz"},
         },
-        {name: io.CONTROLLER_INPUTS + _ALL_CONTROLLER_PARAMS for name in io.CONTROLLER_OUTPUTS},
+        {name: interface.CONTROLLER_INPUTS + _ALL_CONTROLLER_PARAMS for name in interface.CONTROLLER_OUTPUTS},
         HERE / "backstepping_controller_fmi3.py",
     ),
     "SpiralReference": AdapterSpec(
         "SpiralReference",
         HERE / "spiral_reference.py",
-        {name: () for name in io.REFERENCE_OUTPUTS},
-        {name: _REFERENCE_PARAMS for name in io.REFERENCE_OUTPUTS},
+        {name: () for name in interface.REFERENCE_OUTPUTS},
+        {name: _REFERENCE_PARAMS for name in interface.REFERENCE_OUTPUTS},
         HERE / "spiral_reference_fmi3.py",
     ),
 }
 
-UNITS = {**io.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table()),
+UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table()),
          "time": "s"}
 STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table())
 
-_BASE_UNITS = ("kg", "m", "s", "rad")
-
-
-def unit_name(unit: str) -> str:
-    """'kg m2/s' -> 'kg.m2/s' (the FMI/Modelica unit syntax)."""
-    return unit.strip().replace(" ", ".")
-
-
 def base_unit_exponents(unit: str) -> dict[str, int]:
-    """Exponents of kg, m, s, rad in a unit such as 'kg.m2/s' or 'N.m' or '1/s'."""
-    exps = dict.fromkeys(_BASE_UNITS, 0)
-    num, _, den = unit_name(unit).partition("/")
-    for part, sign in ((num, 1), (den, -1)):
-        for factor in filter(None, part.split(".")):
-            if factor == "1":
-                continue
-            m = re.fullmatch(r"([A-Za-z]+)(-?\d*)", factor)
-            if not m:
-                raise BuildError(f"cannot parse unit {unit!r}")
-            sym, power = m.group(1), int(m.group(2) or 1) * sign
-            if sym == "N":  # kg m / s2
-                exps["kg"] += power
-                exps["m"] += power
-                exps["s"] -= 2 * power
-            elif sym in exps:
-                exps[sym] += power
-            else:
-                raise BuildError(f"unknown unit symbol {sym!r} in {unit!r}")
-    return exps
+    """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
+    (parsed by :func:`fmu_src.units.si_unit`); a unit that is not a plain product of SI base
+    units is a :class:`BuildError`."""
+    parsed = si_unit(unit)
+    if parsed is None or parsed.factor != 1.0:
+        raise BuildError(f"cannot express unit {unit!r} as a product of SI base units")
+    return dict(parsed.exponents)
 
 
 def _format_start(value: object) -> str:
@@ -182,7 +161,7 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
         defs = etree.Element("UnitDefinitions")
         for unit in sorted(used_units):
             u = etree.SubElement(defs, "Unit", name=unit)
-            exps = {k: v for k, v in base_unit_exponents(unit).items() if v}
+            exps = base_unit_exponents(unit)
             etree.SubElement(u, "BaseUnit", {k: str(v) for k, v in exps.items()})
         root.find("CoSimulation").addnext(defs)
 
@@ -312,7 +291,7 @@ def built_start_values(fmu: Path) -> dict[str, object]:
 
 
 #: The parameters of each FMU (FMU name -> default), for checking build-time start values.
-PARAMETERS = {model: _start_values(rows) for model, rows in io.PARAMETER_TABLES.items()}
+PARAMETERS = {model: _start_values(rows) for model, rows in interface.PARAMETER_TABLES.items()}
 
 
 def _checked_start_values(model_name: str, values: Mapping[str, object]) -> dict[str, object]:

@@ -33,8 +33,9 @@ from auv_model import parameter_table, settings_table
 from auv_model.errors import AUVError
 
 from . import compiler as compilers
-from .build import base_unit_exponents, unit_name
+from .build import base_unit_exponents
 from .interface import ETA, ETA0, NU, NU0, TAU, UNITS, described
+from .units import unit_name
 
 __all__ = [
     "MODEL_IDENTIFIER",
@@ -171,7 +172,7 @@ def model_description_xml(variables: Sequence[NativeVariable], guid: str) -> byt
     units = ET.SubElement(root, "UnitDefinitions")
     for unit in sorted({unit_name(v.unit) for v in variables if v.unit}):
         ET.SubElement(ET.SubElement(units, "Unit", {"name": unit}), "BaseUnit",
-                      {k: str(e) for k, e in base_unit_exponents(unit).items() if e})
+                      {k: str(e) for k, e in base_unit_exponents(unit).items()})
     categories = ET.SubElement(root, "LogCategories")
     for name, description in (
         ("logEvents", "instantiation and other events"),

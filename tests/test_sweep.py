@@ -31,7 +31,7 @@ KINDS = {"plant": {"m": "Real", "five_dof": "Boolean"}, "reference": {"radius": 
          "controller": {"K.x": "Real"}}
 
 
-def sweep(args, timeout_s: float = 300.0):
+def sweep(args):
     """Run ``auv-cosim sweep ...`` (or ``study ...``) in this process: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

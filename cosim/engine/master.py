@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from auv_model.integrators import step_count as whole_steps
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
@@ -98,18 +99,9 @@ class RunSettings:
 
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
-    """The number of steps n with t0 + n h = stop time; raises if that is not a whole number."""
-    span = stop_time - start_time
-    if span <= 0:
-        raise CosimError(f"stop time {stop_time!r} s must be after the start time {start_time!r} s")
-    n = round(span / step)
-    if n < 1 or abs(n * step - span) > 1e-9 * max(1.0, abs(span)):
-        raise CosimError(
-            f"stop time {stop_time!r} s is not a whole number of steps of {step!r} s from {start_time!r} s "
-            f"({span / step:.6g} steps); choose a stop time of {start_time + math.floor(span / step) * step:.9g} "
-            f"or {start_time + math.ceil(span / step) * step:.9g} s"
-        )
-    return n
+    """The number of steps n with t0 + n h = stop time; raises :class:`CosimError` if that is
+    not a whole number (:func:`auv_model.integrators.step_count`, the project's one check)."""
+    return whole_steps(start_time, stop_time, step, error=CosimError)
 
 
 @dataclass

@@ -25,17 +25,17 @@ from __future__ import annotations
 import difflib
 import hashlib
 import math
-import re
 import zipfile
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
+
+from fmu_src.units import SIUnit, si_unit
 
 from cosim.errors import SystemCheckError
 from cosim.engine.system import Component, Connection, ParameterValue, System
@@ -131,46 +131,6 @@ class FMUInterface:
 
 
 # ----------------------------------------------------------------------------- units
-
-
-class SIUnit(NamedTuple):
-    """A unit as ``factor`` times a product of SI base units (FMI/SSP ``BaseUnit``)."""
-
-    factor: float
-    exponents: tuple[tuple[str, int], ...]
-
-
-_N = {"kg": 1, "m": 1, "s": -2}
-_SI_ATOMS: dict[str, tuple[float, dict[str, int]]] = {
-    "1": (1.0, {}), "m": (1.0, {"m": 1}), "kg": (1.0, {"kg": 1}), "g": (1e-3, {"kg": 1}),
-    "s": (1.0, {"s": 1}), "A": (1.0, {"A": 1}), "K": (1.0, {"K": 1}),
-    "mol": (1.0, {"mol": 1}), "cd": (1.0, {"cd": 1}), "rad": (1.0, {"rad": 1}),
-    "deg": (math.pi / 180.0, {"rad": 1}), "min": (60.0, {"s": 1}), "h": (3600.0, {"s": 1}),
-    "Hz": (1.0, {"s": -1}), "N": (1.0, _N), "J": (1.0, {"kg": 1, "m": 2, "s": -2}),
-    "W": (1.0, {"kg": 1, "m": 2, "s": -3}), "Pa": (1.0, {"kg": 1, "m": -1, "s": -2}),
-    "V": (1.0, {"kg": 1, "m": 2, "s": -3, "A": -1}),
-}
-_FACTOR = re.compile(r"^([A-Za-z]+|1)\^?(-?\d+)?$")
-
-
-def si_unit(unit: str) -> SIUnit | None:
-    """Parse ``"m/s2"``, ``"N.m"``, ``"kg*m^2"``, ``"rad/s"`` ...; ``None`` if not understood.
-
-    ``/`` divides by everything up to the next ``/``; ``.`` or ``*`` multiply.
-    """
-    factor, exponents = 1.0, dict.fromkeys(("kg", "m", "s", "A", "K", "mol", "cd", "rad"), 0)
-    for position, part in enumerate(unit.strip().split("/")):
-        sign = 1 if position == 0 else -1
-        for token in filter(None, re.split(r"[.*·\s]", part)):
-            match = _FACTOR.match(token)
-            if match is None or match.group(1) not in _SI_ATOMS:
-                return None
-            atom_factor, atom = _SI_ATOMS[match.group(1)]
-            power = sign * int(match.group(2) or 1)
-            factor *= atom_factor ** power
-            for base, exponent in atom.items():
-                exponents[base] += exponent * power
-    return SIUnit(factor, tuple((b, e) for b, e in exponents.items() if e))
 
 
 def units_compatible(a: str, b: str) -> bool:

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 import numpy as np
+from auv_model.integrators import step_count
 from lxml import etree
 
 from cosim.errors import CosimError
@@ -217,16 +218,10 @@ def _parameter_set_bindings(archive: _SspArchive, binding: etree._Element,
 
 
 def _grid(step: float, stop_time: float) -> int:
-    step = float(step)
-    stop_time = float(stop_time)
-    if not (math.isfinite(step) and step > 0):
-        raise InteropError(f"step must be a positive number of seconds, got {step!r}")
+    """The number of steps from 0 to ``stop_time``; libcosim counts time in whole nanoseconds."""
+    steps = step_count(0.0, float(stop_time), float(step), error=InteropError)
     if abs(round(step * NANOSECONDS) - step * NANOSECONDS) > 1e-6 * step * NANOSECONDS:
         raise InteropError(f"step must be a whole number of nanoseconds, got {step!r}")
-    steps = round(stop_time / step)
-    if steps < 1 or not math.isclose(steps * step, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise InteropError(f"stop_time must be a positive whole number of steps of {step} s, "
-                           f"got {stop_time!r}")
     return steps
 
 

@@ -49,7 +49,7 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError
 from cosim.engine.fmi import RealBuffer, extracted, finalize_at_exit, instance_for
-from cosim.engine.master import Master, RunSettings
+from cosim.engine.master import Master, RunSettings, step_count
 from cosim.engine.results import from_arrays, write_csv
 from cosim.spiral.scenario import spiral_system
 from cosim.engine.system import System
@@ -198,7 +198,7 @@ def replay(fmu: Path, inputs: np.ndarray | None, outputs: Sequence[str],
     ``inputs`` is a result (``time`` first) sampled at the communication points, or ``None``;
     returns the outputs at t0 and after every step as a result.
     """
-    n = round((settings.stop_time - settings.start_time) / settings.step)
+    n = step_count(settings.start_time, settings.stop_time, settings.step)
     inst = instance_for(component, fmu)
     vr = {v.name: v.valueReference for v in inst.md.modelVariables}
     input_names = [] if inputs is None else list(inputs.dtype.names[1:])

@@ -19,7 +19,7 @@ from controller import (
     DIAGNOSTICS, BacksteppingController, ClosedLoop, ControllerParameters, LoopRecord, Spiral, check_feasible,
     simulate_continuous,
 )
-from fmu_src import interface as io
+from fmu_src import interface
 
 from cosim.engine.params import ParameterValue, parameter_kinds_of_tables
 from cosim.engine.results import from_arrays
@@ -27,7 +27,7 @@ from cosim.spiral.scenario import FMU_NAMES, NOMINAL_BINDINGS
 
 
 #: The parameters of each component, as its FMU exposes them (name, default, unit, description).
-PARAMETER_TABLES = {component: io.PARAMETER_TABLES[model] for component, model in FMU_NAMES.items()}
+PARAMETER_TABLES = {component: interface.PARAMETER_TABLES[model] for component, model in FMU_NAMES.items()}
 PARAMETER_KINDS = parameter_kinds_of_tables(PARAMETER_TABLES)
 
 
@@ -43,8 +43,8 @@ def build_loop(bindings: Mapping[str, ParameterValue]) -> tuple[ClosedLoop, list
     plant = per["plant"]
     vehicle = VehicleParameters(**{k: v for k, v in plant.items() if k in vehicle_names})
     settings = PlantSettings(**{k: v for k, v in plant.items() if k in setting_names})
-    eta0 = [float(plant.get(n, 0.0)) for n in io.ETA0]
-    nu0 = [float(plant.get(n, 0.0)) for n in io.NU0]
+    eta0 = [float(plant.get(n, 0.0)) for n in interface.ETA0]
+    nu0 = [float(plant.get(n, 0.0)) for n in interface.NU0]
     ctrl = per["controller"]
     gains = from_values(ControllerParameters, {k: v for k, v in ctrl.items() if k not in vehicle_names})
     model = VehicleParameters(**{k: v for k, v in ctrl.items() if k in vehicle_names})
@@ -56,15 +56,15 @@ def build_loop(bindings: Mapping[str, ParameterValue]) -> tuple[ClosedLoop, list
 def record_to_result(record: LoopRecord) -> np.ndarray:
     """A :class:`LoopRecord` as a result array with the spiral system's column names."""
     columns: dict[str, np.ndarray] = {}
-    for i, n in enumerate(io.ETA):
+    for i, n in enumerate(interface.ETA):
         columns[f"plant.{n}"] = record.eta[:, i]
-    for i, n in enumerate(io.NU):
+    for i, n in enumerate(interface.NU):
         columns[f"plant.{n}"] = record.nu[:, i]
-    for i, n in enumerate(io.TAU):
+    for i, n in enumerate(interface.TAU):
         columns[f"controller.{n}"] = record.tau[:, i]
     for i, n in enumerate(DIAGNOSTICS):
         columns[f"controller.{n}"] = record.diagnostics[:, i]
-    for group, data in ((io.P_D, record.p_d), (io.P_D_DOT, record.p_d_dot), (io.P_D_DDOT, record.p_d_ddot)):
+    for group, data in ((interface.P_D, record.p_d), (interface.P_D_DOT, record.p_d_dot), (interface.P_D_DDOT, record.p_d_ddot)):
         for i, n in enumerate(group):
             columns[f"reference.{n}"] = data[:, i]
     return from_arrays(record.time, columns)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fmu_src import interface as io
+from fmu_src import interface
 
 from cosim.engine.system import Component, Connection, System
 
@@ -29,9 +29,9 @@ STEP = 0.05
 
 def spiral_connections() -> tuple[Connection, ...]:
     return (
-        tuple(Connection("plant", n, "controller", n) for n in io.PLANT_OUTPUTS)
-        + tuple(Connection("reference", n, "controller", n) for n in io.REFERENCE_OUTPUTS)
-        + tuple(Connection("controller", n, "plant", n) for n in io.TAU)
+        tuple(Connection("plant", n, "controller", n) for n in interface.PLANT_OUTPUTS)
+        + tuple(Connection("reference", n, "controller", n) for n in interface.REFERENCE_OUTPUTS)
+        + tuple(Connection("controller", n, "plant", n) for n in interface.TAU)
     )
 
 

@@ -31,12 +31,13 @@ from urllib.parse import quote, unquote, urlparse
 from urllib.request import url2pathname
 
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
+from fmu_src.units import BASE_UNITS, si_unit
 from lxml import etree
 
 from cosim.cache import cache_dir
 from cosim.errors import SSPError, SystemCheckError
 from cosim.version import package_version
-from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, si_unit, value_kind,
+from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, value_kind,
                         variable_unit)
 from cosim.engine.system import Component, Connection, ParameterValue, System
 
@@ -64,7 +65,6 @@ _CONNECTOR_KINDS = {"input": "input", "output": "output", "parameter": "paramete
 _SSP_KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
 _TYPES = ("Real", "Integer", "Boolean", "String")
 _UNSUPPORTED_TYPES = ("Enumeration", "Binary")
-_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
@@ -129,7 +129,7 @@ def _unit_definitions(interfaces: Mapping[str, FMUInterface]) -> dict[str, dict[
 
 def _base_unit_attributes(unit: str, declared: BaseUnit | None) -> dict[str, str] | None:
     if declared is not None:
-        exponents = {b: getattr(declared, b) for b in _BASE_UNITS}
+        exponents = {b: getattr(declared, b) for b in BASE_UNITS}
         factor, offset = declared.factor, declared.offset
     else:
         parsed = si_unit(unit)
