@@ -28,7 +28,7 @@ import math
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -117,17 +117,33 @@ class RunResult:
     loop: str | None = None  # the stepping loop that ran: COMPILED_LOOP or PYTHON_LOOP (None: none ran)
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Node:
+    """One component of a run: its instance, its Real ports and where each input comes from."""
+
     name: str
     inst: FmiInstance
     outputs: RealBuffer  # every Real output, model-description order
     output_names: tuple[str, ...]
     inputs: RealBuffer  # the connected Real inputs
+    input_names: tuple[str, ...]
     feedthrough: bool  # some output depends on an input
     independent: bool  # some output depends on no input (final before any input is set)
-    # per upstream component: (source node index, source positions, destination positions)
-    links: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)
+    # the connections into this node, one per input: (source node index, source output position)
+    input_sources: tuple[tuple[int, int], ...]
+    # the same connections grouped by source node for the Python loop's copies:
+    # (source output values, source positions, destination positions)
+    gather: tuple[tuple[np.ndarray, slice | np.ndarray, slice | np.ndarray], ...] = field(default=(), repr=False)
+
+
+def _gather_plan(input_sources: Sequence[tuple[int, int]], nodes: Sequence[_Node]):
+    """``input_sources`` grouped by source node, with consecutive positions as slices."""
+    by_source: dict[int, tuple[list[int], list[int]]] = {}
+    for destination, (source, position) in enumerate(input_sources):
+        s, d = by_source.setdefault(source, ([], []))
+        s.append(position)
+        d.append(destination)
+    return tuple((nodes[i].outputs.values, _index(s), _index(d)) for i, (s, d) in by_source.items())
 
 
 class Master:
@@ -184,46 +200,37 @@ class Master:
     # -- set-up -----------------------------------------------------------------------
 
     def _build_nodes(self) -> list[_Node]:
+        index = {name: i for i, name in enumerate(self.order)}
+        outputs = {}
+        for name in self.order:
+            md = self.model_descriptions[name]
+            outputs[name] = [v for v in md.modelVariables if v.causality == "output" and v.type in REAL_TYPES]
+        output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
         nodes: list[_Node] = []
-        index: dict[str, int] = {}
         for name in self.order:
             md = self.model_descriptions[name]
             inst = self.instance_factory(name, self.system.source_path(name), md)
-            outs = [v for v in md.modelVariables if v.causality == "output" and v.type in REAL_TYPES]
-            ins = [c.end_variable for c in self.system.connections if c.end_component == name]
+            outs = outputs[name]
+            into = [c for c in self.system.connections if c.end_component == name]
             deps = output_dependencies(md)
-            in_vars = {v.name: v for v in md.modelVariables}
-            node = _Node(
-                name, inst, RealBuffer([v.valueReference for v in outs]), tuple(v.name for v in outs),
-                RealBuffer([in_vars[i].valueReference for i in ins]), any(deps[v.name] for v in outs),
-                any(not deps[v.name] for v in outs),
-            )
-            node.input_names = tuple(ins)  # type: ignore[attr-defined]
-            index[name] = len(nodes)
-            nodes.append(node)
-        for node in nodes:
-            by_source: dict[int, tuple[list[int], list[int]]] = {}
-            for c in self.system.connections:
-                if c.end_component != node.name:
-                    continue
-                src = nodes[index[c.start_component]]
-                s, d = by_source.setdefault(index[c.start_component], ([], []))
-                s.append(src.output_names.index(c.start_variable))
-                d.append(node.input_names.index(c.end_variable))  # type: ignore[attr-defined]
-            node.links = [(nodes[i].outputs.values, _index(s), _index(d)) for i, (s, d) in by_source.items()]
-            drivers = {c.end_variable: c for c in self.system.connections if c.end_component == node.name}
-            node.input_sources = [  # type: ignore[attr-defined]
-                (index[drivers[i].start_component], nodes[index[drivers[i].start_component]].output_names.index(
-                    drivers[i].start_variable)) for i in node.input_names  # type: ignore[attr-defined]
-            ]
-        return nodes
+            variables = {v.name: v for v in md.modelVariables}
+            nodes.append(_Node(
+                name, inst,
+                outputs=RealBuffer([v.valueReference for v in outs]), output_names=tuple(v.name for v in outs),
+                inputs=RealBuffer([variables[c.end_variable].valueReference for c in into]),
+                input_names=tuple(c.end_variable for c in into),
+                feedthrough=any(deps[v.name] for v in outs), independent=any(not deps[v.name] for v in outs),
+                input_sources=tuple((index[c.start_component], output_position[(c.start_component, c.start_variable)])
+                                    for c in into),
+            ))
+        return [replace(node, gather=_gather_plan(node.input_sources, nodes)) for node in nodes]
 
     # -- data exchange ----------------------------------------------------------------
 
     @staticmethod
     def _gather(node: _Node) -> None:
         values = node.inputs.values
-        for src_values, src, dst in node.links:
+        for src_values, src, dst in node.gather:
             values[dst] = src_values[src]
 
     def _propagate(self, nodes: Sequence[_Node]) -> None:
