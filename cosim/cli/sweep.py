@@ -64,6 +64,34 @@ def add_parsers(sub) -> None:
     i.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
     _cluster_options(i)
     i.add_argument("--out", type=Path, required=True, help="the study folder")
+    _add_montecarlo(studies)
+
+
+def _add_montecarlo(studies) -> None:
+    m = studies.add_parser(
+        "montecarlo",
+        help="seeded Monte Carlo over the start pose and the plant's parameters",
+        description="Draws N cases (seeded): the plant's start position within +-POSITION m and heading within "
+                    "+-HEADING deg of the system's, and each mass, inertia, added-mass and damping parameter of the "
+                    "plant times a factor in [1 - SPREAD, 1 + SPREAD], while the controller keeps the nominal "
+                    "model. Writes OUT/montecarlo.csv (percentiles of the errors and settle times), "
+                    "OUT/montecarlo.png (their distribution functions) and the usual sweep files; the same "
+                    "command with a larger N keeps the cases already run.",
+    )
+    m.add_argument("--samples", type=int, required=True, metavar="N", help="number of cases")
+    m.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    m.add_argument("--position-spread", type=float, default=2.0, metavar="METRES",
+                   help="start x, y, z uniform within +- this of the nominal start, in m (default 2)")
+    m.add_argument("--heading-spread", type=float, default=10.0, metavar="DEGREES",
+                   help="start heading uniform within +- this of the nominal, in degrees (default 10)")
+    m.add_argument("--parameter-spread", type=float, default=0.1, metavar="FRACTION",
+                   help="relative half-width of each plant parameter's uniform factor (default 0.1: +-10 %%)")
+    m.add_argument("--step", type=float, default=0.05, help="communication step in s (default 0.05)")
+    m.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    m.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    m.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
+    _cluster_options(m)
+    m.add_argument("--out", type=Path, required=True, help="the study folder")
 
 
 def _system_path(path: Path | None) -> Path:
@@ -132,7 +160,25 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_montecarlo(args) -> int:
+    from cosim.studies.montecarlo import Uncertainty, run_montecarlo
+
+    uncertainty = Uncertainty(args.position_spread, args.heading_spread, args.parameter_spread)
+    study = run_montecarlo(_system_path(args.system), args.out, samples=args.samples, seed=args.seed,
+                           uncertainty=uncertainty, step=args.step, stop_time=args.stop_time,
+                           algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
+                           progress=not args.no_progress, plot=not args.no_plot)
+    print(_report_line(study.report))
+    print(study.text)
+    if study.report.interrupted:
+        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
+        return 130
+    return 0
+
+
 def cmd_study(args) -> int:
+    if args.study == "montecarlo":
+        return cmd_montecarlo(args)
     from cosim.studies.insensitivity import run_insensitivity
 
     scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})

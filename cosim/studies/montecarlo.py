@@ -1,0 +1,289 @@
+"""Monte Carlo study: the spiral from uncertain start poses with an uncertain plant.
+
+Each sample draws, independently and uniformly,
+
+* the start pose: ``plant.eta0.x``, ``plant.eta0.y``, ``plant.eta0.z`` within
+  ``± position_spread_m`` of the system's start position and ``plant.eta0.psi`` within
+  ``± heading_spread_deg`` of its start heading;
+* the plant's parameters: each of :data:`UNCERTAIN_PARAMETERS` (mass, inertias, added mass and
+  damping) multiplied by a factor in ``[1 − parameter_spread, 1 + parameter_spread]``,
+
+while the controller keeps the nominal model (its own copies of the parameters are not
+touched): a study of the loop's robustness to the start and to model mismatch.
+
+The draws are one ``numpy.random.default_rng(seed)`` matrix of ``samples`` rows, filled row
+by row, so sample k is the same for every sample count: raising ``--samples`` with the same
+seed keeps the cases already run (a rerun runs only the new ones). A spread of 0 leaves that
+quantity at its nominal value.
+
+The study is a sweep (see :mod:`cosim.studies.sweep`), so it runs on a local or remote Dask
+cluster, is interruptible and resumable. It writes ``montecarlo.csv`` (percentiles of each
+metric), ``montecarlo.png`` (the empirical distribution functions of the final error, the
+maximum error after 100 s and the settle times) and ``summary.txt``. A case that never
+settles below a threshold counts as settling at +inf: a percentile that falls among those
+cases is "never".
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.errors import CosimError
+from cosim.files import atomic_path, atomic_write
+from cosim.studies.cases import Case, SweepSettings
+
+SAMPLE = "sample"
+STUDY_TABLE = "montecarlo.csv"
+STUDY_FIGURE = "montecarlo.png"
+
+#: The plant's start pose that is drawn: (name, kind of spread).
+POSE = (("plant.eta0.x", "position"), ("plant.eta0.y", "position"), ("plant.eta0.z", "position"),
+        ("plant.eta0.psi", "heading"))
+
+#: The plant parameters whose uncertainty is drawn (the ones that are not 0 in the nominal model).
+UNCERTAIN_PARAMETERS = ("m", "I_x", "I_y", "I_z", "X_udot", "Y_vdot", "Z_wdot", "M_qdot", "N_rdot",
+                        "X_u", "Y_v", "Z_w", "M_q", "N_r", "X_uu", "Y_vv", "Z_ww", "M_qq", "N_rr")
+
+#: The metrics of the percentile table: (column, label, unit, scale to the unit).
+METRICS = (
+    ("final_error_m", "final |e|", "mm", 1e3),
+    ("max_error_after_100s_m", "max |e|, t >= 100 s", "mm", 1e3),
+    ("rms_error_after_100s_m", "rms |e|, t >= 100 s", "mm", 1e3),
+    ("settle_time_10cm_s", "settled below 10 cm at", "s", 1.0),
+    ("settle_time_1cm_s", "settled below 1 cm at", "s", 1.0),
+    ("peak_abs_tau.X", "peak |X|", "N", 1.0),
+)
+
+#: Metrics where a missing value means "never" (+inf), not "unknown".
+NEVER_METRICS = ("settle_time_10cm_s", "settle_time_1cm_s")
+
+PERCENTILES = (5, 25, 50, 75, 95)
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    position_spread_m: float = 2.0
+    heading_spread_deg: float = 10.0
+    parameter_spread: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("position_spread_m", "heading_spread_deg", "parameter_spread"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise CosimError(f"{name.replace('_', ' ')}: expected a finite number >= 0, got {value!r}")
+        if self.parameter_spread >= 1:
+            raise CosimError(f"parameter spread {self.parameter_spread!r}: expected below 1 (a factor of "
+                             f"1 - spread must stay positive)")
+
+
+def nominal_values(system, names: Sequence[str]) -> dict[str, float]:
+    """The nominal value of each ``component.variable`` of ``names``: the system's binding, else
+    the FMU's start value. A name the system lacks is an error listing the missing ones."""
+    from fmpy import read_model_description
+
+    bound = system.parameters()
+    out, missing = {}, []
+    starts: dict[str, dict[str, Any]] = {}
+    for name in names:
+        if name in bound:
+            out[name] = float(bound[name])
+            continue
+        component, _, variable = name.partition(".")
+        if component not in starts:
+            try:
+                md = read_model_description(str(system.source_path(component)))
+                starts[component] = {v.name: v.start for v in md.modelVariables}
+            except (KeyError, OSError, ValueError):
+                starts[component] = {}
+        start = starts[component].get(variable)
+        if start is None:
+            missing.append(name)
+        else:
+            out[name] = float(start)
+    if missing:
+        raise CosimError(f"the system has no value for {', '.join(missing)} (the Monte Carlo study draws them)")
+    return out
+
+
+def montecarlo_cases(nominal: Mapping[str, float], samples: int, seed: int, uncertainty: Uncertainty) -> list[Case]:
+    """``samples`` cases, each labelled with its sample number (see the module doc)."""
+    if not (isinstance(samples, int) and samples >= 1):
+        raise CosimError(f"--samples: expected a whole number >= 1, got {samples!r}")
+    parameters = [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
+    draws = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(samples, len(POSE) + len(parameters)))
+    spread = {"position": uncertainty.position_spread_m, "heading": math.radians(uncertainty.heading_spread_deg)}
+    cases = []
+    for k, row in enumerate(draws):
+        values: dict[str, float] = {}
+        for (name, kind), u in zip(POSE, row):
+            if spread[kind] > 0:
+                values[name] = nominal[name] + spread[kind] * float(u)
+        if uncertainty.parameter_spread > 0:
+            for name, u in zip(parameters, row[len(POSE):]):
+                values[name] = nominal[name] * (1.0 + uncertainty.parameter_spread * float(u))
+        cases.append(Case(values, labels={SAMPLE: k}))
+    return cases
+
+
+def _values(rows: Sequence[Mapping[str, Any]], metric: str) -> np.ndarray:
+    """The metric over the successful cases; "never" as +inf for the settle times."""
+    never = metric in NEVER_METRICS
+    out = [r.get(metric) for r in rows]
+    return np.array([math.inf if (v is None and never) else v for v in out if v is not None or never], dtype=float)
+
+
+def percentile_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per metric: cases, never (settle times), min, the :data:`PERCENTILES`, max, mean,
+    in the metric's unit (None where undefined)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    table = []
+    for metric, label, unit, scale in METRICS:
+        values = _values(ok, metric)
+        row: dict[str, Any] = {"metric": metric, "label": label, "unit": unit, "cases": int(values.size),
+                               "never": int(np.isinf(values).sum()) if metric in NEVER_METRICS else 0}
+        if values.size:
+            scaled = values * scale
+            row["min"] = float(scaled.min())
+            for p in PERCENTILES:
+                # "inverted_cdf": an order statistic, so a percentile among never-settled cases is inf
+                row[f"p{p}"] = float(np.percentile(scaled, p, method="inverted_cdf"))
+            row["max"] = float(scaled.max())
+            finite = scaled[np.isfinite(scaled)]
+            row["mean"] = float(finite.mean()) if finite.size == scaled.size else None
+        else:
+            row.update(dict.fromkeys(["min", *(f"p{p}" for p in PERCENTILES), "max", "mean"]))
+        table.append(row)
+    return table
+
+
+def _number(value: float | None) -> str:
+    if value is None:
+        return "-"
+    if math.isinf(value):
+        return "never"
+    return f"{value:.4g}"
+
+
+def format_table(table: Sequence[Mapping[str, Any]], failed: int) -> str:
+    header = ["metric", "unit", "cases", "never", "min", *(f"p{p}" for p in PERCENTILES), "max", "mean"]
+    lines = [[r["label"], r["unit"], str(r["cases"]), str(r["never"]) if r["metric"] in NEVER_METRICS else "",
+              *(_number(r[k]) for k in ["min", *(f"p{p}" for p in PERCENTILES), "max", "mean"])] for r in table]
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(header)]
+    out = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(header, widths))),
+           "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(line, widths))) for line in lines]
+    if failed:
+        out.append(f"{failed} failed case{'s' if failed != 1 else ''} left out (see the error column of cases.parquet)")
+    return "\n".join(out)
+
+
+def write_table(table: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    columns = ["metric", "unit", "cases", "never", "min", *(f"p{p}" for p in PERCENTILES), "max", "mean"]
+
+    def write(handle) -> None:
+        import io
+
+        text = io.StringIO(newline="")
+        writer = csv.writer(text)
+        writer.writerow(columns)
+        for r in table:
+            writer.writerow(["" if r[c] is None else ("inf" if isinstance(r[c], float) and math.isinf(r[c])
+                                                       else r[c]) for c in columns])
+        handle.write(text.getvalue().encode())
+
+    return atomic_write(path, write)
+
+
+def _ecdf(axis, values: np.ndarray, label: str, total: int, unit: str) -> None:
+    """Draw the empirical distribution of ``values`` (+inf: never) as a share of ``total`` cases."""
+    finite = np.sort(values[np.isfinite(values)])
+    if not finite.size:
+        axis.plot([], [], label=f"{label}: never ({total - finite.size} of {total})")
+        return
+    share = np.arange(1, finite.size + 1) / total
+    never = values.size - finite.size
+    suffix = f", {never} of {total} never" if never else ""
+    axis.step(np.concatenate([[finite[0]], finite]), np.concatenate([[0.0], share]), where="post",
+              label=f"{label} (median {_number(float(np.percentile(values, 50, method='inverted_cdf')))} {unit}{suffix})")
+
+
+def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str) -> Path:
+    """Two panels: the distribution functions of the errors [mm] and of the settle times [s]."""
+    import matplotlib
+
+    from cosim.spiral.figures import _STYLE, _new_figure, save_figure
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    with matplotlib.rc_context(_STYLE):
+        figure = _new_figure(10.5, 4.2)
+        left, right = figure.subplots(1, 2)
+        for metric, label in (("final_error_m", "|e| at the stop time"), ("max_error_after_100s_m", "max |e|, t >= 100 s")):
+            _ecdf(left, _values(ok, metric) * 1e3, label, len(ok), "mm")
+        left.set_xlabel("position error [mm]")
+        left.set_ylabel("share of cases [-]")
+        left.set_title("error distribution")
+        left.legend(loc="lower right")
+        for metric, label in (("settle_time_10cm_s", "|e| < 10 cm from"), ("settle_time_1cm_s", "|e| < 1 cm from")):
+            _ecdf(right, _values(ok, metric), label, len(ok), "s")
+        right.set_xlabel("settle time [s]")
+        right.set_ylabel("share of cases [-]")
+        right.set_title("settle-time distribution")
+        right.legend(loc="lower right")
+        for axis in (left, right):
+            axis.set_ylim(0.0, 1.02)
+        figure.suptitle(title, fontsize=11)
+        with atomic_path(path) as temporary:
+            save_figure(figure, temporary)
+    return path
+
+
+@dataclass
+class MonteCarloStudy:
+    report: Any  # the SweepReport of the cases
+    table: list[dict[str, Any]]  # the percentile table
+    text: str
+    table_path: Path
+    figure_path: Path | None
+
+
+def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
+                   uncertainty: Uncertainty = Uncertainty(), step: float = 0.05, stop_time: float = 300.0,
+                   algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
+                   progress: bool = True, plot: bool = True) -> MonteCarloStudy:
+    """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
+    from cosim.cli.commands import _system_parameter_kinds
+    from cosim.engine.master import step_count
+    from cosim.ssp.archive import read_system
+    from cosim.studies.cases import kind_of
+    from cosim.studies.sweep import SystemPackage, run_sweep
+
+    system = read_system(system_path)
+    step_count(system.start_time, stop_time, step)
+    kinds = _system_parameter_kinds(system)
+    wanted = [name for name, _ in POSE] + [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
+    absent = [n for n in wanted if n.partition(".")[2] not in kinds.get(n.partition(".")[0], {})]
+    if absent:
+        raise CosimError(f"the system lacks the parameters {', '.join(absent)} that the Monte Carlo study draws")
+    cases = montecarlo_cases(nominal_values(system, wanted), samples, seed, uncertainty)
+    package = SystemPackage.from_path(system_path)
+    settings = SweepSettings(package.digest, stop_time, step, algorithm)
+    names = list(dict.fromkeys(n for c in cases for n in c.values))
+    report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
+                       workers=workers, scheduler=scheduler, progress=progress)
+    table = percentile_table(report.rows)
+    failed = sum(r.get("status") != "ok" for r in report.rows)
+    heading = (f"Monte Carlo: {sum(r.get('status') == 'ok' for r in report.rows)} cases (seed {seed}), start "
+               f"±{uncertainty.position_spread_m:g} m and ±{uncertainty.heading_spread_deg:g}°, plant parameters "
+               f"±{100 * uncertainty.parameter_spread:g} %, h = {step:g} s")
+    text = heading + "\n" + format_table(table, failed)
+    table_path = write_table(table, Path(folder) / STUDY_TABLE)
+    figure = montecarlo_figure(report.rows, Path(folder) / STUDY_FIGURE, title=heading) if plot else None
+    atomic_write(Path(folder) / "summary.txt", text + "\n")
+    return MonteCarloStudy(report, table, text, table_path, figure)
