@@ -23,7 +23,7 @@ def rows(first: int, count: int, status: str = "ok") -> list[dict]:
     out = []
     for i in range(first, first + count):
         row = dict.fromkeys(SCHEMA.names)
-        row.update({c: rng.random() for c in metric_columns()})
+        row.update({c: rng.random() for c in metric_columns() if TYPES[c] == pa.float64()})
         row.update(case_id=f"{i:016x}", status=status, error=None if status == "ok" else "boom",
                    algorithm="gauss-seidel", steps=20, elapsed_s=0.004, worker="tcp://127.0.0.1:1")
         row["reference.radius"] = 20.0 + i
