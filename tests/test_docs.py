@@ -160,7 +160,8 @@ README = DOCS.parent / "README.md"
 
 
 def readme_synopses() -> dict[str, set[str]]:
-    """{command: its --options} from the synopsis block of the README's "The command line"."""
+    """{command: its --options} from the synopsis block of the README's "The command line";
+    the command of ``auv-cosim --version`` is ``""``."""
     text = README.read_text(encoding="utf-8")
     section = text.split("## The command line", 1)[1]
     block = section.split("```", 2)[1]
@@ -170,23 +171,40 @@ def readme_synopses() -> dict[str, set[str]]:
         if line.startswith("auv-cosim "):
             words = line.split()[1:]
             command = " ".join(w for w in words[:2] if re.fullmatch(r"[a-z]+", w))
-            synopses[command] = set()
+            synopses.setdefault(command, set())
         if command is not None:
             synopses[command] |= set(re.findall(r"--[a-z][a-z0-9-]*", line))
     return synopses
 
 
-def help_options(command: str, capsys) -> set[str]:
+def cli_help(command: str, capsys) -> str:
     from cosim.cli import main
 
     with pytest.raises(SystemExit) as exit_:
         main([*command.split(), "--help"])
     assert exit_.value.code == 0
-    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", capsys.readouterr().out)) - {"--help"}
+    return capsys.readouterr().out
 
 
-def test_readme_lists_every_command():
-    assert set(readme_synopses()) == {"build", "run", "reference", "validate", "sweep", "study insensitivity"}
+def help_options(command: str, capsys) -> set[str]:
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", cli_help(command, capsys))) - {"--help"}
+
+
+def subcommands(command: str, capsys) -> list[str]:
+    """The subcommands a ``--help`` lists under its positional arguments."""
+    text = cli_help(command, capsys)
+    if "positional arguments:" not in text:
+        return []
+    listing = text.split("positional arguments:", 1)[1].split("options:", 1)[0]
+    return re.findall(r"^    (\w+)", listing, re.M)
+
+
+def test_readme_lists_every_command(capsys):
+    commands = {""}  # auv-cosim --version
+    for name in subcommands("", capsys):
+        commands |= {f"{name} {inner}" for inner in subcommands(name, capsys)} or {name}
+    assert "study insensitivity" in commands and "run" in commands
+    assert set(readme_synopses()) == commands
 
 
 @pytest.mark.parametrize("command", sorted(readme_synopses()))
