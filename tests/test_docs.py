@@ -7,7 +7,8 @@
   ``fmus/`` holds the project's FMUs and ``spiral.ssp`` (as ``auv-cosim build --out fmus``
   writes them). A block written as an interactive session (``>>>`` prompts) runs as a doctest:
   what it prints must be what the page shows.
-* The README's command synopses list exactly the options of each command's ``--help``.
+* The README's command synopses list exactly the commands and options of the ``--help`` texts,
+  and its table of ``summary.json`` keys the keys a run writes.
 * Every link between the README and the pages of ``docs/`` points at a file that exists and,
   with ``#anchor``, at a heading of it.
 """
@@ -252,3 +253,24 @@ def test_links_between_pages_resolve(page, target):
 def test_slug_is_what_the_renderer_makes():
     assert slug("The roll angle drifts, and why") == "the-roll-angle-drifts-and-why"
     assert slug("Parameters (Table 1)") == "parameters-table-1"
+
+
+# ------------------------------------------------------------- the README's summary.json keys
+
+
+def readme_summary_keys() -> set[str]:
+    section = README.read_text(encoding="utf-8").split("### Reading `summary.json`", 1)[1].split("\n#", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    return {key for row in rows for key in re.findall(r"`([a-z0-9_]+)`", _cells(row)[0])}
+
+
+def test_readme_explains_every_key_of_summary_json(fmu_dir, tmp_path):
+    import json
+
+    from cosim.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--system", str(fmu_dir / "spiral.ssp"), "--stop-time", "1", "--no-plot",
+                 "--out", str(out)]) == 0
+    written = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert readme_summary_keys() == set(written)
