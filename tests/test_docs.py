@@ -274,3 +274,15 @@ def test_readme_explains_every_key_of_summary_json(fmu_dir, tmp_path):
                  "--out", str(out)]) == 0
     written = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert readme_summary_keys() == set(written)
+
+
+def test_every_name_of_the_api_table_is_where_the_page_says():
+    import importlib
+
+    text = (DOCS / "api.md").read_text(encoding="utf-8").split("## ", 1)[0]
+    rows = [_cells(line) for line in text.splitlines() if line.startswith("| `")]
+    assert len(rows) >= 10
+    for cells in rows:
+        module = importlib.import_module(cells[1].strip("`"))
+        for name in re.findall(r"`(\w+)", cells[0]):
+            assert hasattr(module, name), f"docs/api.md: {module.__name__} has no {name}"
