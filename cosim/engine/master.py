@@ -152,7 +152,7 @@ class Master:
     def __init__(self, system: System, settings: RunSettings = RunSettings(),
                  model_descriptions: Mapping[str, ModelDescription] | None = None, *, check: bool = True,
                  validate_fmus: bool = False, instance_factory: InstanceFactory | None = None,
-                 native_loop: bool = True) -> None:
+                 native_loop: bool = True, order: Sequence[str] | None = None) -> None:
         self.system = system
         # run the communication points in the compiled loop of cosim.engine.loop where it builds
         self.use_native_loop = native_loop
@@ -174,7 +174,9 @@ class Master:
             problems += self._unsupported(mds)
             if problems:
                 raise SystemCheckError(problems, system.name)
-        self.order = execution_order(system, mds)
+        # the execution order depends on the connections and the model descriptions only: a caller
+        # running many parameter sets of one system (a sweep's worker) passes the first run's order
+        self.order = list(order) if order is not None else execution_order(system, mds)
 
     def _unsupported(self, mds) -> list[str]:
         problems = []

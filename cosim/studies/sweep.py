@@ -225,6 +225,7 @@ class _WorkerSystem:
     pool: InstancePool
     #: the bound names and value types the pre-flight check passed for (see :func:`_binding_key`)
     checked: set[tuple[tuple[str, str], ...]] = field(default_factory=set)
+    order: list[str] | None = None  # the execution order (the same for every parameter set)
 
 
 #: digest -> the system read once in this process, with its instance pool.
@@ -321,9 +322,11 @@ def _simulate(job: CaseJob):
         settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
         key = _binding_key(job.parameters)
         check = key not in context.checked
-        master = Master(system, settings, context.model_descriptions, instance_factory=context.pool, check=check)
+        master = Master(system, settings, context.model_descriptions, instance_factory=context.pool, check=check,
+                        order=context.order)
         if check:
             context.checked.add(key)
+        context.order = master.order
         try:
             run = master.run()
             error = None
