@@ -261,6 +261,40 @@ def test_an_interrupted_sweep_keeps_its_finished_cases_and_a_rerun_completes_the
     assert all(by_id[r["case_id"]] == r for r in done)  # the cases finished before were not run again
 
 
+def test_a_sweep_killed_with_sigkill_loses_no_finished_batch_and_the_rerun_runs_only_the_rest(spiral_ssp, tmp_path):
+    folder = tmp_path / "killed9"
+    radii = [20.0 + i for i in range(12)]
+    args = ["sweep", "--system", spiral_ssp, "--vary", "reference.radius=" + ",".join(f"{r:g}" for r in radii),
+            "--stop-time", "100", "--workers", "2", "--no-plot", "--no-progress", "--out", folder]
+    process = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((folder / "cases").glob("part-*.parquet"))) < 2:
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        workers = _children(process.pid)
+        process.kill()
+        process.wait()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    gone = psutil.wait_procs(workers, timeout=60)[1]  # the local workers end with the command
+    assert not gone, f"worker processes left running: {gone}"
+    kept = {r["case_id"]: r for r in read_cases(folder)}
+    assert 2 <= len(kept) < 12
+    (folder / "cases" / ".part-00000099-0123abcd.parquet.deadbeef.tmp").write_bytes(b"half a part")  # as a kill leaves
+
+    code, out, err = sweep(args)
+    assert code == 0, err
+    assert f"12 of 12 cases finished, {len(kept)} of them before this run" in out
+    rows = table(folder)
+    assert sorted(r["reference.radius"] for r in rows) == radii and len({r["case_id"] for r in rows}) == 12
+    assert all(rows_by == kept[rows_by["case_id"]] for rows_by in rows if rows_by["case_id"] in kept)  # not run again
+    assert not list(folder.rglob("*.tmp"))
+
+
 # ------------------------------------------------------------------------ a scheduler and workers on 127.0.0.1
 
 

@@ -109,6 +109,17 @@ BATCH_STEPS = 5000
 #: safe (Linux), fresh interpreters elsewhere.
 LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
+#: Dask settings of the local cluster: forked workers (above), and none of the periodic work a
+#: single-threaded worker would do between its cases' steps (the statistical profiler samples the
+#: task thread every 10 ms and takes the GIL from the loop; the system monitor and the nanny's
+#: memory check read /proc several times a second in the command's process).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.multiprocessing-method": LOCAL_START_METHOD,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
 
 class SweepError(CosimError, RuntimeError):
     """A sweep that cannot start or go on (an unusable folder, no workers, ...)."""
@@ -500,7 +511,7 @@ def _open_client(workers: int | None, scheduler: str | None, wanted: int):
         return client, None, sum(client.nthreads().values())
     n = workers or os.cpu_count() or 1
     n = max(1, min(n, wanted))
-    with dask.config.set({"distributed.worker.multiprocessing-method": LOCAL_START_METHOD}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
