@@ -8,10 +8,22 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from fmpy.validation import validate_fmu
+
 from cosim.cli import sweep as sweep_cli
+from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
+from cosim.engine.preflight import check_system, with_interfaces
+from cosim.engine.results import write_csv
 from cosim.errors import CosimError
+from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, build_project, cached_build
+from cosim.spiral.crosscheck import check_cross_check
+from cosim.spiral.summary import TRACKING_COLUMNS, missing_columns, summarize, write_summary
+from cosim.ssp.archive import read_system
 from cosim.version import package_version
-from cosim.engine.params import split_assignments, typed_parameters
+
+# deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
+# cosim.spiral.reference (scipy)
 
 SUMMARY_LINES = (
     ("final error", "final_error_m", "m"),
@@ -73,15 +85,12 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _write_outputs(out: Path, result, summary, plot: bool, title: str) -> list[Path]:
-    from cosim.engine.results import write_csv
-    from cosim.spiral.summary import write_summary
-
     out.mkdir(parents=True, exist_ok=True)
     written = [write_csv(result, out / "results.csv")]
     if summary is not None:
         written.append(write_summary(summary, out / "summary.json"))
     if plot and len(result) > 1:
-        from cosim.spiral.figures import plot_all
+        from cosim.spiral.figures import plot_all  # matplotlib
 
         written += plot_all(result, out, title=title)
     return written
@@ -97,9 +106,7 @@ def _print_summary(summary) -> None:
 
 
 def cmd_build(args) -> int:
-    from cosim.spiral.build import build_project
-
-    from cosim.spiral.reference import PARAMETER_KINDS
+    from cosim.spiral.reference import PARAMETER_KINDS  # scipy
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
@@ -112,27 +119,7 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _system_parameter_kinds(system) -> dict[str, dict[str, str]]:
-    """{component: {name: FMI type}} of what ``--param`` may set: parameters and unconnected inputs."""
-    from fmpy import read_model_description
-
-    connected = {(c.end_component, c.end_variable) for c in system.connections}
-    kinds = {}
-    for c in system.components:
-        md = read_model_description(str(system.source_path(c.name)))
-        kinds[c.name] = {
-            v.name: v.type for v in md.modelVariables
-            if v.causality == "parameter" or (v.causality == "input" and (c.name, v.name) not in connected)
-        }
-    return kinds
-
-
 def cmd_run(args) -> int:
-    from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
-    from cosim.engine.master import Master, RunSettings, SimulationError
-    from cosim.ssp.archive import read_system
-    from cosim.spiral.summary import TRACKING_COLUMNS, missing_columns, summarize
-
     if args.system is None:
         if not (build_cache_dir() / SPIRAL_SSP).is_file():
             print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
@@ -144,8 +131,11 @@ def cmd_run(args) -> int:
         if not Path(path).is_file():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
         system = system.replace_component(comp, path)
+    # every component's interface is read once here; --param, pre-flight and the master use it
+    system = with_interfaces(system)
     if args.param:
-        system = system.with_parameters(typed_parameters(split_assignments(args.param), _system_parameter_kinds(system)))
+        system = system.with_parameters(typed_parameters(split_assignments(args.param),
+                                                         settable_parameter_kinds(system)))
     stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)
     settings = RunSettings(step=args.step, stop_time=stop, algorithm=args.algorithm)
     master = Master(system, settings)
@@ -171,8 +161,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_reference(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS, run_reference
-    from cosim.spiral.summary import summarize
+    from cosim.spiral.reference import PARAMETER_KINDS, run_reference  # scipy
 
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     result, record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
@@ -187,18 +176,11 @@ def cmd_reference(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from fmpy.validation import validate_fmu
-
-    from cosim.engine.preflight import check_system
-    from cosim.ssp.archive import read_system
-
     failed = 0
     for path in args.files:
         if not path.exists():
             problems = [f"no such file: {path}"]
         elif path.is_dir():
-            from cosim.spiral.crosscheck import check_cross_check
-
             problems = check_cross_check(path).problems
         elif path.suffix.lower() == ".fmu":
             problems = validate_fmu(str(path))

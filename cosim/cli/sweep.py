@@ -10,7 +10,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from cosim.engine.master import step_count
+from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
+from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
+from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
+from cosim.ssp.archive import read_system
+from cosim.studies.cases import SweepSettings, define_cases, kind_of
+
+# deferred below, for start-up time: cosim.studies.sweep and .insensitivity (Dask, pyarrow),
+# cosim.studies.report (matplotlib)
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
@@ -95,8 +104,6 @@ def _add_montecarlo(studies) -> None:
 
 
 def _system_path(path: Path | None) -> Path:
-    from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
-
     if path is not None:
         return path
     if not (build_cache_dir() / SPIRAL_SSP).is_file():
@@ -105,8 +112,6 @@ def _system_path(path: Path | None) -> Path:
 
 
 def _check_steps(cases, settings, start_time: float) -> None:
-    from cosim.engine.master import step_count
-
     problems = []
     for h in sorted({c.step(settings) for c in cases}):
         try:
@@ -127,16 +132,12 @@ def _report_line(report) -> str:
 
 
 def cmd_sweep(args) -> int:
-    from cosim.studies.cases import SweepSettings, define_cases, kind_of
-    from cosim.cli.commands import _system_parameter_kinds
-    from cosim.engine.params import split_assignments, typed_parameters
-    from cosim.ssp.archive import read_system
-    from cosim.studies.sweep import SystemPackage, run_sweep
     from cosim.studies.report import parameter_units, summary_table, sweep_figures
+    from cosim.studies.sweep import SystemPackage, run_sweep
 
     path = _system_path(args.system)
-    system = read_system(path)
-    kinds = _system_parameter_kinds(system)
+    system = with_interfaces(read_system(path))
+    kinds = settable_parameter_kinds(system)
     fixed = typed_parameters(split_assignments(args.param), kinds)
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)
     stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)

@@ -45,6 +45,11 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import FMUError
 
+try:  # fmpy's C logger proxy, missing on some platforms
+    from fmpy.logging import addLoggerProxy
+except Exception:  # pragma: no cover - fmpy raises whatever loading its library raises
+    addLoggerProxy = None
+
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 _lock = threading.Lock()
@@ -285,12 +290,8 @@ class Fmi2Instance(_Instance):
         callbacks.componentEnvironment = self._environment
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmi2_calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmi2_free)
-        try:  # fmpy's C proxy formats the printf-style arguments of the log message
-            from fmpy.logging import addLoggerProxy
-
+        if addLoggerProxy is not None:  # fmpy's C proxy formats the printf-style arguments of the log message
             addLoggerProxy(ctypes.byref(callbacks))
-        except Exception:  # pragma: no cover - the proxy is missing on some platforms
-            pass
         self._callbacks = callbacks  # keep the ctypes callbacks alive as long as the instance
         try:
             self.fmu.instantiate(visible=False, callbacks=callbacks, loggingOn=logging_on)

@@ -33,13 +33,12 @@ from pathlib import Path
 
 import numpy as np
 from auv_model.integrators import step_count as whole_steps
-from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
 from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
 from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
-from cosim.engine.preflight import check_system, execution_order, output_dependencies
+from cosim.engine.preflight import check_system, execution_order, with_interfaces
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
@@ -161,22 +160,26 @@ class Master:
         self.settings = settings
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
         self.n = step_count(self.t0, settings.stop_time, settings.step)
-        mds = dict(model_descriptions or {})
         for c in system.components:
-            if c.name not in mds:
-                path = system.source_path(c.name)
-                if not path.is_file():
-                    raise SystemCheckError([f"component '{c.name}': FMU file {path} not found"], system.name)
-                mds[c.name] = read_model_description(str(path))
+            path = system.source_path(c.name)
+            if c.name not in system.interfaces and c.name not in (model_descriptions or {}) and not path.is_file():
+                raise SystemCheckError([f"component '{c.name}': FMU file {path} not found"], system.name)
+        # each component's interface is loaded once (or taken from the system) and handed down
+        system = self.system = with_interfaces(system, model_descriptions)
+        unreadable = [f"component '{c.name}': cannot read the model description of {system.source_path(c.name)}"
+                      for c in system.components if c.name not in system.interfaces]
+        if unreadable and not check:
+            raise SystemCheckError(unreadable, system.name)
+        mds = {name: interface.model_description for name, interface in system.interfaces.items()}
         self.model_descriptions = mds
         if check:
-            problems = check_system(system, mds, validate_fmus=validate_fmus)
+            problems = check_system(system, validate_fmus=validate_fmus)
             problems += self._unsupported(mds)
             if problems:
                 raise SystemCheckError(problems, system.name)
         # the execution order depends on the connections and the model descriptions only: a caller
         # running many parameter sets of one system (a sweep's worker) passes the first run's order
-        self.order = list(order) if order is not None else execution_order(system, mds)
+        self.order = list(order) if order is not None else execution_order(system)
 
     def _unsupported(self, mds) -> list[str]:
         problems = []
@@ -214,7 +217,7 @@ class Master:
             inst = self.instance_factory(name, self.system.source_path(name), md)
             outs = outputs[name]
             into = [c for c in self.system.connections if c.end_component == name]
-            deps = output_dependencies(md)
+            deps = self.system.interfaces[name].dependencies
             variables = {v.name: v for v in md.modelVariables}
             nodes.append(_Node(
                 name, inst,

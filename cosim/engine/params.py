@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
+from cosim.engine.preflight import with_interfaces
+from cosim.engine.system import ParameterValue, System
 from cosim.errors import CosimError
 
-ParameterValue = float | int | bool | str
+
 
 
 class ParameterArgumentError(CosimError, ValueError):
@@ -82,3 +84,15 @@ def kind_of_default(value: object) -> str:
 
 def parameter_kinds_of_tables(tables: Mapping[str, Sequence[tuple[str, object, str, str]]]) -> dict[str, dict[str, str]]:
     return {comp: {name: kind_of_default(default) for name, default, _, _ in rows} for comp, rows in tables.items()}
+
+
+def settable_parameter_kinds(system: System) -> dict[str, dict[str, str]]:
+    """{component: {variable: FMI type}} of what ``--param`` may set in ``system``: parameters
+    and unconnected inputs, from the interfaces the system carries (loaded if it does not)."""
+    system = with_interfaces(system)
+    connected = {(c.end_component, c.end_variable) for c in system.connections}
+    return {
+        name: {v.name: v.type for v in interface.model_description.modelVariables
+               if v.causality == "parameter" or (v.causality == "input" and (name, v.name) not in connected)}
+        for name, interface in system.interfaces.items()
+    }

@@ -28,7 +28,7 @@ import math
 import zipfile
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -44,7 +44,7 @@ __all__ = [
     "FMUInterface", "SIUnit", "assert_valid", "check_system", "execution_order",
     "load_interfaces", "output_dependencies", "pythonfmu_modules", "si_unit",
     "units_compatible", "value_kind",
-    "variable_unit",
+    "variable_unit", "with_interfaces",
 ]
 
 # ----------------------------------------------------------------------------- FMU interface
@@ -159,7 +159,8 @@ def load_interfaces(system: System,
     """The interface of every component whose model description can be had, and the problems.
 
     ``model_descriptions`` (component name -> model description) takes precedence over the
-    component's FMU file, which is read only for the components it does not cover.
+    interfaces the system carries (:attr:`System.interfaces`), and both over the component's
+    FMU file, which is read only for the components neither covers.
     """
     given = model_descriptions or {}
     interfaces: dict[str, FMUInterface] = {}
@@ -169,6 +170,9 @@ def load_interfaces(system: System,
         label = component.fmu_name
         if component.name in given:
             interfaces[component.name] = FMUInterface.of(given[component.name], label)
+            continue
+        if component.name in system.interfaces:
+            interfaces[component.name] = system.interfaces[component.name]
             continue
         path = system.source_path(component.name)
         if not path.is_file():
@@ -182,6 +186,17 @@ def load_interfaces(system: System,
         else:
             interfaces[component.name] = FMUInterface.of(model_description, label)
     return interfaces, problems
+
+
+def with_interfaces(system: System,
+                    model_descriptions: Mapping[str, ModelDescription] | None = None) -> System:
+    """``system`` carrying the interface of every component whose model description can be
+    had (see :func:`load_interfaces`; the FMU files are read only for components whose
+    interface it does not carry yet). What cannot be loaded :func:`check_system` reports."""
+    interfaces, _ = load_interfaces(system, model_descriptions)
+    if interfaces == dict(system.interfaces):
+        return system
+    return replace(system, interfaces=interfaces)
 
 
 # ----------------------------------------------------------------------------- wiring checks

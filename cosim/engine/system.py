@@ -22,8 +22,12 @@ from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
 from cosim.errors import SystemCheckError
+
+if TYPE_CHECKING:
+    from cosim.engine.preflight import FMUInterface
 
 ParameterValue = float | int | bool | str
 
@@ -127,8 +131,13 @@ class System:
     start_time: float = 0.0
     stop_time: float | None = None
     base_dir: Path | None = field(default=None, compare=False)
+    #: The components' interfaces (their model descriptions) once loaded, by component name
+    #: (:func:`cosim.engine.preflight.with_interfaces`): pre-flight, the master and the
+    #: ``--param`` check take them from here, so no model description is read twice.
+    interfaces: Mapping[str, FMUInterface] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "interfaces", MappingProxyType(dict(self.interfaces)))
         object.__setattr__(self, "components", tuple(self.components))
         object.__setattr__(self, "connections", tuple(self.connections))
         object.__setattr__(self, "start_time", float(self.start_time))
@@ -168,7 +177,8 @@ class System:
         """
         old = self.component(name)
         new = replace(old, source=Path(source).resolve())
-        return replace(self, components=tuple(new if c is old else c for c in self.components))
+        return replace(self, components=tuple(new if c is old else c for c in self.components),
+                       interfaces={k: v for k, v in self.interfaces.items() if k != name})
 
     def with_parameters(self, values: Mapping[str, ParameterValue]) -> System:
         """A copy with ``{"plant.eta0.x": 1.0, ...}`` bound on top of the current bindings.

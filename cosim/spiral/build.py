@@ -27,9 +27,11 @@ import auv_model
 import controller
 import fmu_src
 from fmu_src.build import FMI_VERSIONS, BuildError, build_all
+from fmu_src.native_plant import NativeBuildError, build_native_plant
 
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
+from cosim.spiral.crosscheck import write_cross_check
 from cosim.spiral.scenario import FMU_NAMES, spiral_system
 from cosim.ssp.archive import write_ssp
 from cosim.version import package_version
@@ -88,8 +90,6 @@ def build_fmu_set(folder: Path, *, fmi_version: int = 2,
     ssp = write_ssp(_spiral_system_of_build(folder, start_values or {}), folder / SPIRAL_SSP)
     folders = None
     if cross_check:
-        from cosim.spiral.crosscheck import write_cross_check
-
         folders = {model: written.folder for model, written in write_cross_check(folder).items()}
     return FmuSet(fmi_version, folder, fmus, ssp, folders)
 
@@ -133,8 +133,6 @@ def build_project(out_dir: Path, *, native: bool = True,
     fmus, ssp = sets[2].fmus, sets[2].ssp
     native_fmu, note = None, None
     if native:
-        from fmu_src.native_plant import NativeBuildError, build_native_plant
-
         try:
             native_fmu = build_native_plant(out_dir)
         except NativeBuildError as exc:

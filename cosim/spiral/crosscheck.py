@@ -43,16 +43,21 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fmpy
 import numpy as np
-from fmpy import read_model_description
+from fmpy import read_model_description, simulate_fmu
+from fmpy.cross_check import validate_result as validate_submitted_result
+from fmpy.cross_check.validate_vendor_repo import read_csv as read_cross_check_csv
 from fmpy.model_description import ModelDescription
+from fmpy.util import read_ref_opt_file, validate_result
+from fmu_src.build import BuildError, build_fmu, built_start_values
 
-from cosim.errors import CosimError
 from cosim.engine.fmi import RealBuffer, extracted, finalize_at_exit, instance_for
 from cosim.engine.master import Master, RunSettings, step_count
 from cosim.engine.results import from_arrays, write_csv
-from cosim.spiral.scenario import spiral_system
 from cosim.engine.system import System
+from cosim.errors import CosimError
+from cosim.spiral.scenario import spiral_system
 
 CROSS_CHECK_DIR = "cross-check"
 
@@ -176,8 +181,6 @@ def _write_folder(system: System, name: str, md: ModelDescription, result: np.nd
 
 def _fmu_copy(system: System, name: str, md: ModelDescription, folder: Path) -> Path:
     """The FMU in the folder: a copy, or rebuilt with the system's bindings as defaults."""
-    from fmu_src.build import BuildError, build_fmu, built_start_values
-
     source = system.source_path(name)
     bindings = dict(system.component(name).parameters)
     target = folder / f"{md.modelName}.fmu"
@@ -307,11 +310,6 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
 
     Every problem found goes into the result (``passed`` is true when there is none).
     """
-    from fmpy import simulate_fmu
-    from fmpy.cross_check import validate_result as validate_submitted_result
-    from fmpy.cross_check.validate_vendor_repo import read_csv as read_cross_check_csv
-    from fmpy.util import read_ref_opt_file, validate_result
-
     folder = Path(folder)
     model = folder.name
     report = CrossCheckResult(model)
@@ -390,8 +388,6 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
 
 def _guard_library(unzipdir: Path, md: ModelDescription) -> None:
     """Register the FMU library's exit finalizer before FMPy loads it (the pythonfmu exit guard of cosim.engine.fmi)."""
-    import fmpy
-
     platform = fmpy.platform_tuple if md.fmiVersion.startswith("3") else fmpy.platform
     library = unzipdir / "binaries" / platform / f"{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
     if library.is_file():

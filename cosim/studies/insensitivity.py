@@ -34,9 +34,15 @@ import numpy as np
 
 from auv_model.parameters import COUPLINGS
 
-from cosim.studies.cases import REFERENCE, Case, SweepSettings
+from cosim.engine.master import step_count
+from cosim.engine.params import settable_parameter_kinds
+from cosim.engine.preflight import with_interfaces
+from cosim.engine.results import read_csv
 from cosim.errors import CosimError
-from cosim.spiral.summary import TRANSIENT_END_S
+from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
+from cosim.ssp.archive import read_system
+from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
+from cosim.studies.sweep import SystemPackage, run_sweep
 
 STUDY_TABLE = "insensitivity.csv"
 STUDY_FIGURE = "insensitivity.png"
@@ -81,9 +87,6 @@ class InsensitivityStudy:
 
 
 def _error_vectors(folder: Path, case_id: str) -> tuple[np.ndarray, np.ndarray]:
-    from cosim.engine.results import read_csv
-    from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, position_error
-
     result = read_csv(folder / "results" / case_id / "results.csv", columns=POSITION_COLUMNS + REFERENCE_COLUMNS)
     return result["time"], position_error(result)
 
@@ -165,7 +168,7 @@ def _mm(value: float | None) -> float:
 
 
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
-    import matplotlib
+    import matplotlib  # deferred with the figures module: matplotlib is slow to import
 
     from cosim.spiral.figures import _STYLE, _new_figure, save_figure
 
@@ -200,19 +203,13 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
                       step: float = 0.05, stop_time: float = 300.0, workers: int | None = None,
                       scheduler: str | None = None, progress: bool = True, plot: bool = True) -> InsensitivityStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    from cosim.studies.cases import kind_of
-    from cosim.cli.commands import _system_parameter_kinds
-    from cosim.engine.master import step_count
-    from cosim.ssp.archive import read_system
-    from cosim.studies.sweep import SystemPackage, run_sweep
-
     scales = sorted({0.0, *(float(s) for s in scales)})
     if stop_time < TRANSIENT_END_S:
         raise CosimError(f"the study measures the bias after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
-    system = read_system(system_path)
+    system = with_interfaces(read_system(system_path))
     step_count(system.start_time, stop_time, step)
-    kinds = _system_parameter_kinds(system)
+    kinds = settable_parameter_kinds(system)
     fixed = coupling_bindings(0.0, "controller")  # the controller's model stays diagonal
     missing = [n for n in [*fixed, *coupling_bindings(1.0)] if n.partition(".")[2] not in
                kinds.get(n.partition(".")[0], {})]

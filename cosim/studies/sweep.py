@@ -70,25 +70,31 @@ import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import dask
+import numpy as np
 import pyarrow as pa
+from distributed import Client, LocalCluster, Reschedule, as_completed, get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
+from fmpy import read_model_description
+from fmpy.model_description import ModelDescription
+from tqdm import tqdm
 
 # What a worker runs, imported here so that forked worker processes start with it loaded.
 from cosim.engine.master import Master, RunSettings, SimulationError
-from cosim.engine.results import ResultsError
+from cosim.engine.results import ResultsError, from_arrays, write_csv
+from cosim.engine.system import System
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.summary import summarize
+from cosim.spiral.summary import TRACKING_COLUMNS, summarize, write_summary
+from cosim.ssp.archive import read_system, write_ssp
 from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
+from cosim.studies.pool import InstancePool
 from cosim.studies.store import ID, CaseStore, rows_table, schema_for
+from cosim.version import package_version
 
-if TYPE_CHECKING:
-    from fmpy.model_description import ModelDescription
-
-    from cosim.engine.system import System
-    from cosim.studies.pool import InstancePool
+# deferred below: cosim.spiral.reference (scipy), for the reference cases only
 
 #: Folder of the shipped systems inside a worker's local directory.
 SYSTEMS_DIR = "auv-cosim-systems"
@@ -141,8 +147,6 @@ class SystemPackage:
     @classmethod
     def from_path(cls, path: Path) -> SystemPackage:
         """An ``.ssp`` as it is; an ``.ssd`` or a folder packed with its FMUs (reproducibly)."""
-        from cosim.ssp.archive import read_system, write_ssp
-
         path = Path(path)
         if path.is_file() and (path.suffix.lower() == ".ssp"):
             read_system(path)  # fail here, not on every worker, if it is not a system
@@ -246,16 +250,9 @@ _WORKER_SYSTEMS: dict[str, _WorkerSystem] = {}
 def _worker_system(digest: str) -> _WorkerSystem:
     if digest in _WORKER_SYSTEMS:
         return _WORKER_SYSTEMS[digest]
-    from fmpy import read_model_description
-
-    from cosim.ssp.archive import read_system
-    from cosim.studies.pool import InstancePool
-
     path = _SYSTEM_FILES.get(digest)
     if path is None:
         try:
-            from distributed import get_worker
-
             candidate = Path(get_worker().local_directory) / SYSTEMS_DIR / f"{digest}.ssp"
         except ValueError:  # not on a worker
             candidate = None
@@ -277,8 +274,6 @@ def _binding_key(parameters: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
 
 def _worker_address() -> str | None:
     """The address of the Dask worker running this code; None outside a worker."""
-    from distributed import get_worker
-
     try:
         return get_worker().address
     except ValueError:
@@ -295,11 +290,6 @@ _RESCHEDULE_PAUSE_S = 0.5
 
 def _metric_template() -> dict[str, Any]:
     """The flattened summary of a run, every value None: the metric columns, in order."""
-    import numpy as np
-
-    from cosim.engine.results import from_arrays
-    from cosim.spiral.summary import TRACKING_COLUMNS
-
     dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in TRACKING_COLUMNS})
     flat = flatten(summarize(dummy, stop_time=0.0, step=1.0, algorithm="", wall_time_s=0.0, steps=0))
     return dict.fromkeys(flat)
@@ -355,7 +345,7 @@ def run_case(job: CaseJob) -> CaseOutcome:
     result, error, steps, wall, loop = None, None, 0, 0.0, None
     try:
         if job.algorithm == REFERENCE:
-            from cosim.spiral.reference import run_reference
+            from cosim.spiral.reference import run_reference  # scipy
 
             result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
             steps = len(result) - 1
@@ -379,8 +369,6 @@ def run_case(job: CaseJob) -> CaseOutcome:
             row["error"] = error or f"no metrics: {exc}"
     csv = None
     if job.keep_results and result is not None:
-        from cosim.engine.results import write_csv
-
         fd, tmp = tempfile.mkstemp(prefix="auv_cosim_case_", suffix=".csv")
         os.close(fd)
         try:
@@ -400,8 +388,6 @@ def run_batch(batch: BatchJob) -> BatchOutcome:
     starts, and returns the cases it could not run after the damage as ``unrun``."""
     worker = _worker_address()
     if _poisoned() and worker is not None:
-        from distributed import Reschedule
-
         time.sleep(_RESCHEDULE_PAUSE_S)
         raise Reschedule()  # to a sound worker; this one is being restarted
     rows, kept = [], {}
@@ -449,15 +435,11 @@ def _check_manifest(folder: Path, settings: SweepSettings, names: Sequence[str])
             raise SweepError(f"{folder} holds a sweep with other settings ({detail}); "
                              f"give another --out or remove the folder")
         names = list(dict.fromkeys([*old.get("names", []), *names]))
-    from cosim.version import package_version
-
     text = json.dumps({"settings": identity, "names": list(names), "version": package_version()}, indent=2)
     atomic_write(path, text + "\n")
 
 
 def _write_case_results(folder: Path, case_id: str, csv: bytes | None, summary: Mapping[str, Any] | None) -> None:
-    from cosim.spiral.summary import write_summary
-
     target = folder / RESULTS_DIR / case_id
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{case_id}-", dir=target.parent))
@@ -495,9 +477,6 @@ def table_columns(names: Sequence[str]) -> list[str]:
 def _open_client(workers: int | None, scheduler: str | None, wanted: int):
     """(client, cluster or None, worker count): a LocalCluster of processes, or the cluster
     at ``scheduler``."""
-    import dask
-    from distributed import Client, LocalCluster
-
     if scheduler:
         try:
             client = Client(scheduler, timeout="30s")
@@ -631,9 +610,6 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
                  progress: bool, on_case: Callable[[dict[str, Any]], None] | None, batch_steps: int) -> None:
     """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
     what was opened."""
-    from distributed import as_completed
-    from tqdm import tqdm
-
     def job(case_id: str) -> CaseJob:
         case = by_id[case_id]
         return CaseJob(case_id, package.digest, {**settings.fixed, **case.parameters()}, case.step(settings),
