@@ -27,6 +27,7 @@ cases is "never".
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -35,9 +36,14 @@ from typing import Any
 
 import numpy as np
 
+from cosim.engine.master import step_count
+from cosim.engine.params import settable_parameter_kinds
+from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
 from cosim.files import atomic_path, atomic_write
-from cosim.studies.cases import Case, SweepSettings
+from cosim.ssp.archive import read_system
+from cosim.studies.cases import Case, SweepSettings, kind_of
+from cosim.studies.sweep import SystemPackage, run_sweep
 
 SAMPLE = "sample"
 STUDY_TABLE = "montecarlo.csv"
@@ -86,23 +92,17 @@ class Uncertainty:
 def nominal_values(system, names: Sequence[str]) -> dict[str, float]:
     """The nominal value of each ``component.variable`` of ``names``: the system's binding, else
     the FMU's start value. A name the system lacks is an error listing the missing ones."""
-    from fmpy import read_model_description
-
+    system = with_interfaces(system)
     bound = system.parameters()
     out, missing = {}, []
-    starts: dict[str, dict[str, Any]] = {}
     for name in names:
         if name in bound:
             out[name] = float(bound[name])
             continue
         component, _, variable = name.partition(".")
-        if component not in starts:
-            try:
-                md = read_model_description(str(system.source_path(component)))
-                starts[component] = {v.name: v.start for v in md.modelVariables}
-            except (KeyError, OSError, ValueError):
-                starts[component] = {}
-        start = starts[component].get(variable)
+        interface = system.interfaces.get(component)
+        found = interface.variables.get(variable) if interface is not None else None
+        start = found.start if found is not None else None
         if start is None:
             missing.append(name)
         else:
@@ -188,8 +188,6 @@ def write_table(table: Sequence[Mapping[str, Any]], path: Path) -> Path:
     columns = ["metric", "unit", "cases", "never", "min", *(f"p{p}" for p in PERCENTILES), "max", "mean"]
 
     def write(handle) -> None:
-        import io
-
         text = io.StringIO(newline="")
         writer = csv.writer(text)
         writer.writerow(columns)
@@ -216,7 +214,7 @@ def _ecdf(axis, values: np.ndarray, label: str, total: int, unit: str) -> None:
 
 def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str) -> Path:
     """Two panels: the distribution functions of the errors [mm] and of the settle times [s]."""
-    import matplotlib
+    import matplotlib  # deferred with the figures module: matplotlib is slow to import
 
     from cosim.spiral.figures import _STYLE, _new_figure, save_figure
 
@@ -258,15 +256,9 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
                    algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
                    progress: bool = True, plot: bool = True) -> MonteCarloStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    from cosim.cli.commands import _system_parameter_kinds
-    from cosim.engine.master import step_count
-    from cosim.ssp.archive import read_system
-    from cosim.studies.cases import kind_of
-    from cosim.studies.sweep import SystemPackage, run_sweep
-
-    system = read_system(system_path)
+    system = with_interfaces(read_system(system_path))
     step_count(system.start_time, stop_time, step)
-    kinds = _system_parameter_kinds(system)
+    kinds = settable_parameter_kinds(system)
     wanted = [name for name, _ in POSE] + [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
     absent = [n for n in wanted if n.partition(".")[2] not in kinds.get(n.partition(".")[0], {})]
     if absent:
