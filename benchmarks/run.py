@@ -13,6 +13,9 @@ the same invocation. Sections:
 3. How cost grows: loop time against stop time (expected linear) and against the number of
    FMU instances, and peak memory of a 10^6-step run with results streamed to disk against
    one kept in memory.
+4. Sweeps: the whole ``auv-cosim sweep`` command for 48 spiral cases on two worker processes
+   against the loop bound of two single runs side by side, and 400 cases of 1 s (section 2 of
+   ``benchmarks/sweeps.py``; 3 rounds, 1 with --quick).
 """
 
 from __future__ import annotations
@@ -126,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs")
     p.add_argument("--json", type=Path, default=HERE / "results.json", help="where to write the figures")
-    p.add_argument("--sections", default="1,2,3", help="comma-separated sections to run")
+    p.add_argument("--sections", default="1,2,3,4", help="comma-separated sections to run")
     args = p.parse_args(argv)
     repeats = 3 if args.quick else 7
     sections = {int(s) for s in args.sections.split(",")}
@@ -148,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
             results["overhead"] = overhead_section(work, repeats, 2_000 if args.quick else 10_000)
         if 3 in sections:
             results["scaling"] = scaling_section(fmus, work, repeats, args.quick)
+        if 4 in sections:
+            from sweeps import throughput_section
+
+            results["sweeps"] = throughput_section(fmus / "spiral.ssp", work, 1 if args.quick else 3, number=4)
     args.json.write_text(json.dumps(results, indent=1, default=str))
     print(f"\nfigures written to {args.json}")
     return 0

@@ -133,8 +133,8 @@ def steady_rate(folder: Path) -> tuple[float, float]:
     return 0.5 * total / (t75 - t25), statistics.median(loops)
 
 
-def throughput_section(ssp: Path, work: Path, rounds: int, cases: int = 48, short: int = 400) -> dict:
-    print(f"\n2. Sweep throughput against the loop bound, side by side, {rounds} rounds (--workers 2)")
+def throughput_section(ssp: Path, work: Path, rounds: int, cases: int = 48, short: int = 400, number: int = 2) -> dict:
+    print(f"\n{number}. Sweep throughput against the loop bound, side by side, {rounds} rounds (--workers 2)")
     print(f"   {'round':>5} {'bound/min':>9} {'48: wall s':>10} {'/min':>6} {'ratio':>6} {'steady':>7} "
           f"{'client CPU s':>12} {'400x1s: wall s':>14} {'cases/s':>8} {'fixed ms':>9}")
     out: dict = {"rounds": []}

@@ -131,8 +131,12 @@ def _report_line(report) -> str:
             f"{report.skipped} of them before this run{rate}; {report.failed} failed")
 
 
+def _import_report() -> None:
+    """Import the report's modules (matplotlib) while the cases run, not after them."""
+    import cosim.studies.report  # noqa: F401
+
+
 def cmd_sweep(args) -> int:
-    from cosim.studies.report import parameter_units, summary_table, sweep_figures
     from cosim.studies.sweep import SystemPackage, run_sweep
 
     path = _system_path(args.system)
@@ -147,7 +151,10 @@ def cmd_sweep(args) -> int:
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
                        workers=args.workers, scheduler=args.scheduler, keep_results=args.keep_results,
-                       retry_failed=args.retry_failed, progress=not args.no_progress)
+                       retry_failed=args.retry_failed, progress=not args.no_progress,
+                       background=_import_report)
+    from cosim.studies.report import parameter_units, summary_table, sweep_figures
+
     table = summary_table(report.rows, names)
     (args.out / "summary.txt").write_text(table + "\n", encoding="utf-8")
     if not args.no_plot:

@@ -242,6 +242,11 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
     return path
 
 
+def _import_figures() -> None:
+    """Import matplotlib while the cases run, not after them."""
+    import cosim.spiral.figures  # noqa: F401
+
+
 @dataclass
 class MonteCarloStudy:
     report: Any  # the SweepReport of the cases
@@ -268,7 +273,8 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     settings = SweepSettings(package.digest, stop_time, step, algorithm)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
-                       workers=workers, scheduler=scheduler, progress=progress)
+                       workers=workers, scheduler=scheduler, progress=progress,
+                       background=_import_figures if plot else None)
     table = percentile_table(report.rows)
     failed = sum(r.get("status") != "ok" for r in report.rows)
     heading = (f"Monte Carlo: {sum(r.get('status') == 'ok' for r in report.rows)} cases (seed {seed}), start "

@@ -65,6 +65,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -540,14 +541,17 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
               keep_results: bool = False, retry_failed: bool = False, progress: bool = True,
               on_case: Callable[[dict[str, Any]], None] | None = None,
-              batch_steps: int = BATCH_STEPS) -> SweepReport:
+              batch_steps: int = BATCH_STEPS, background: Callable[[], None] | None = None) -> SweepReport:
     """Run the ``cases`` of a sweep into ``folder`` (see the module doc); returns what it did.
 
     ``kinds`` gives the FMI type of each varied name (for the table's column types);
     ``workers`` the size of the local cluster (default: one per core), ``scheduler`` the
     address of an existing cluster to use instead; ``keep_results`` keeps each case's
     ``results.csv`` (a finished case that lacks it is run again); ``retry_failed`` runs failed
-    cases again; ``on_case`` is called with each new row; ``batch_steps`` sizes the batches. A
+    cases again; ``on_case`` is called with each new row; ``batch_steps`` sizes the batches;
+    ``background`` is work of the caller's for the time the cases run (importing what its report
+    needs, say): it runs in a thread started once the workers are up (never while the local
+    cluster forks them) and joined before a worker is restarted and before this returns. A
     KeyboardInterrupt stops the sweep cleanly: finished cases are kept, and the report says
     ``interrupted``.
     """
@@ -582,7 +586,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
                 schema = schema_for(table_columns(names), types, sample)
                 _run_on_dask(package, settings, by_id, todo, schema, folder, store, tally, order=order, names=names,
                              workers=workers, scheduler=scheduler, keep_results=keep_results, progress=progress,
-                             on_case=on_case, batch_steps=batch_steps)
+                             on_case=on_case, batch_steps=batch_steps, background=background)
         except KeyboardInterrupt:
             tally.interrupted = True
         finally:
@@ -607,7 +611,8 @@ class _Tally:
 def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping[str, Case], todo: Sequence[str],
                  schema: pa.Schema, folder: Path, store: CaseStore, tally: _Tally, *, order: Sequence[str],
                  names: Sequence[str], workers: int | None, scheduler: str | None, keep_results: bool,
-                 progress: bool, on_case: Callable[[dict[str, Any]], None] | None, batch_steps: int) -> None:
+                 progress: bool, on_case: Callable[[dict[str, Any]], None] | None, batch_steps: int,
+                 background: Callable[[], None] | None = None) -> None:
     """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
     what was opened."""
     def job(case_id: str) -> CaseJob:
@@ -622,6 +627,7 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
                file=sys.stderr, dynamic_ncols=True)
     failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in set(todo))
     pending = as_completed()
+    helper = None
     outstanding: dict[str, tuple[Any, tuple[str, ...]]] = {}  # task key -> (future, its case ids)
     try:
         client.register_plugin(plugin, name=plugin.name)
@@ -638,6 +644,9 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
 
         for ids in batches(todo, steps, tally.workers, batch_steps):
             submit(ids)
+        helper = threading.Thread(target=background, name="auv-cosim-sweep-background", daemon=True)
+        if background is not None:
+            helper.start()
         for future in pending:
             _, ids = outstanding.pop(future.key)
             try:
@@ -663,8 +672,12 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
             if outcome.unrun:
                 submit(list(outcome.unrun))
             if outcome.poisoned:
+                if helper.is_alive():  # a restart forks the worker again: no thread may be mid-import
+                    helper.join()
                 _restart_worker(client, outcome.worker)
     finally:
+        if helper is not None and helper.is_alive():
+            helper.join()
         bar.close()
         for future, _ in outstanding.values():
             future.cancel()
