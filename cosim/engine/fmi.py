@@ -18,7 +18,9 @@ of every pythonfmu or pythonfmu3 library loaded in the process
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
+import enum
 import os
 import shutil
 import sys
@@ -27,7 +29,7 @@ import itertools
 import threading
 import weakref
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 from fmpy.fmi2 import calloc as fmi2_calloc, free as fmi2_free
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
@@ -156,10 +159,33 @@ class RealBuffer:
         self.values = np.ctypeslib.as_array(self.c_values)[:n]
 
 
-class _Instance:
-    """What the FMI 2.0 and 3.0 instances share: model description, log, errors, teardown.
+class State(enum.Enum):
+    """Where an instance is in its life; one attribute, :attr:`_Instance.state`, owned by the
+    instance (the pool asks it, and calls the instance's methods to change it)."""
 
-    Subclasses create ``self.fmu`` (an fmpy FMU object) and implement the FMI calls.
+    NEW = "not instantiated"
+    LIVE = "instantiated"  # every FMI call allowed
+    DISCARDED = "a call was discarded"  # may terminate and free; never reused
+    ERROR = "a call returned error"  # only fmi*FreeInstance allowed
+    FATAL = "a call returned fatal"  # nothing may be called any more
+    TERMINATED = "terminated"  # may be reset (back to LIVE) or freed
+    FREED = "freed"
+
+
+#: The state a failed call's status leads to.
+_FAILURE_STATES = {DISCARD: State.DISCARDED, ERROR: State.ERROR, FATAL: State.FATAL}
+#: How bad each state is: a later failure never makes the state less severe.
+_SEVERITY = {State.DISCARDED: 1, State.ERROR: 2, State.FATAL: 3}
+
+
+class _Instance:
+    """What the FMI 2.0 and 3.0 instances share: model description, log, errors, the lifecycle.
+
+    Subclasses create ``self.fmu`` (an fmpy ``FMU2Slave`` or ``FMU3Slave``). Every call but the
+    hot ones goes through fmpy's typed methods inside :meth:`_calling`, which turns fmpy's
+    ``FMICallException`` into :class:`FMUError` (component, function, status, time, log) and
+    updates :attr:`state`; the hot calls (get, set, step) are bound by hand once per
+    instantiation and checked by :meth:`_check`.
     """
 
     #: FMI function name prefix, e.g. "fmi2"
@@ -175,9 +201,7 @@ class _Instance:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.log: deque[tuple[int, str]] = deque(maxlen=log_depth)  # (status, message)
         self.time: float | None = None
-        self._fatal = False
-        self._errored = False
-        self._instantiated = False
+        self.state = State.NEW
         self.unzipdir = extracted(self.fmu_path)
 
     # -- logging --------------------------------------------------------------------
@@ -195,54 +219,87 @@ class _Instance:
         serious = [text for status, text in self.log if status >= WARNING][-3:]
         return " | ".join(serious) if serious else self.log[-1][1]
 
+    # -- errors ---------------------------------------------------------------------
+
     def error(self, function: str, status: int | str) -> FMUError:
         return FMUError(self.component, function, status, self.time, self.last_log, fmu=self.fmu_path.name)
 
+    def note_status(self, status: int) -> None:
+        """Move :attr:`state` on after a call returned ``status`` (discard, error or fatal)."""
+        failed = _FAILURE_STATES.get(status)
+        if failed is not None and _SEVERITY.get(self.state, 0) < _SEVERITY[failed]:
+            self.state = failed
+
     def _check(self, function: str, status: int) -> None:
+        """The status of a hand-bound (hot) call: a failure raises :class:`FMUError`."""
         if status > WARNING:
             self.note_status(status)
             raise self.error(function, status)
 
-    def note_status(self, status: int) -> None:
-        """Remember a failed call's status for the teardown (see :meth:`terminate_and_free`)."""
-        if status == FATAL:
-            self._fatal = True
-        elif status == ERROR:
-            self._errored = True
+    @contextlib.contextmanager
+    def _calling(self, function: str) -> Iterator[None]:
+        """Around a call of fmpy's typed API: its ``FMICallException`` becomes :class:`FMUError`."""
+        try:
+            yield
+        except FMICallException as exc:
+            self.note_status(exc.status)
+            raise self.error(exc.function, exc.status) from None
 
-    def _call(self, function: str, *args) -> None:
-        fn = getattr(self.fmu.dll, function)
-        fn.restype = ctypes.c_int
-        self._check(function, fn(self._c, *args))
+    # -- lifecycle ------------------------------------------------------------------
 
-    def _instantiated_library(self) -> None:
-        """Book-keeping after a successful instantiation (for the exit guard)."""
-        self._instantiated = True
-        if getattr(self.fmu, "dll", None) is not None and hasattr(self.fmu.dll, "finalizePythonInterpreter"):
+    def instantiate(self, logging_on: bool = True) -> None:
+        """Instantiate the FMU (``logging_on`` is passed on: pythonfmu FMUs deliver even their
+        error messages only when it is true, so it is on by default) and bind the hot calls."""
+        if self.state not in (State.NEW, State.FREED):
+            raise FMUError(self.component, f"{self.prefix}Instantiate", f"the instance is {self.state.value}",
+                           fmu=self.fmu_path.name)
+        try:
+            self._instantiate(logging_on)
+        except Exception as exc:  # fmpy raises a bare Exception when the FMU returns no instance
+            raise FMUError(self.component, self._instantiate_function, "failed", None,
+                           self.last_log or str(exc), fmu=self.fmu_path.name) from None
+        self.state = State.LIVE
+        if hasattr(self.fmu.dll, "finalizePythonInterpreter"):
             finalize_at_exit(self.fmu.dll._name)
         self._c = self.fmu.component
+        self._bind_hot_calls(ctypes.PyDLL(self.fmu.dll._name))
 
-    def _hot_library(self) -> ctypes.CDLL:
-        """The library for the hot calls: a PyDLL handle of the same library keeps the GIL,
-        which a pythonfmu or pythonfmu3 FMU takes back at once anyway (no release and
-        re-acquire per call)."""
-        return ctypes.PyDLL(self.fmu.dll._name)
+    def reset(self) -> None:
+        """Back to the state right after instantiation (``fmi2Reset``/``fmi3Reset``)."""
+        with self._calling(f"{self.prefix}Reset"):
+            self.fmu.reset()
+        self.state = State.LIVE
+
+    def terminate(self) -> bool:
+        """Terminate a live instance; True if it is now terminated (reusable by :meth:`reset`)."""
+        if self.state is not State.LIVE and self.state is not State.DISCARDED:
+            return False
+        try:
+            with self._calling(f"{self.prefix}Terminate"):
+                self.fmu.terminate()
+        except FMUError:
+            return False
+        if self.state is State.LIVE:
+            self.state = State.TERMINATED
+        return self.state is State.TERMINATED
+
+    def free(self) -> None:
+        """Terminate and free, as far as the state allows: after an error status only free
+        (FMI allows nothing else then), after a fatal one nothing at all."""
+        if self.state in (State.NEW, State.FREED, State.FATAL):
+            return
+        try:
+            if self.state in (State.LIVE, State.DISCARDED):
+                self.terminate()
+        finally:
+            if self.state is not State.FATAL:  # a fatal terminate: nothing more may be called
+                self._free_instance()  # fmpy's typed binding, without unloading the library
+                self.fmu.component = None
+                self.state = State.FREED
 
     def terminate_and_free(self) -> None:
-        """Terminate and free, as far as the instance's state allows: after an error status only
-        free (FMI allows nothing else then), after a fatal one nothing at all."""
-        if not self._instantiated or self._fatal:
-            return
-        self._instantiated = False
-        dll = self.fmu.dll
-        try:
-            if not self._errored:
-                getattr(dll, f"{self.prefix}Terminate").restype = ctypes.c_int
-                getattr(dll, f"{self.prefix}Terminate")(self._c)
-        finally:
-            getattr(dll, f"{self.prefix}FreeInstance").restype = None
-            getattr(dll, f"{self.prefix}FreeInstance")(self._c)
-            self.fmu.component = None
+        """End of a run: terminate and free (see :meth:`free`)."""
+        self.free()
 
 
 def _fmi2_log_dispatch(env, instance_name, status, category, message) -> None:
@@ -280,9 +337,9 @@ class Fmi2Instance(_Instance):
 
     # -- lifecycle ------------------------------------------------------------------
 
-    def instantiate(self, logging_on: bool = True) -> None:
-        """Instantiate; ``logging_on`` is passed on (pythonfmu FMUs deliver even their error
-        messages only when it is true, so it is on by default)."""
+    _instantiate_function = "fmi2Instantiate"
+
+    def _instantiate(self, logging_on: bool) -> None:
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = _FMI2_LOGGER
         self._environment = next(_FMI2_ENVIRONMENTS)
@@ -293,45 +350,44 @@ class Fmi2Instance(_Instance):
         if addLoggerProxy is not None:  # fmpy's C proxy formats the printf-style arguments of the log message
             addLoggerProxy(ctypes.byref(callbacks))
         self._callbacks = callbacks  # keep the ctypes callbacks alive as long as the instance
-        try:
-            self.fmu.instantiate(visible=False, callbacks=callbacks, loggingOn=logging_on)
-        except Exception as exc:
-            raise FMUError(self.component, "fmi2Instantiate", "failed", None,
-                           self.last_log or str(exc), fmu=self.fmu_path.name) from None
-        self._instantiated_library()
-        dll = self._hot_library()
-        self._get_real = dll.fmi2GetReal
-        self._set_real = dll.fmi2SetReal
-        self._do_step = dll.fmi2DoStep
+        self.fmu.instantiate(visible=False, callbacks=callbacks, loggingOn=logging_on)
+
+    def _bind_hot_calls(self, dll: ctypes.PyDLL) -> None:
+        self._get_real, self._set_real, self._do_step = dll.fmi2GetReal, dll.fmi2SetReal, dll.fmi2DoStep
         self._get_real.restype = self._set_real.restype = self._do_step.restype = ctypes.c_int
         buffers = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double)]
         self._get_real.argtypes = self._set_real.argtypes = buffers
         self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
 
+    def _free_instance(self) -> None:
+        self.fmu.fmi2FreeInstance(self.fmu.component)
+
     def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
         self.time = start_time
-        self._call("fmi2SetupExperiment", 0, ctypes.c_double(0.0), ctypes.c_double(start_time),
-                   int(stop_time is not None), ctypes.c_double(stop_time or 0.0))
+        with self._calling("fmi2SetupExperiment"):
+            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
 
     def enter_initialization_mode(self) -> None:
-        self._call("fmi2EnterInitializationMode")
+        with self._calling("fmi2EnterInitializationMode"):
+            self.fmu.enterInitializationMode()
 
     def exit_initialization_mode(self) -> None:
-        self._call("fmi2ExitInitializationMode")
+        with self._calling("fmi2ExitInitializationMode"):
+            self.fmu.exitInitializationMode()
 
     def set_start_values(self, values: dict[str, object]) -> None:
         """Set parameters and start values by name (before initialization)."""
         for name, value in values.items():
             var = self.variables[name]
-            vr = (ctypes.c_uint * 1)(var.valueReference)
-            if var.type == "Real":
-                self._call("fmi2SetReal", vr, 1, (ctypes.c_double * 1)(float(value)))
-            elif var.type in ("Integer", "Enumeration"):
-                self._call("fmi2SetInteger", vr, 1, (ctypes.c_int * 1)(int(value)))
-            elif var.type == "Boolean":
-                self._call("fmi2SetBoolean", vr, 1, (ctypes.c_int * 1)(int(bool(value))))
-            else:
-                self._call("fmi2SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
+            with self._calling(f"fmi2Set{var.type}"):
+                if var.type == "Real":
+                    self.fmu.setReal([var.valueReference], [float(value)])
+                elif var.type in ("Integer", "Enumeration"):
+                    self.fmu.setInteger([var.valueReference], [int(value)])
+                elif var.type == "Boolean":
+                    self.fmu.setBoolean([var.valueReference], [bool(value)])
+                else:
+                    self.fmu.setString([var.valueReference], [str(value)])
 
     # -- hot path -------------------------------------------------------------------
 
@@ -353,20 +409,6 @@ class Fmi2Instance(_Instance):
         """(FMI major version, instance, fmi2GetReal, fmi2SetReal, fmi2DoStep) as addresses,
         for the compiled stepping loop of :mod:`cosim.engine.loop`."""
         return (2, self._c, *(ctypes.cast(f, ctypes.c_void_p).value for f in (self._get_real, self._set_real, self._do_step)))
-
-
-#: FMI 3.0 setter per variable type: (function, ctypes element type, conversion)
-_FMI3_SETTERS = {
-    "Float64": ("fmi3SetFloat64", ctypes.c_double, float),
-    "Float32": ("fmi3SetFloat32", ctypes.c_float, float),
-    "Int8": ("fmi3SetInt8", ctypes.c_int8, int), "UInt8": ("fmi3SetUInt8", ctypes.c_uint8, int),
-    "Int16": ("fmi3SetInt16", ctypes.c_int16, int), "UInt16": ("fmi3SetUInt16", ctypes.c_uint16, int),
-    "Int32": ("fmi3SetInt32", ctypes.c_int32, int), "UInt32": ("fmi3SetUInt32", ctypes.c_uint32, int),
-    "Int64": ("fmi3SetInt64", ctypes.c_int64, int), "UInt64": ("fmi3SetUInt64", ctypes.c_uint64, int),
-    "Enumeration": ("fmi3SetInt64", ctypes.c_int64, int),
-    "Boolean": ("fmi3SetBoolean", ctypes.c_bool, bool),
-    "String": ("fmi3SetString", ctypes.c_char_p, lambda v: str(v).encode()),
-}
 
 
 class Fmi3Instance(_Instance):
@@ -394,18 +436,13 @@ class Fmi3Instance(_Instance):
 
     # -- lifecycle ------------------------------------------------------------------
 
-    def instantiate(self, logging_on: bool = True) -> None:
-        """Instantiate; ``logging_on`` is passed on (on by default, as for FMI 2.0)."""
-        try:
-            self.fmu.instantiate(visible=False, loggingOn=logging_on, logMessage=self._logger)
-        except Exception as exc:
-            raise FMUError(self.component, "fmi3InstantiateCoSimulation", "failed", None,
-                           self.last_log or str(exc), fmu=self.fmu_path.name) from None
-        self._instantiated_library()
-        dll = self._hot_library()
-        self._get_float64 = dll.fmi3GetFloat64
-        self._set_float64 = dll.fmi3SetFloat64
-        self._do_step = dll.fmi3DoStep
+    _instantiate_function = "fmi3InstantiateCoSimulation"
+
+    def _instantiate(self, logging_on: bool) -> None:
+        self.fmu.instantiate(visible=False, loggingOn=logging_on, logMessage=self._logger)
+
+    def _bind_hot_calls(self, dll: ctypes.PyDLL) -> None:
+        self._get_float64, self._set_float64, self._do_step = dll.fmi3GetFloat64, dll.fmi3SetFloat64, dll.fmi3DoStep
         self._get_float64.restype = self._set_float64.restype = self._do_step.restype = ctypes.c_int
         buffers = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double),
                    ctypes.c_size_t]
@@ -420,25 +457,30 @@ class Fmi3Instance(_Instance):
         self._step_flags = (ctypes.byref(self._event), ctypes.byref(self._terminate),
                             ctypes.byref(self._early), ctypes.byref(self._last_time))
 
+    def _free_instance(self) -> None:
+        self.fmu.fmi3FreeInstance(self.fmu.component)
+
     def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
         self.time = self._start_time = start_time
         self._stop_time = stop_time
 
     def enter_initialization_mode(self) -> None:
-        stop = self._stop_time
-        self._call("fmi3EnterInitializationMode", ctypes.c_bool(False), ctypes.c_double(0.0),
-                   ctypes.c_double(self._start_time), ctypes.c_bool(stop is not None), ctypes.c_double(stop or 0.0))
+        with self._calling("fmi3EnterInitializationMode"):
+            self.fmu.enterInitializationMode(startTime=self._start_time, stopTime=self._stop_time)
 
     def exit_initialization_mode(self) -> None:
-        self._call("fmi3ExitInitializationMode")
+        with self._calling("fmi3ExitInitializationMode"):
+            self.fmu.exitInitializationMode()
 
     def set_start_values(self, values: dict[str, object]) -> None:
-        """Set parameters and start values by name (before initialization)."""
+        """Set parameters and start values by name (before initialization), with fmpy's setter
+        of the variable's type (an Enumeration is an Int64)."""
         for name, value in values.items():
             var = self.variables[name]
-            function, c_type, convert = _FMI3_SETTERS[var.type]
-            vr = (ctypes.c_uint * 1)(var.valueReference)
-            self._call(function, vr, 1, (c_type * 1)(convert(value)), 1)
+            kind = "Int64" if var.type == "Enumeration" else var.type
+            convert = {"Boolean": bool, "String": str}.get(kind, float if kind.startswith("Float") else int)
+            with self._calling(f"fmi3Set{kind}"):
+                getattr(self.fmu, f"set{kind}")([var.valueReference], [convert(value)])
 
     # -- hot path -------------------------------------------------------------------
 

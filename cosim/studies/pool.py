@@ -22,7 +22,6 @@ unable to instantiate (see :attr:`InstancePool.poisoned`).
 
 from __future__ import annotations
 
-import ctypes
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import FMUError
-from cosim.engine.fmi import WARNING, Fmi2Instance, Fmi3Instance
+from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, State
 
 
 @dataclass
@@ -43,71 +42,46 @@ class PoolStats:
 
 
 class _Pooled:
-    """Mixed into an FMI instance class: ``instantiate`` resets an instance that is already
-    instantiated, and ``terminate_and_free`` terminates it and returns it to its pool."""
+    """Mixed into an FMI instance class: ``instantiate`` resets an instance that its pool kept
+    terminated, and ``terminate_and_free`` terminates it and returns it to its pool. The
+    lifecycle is the instance's own :attr:`~cosim.engine.fmi._Instance.state`."""
 
     def __init__(self, pool: InstancePool, key: tuple[str, str, str], component: str, fmu_path: Path,
                  model_description: ModelDescription | None = None) -> None:
         super().__init__(component, fmu_path, model_description)
         self._pool = pool
         self._key = key
-        self._live = False  # instantiated and not freed
-        self._failed = False  # an FMI call returned an error status in this run
-
-    def _fmi(self, name: str):
-        function = getattr(self.fmu.dll, f"{self.prefix}{name}")
-        function.restype = ctypes.c_int if name != "FreeInstance" else None
-        return function
-
-    def error(self, function, status):
-        self._failed = True
-        return super().error(function, status)
 
     def instantiate(self, logging_on: bool = True) -> None:
-        self._failed = False
         self.log.clear()
         self.time = None
-        if not self._live:
-            try:
-                super().instantiate(logging_on=logging_on)
-            except FMUError:
-                self._pool.poisoned = True
-                raise
-            self._live = True
-            self._pool.stats.instantiated += 1
+        if self.state is State.TERMINATED:
+            self.reset()
+            self._pool.stats.reset += 1
             return
-        self._call(f"{self.prefix}Reset")
-        self._instantiated = True
-        self._pool.stats.reset += 1
+        try:
+            super().instantiate(logging_on=logging_on)
+        except FMUError:
+            self._pool.poisoned = True
+            raise
+        self._pool.stats.instantiated += 1
 
     def terminate_and_free(self) -> None:
-        if not self._live:
-            self._pool._drop(self)
-            return
-        if self._fatal:  # nothing may be called on it any more
-            self._live = self._instantiated = False
+        if self.state is State.FATAL:  # nothing may be called on it any more
             self._pool.stats.abandoned += 1
             self._pool._drop(self)
             self._pool._to_probe.append((self.component, self.fmu_path, self.md))
             return
-        if not self._failed and self._fmi("Terminate")(self._c) <= WARNING:
-            self._instantiated = False
+        if self.state is State.LIVE and self.terminate():  # a run without failures: keep it
             self._pool._give_back(self)
             return
         self.free()
 
     def free(self) -> None:
         """Free the instance for good (terminating it first if a run still has it)."""
-        if self._live and not self._fatal:
-            self._live = False
-            try:
-                if self._instantiated and not self._errored:  # after an error only free is allowed
-                    self._fmi("Terminate")(self._c)
-            finally:
-                self._fmi("FreeInstance")(self._c)
-                self.fmu.component = None
-                self._instantiated = False
-                self._pool.stats.freed += 1
+        if self.state not in (State.NEW, State.FREED, State.FATAL):
+            super().free()
+            self._pool.stats.freed += 1
         self._pool._drop(self)
 
 
@@ -200,7 +174,7 @@ class InstancePool:
             except FMUError:
                 self._drop(inst)  # poisoned is set
                 continue
-            inst._instantiated = False  # idle: the next run resets it, closing only frees it
+            inst.terminate()  # idle: the next run resets it, closing frees it
             self._give_back(inst)
 
     def close(self) -> None:
