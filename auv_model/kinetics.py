@@ -177,9 +177,7 @@ class AUVModel:
             deta = (deta[0], deta[1], deta[2], 0.0, deta[4], deta[5])
         out = [*deta, *self.acceleration(nu, tau_a)]
         if not math.isfinite(sum(out)):
-            raise NonFiniteError(
-                f"state derivative is not finite for state {list(x)} and input tau_a={list(tau_a)}"
-            )
+            raise NonFiniteError("state derivative is not finite" + _describe(x[:12], tau_a))
         return out
 
     def derivative(self, x, tau_a) -> np.ndarray:
@@ -187,6 +185,24 @@ class AUVModel:
         import numpy as np
 
         return np.array(self.derivative_list([float(xi) for xi in x], [float(t) for t in tau_a]))
+
+
+#: Names of the 12 states [eta, nu] and the three actuated inputs, for messages.
+STATE_NAMES = ("eta.x", "eta.y", "eta.z", "eta.phi", "eta.theta", "eta.psi",
+               "nu.u", "nu.v", "nu.w", "nu.p", "nu.q", "nu.r")
+INPUT_NAMES = ("X", "M", "N")
+
+
+def _describe(x, tau_a) -> str:
+    """The state and input in one line: the entries that are not finite, or else the largest
+    position, angle and velocity and the input (a state that left any physical range)."""
+    values = [*zip(STATE_NAMES, x), *zip(("tau_a." + n for n in INPUT_NAMES), tau_a)]
+    bad = [f"{name} = {v!r}" for name, v in values if not math.isfinite(v)]
+    if bad:
+        return " because of " + ", ".join(bad)
+    largest = [max(group, key=lambda item: abs(item[1])) for group in (values[0:3], values[3:6], values[6:12])]
+    return (": the state has left any physical range (largest: " + ", ".join(f"{n} = {v:.3g}" for n, v in largest)
+            + ") under the input tau_a = (" + ", ".join(f"{v:.3g}" for v in tau_a) + ")")
 
 
 def invert_blocks(entries: dict[tuple[int, int], float]) -> dict[tuple[int, int], float]:

@@ -76,19 +76,7 @@ class VehicleParameters:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ParameterError(f"vehicle parameter {f.name} must be a finite number, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-        for name in ("m", "I_x", "I_y", "I_z"):
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(f"vehicle parameter {name} must be > 0, got {getattr(self, name)}")
-        for name in ("X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"):
-            if getattr(self, name) > 0.0:
-                raise ParameterError(
-                    f"vehicle parameter {name} must be <= 0 (a positive quadratic damping derivative "
-                    f"generates energy), got {getattr(self, name)}"
-                )
+            object.__setattr__(self, f.name, self.check_value(f.name, getattr(self, f.name)))
         M = self.mass_entries()
         tol = 1e-9 * max(1.0, max(abs(x) for x in M.values()))
         if abs(M[1, 5] - M[5, 1]) > tol or abs(M[2, 4] - M[4, 2]) > tol:
@@ -111,6 +99,24 @@ class VehicleParameters:
                 f"the smallest eigenvalue of its symmetric part is {eig_d:.6g} "
                 "(check X_u ... N_r and the couplings Y_r, N_v, Z_q, M_w)"
             )
+
+    @staticmethod
+    def check_value(name: str, value: Any) -> float:
+        """``value`` for the parameter ``name`` checked against the range that parameter has on
+        its own (the conditions on the mass and damping matrices involve several and are
+        checked by the whole set); returns it as a float. Raises :class:`ParameterError`
+        naming the parameter and its valid range."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParameterError(f"vehicle parameter {name} must be a finite number, got {value!r}")
+        value = float(value)
+        if name in ("m", "I_x", "I_y", "I_z") and value <= 0.0:
+            raise ParameterError(f"vehicle parameter {name} must be > 0, got {value}")
+        if name in ("X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr") and value > 0.0:
+            raise ParameterError(
+                f"vehicle parameter {name} must be <= 0 (a positive quadratic damping derivative "
+                f"generates energy), got {value}"
+            )
+        return value
 
     # -- derived matrices ---------------------------------------------------------------
     #
@@ -272,13 +278,21 @@ class PlantSettings:
     )
 
     def __post_init__(self) -> None:
-        numpy = sys.modules.get("numpy")  # a numpy Boolean can only come from a loaded numpy
-        if not (isinstance(self.five_dof, bool) or (numpy is not None and isinstance(self.five_dof, numpy.bool_))):
-            raise ParameterError(f"plant setting five_dof must be a Boolean, got {self.five_dof!r}")
-        object.__setattr__(self, "five_dof", bool(self.five_dof))
-        if not (isinstance(self.max_substep, (int, float)) and math.isfinite(self.max_substep) and self.max_substep > 0):
-            raise ParameterError(f"plant setting max_substep must be a finite number > 0 s, got {self.max_substep!r}")
-        object.__setattr__(self, "max_substep", float(self.max_substep))
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, self.check_value(f.name, getattr(self, f.name)))
+
+    @staticmethod
+    def check_value(name: str, value: Any) -> Any:
+        """``value`` for the setting ``name`` checked against its valid range (a Boolean, or a
+        float); raises :class:`ParameterError` naming the setting and its valid range."""
+        if name == "five_dof":
+            numpy = sys.modules.get("numpy")  # a numpy Boolean can only come from a loaded numpy
+            if not (isinstance(value, bool) or (numpy is not None and isinstance(value, numpy.bool_))):
+                raise ParameterError(f"plant setting five_dof must be a Boolean, got {value!r}")
+            return bool(value)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ParameterError(f"plant setting {name} must be a finite number > 0 s, got {value!r}")
+        return float(value)
 
 
 def settings_table() -> tuple[tuple[str, Any, str, str], ...]:

@@ -100,8 +100,8 @@ class BacksteppingController:
         c = self.params
         values = (*eta, *nu, *p_d, *p_d_dot)
         if not math.isfinite(sum(values)):
-            bad = [n for n, x in zip(_INPUT_NAMES, values) if not math.isfinite(x)]
-            raise NonFiniteError(f"controller input(s) {bad} are not finite")
+            bad = [f"{n} = {x!r}" for n, x in zip(_INPUT_NAMES, values) if not math.isfinite(x)]
+            raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
 
         cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=psi_f)

@@ -54,22 +54,17 @@ class ControllerParameters:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            name = tables.fmu_name(f)
-            if isinstance(f.default, bool):
-                if not isinstance(value, bool):
-                    raise ParameterError(f"controller parameter {name} must be a Boolean, got {value!r}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ParameterError(f"controller parameter {name} must be a finite number, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-            if name != "e_sat" or self.saturate_error:
-                if value <= 0.0:
-                    raise ParameterError(f"controller parameter {name} must be > 0, got {value}")
-        if not self.theta_max < math.pi / 2:
-            raise ParameterError(
-                f"controller parameter theta_max must be < pi/2 rad (90 deg, the Euler singularity), got {self.theta_max}"
-            )
+            object.__setattr__(self, f.name, _checked(f, getattr(self, f.name)))
+        if self.saturate_error and not self.e_sat > 0.0:
+            raise ParameterError(f"controller parameter e_sat must be > 0 when saturate_error is true, got {self.e_sat}")
+
+    @classmethod
+    def check_value(cls, name: str, value: Any) -> Any:
+        """``value`` for the parameter ``name`` (its FMU name, ``K.x``) checked against the range
+        that parameter has on its own (the range of e_sat depends on saturate_error and is
+        checked by the whole set); returns it as a float or a Boolean. Raises
+        :class:`ParameterError` naming the parameter and its valid range."""
+        return _checked(_FIELDS[name], value)
 
     @property
     def K(self) -> tuple[float, float, float]:
@@ -82,6 +77,26 @@ class ControllerParameters:
     def replace(self, **changes: Any) -> "ControllerParameters":
         return dataclasses.replace(self, **changes)
 
+
+def _checked(f: dataclasses.Field, value: Any) -> Any:
+    name = tables.fmu_name(f)
+    if isinstance(f.default, bool):
+        if not isinstance(value, bool):
+            raise ParameterError(f"controller parameter {name} must be a Boolean, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f"controller parameter {name} must be a finite number, got {value!r}")
+    value = float(value)
+    if name != "e_sat" and value <= 0.0:
+        raise ParameterError(f"controller parameter {name} must be > 0, got {value}")
+    if name == "theta_max" and not value < math.pi / 2:
+        raise ParameterError(
+            f"controller parameter theta_max must be < pi/2 rad (90 deg, the Euler singularity), got {value}"
+        )
+    return value
+
+
+_FIELDS = {tables.fmu_name(f): f for f in dataclasses.fields(ControllerParameters)}
 
 NOMINAL = ControllerParameters()
 

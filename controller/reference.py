@@ -24,12 +24,10 @@ class Trajectory(Protocol):
         ...
 
 
-def _finite(owner: str, obj: Any) -> None:
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParameterError(f"{owner} parameter {tables.fmu_name(f)} must be a finite number, got {value!r}")
-        object.__setattr__(obj, f.name, float(value))
+def _finite_value(owner: str, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f"{owner} parameter {name} must be a finite number, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -44,9 +42,17 @@ class Spiral:
     z0: float = field(default=0.0, metadata={"unit": "m", "description": "depth z at t = 0"})
 
     def __post_init__(self) -> None:
-        _finite("reference", self)
-        if self.radius < 0.0:
-            raise ParameterError(f"reference parameter radius must be >= 0 m, got {self.radius}")
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, self.check_value(f.name, getattr(self, f.name)))
+
+    @staticmethod
+    def check_value(name: str, value: Any) -> float:
+        """``value`` for the parameter ``name`` checked against its valid range; returns it as a
+        float. Raises :class:`ParameterError` naming the parameter and its valid range."""
+        value = _finite_value("reference", name, value)
+        if name == "radius" and value < 0.0:
+            raise ParameterError(f"reference parameter radius must be >= 0 m, got {value}")
+        return value
 
     def evaluate(self, t: float) -> tuple[Vector3, Vector3, Vector3]:
         R, w = self.radius, self.omega

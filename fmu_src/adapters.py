@@ -20,11 +20,12 @@ This module imports neither pythonfmu nor pythonfmu3, so the same file serves bo
 from __future__ import annotations
 
 import ctypes
+import functools
 import json
 import math
 import os
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from auv_model import AUVModel, PlantSettings, VehicleParameters, settings_table
@@ -45,8 +46,24 @@ START_VALUES_FILE = "start_values.json"
 #: Causalities, as the names of pythonfmu's and pythonfmu3's causality enums.
 INPUT, OUTPUT, PARAMETER, INDEPENDENT = "input", "output", "parameter", "independent"
 
+#: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real).
+REAL, BOOLEAN = "Real", "Boolean"
+
 #: Lifecycle phases of an instance.
 INSTANTIATED, INITIALIZING, STEPPING, FAILED = "instantiated", "initialization", "step", "failed"
+
+
+class FmuCallError(ValueError):
+    """An importer's call the FMU refuses (unknown value reference, wrong type, a variable that
+    cannot be set); the message says which and why."""
+
+
+def _article(word: str) -> str:
+    return "an" if word[0].lower() in "aeiou" else "a"
+
+
+def _listed(vrs: list[Any]) -> str:
+    return str(vrs[0]) if len(vrs) == 1 else str(vrs)
 
 
 def causality_name(causality: Any) -> str:
@@ -78,6 +95,12 @@ class AdapterCore:
         super().__init__(**kwargs)
         self._values: list[Any] = []
         self._vr: dict[str, int] = {}
+        self._names: list[str] = []  # by value reference
+        self._kinds: list[str] = []  # REAL or BOOLEAN, by value reference
+        self._causalities: list[str] = []  # by value reference
+        #: value reference -> the check of a value set for it (parameters and initial states):
+        #: returns the value as stored, raises ParameterError naming the variable and its range
+        self._checks: dict[int, Callable[[Any], Any]] = {}
         self._time_vr: int | None = None
         self._phase = INSTANTIATED
         self._dirty = True
@@ -111,6 +134,9 @@ class AdapterCore:
         vr = len(self._values)
         self._values.append(start)
         self._vr[name] = vr
+        self._names.append(name)
+        self._kinds.append(BOOLEAN if isinstance(start, bool) else REAL)
+        self._causalities.append(causality)
         if causality == INDEPENDENT:
             self._time_vr = vr
         self._declare(name, vr, start, causality, description)
@@ -119,12 +145,18 @@ class AdapterCore:
     def _declare(self, name: str, vr: int, start: Any, causality: str, description: str) -> None:
         raise NotImplementedError("provided by the FMI binding (fmu_src.slave or fmu_src.slave3)")
 
-    def register_table(self, table: Sequence[tuple[str, Any, str, str]]) -> list[int]:
-        """Register (name, default, unit, description) rows as parameters."""
-        return [
+    def register_table(self, table: Sequence[tuple[str, Any, str, str]],
+                       check: Callable[[str, Any], Any] | None = None) -> list[int]:
+        """Register (name, default, unit, description) rows as parameters; ``check(name, value)``
+        validates a value set for one of them (see :attr:`_checks`)."""
+        vrs = [
             self._register(name, default, PARAMETER, f"{desc} [{unit}]" if unit else desc)
             for name, default, unit, desc in table
         ]
+        if check is not None:
+            for vr, (name, *_) in zip(vrs, table):
+                self._checks[vr] = functools.partial(check, name)
+        return vrs
 
     def register_ports(self, names: Sequence[str], causality: Any) -> slice:
         """Register consecutive ports; returns the slice of their value references."""
@@ -136,41 +168,106 @@ class AdapterCore:
         return {n: self._values[self._vr[n]] for n in names}
 
     # -- batched access (the bindings' get/set calls) ---------------------------------
+    #
+    # Every typed get and set of either binding comes here with the FMI function's name and
+    # the type it reads or writes. The value references of a call are checked once (known,
+    # of that type, settable); an importer that repeats a call with the same references (the
+    # master, every step) takes the fast path. A refused call logs one line naming the FMU,
+    # the function and the cause, and raises: the importer gets an error status.
 
-    def _get_floats(self, vrs: list[int]) -> list[float]:
+    def _get_floats(self, vrs: list[int], function: str = "fmi2GetReal") -> list[float]:
         if self._dirty and self._phase in (INITIALIZING, STEPPING):
-            self._safe_refresh()
+            self._safe_refresh(function)
         values = self._values
         if self._time_vr is not None:
             values[self._time_vr] = self.time
-        try:
-            if vrs == self._get_key:  # the importer asks for the same run of value references again
-                return values[self._get_slice] if self._get_slice is not None else [float(values[vr]) for vr in vrs]
-            self._get_key, self._get_slice = vrs, _run(vrs, len(values))
-            return [float(values[vr]) for vr in vrs]
-        except (IndexError, TypeError, ValueError):  # a value reference this FMU does not have
-            self.log_error(f"{self.modelName} '{self.instance_name}': get of unknown value reference(s) "
-                           f"{[vr for vr in vrs if not 0 <= vr < len(values)]}")
-            self._before_escaping()
-            raise
+        if vrs == self._get_key:  # the importer asks for the same run of value references again
+            return values[self._get_slice] if self._get_slice is not None else [values[vr] for vr in vrs]
+        self._check_references(vrs, REAL, function)
+        result = [values[vr] for vr in vrs]
+        self._check_available(vrs, result, function)
+        self._get_key, self._get_slice = vrs, _run(vrs, len(values))
+        return result
 
-    def _set_floats(self, vrs: list[int], values: list[float]) -> None:
+    def _set_floats(self, vrs: list[int], values: list[float], function: str = "fmi2SetReal") -> None:
         store = self._values
-        try:
-            if vrs == self._set_key and self._set_slice is not None:
+        if vrs == self._set_key:  # the same inputs as last time (checked then)
+            if self._set_slice is not None:
                 store[self._set_slice] = values
             else:
                 for vr, x in zip(vrs, values):
-                    if vr < 0:
-                        raise IndexError(vr)
                     store[vr] = x
+        else:
+            checked = self._checked_values(vrs, values, REAL, function)
+            for vr, x in zip(vrs, checked):
+                store[vr] = x
+            if not any(vr in self._checks for vr in vrs):  # inputs only: remember for the fast path
                 self._set_key, self._set_slice = vrs, _run(vrs, len(store))
-        except (IndexError, TypeError):
-            self.log_error(f"{self.modelName} '{self.instance_name}': set of unknown value reference(s) "
-                           f"{[vr for vr in vrs if not 0 <= vr < len(store)]}")
-            self._before_escaping()
-            raise
         self._dirty = True
+
+    def _get_typed(self, vrs: list[int], kind: str, function: str) -> list[Any]:
+        """A get of any type but Real (this FMU's other variables are Boolean parameters)."""
+        self._check_references(vrs, kind, function)
+        return [bool(self._values[vr]) for vr in vrs]
+
+    def _set_typed(self, vrs: list[int], values: list[Any], kind: str, function: str) -> None:
+        """A set of any type but Real."""
+        checked = self._checked_values(vrs, [bool(x) if kind == BOOLEAN else x for x in values], kind, function)
+        for vr, x in zip(vrs, checked):
+            self._values[vr] = x
+        self._dirty = True
+
+    def _check_references(self, vrs: list[int], kind: str, function: str) -> None:
+        """Refuse value references this FMU does not have, or whose variable is not of ``kind``."""
+        n = len(self._values)
+        unknown = [vr for vr in vrs if not (isinstance(vr, int) and 0 <= vr < n)]
+        if unknown:
+            self._refuse(function, f"no variable has value reference {_listed(unknown)} "
+                                   f"(the value references of this FMU are 0 to {n - 1})")
+        wrong = [vr for vr in vrs if self._kinds[vr] != kind]
+        if wrong:
+            self._refuse(function, ", ".join(
+                f"value reference {vr} ({self._names[vr]}) is a {self._type_name(self._kinds[vr])} variable"
+                for vr in wrong) + f", not {_article(self._type_name(kind))} {self._type_name(kind)}")
+
+    def _checked_values(self, vrs: list[int], values: list[Any], kind: str, function: str) -> list[Any]:
+        """``values`` for a set of ``vrs`` as they are stored: references known, of ``kind`` and
+        settable in this phase, and each value inside its variable's valid range."""
+        self._check_references(vrs, kind, function)
+        causalities = self._causalities
+        fixed = [vr for vr in vrs if causalities[vr] not in (INPUT, PARAMETER)]
+        if fixed:
+            self._refuse(function, ", ".join(
+                f"{self._names[vr]} (value reference {vr}) is {_article(causalities[vr])} {causalities[vr]} "
+                "and cannot be set" for vr in fixed))
+        if self._phase in (STEPPING, FAILED):
+            late = [vr for vr in vrs if causalities[vr] == PARAMETER]
+            if late:
+                self._refuse(function, ", ".join(
+                    f"parameter {self._names[vr]} (value reference {vr}) is fixed after initialization"
+                    for vr in late))
+        checks = self._checks
+        try:
+            return [checks[vr](x) if vr in checks else x for vr, x in zip(vrs, values)]
+        except ParameterError as exc:
+            self._refuse(function, str(exc), exc)
+
+    def _check_available(self, vrs: list[int], result: list[Any], function: str) -> None:
+        """Refuse a get of outputs that have no value yet (before initialization mode)."""
+        if None in result:
+            missing = [vr for vr, x in zip(vrs, result) if x is None]
+            self._refuse(function, ", ".join(f"{self._names[vr]} (value reference {vr})" for vr in missing)
+                         + " has no value before initialization mode (outputs are computed from then on)")
+
+    def _refuse(self, function: str, message: str, cause: Exception | None = None):
+        """Log that ``function`` is refused because of ``message`` and raise (an error status)."""
+        self.log_error(f"{self.modelName} '{self.instance_name}': {function}: {message}")
+        self._before_escaping()
+        raise (cause if cause is not None else FmuCallError(message))
+
+    def _type_name(self, kind: str) -> str:
+        """The FMI type name of ``kind`` in this binding's FMI version."""
+        return kind
 
     def _before_escaping(self) -> None:
         """Called just before an exception leaves a method that pythonfmu or pythonfmu3 called.
@@ -183,16 +280,6 @@ class AdapterCore:
         """
         for obj in (self, type(self), self.log_queue):
             ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-
-    def _get_booleans(self, vrs: list[int]) -> list[bool]:
-        values = self._values
-        return [bool(values[vr]) for vr in vrs]
-
-    def _set_booleans(self, vrs: list[int], values: list[bool]) -> None:
-        store = self._values
-        for vr, x in zip(vrs, values):
-            store[vr] = bool(x)
-        self._dirty = True
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -240,11 +327,14 @@ class AdapterCore:
         self._dirty = True
         return True
 
-    def _safe_refresh(self) -> None:
+    def _safe_refresh(self, function: str) -> None:
         try:
             self._refresh()
             self._dirty = False
-        except Exception as exc:  # outputs keep their last valid values; the next do_step fails
+        except Exception as exc:
+            if self._phase == INITIALIZING:  # no outputs yet: the get is refused with the cause
+                self._refuse(function, f"the outputs cannot be computed in initialization mode: {exc}", exc)
+            # in a step: the outputs keep their last valid values, and the next do_step fails
             self.log_error(f"{self.modelName} '{self.instance_name}': outputs at t = {self.time!r} s "
                            f"could not be computed: {exc}")
 
@@ -306,9 +396,11 @@ class PlantAdapter(AdapterCore):
         super().__init__(**kwargs)
         self._in = self.register_ports(TAU, INPUT)
         self._out = self.register_ports(PLANT_OUTPUTS, OUTPUT)
-        self.register_table(vehicle_table())
+        self.register_table(vehicle_table(), VehicleParameters.check_value)
         self._x0 = [self._register(n, 0.0, PARAMETER, described(n)) for n in ETA0 + NU0]
-        self.register_table(settings_table())
+        for vr, name in zip(self._x0, ETA0 + NU0):
+            self._checks[vr] = functools.partial(_finite_initial_state, name)
+        self.register_table(settings_table(), PlantSettings.check_value)
         self.model: AUVModel | None = None
         self.state = [0.0] * 12
 
@@ -319,10 +411,7 @@ class PlantAdapter(AdapterCore):
         self.max_substep = settings.max_substep
         if keep_state:
             return
-        x0 = [float(self._values[vr]) for vr in self._x0]
-        bad = [n for n, x in zip(ETA0 + NU0, x0) if not math.isfinite(x)]
-        if bad:
-            raise ParameterError(f"initial state parameter(s) {bad} must be finite numbers")
+        x0 = [_finite_initial_state(n, self._values[vr]) for n, vr in zip(ETA0 + NU0, self._x0)]
         if settings.five_dof and (x0[3] != 0.0 or x0[9] != 0.0):
             raise ParameterError(
                 f"with five_dof = true, eta0.phi and nu0.p must be 0 (got {x0[3]} and {x0[9]})"
@@ -340,8 +429,8 @@ class PlantAdapter(AdapterCore):
     def _step(self, t: float, h: float) -> None:
         tau = self._values[self._in]
         if not math.isfinite(sum(tau)):
-            bad = {n: x for n, x in zip(TAU, tau) if not math.isfinite(x)}
-            raise NonFiniteError(f"input(s) {bad} are not finite at t = {t!r} s")
+            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(TAU, tau) if not math.isfinite(x))
+            raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
         derivative = self.model.derivative_list
         self.state = rk4_steps(lambda _t, x: derivative(x, tau), t, self.state, h, self.max_substep)
         self._publish()
@@ -352,6 +441,12 @@ class PlantAdapter(AdapterCore):
     def _restore_internal_state(self, state) -> None:
         self.state = [float(x) for x in state]
         self._publish()
+
+
+def _finite_initial_state(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f"initial state {name} must be a finite number, got {value!r}")
+    return float(value)
 
 
 # =========================================================================== controller
@@ -378,8 +473,8 @@ class ControllerAdapter(AdapterCore):
         super().__init__(**kwargs)
         self._in = self.register_ports(CONTROLLER_INPUTS, INPUT)
         self._out = self.register_ports(CONTROLLER_OUTPUTS, OUTPUT)
-        self.register_table(controller_table())
-        self.register_table(vehicle_table())
+        self.register_table(controller_table(), ControllerParameters.check_value)
+        self.register_table(vehicle_table(), VehicleParameters.check_value)
         self.law: BacksteppingController | None = None
         self.z: tuple | None = None  # filter state; None until the first step fixes it
         self._last: tuple | None = None  # (filter state, output) of the current inputs
@@ -440,7 +535,7 @@ class ReferenceAdapter(AdapterCore):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._out = self.register_ports(REFERENCE_OUTPUTS, OUTPUT)
-        self.register_table(reference_table())
+        self.register_table(reference_table(), Spiral.check_value)
         self.spiral: Spiral | None = None
 
     def _initialize(self, keep_state: bool = False) -> None:

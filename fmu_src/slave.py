@@ -27,7 +27,7 @@ from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Real
 
-from .adapters import INPUT, OUTPUT, PARAMETER, AdapterCore
+from .adapters import BOOLEAN, INPUT, OUTPUT, PARAMETER, AdapterCore
 
 
 #: References to slave scripts' module dictionaries, one per class creation (see module doc).
@@ -61,16 +61,28 @@ class Fmi2Slave(AdapterCore, _PythonFmuSlave):
         assert var.value_reference == vr
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        return self._get_floats(vrs)
+        return self._get_floats(vrs, "fmi2GetReal")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._set_floats(vrs, values)
+        self._set_floats(vrs, values, "fmi2SetReal")
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
-        return self._get_booleans(vrs)
+        return self._get_typed(vrs, BOOLEAN, "fmi2GetBoolean")
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
-        self._set_booleans(vrs, values)
+        self._set_typed(vrs, values, BOOLEAN, "fmi2SetBoolean")
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return self._get_typed(vrs, "Integer", "fmi2GetInteger")
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._set_typed(vrs, values, "Integer", "fmi2SetInteger")
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get_typed(vrs, "String", "fmi2GetString")
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set_typed(vrs, values, "String", "fmi2SetString")
 
     def log_error(self, message: str) -> None:
         # FMI 2.0 log text is a printf format for the importer's logger: escape '%'

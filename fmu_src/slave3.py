@@ -26,7 +26,7 @@ from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
 from pythonfmu3.variables import Boolean, Float64
 
-from .adapters import INDEPENDENT, INPUT, OUTPUT, PARAMETER, AdapterCore
+from .adapters import BOOLEAN, INDEPENDENT, INPUT, OUTPUT, PARAMETER, REAL, AdapterCore
 
 _MODEL_ATTRIBUTES = ("description", "author", "license", "version", "copyright")
 
@@ -62,16 +62,44 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
         assert var.value_reference == vr
 
     def get_float64(self, vrs: list[int]) -> list[float]:
-        return self._get_floats(vrs)
+        return self._get_floats(vrs, "fmi3GetFloat64")
 
     def set_float64(self, vrs: list[int], values: list[float]) -> None:
-        self._set_floats(vrs, values)
+        self._set_floats(vrs, values, "fmi3SetFloat64")
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
-        return self._get_booleans(vrs)
+        return self._get_typed(vrs, BOOLEAN, "fmi3GetBoolean")
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
-        self._set_booleans(vrs, values)
+        self._set_typed(vrs, values, BOOLEAN, "fmi3SetBoolean")
+
+    # pythonfmu3 routes these types to Python; the adapters have no variables of them
+    def get_int32(self, vrs: list[int]) -> list[int]:
+        return self._get_typed(vrs, "Int32", "fmi3GetInt32")
+
+    def set_int32(self, vrs: list[int], values: list[int]) -> None:
+        self._set_typed(vrs, values, "Int32", "fmi3SetInt32")
+
+    def get_int64(self, vrs: list[int]) -> list[int]:
+        return self._get_typed(vrs, "Int64", "fmi3GetInt64")
+
+    def set_int64(self, vrs: list[int], values: list[int]) -> None:
+        self._set_typed(vrs, values, "Int64", "fmi3SetInt64")
+
+    def get_uint64(self, vrs: list[int]) -> list[int]:
+        return self._get_typed(vrs, "UInt64", "fmi3GetUInt64")
+
+    def set_uint64(self, vrs: list[int], values: list[int]) -> None:
+        self._set_typed(vrs, values, "UInt64", "fmi3SetUInt64")
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get_typed(vrs, "String", "fmi3GetString")
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set_typed(vrs, values, "String", "fmi3SetString")
+
+    def _type_name(self, kind: str) -> str:
+        return "Float64" if kind == REAL else kind
 
     def log_error(self, message: str) -> None:
         self.log(message, status=Fmi3Status.error, category="logStatusError")

@@ -262,15 +262,17 @@ def fmu_zero_step_outputs(fmu_dir, feed, outputs):
 @pytest.mark.parametrize(
     "name, start, match",
     [
-        ("AUVPlant", {"m": -1.0}, "m must be > 0, got -1"),
-        ("AUVPlant", {"max_substep": 0.0}, "max_substep must be a finite number > 0"),
-        ("BacksteppingController", {"k_u": 0.0}, "k_u must be > 0, got 0"),
-        ("BacksteppingController", {"K.y": -0.2}, "K.y must be > 0"),
-        ("SpiralReference", {"radius": -5.0}, "radius must be >= 0"),
+        ("AUVPlant", {"X_udot": 500.0}, "the mass matrix M = M_RB + M_A must be positive definite"),
+        ("AUVPlant", {"Y_rdot": -20.0}, "the mass matrix must be symmetric"),
+        ("AUVPlant", {"eta0.phi": 0.1, "five_dof": True}, "with five_dof = true, eta0.phi and nu0.p must be 0"),
+        ("BacksteppingController", {"saturate_error": True, "e_sat": 0.0},
+         "e_sat must be > 0 when saturate_error is true, got 0"),
+        ("BacksteppingController", {"Z_qdot": 20.0}, "the mass matrix must be symmetric"),
     ],
 )
 @pytest.mark.parametrize("version", [2, 3])
-def test_invalid_parameter_fails_initialization_with_a_named_message(request, version, name, start, match):
+def test_inconsistent_parameters_fail_initialization_with_a_named_message(request, version, name, start, match):
+    """Parameters each valid but inconsistent together: known at ExitInitializationMode."""
     built = request.getfixturevalue("fmu_dir" if version == 2 else "fmi3_dir")
     fmu = Standalone(path(built, name), "bad", start)
     fmu.inst.enter_initialization_mode()
