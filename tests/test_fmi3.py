@@ -304,12 +304,12 @@ def test_fmi3_spiral_ssp_references_the_fmi3_fmus(fmi3_dir):
 
 
 def test_fmi3_failure_at_initialization_is_reported_like_fmi2(fmi3_dir):
-    system = spiral_system(fmi3_dir).with_parameters({"plant.m": -1.0})
+    system = spiral_system(fmi3_dir).with_parameters({"plant.X_udot": 500.0})  # M not positive definite
     with pytest.raises(SimulationError) as info:
         Master(system, RunSettings(step=0.05, stop_time=1.0)).run()
     text = str(info.value)
     assert "component 'plant' (AUVPlant.fmu)" in text and "fmi3ExitInitializationMode" in text
-    assert "m must be > 0, got -1" in text
+    assert "the mass matrix M = M_RB + M_A must be positive definite" in text
     assert info.value.partial.steps == 0
 
 

@@ -357,16 +357,17 @@ GUARD = textwrap.dedent(
     import ctypes, gc, sys
     sys.path.insert(0, {tests!r})
     from cosim.engine.fmi import Fmi2Instance
-    for i in range(5):
+    messages = []
+    for i in range(6):  # refused at the set (m) or at the end of initialization (M not positive definite)
         inst = Fmi2Instance(f"bad{{i}}", {fmu!r})
         inst.instantiate()
-        inst.set_start_values({{"m": -1.0}})
-        inst.setup_experiment(0.0)
-        inst.enter_initialization_mode()
         try:
+            inst.set_start_values({{"m": -1.0}} if i % 2 else {{"X_udot": 500.0}})
+            inst.setup_experiment(0.0)
+            inst.enter_initialization_mode()
             inst.exit_initialization_mode()
         except Exception as exc:
-            message = str(exc)
+            messages.append(str(exc))
         dll = inst.fmu.dll
         dll.fmi2Terminate.argtypes = dll.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
         dll.fmi2Terminate(inst._c)  # what a master that ignores the fatal status does
@@ -374,7 +375,7 @@ GUARD = textwrap.dedent(
         gc.collect()
         junk = [dict(a=j, b=[j] * 10) for j in range(20000)]
         gc.collect()
-    print("ok", message)
+    print("ok", " || ".join(messages))
     """
 )
 
@@ -388,4 +389,5 @@ def test_an_importer_that_frees_after_a_failed_initialization_does_not_crash(fmu
     code = GUARD.format(tests=str(Path(__file__).parent), fmu=str(path(fmu_dir, "AUVPlant")))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "m must be > 0, got -1" in out.stdout
+    assert out.stdout.count("fmi2SetReal: vehicle parameter m must be > 0, got -1") == 3
+    assert out.stdout.count("initialization failed: the mass matrix M = M_RB + M_A must be positive definite") == 3
