@@ -326,14 +326,15 @@ def test_build_without_a_compiler_says_why_and_builds_the_rest(tmp_path, capsys,
 
 @pytest.mark.parametrize("plant", ["AUVPlant", "AUVPlantC"])
 def test_an_invalid_plant_parameter_fails_the_run_naming_it(plant, spiral_ssp, request, tmp_path, capsys):
-    """``--param plant.m=-1``: the FMU refuses it at initialization with an error status and a
-    logged message, which the master passes on; the C plant says fmi2Error, pythonfmu turns the
-    Python plant's exception into fmi2Fatal."""
+    """``--param plant.m=-1``: the FMU refuses it with an error status and a logged message,
+    which the master passes on: the C plant at initialization with fmi2Error, the Python plant
+    in the fmi2SetReal that sets it (pythonfmu turns its exception into fmi2Fatal)."""
     replace = ["--replace", f"plant={request.getfixturevalue('native_plant')}"] if plant == "AUVPlantC" else []
     code, _, err = run_cli(["run", "--system", spiral_ssp, *replace, "--param", "plant.m=-1",
                             "--stop-time", "1", "--no-plot", "--out", tmp_path], capsys)
     assert code != 0
-    assert f"component 'plant' ({plant}.fmu): fmi2ExitInitializationMode returned fmi2" in err
-    status = "fmi2Error" if plant == "AUVPlantC" else "fmi2Fatal"
-    assert f"returned {status} at t = 0.0 s" in err
+    if plant == "AUVPlantC":
+        assert "component 'plant' (AUVPlantC.fmu): fmi2ExitInitializationMode returned fmi2Error at t = 0.0 s" in err
+    else:
+        assert "component 'plant' (AUVPlant.fmu): fmi2SetReal returned fmi2Fatal" in err
     assert "vehicle parameter m must be > 0, got -1" in err
