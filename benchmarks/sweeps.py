@@ -99,11 +99,12 @@ def loop_bound(ssp: Path) -> float:
     return statistics.median(loops)
 
 
-def run_command(args: list[str]) -> dict:
+def run_command(args: list[str], env: dict | None = None) -> dict:
     """Run ``auv-cosim ARGS`` in a fresh process: wall time, the client's CPU time and peak
     memory, the peak memory of its largest worker process."""
     started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", _CLIENT, *args], capture_output=True, text=True, timeout=3600)
+    done = subprocess.run([sys.executable, "-c", _CLIENT, *args], capture_output=True, text=True, timeout=3600,
+                          env=env)
     wall = time.perf_counter() - started
     if done.returncode != 0:
         raise SystemExit(f"auv-cosim {' '.join(args[:3])} ... failed:\n{done.stderr[-3000:]}")
@@ -124,7 +125,7 @@ def steady_rate(folder: Path) -> tuple[float, float]:
     import numpy as np
     import pyarrow.parquet as pq
 
-    parts = sorted((p.stat().st_mtime, pq.read_metadata(p).num_rows) for p in (folder / "cases").glob("part-*.parquet"))
+    parts = sorted((p.stat().st_mtime, pq.read_metadata(p).num_rows) for p in (folder / "cases").glob("*.parquet"))
     times = np.array([t for t, _ in parts])
     done = np.cumsum([n for _, n in parts])
     total = done[-1]

@@ -625,7 +625,8 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
     plugin = SystemFiles(package)
     bar = tqdm(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
-    failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in set(todo))
+    again = set(todo)
+    failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in again)
     pending = as_completed()
     helper = None
     outstanding: dict[str, tuple[Any, tuple[str, ...]]] = {}  # task key -> (future, its case ids)
