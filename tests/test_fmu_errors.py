@@ -138,3 +138,33 @@ def test_cli_divergence_from_a_huge_gain_says_so_in_its_first_line(request, tmp_
     assert f"component 'plant' (AUVPlant.fmu): fmi{version}DoStep returned fmi{version}Discard at t = 0.05 s" in first
     assert "state derivative is not finite: the state has left any physical range (largest: " in first
     assert "under the input tau_a = (" in first and len(first) < 500
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_get_in_initialization_mode_is_refused_with_the_cause(request, version):
+    """Parameters each valid but inconsistent (an asymmetric mass matrix of the controller's
+    model): the provisional law of initialization mode cannot be built, so the get says why."""
+    fmu = Standalone(folder(request, version) / "BacksteppingController.fmu", "ctrl", {"Z_qdot": 20.0})
+    fmu.inst.enter_initialization_mode()
+    with pytest.raises(FMUError) as info:
+        fmu.get(["tau.X"])
+    get = "fmi2GetReal" if version == 2 else "fmi3GetFloat64"
+    assert info.value.function == get
+    assert info.value.log.startswith(
+        f"BacksteppingController 'ctrl': {get}: the outputs cannot be computed in initialization mode: "
+        "the mass matrix must be symmetric")
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_non_finite_controller_input_refuses_the_step_naming_it(request, version):
+    fmu = Standalone(folder(request, version) / "BacksteppingController.fmu", "ctrl")
+    fmu.initialize()
+    fmu.step(0.0, 0.05)
+    fmu.set({"eta.x": math.nan, "nu.r": math.inf})
+    with pytest.raises(FMUError) as info:
+        fmu.step(0.05, 0.05)
+    assert info.value.function == f"fmi{version}DoStep" and info.value.status == f"fmi{version}Discard"
+    first_line = info.value.log.splitlines()[0]
+    assert first_line == ("BacksteppingController 'ctrl': step from t = 0.05 s over 0.05 s failed: controller "
+                          "input(s) eta.x = nan, nu.r = inf: each must be a finite number")
+    fmu.free()
