@@ -44,6 +44,8 @@ from typing import TypeVar
 import pytest
 from lxml import etree
 
+from cosim.ssp.archive import SSC_NAMESPACE, SSD_NAMESPACE, SSV_NAMESPACE
+
 LIBCOSIMPY_VERSION = "0.0.6"  # bundles libcosim/libcosimc 0.11.2
 ECOSPY_VERSION = "0.7.2"  # bundles ecos 0.7.2
 TBB_LIBRARY = "libtbb.so.12"
@@ -52,9 +54,7 @@ ECOS_PROGRAMS = ("ecos", "proxyfmu")
 #: The set-up step, as the user types it from the repository root.
 SETUP_COMMAND = ".ci/setup"
 
-SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
-SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+SSD_NS, SSC_NS, SSV_NS = SSD_NAMESPACE, SSC_NAMESPACE, SSV_NAMESPACE  # the project's SSP namespaces
 
 
 class RuntimeSetupError(RuntimeError):
@@ -450,7 +450,7 @@ def write_ssp(path: Path, components: Sequence[Component],
                                  type="application/x-ssp-parameter-set")
                 ssv_files[ssv] = etree.tostring(pset, xml_declaration=True, encoding="UTF-8",
                                                 pretty_print=True)
-    holder = etree.SubElement(system, _q(SSD_NS, "Connections"))
+    holder = etree.SubElement(system, _q(SSD_NS, "Connections")) if connections else None
     for start_element, start_connector, end_element, end_connector in connections:
         etree.SubElement(holder, _q(SSD_NS, "Connection"), startElement=start_element,
                          startConnector=start_connector, endElement=end_element,

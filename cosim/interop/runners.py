@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import io
 import json
 import math
 import os
@@ -24,16 +23,16 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 from auv_model.integrators import step_count
-from lxml import etree
 
-from cosim.errors import CosimError
+from cosim.engine.preflight import value_kind, with_interfaces
+from cosim.errors import CosimError, SSPError
+from cosim.ssp.archive import read_model
 from cosim.engine.fmi import finalize_pythonfmu_libraries
 
 __all__ = [
@@ -46,15 +45,8 @@ __all__ = [
 ]
 
 TIME = "time"
-SSD_FILE = "SystemStructure.ssd"
-NAMESPACES = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-}
-#: FMI 2.0 variable types that can be recorded (as float64).
+#: Variable kinds that can be recorded (as float64): FMI 2.0 Real and Integer, FMI 3.0 floats and integers.
 RECORDABLE_TYPES = ("Real", "Integer")
-PROXY_SCHEME = "proxyfmu://"
 NANOSECONDS = 1_000_000_000
 #: Relative tolerance when checking that a bound parameter was applied (a check of
 #: "applied or not", not of precision: both tools parse the decimal text exactly).
@@ -67,22 +59,6 @@ class InteropError(CosimError, RuntimeError):
 
 # --------------------------------------------------------------------------------------
 # The system as the tools will see it
-
-
-@dataclass(frozen=True)
-class _Variable:
-    name: str
-    causality: str
-    type: str
-
-
-@dataclass(frozen=True)
-class _Component:
-    name: str
-    fmu_member: str  # path of the FMU inside the SSP
-    proxied: bool  # source is a proxyfmu:// URI
-    variables: Mapping[str, _Variable]
-    outputs: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -133,90 +109,6 @@ class _Plan:
         )
 
 
-class _SspArchive:
-    """Read access to the members of an ``.ssp`` zip or of an unpacked SSP folder."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        if path.is_dir():
-            self._zip = None
-        elif zipfile.is_zipfile(path):
-            self._zip = zipfile.ZipFile(path)
-        else:
-            raise InteropError(f"{path}: not an .ssp archive or an SSP folder")
-
-    def read(self, member: str) -> bytes:
-        member = str(PurePosixPath(member))
-        try:
-            if self._zip is None:
-                return (self.path / member).read_bytes()
-            return self._zip.read(member)
-        except (KeyError, FileNotFoundError):
-            raise InteropError(f"{self.path}: no member '{member}'") from None
-
-    def close(self) -> None:
-        if self._zip is not None:
-            self._zip.close()
-
-
-def _parse_xml(data: bytes, where: str) -> etree._Element:
-    try:
-        return etree.fromstring(data)
-    except etree.XMLSyntaxError as exc:
-        raise InteropError(f"{where}: not well-formed XML: {exc}") from None
-
-
-def _fmu_member(source: str) -> tuple[str, bool]:
-    if source.startswith(PROXY_SCHEME):
-        _, sep, rest = source.partition("file=")
-        if not sep:
-            raise InteropError(f"component source '{source}' has no 'file=' part")
-        return rest, True
-    return source, False
-
-
-def _model_variables(fmu: bytes, where: str) -> tuple[dict[str, _Variable], tuple[str, ...]]:
-    with zipfile.ZipFile(io.BytesIO(fmu)) as archive:
-        try:
-            md = _parse_xml(archive.read("modelDescription.xml"), f"{where}/modelDescription.xml")
-        except KeyError:
-            raise InteropError(f"{where}: no modelDescription.xml") from None
-    variables: dict[str, _Variable] = {}
-    for sv in md.iter("ScalarVariable"):
-        kind = next((child.tag for child in sv if child.tag in
-                     ("Real", "Integer", "Boolean", "String", "Enumeration")), "unknown")
-        name = sv.get("name")
-        variables[name] = _Variable(name, sv.get("causality", "local"), kind)
-    outputs = tuple(n for n, v in variables.items() if v.causality == "output")
-    return variables, outputs
-
-
-def _parameter_set_bindings(archive: _SspArchive, binding: etree._Element,
-                            component: str) -> list[_Binding]:
-    ns = NAMESPACES
-    source = binding.get("source")
-    if source is not None:
-        pset = _parse_xml(archive.read(source), f"{archive.path}/{source}")
-        if pset.tag != f"{{{ns['ssv']}}}ParameterSet":
-            raise InteropError(f"{archive.path}/{source}: root element is not ssv:ParameterSet")
-    else:
-        pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", ns)
-        if pset is None:
-            return []
-    set_name = pset.get("name")
-    if set_name is None:
-        raise InteropError(f"{archive.path}: a ParameterSet of component '{component}' has no "
-                           "name (libcosim and ecos require one)")
-    bindings = []
-    for parameter in pset.iterfind("ssv:Parameters/ssv:Parameter", ns):
-        for kind in ("Real", "Integer"):
-            typed = parameter.find(f"ssv:{kind}", ns)
-            if typed is not None:
-                bindings.append(_Binding(component, parameter.get("name"),
-                                         float(typed.get("value")), set_name))
-    return bindings
-
-
 def _grid(step: float, stop_time: float) -> int:
     """The number of steps from 0 to ``stop_time``; libcosim counts time in whole nanoseconds."""
     steps = step_count(0.0, float(stop_time), float(step), error=InteropError)
@@ -231,37 +123,28 @@ def _plan(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
     if not path.exists():
         raise InteropError(f"{path}: no such SSP file")
     steps = _grid(step, stop_time)
-    archive = _SspArchive(path)
-    try:
-        ssd = _parse_xml(archive.read(SSD_FILE), f"{path}/{SSD_FILE}")
-        ns = NAMESPACES
-        if ssd.tag != f"{{{ns['ssd']}}}SystemStructureDescription" or ssd.get("version") != "1.0":
-            raise InteropError(f"{path}: {SSD_FILE} is not an SSP 1.0 SystemStructureDescription")
-        experiment = ssd.find("ssd:DefaultExperiment", ns)
-        if experiment is not None and float(experiment.get("startTime", "0")) != 0.0:
-            raise InteropError(f"{path}: DefaultExperiment startTime must be 0, got "
-                               f"{experiment.get('startTime')}")
-        components: dict[str, _Component] = {}
-        bindings: list[_Binding] = []
-        for element in ssd.iterfind("ssd:System/ssd:Elements/ssd:Component", ns):
-            name = element.get("name")
-            member, proxied = _fmu_member(element.get("source", ""))
-            variables, outputs = _model_variables(archive.read(member), f"{path}/{member}")
-            components[name] = _Component(name, member, proxied, variables, outputs)
-            for binding in element.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", ns):
-                bindings.extend(_parameter_set_bindings(archive, binding, name))
-    finally:
-        archive.close()
-    if not components:
+    try:  # the project's one SSP model (schema-validated), and each FMU's model description
+        model = read_model(path)
+    except SSPError as exc:
+        raise InteropError(f"{path}: {exc}") from None
+    system = with_interfaces(model.system)
+    if system.start_time != 0.0:
+        raise InteropError(f"{path}: DefaultExperiment startTime must be 0, got {system.start_time:g}")
+    unreadable = [c.name for c in system.components if c.name not in system.interfaces]
+    if unreadable:
+        raise InteropError(f"{path}: cannot read the model description of {', '.join(unreadable)}")
+    if not system.components:
         raise InteropError(f"{path}: the system has no components")
+    kinds = {name: {v: value_kind(variable) for v, variable in interface.variables.items()}
+             for name, interface in system.interfaces.items()}
 
     if record:
-        resolved = [_resolve(name, components) for name in record]
+        resolved = [_resolve(name, kinds) for name in record]
     else:
-        resolved = [(c.name, v) for c in components.values() for v in c.outputs]
+        resolved = [(c, v) for c, interface in system.interfaces.items() for v in interface.names("output")]
     record_spec = []
     for comp, var in resolved:
-        kind = components[comp].variables[var].type
+        kind = kinds[comp][var]
         if kind not in RECORDABLE_TYPES:
             raise InteropError(f"{comp}.{var} is of type {kind}; only {', '.join(RECORDABLE_TYPES)}"
                                " variables can be recorded")
@@ -269,40 +152,45 @@ def _plan(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
     if len(set(record_spec)) != len(record_spec):
         raise InteropError("record names a variable more than once")
 
-    set_names = tuple(dict.fromkeys(b.parameter_set for b in bindings))
+    bindings = []
+    for component, sets in model.parameter_sets.items():
+        for pset in sets:
+            if pset.name is None:
+                raise InteropError(f"{path}: a ParameterSet of component '{component}' has no "
+                                   "name (libcosim and ecos require one)")
+            bindings += [_Binding(component, variable, value, pset.name) for variable, value in pset.values.items()
+                         if isinstance(value, (int, float)) and not isinstance(value, bool)]
+    set_names = tuple(dict.fromkeys(pset.name for sets in model.parameter_sets.values() for pset in sets))
     if parameter_set is not None and parameter_set not in set_names:
         raise InteropError(f"{path}: no ParameterSet named '{parameter_set}'; the SSD has "
                            f"{', '.join(map(repr, set_names)) or 'none'}")
     if parameter_set is None:  # what libcosim applies: each component's first set
-        first = {}
-        for b in bindings:
-            first.setdefault(b.component, b.parameter_set)
+        first = {component: sets[0].name for component, sets in model.parameter_sets.items() if sets}
         applied = [b for b in bindings if b.parameter_set == first[b.component]]
     else:
         applied = [b for b in bindings if b.parameter_set == parameter_set]
     checks = []
     for b in applied:
-        variable = components[b.component].variables.get(b.variable)
-        if variable is not None and variable.type in RECORDABLE_TYPES:
-            checks.append((b.component, b.variable, variable.type, b.value))
+        kind = kinds[b.component].get(b.variable)
+        if kind in RECORDABLE_TYPES:
+            checks.append((b.component, b.variable, kind, float(b.value)))
     return _Plan(ssp=str(path), step=float(step), steps=steps, record=tuple(record_spec),
-                 checks=tuple(checks), parameter_sets=set_names,
-                 proxied=any(c.proxied for c in components.values()),
+                 checks=tuple(checks), parameter_sets=set_names, proxied=bool(model.proxied),
                  parameter_set=parameter_set)
 
 
-def _resolve(name: str, components: Mapping[str, _Component]) -> tuple[str, str]:
+def _resolve(name: str, kinds: Mapping[str, Mapping[str, str]]) -> tuple[str, str]:
     """Split ``component.variable`` at the component name (which may itself hold dots)."""
-    for comp in sorted(components, key=len, reverse=True):
+    for comp in sorted(kinds, key=len, reverse=True):
         if name.startswith(comp + "."):
             var = name[len(comp) + 1:]
-            if var in components[comp].variables:
+            if var in kinds[comp]:
                 return comp, var
-            valid = ", ".join(components[comp].variables)
+            valid = ", ".join(kinds[comp])
             raise InteropError(f"'{name}': component '{comp}' has no variable '{var}'; "
                                f"it has {valid}")
     raise InteropError(f"'{name}' is not component.variable with a component of the system "
-                       f"({', '.join(components)})")
+                       f"({', '.join(kinds)})")
 
 
 def _result(plan: _Plan, time: np.ndarray, columns: np.ndarray, tool: str) -> np.ndarray:

@@ -9,13 +9,18 @@ The reader accepts both binding forms (several bindings per component apply in o
 values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources; it
 raises :class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a truncated
 or corrupt archive, a missing ``SystemStructure.ssd``, a component whose FMU is missing,
-unknown or unsupported types and elements, and connections to undeclared connectors.
+unknown or unsupported types and elements, and connections to undeclared connectors; then it
+validates the SSD and every ``.ssv`` file against the SSP 1.0 schemas that FMPy ships (as FMPy's
+own reader does) and reports every violation with its line. :func:`read_model` also keeps what
+the system model does not: each component's parameter sets by name, in binding order, and the
+components with ``proxyfmu://`` sources (the third-party runners need both).
 Connectors are not part of :class:`~cosim.engine.system.System`: the FMUs' model descriptions are the
 authority on ports, and the writer derives connectors from them.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -24,12 +29,14 @@ import tempfile
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import BinaryIO
 from urllib.parse import quote, unquote, urlparse
 from urllib.request import url2pathname
 
+import fmpy
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from fmu_src.units import BASE_UNITS, si_unit
 from lxml import etree
@@ -42,8 +49,8 @@ from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces,
 from cosim.engine.system import Component, Connection, ParameterValue, System
 
 __all__ = [
-    "PARAMETER_SET_NAME", "SSD_FILE_NAME", "read_ssd", "read_ssp", "read_system", "write_ssd",
-    "write_ssp",
+    "PARAMETER_SET_NAME", "PROXY_SCHEME", "SSD_FILE_NAME", "ParameterSet", "SspModel", "read_model",
+    "read_ssd", "read_ssp", "read_system", "write_ssd", "write_ssp",
 ]
 
 SSD_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -53,6 +60,8 @@ _NSMAP = {"ssd": SSD_NAMESPACE, "ssc": SSC_NAMESPACE, "ssv": SSV_NAMESPACE}
 _PREFIXES = {uri: prefix for prefix, uri in _NSMAP.items()}
 
 SSD_FILE_NAME = "SystemStructure.ssd"
+#: The component source prefix of an FMU that ecos runs in a proxyfmu process.
+PROXY_SCHEME = "proxyfmu://"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 #: Name of the parameter set written for every component (ecos applies it only by this name).
@@ -427,17 +436,24 @@ def _parameter_value(doc: _Document, parameter: etree._Element) -> ParameterValu
     return text
 
 
-def _parameter_set(doc: _Document, element: etree._Element) -> dict[str, ParameterValue]:
+@dataclass(frozen=True)
+class ParameterSet:
+    """One ``ssv:ParameterSet`` bound to a component: its name (None if it has none) and values."""
+
+    name: str | None
+    values: Mapping[str, ParameterValue]
+
+
+def _parameter_set(doc: _Document, element: etree._Element) -> ParameterSet:
     if _local(element, SSV_NAMESPACE) != "ParameterSet":
         raise doc.error("expected an ssv:ParameterSet", element)
     parameters = element.find(_ssv("Parameters"))
-    if parameters is None:
-        return {}
-    return {doc.attribute(p, "name"): _parameter_value(doc, p)
-            for p in parameters.iterfind(_ssv("Parameter"))}
+    values = {} if parameters is None else {doc.attribute(p, "name"): _parameter_value(doc, p)
+                                            for p in parameters.iterfind(_ssv("Parameter"))}
+    return ParameterSet(element.get("name"), values)
 
 
-def _binding(doc: _Document, binding: etree._Element) -> dict[str, ParameterValue]:
+def _binding(doc: _Document, binding: etree._Element) -> ParameterSet:
     if binding.get("type", PARAMETER_SET_TYPE) != PARAMETER_SET_TYPE:
         raise doc.error(f"unsupported parameter binding type {binding.get('type')!r}", binding)
     if binding.get("prefix"):
@@ -455,7 +471,9 @@ def _binding(doc: _Document, binding: etree._Element) -> dict[str, ParameterValu
         if not file.is_file():
             raise doc.error(f"parameter file not found: {file}", binding)
         ssv = _Document(file, str(file))
-        return _parameter_set(ssv, ssv.parse())
+        root = ssv.parse()
+        _validate(ssv, root, _SSV_SCHEMA)
+        return _parameter_set(ssv, root)
     if inline is None:
         raise doc.error("has neither a 'source' nor inline ssd:ParameterValues", binding)
     sets = list(_children(inline))
@@ -464,12 +482,9 @@ def _binding(doc: _Document, binding: etree._Element) -> dict[str, ParameterValu
     return _parameter_set(doc, sets[0])
 
 
-def _bindings(doc: _Document, component: etree._Element) -> dict[str, ParameterValue]:
-    values: dict[str, ParameterValue] = {}
+def _bindings(doc: _Document, component: etree._Element) -> tuple[ParameterSet, ...]:
     bindings = component.find(_ssd("ParameterBindings"))
-    for binding in () if bindings is None else bindings.iterfind(_ssd("ParameterBinding")):
-        values.update(_binding(doc, binding))
-    return values
+    return tuple(_binding(doc, b) for b in (() if bindings is None else bindings.iterfind(_ssd("ParameterBinding"))))
 
 
 def _connector_names(doc: _Document, component: etree._Element) -> set[str]:
@@ -495,6 +510,10 @@ def _connector_names(doc: _Document, component: etree._Element) -> set[str]:
 
 
 def _source_path(doc: _Document, element: etree._Element, source: str) -> Path:
+    if source.startswith(PROXY_SCHEME):  # ecos: the FMU runs in a proxyfmu process
+        _, found, source = source.partition("file=")
+        if not found:
+            raise doc.error(f"proxyfmu source without a 'file=' part: {source!r}", element)
     uri = urlparse(source)
     if uri.scheme == "file":
         return Path(url2pathname(uri.path))
@@ -505,7 +524,7 @@ def _source_path(doc: _Document, element: etree._Element, source: str) -> Path:
     return path if path.is_absolute() else (doc.directory / path).resolve()
 
 
-def _component(doc: _Document, element: etree._Element) -> tuple[Component, set[str]]:
+def _component(doc: _Document, element: etree._Element) -> tuple[Component, set[str], tuple[ParameterSet, ...]]:
     name = doc.attribute(element, "name")
     component_type = element.get("type", FMU_TYPE)
     if component_type != FMU_TYPE:
@@ -515,11 +534,15 @@ def _component(doc: _Document, element: etree._Element) -> tuple[Component, set[
         raise doc.error(f"unsupported implementation {element.get('implementation')!r} "
                         f"(only CoSimulation)", element)
     source = _source_path(doc, element, doc.attribute(element, "source"))
+    sets = _bindings(doc, element)
+    values: dict[str, ParameterValue] = {}
+    for parameter_set in sets:  # several bindings apply in order, later values win
+        values.update(parameter_set.values)
     try:
-        component = Component(name, source, _bindings(doc, element))
+        component = Component(name, source, values)
     except (ValueError, TypeError) as error:
         raise doc.error(str(error), element) from None
-    return component, _connector_names(doc, element)
+    return component, _connector_names(doc, element), sets
 
 
 def _connection(doc: _Document, element: etree._Element) -> Connection:
@@ -535,7 +558,7 @@ def _connection(doc: _Document, element: etree._Element) -> Connection:
                         ("startElement", "startConnector", "endElement", "endConnector")))
 
 
-def _elements(doc: _Document, system: etree._Element) -> list[tuple[Component, set[str]]]:
+def _elements(doc: _Document, system: etree._Element) -> list[tuple[Component, set[str], tuple[ParameterSet, ...]]]:
     elements = system.find(_ssd("Elements"))
     result = []
     for child in () if elements is None else _children(elements):
@@ -582,7 +605,37 @@ def _check_fmus_exist(doc: _Document, components: list[Component]) -> None:
         raise SSPError("\n  ".join(["missing FMU files:", *missing]), path=doc.display)
 
 
-def _read_document(doc: _Document) -> System:
+@dataclass(frozen=True)
+class SspModel:
+    """What an SSD says: the system model, and what it does not keep, the parameter sets of
+    each component in the order of its bindings and the components with ``proxyfmu://`` sources."""
+
+    system: System
+    parameter_sets: Mapping[str, tuple[ParameterSet, ...]]
+    proxied: frozenset[str]
+
+
+#: The SSP 1.0 schemas that FMPy ships (fmpy/ssp/schema), which it validates against too.
+_SCHEMA_DIR = Path(fmpy.__file__).parent / "ssp" / "schema"
+_SSD_SCHEMA = "SystemStructureDescription.xsd"
+_SSV_SCHEMA = "SystemStructureParameterValues.xsd"
+
+
+@functools.cache
+def _schema(name: str) -> etree.XMLSchema:
+    return etree.XMLSchema(file=str(_SCHEMA_DIR / name))
+
+
+def _validate(doc: _Document, root: etree._Element, schema_name: str) -> None:
+    """Every violation of the SSP 1.0 schema, with its line, in one :class:`SSPError`."""
+    schema = _schema(schema_name)
+    if not schema.validate(root):
+        problems = [f"line {e.line}: {e.message}" for e in schema.error_log]
+        raise SSPError("not valid against the SSP 1.0 schema " + schema_name + ":\n  " + "\n  ".join(problems),
+                       path=doc.display)
+
+
+def _read_document(doc: _Document) -> SspModel:
     root = doc.parse()
     if etree.QName(root).text != _ssd("SystemStructureDescription"):
         raise doc.error(f"not an SSP system structure description (expected "
@@ -592,19 +645,27 @@ def _read_document(doc: _Document) -> System:
         raise doc.error("no ssd:System element", root)
     name = doc.attribute(system, "name")
     elements = _elements(doc, system)
-    connections = _connections(doc, system, {c.name: names for c, names in elements})
-    components = [component for component, _ in elements]
+    connections = _connections(doc, system, {c.name: names for c, names, _ in elements})
+    components = [component for component, _, _ in elements]
     _check_fmus_exist(doc, components)
     start, stop = _default_experiment(doc, root)
+    # the project's own checks first (their messages name the element); then the schema
+    _validate(doc, root, _SSD_SCHEMA)
     try:
-        return System(name, tuple(components), tuple(connections), start, stop,
-                      base_dir=doc.directory)
+        model = System(name, tuple(components), tuple(connections), start, stop, base_dir=doc.directory)
     except SystemCheckError as error:
         raise doc.error("; ".join(error.problems), system) from None
+    proxied = frozenset(doc.attribute(e, "name") for e in system.iterfind(f"{_ssd('Elements')}/{_ssd('Component')}")
+                        if e.get("source", "").startswith(PROXY_SCHEME))
+    return SspModel(model, {c.name: sets for c, _, sets in elements}, proxied)
 
 
 def read_ssd(path: str | PathLike[str]) -> System:
     """Read a ``.ssd`` file; component sources are resolved to absolute FMU paths."""
+    return _read_ssd(path).system
+
+
+def _read_ssd(path: str | PathLike[str]) -> SspModel:
     file = Path(path).resolve()
     if not file.is_file():
         raise SSPError("no such file", path=path)
@@ -649,6 +710,11 @@ def _extract(archive: zipfile.ZipFile, destination: Path, reuse: bool) -> None:
 
 
 def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> System:
+    """Read an ``.ssp`` archive; see :func:`read_model`."""
+    return _read_ssp(path, extract_dir).system
+
+
+def _read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> SspModel:
     """Read an ``.ssp`` archive; its FMUs are extracted and sources point at them.
 
     The archive is extracted into ``extract_dir`` (replacing what is there), by default into a
@@ -674,11 +740,18 @@ def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None 
     return _read_document(_Document(ssd, f"{display}/{SSD_FILE_NAME}"))
 
 
-def read_system(path: str | PathLike[str]) -> System:
-    """Read an ``.ssp`` archive, a ``.ssd`` file or a directory holding ``SystemStructure.ssd``."""
+def read_model(path: str | PathLike[str]) -> SspModel:
+    """Read an ``.ssp`` archive, a ``.ssd`` file or a directory holding ``SystemStructure.ssd``
+    into the system model and the parameter sets as bound (validated against the SSP 1.0
+    schema; an archive is extracted, its FMUs' paths point at the extracted files)."""
     file = Path(path)
     if file.is_dir():
-        return read_ssd(file / SSD_FILE_NAME)
+        return _read_ssd(file / SSD_FILE_NAME)
     if file.suffix.lower() == ".ssp" or zipfile.is_zipfile(file):
-        return read_ssp(file)
-    return read_ssd(file)
+        return _read_ssp(file)
+    return _read_ssd(file)
+
+
+def read_system(path: str | PathLike[str]) -> System:
+    """Read an ``.ssp`` archive, a ``.ssd`` file or a directory holding ``SystemStructure.ssd``."""
+    return read_model(path).system
