@@ -36,6 +36,7 @@ from controller.reference import reference_table
 
 from . import interface
 from .adapters import START_VALUES_FILE
+from .native_layer import install_layer, unavailable_reason, warn_unavailable
 from .units import si_unit, unit_name
 
 HERE = Path(__file__).parent
@@ -209,7 +210,7 @@ FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "slav
 
 
 def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object] | None = None,
-              *, fmi_version: int = 2) -> Path:
+              *, fmi_version: int = 2, native_layer: bool = True) -> Path:
     """Build one of the three FMUs (``AUVPlant``, ``BacksteppingController``,
     ``SpiralReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
     (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
@@ -218,6 +219,10 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
     ``start_values`` ({parameter name: value}) builds the FMU with other parameter defaults
     (a plant of another vehicle, say); they are stored in ``resources/start_values.json``
     and become the start values of its model description.
+
+    ``native_layer`` (the default) replaces pythonfmu's binary by the project's native FMI
+    layer (:mod:`fmu_src.native_layer`), which runs the FMU in any host; ``False`` keeps
+    pythonfmu's binary.
     """
     try:
         spec = ADAPTERS[model_name]
@@ -256,6 +261,8 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
             raise BuildError(f"{tool} could not build {model_name}: {exc}") from exc
     fmu = Path(fmu)
     complete_fmu(fmu, spec, start_values)
+    if native_layer:
+        install_layer(fmu)
     return fmu
 
 
@@ -309,10 +316,16 @@ def _checked_start_values(model_name: str, values: Mapping[str, object]) -> dict
 
 
 def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | None = None,
-              *, fmi_version: int = 2) -> dict[str, Path]:
+              *, fmi_version: int = 2, native_layer: bool = True) -> dict[str, Path]:
     """Build the plant, controller and reference FMUs of one FMI version; returns {model name: path}.
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
     start_values = start_values or {}
-    return {name: build_fmu(name, out_dir, start_values.get(name), fmi_version=fmi_version) for name in ADAPTERS}
+    if native_layer:  # without a compiler, say so once for the three FMUs
+        reason = unavailable_reason(fmi_version)
+        if reason is not None:
+            warn_unavailable(reason)
+            native_layer = False
+    return {name: build_fmu(name, out_dir, start_values.get(name), fmi_version=fmi_version, native_layer=native_layer)
+            for name in ADAPTERS}

@@ -1,5 +1,6 @@
 """The project's one C-compiler helper: find the compiler, compile a shared library into a
-cache keyed by the digest of everything that goes into it, and say clearly why not.
+cache keyed by the digest of everything that goes into it (or a program, the same way), and
+say clearly why not.
 
 The compiler is the ``compiler`` argument, else the ``CC`` environment variable, else ``gcc``;
 either may carry arguments (``CC="gcc -g"``, ``CC="ccache gcc"``), split as a shell would.
@@ -32,6 +33,7 @@ __all__ = [
     "CompilerError",
     "cache_dir",
     "cache_root",
+    "compile_executable",
     "compile_shared",
     "compiler_available",
     "compiler_command",
@@ -159,16 +161,36 @@ def compile_shared(
     defaults to :func:`cache_dir`. Raises :class:`CompilerError` without a compiler or when
     the compilation fails (with the command line and the compiler's messages).
     """
-    command = find_compiler(compiler)
     suffix = ".dylib" if platform.system() == "Darwin" else ".so"
+    return _compile(name, suffix, SHARED_FLAGS, sources, flags, include_dirs, libraries, depends, compiler, cache)
+
+
+def compile_executable(
+    name: str,
+    sources: Sequence[Path],
+    *,
+    flags: Sequence[str] = (),
+    include_dirs: Sequence[Path] = (),
+    libraries: Sequence[str] = (),
+    depends: Sequence[Path] = (),
+    compiler: str | None = None,
+    cache: Path | None = None,
+) -> Path:
+    """Compile ``sources`` into the program ``<cache>/<name>-<digest>`` (once), as
+    :func:`compile_shared` does for libraries (``-O2`` and ``flags``)."""
+    return _compile(name, "", ("-O2",), sources, flags, include_dirs, libraries, depends, compiler, cache)
+
+
+def _compile(name, suffix, base_flags, sources, flags, include_dirs, libraries, depends, compiler, cache) -> Path:
+    command = find_compiler(compiler)
     includes = [f"-I{d}" for d in include_dirs]
-    arguments = [*SHARED_FLAGS, *flags, *includes]
+    arguments = [*base_flags, *flags, *includes]
     sources = [Path(s) for s in sources]
     for path in (*sources, *depends):
         if not Path(path).is_file():
             raise CompilerError(f"cannot compile {name}: the input file {path} does not exist")
     # the digest names the compiler as given (not its resolved path) and the inputs' bytes
-    digest = _digest(compiler_command(compiler), [*SHARED_FLAGS, *flags, *libraries], [*sources, *depends])
+    digest = _digest(compiler_command(compiler), [*base_flags, *flags, *libraries, suffix], [*sources, *depends])
     target_dir = Path(cache) if cache is not None else cache_dir()
     target = target_dir / f"{name}-{digest}{suffix}"
     if target.is_file():

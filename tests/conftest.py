@@ -60,6 +60,7 @@ def faulty_plant(tmp_path_factory) -> Path:
 
     import fmu_src.interface
     from fmu_src.build import FMU_SRC_RUNTIME, AdapterSpec, complete_fmu
+    from fmu_src.native_layer import install_layer
 
     src = Path(__file__).parent / "fmus" / "faulty_plant.py"
     work = tmp_path_factory.mktemp("faulty_src")
@@ -76,4 +77,5 @@ def faulty_plant(tmp_path_factory) -> Path:
     spec = AdapterSpec("FaultyPlant", src, {n: () for n in outputs},
                        {n: (n0,) for n, n0 in zip(outputs, fmu_src.interface.ETA0 + fmu_src.interface.NU0)})
     complete_fmu(fmu, spec)
+    install_layer(fmu)
     return fmu

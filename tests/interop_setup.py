@@ -373,8 +373,11 @@ SLAVES = {
 
 
 def build_test_fmus(directory: Path) -> dict[str, Path]:
-    """Build every FMU of :data:`SLAVES` into ``directory``; returns paths by model identifier."""
+    """Build every FMU of :data:`SLAVES` into ``directory`` (with the project's native FMI layer);
+    returns paths by model identifier."""
     from pythonfmu.builder import FmuBuilder
+
+    from fmu_src.native_layer import install_layer
 
     directory.mkdir(parents=True, exist_ok=True)
     scripts = directory / "scripts"
@@ -384,6 +387,7 @@ def build_test_fmus(directory: Path) -> dict[str, Path]:
         script = scripts / f"{name}.py"
         script.write_text(textwrap.dedent(source).lstrip())
         fmus[name] = Path(FmuBuilder.build_FMU(script, dest=directory))
+        install_layer(fmus[name])
     return fmus
 
 

@@ -4,6 +4,7 @@ and mixed systems, and the clean exit and the caught step exceptions for the FMI
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -144,12 +145,10 @@ def test_fmi3_controller_state_round_trip(fmi3_dir):
 
 @pytest.mark.parametrize("version", (2, 3))
 def test_one_process_instantiates_an_fmu_again_and_again(fmu_dir, fmi3_dir, version):
-    """pythonfmu 0.7.0 releases one reference to the slave script's module dictionary at every
-    fmi2Instantiate; with one-line slave scripts the dictionary was freed after the first
-    instance (the second failed with "module has no attribute"). The FMI 2.0 binding gives the
-    reference back (fmu_src/slave.py); pythonfmu3 has no such release."""
+    """Forty instances in turn each work: the native layer imports the FMU's modules once,
+    into a table of the FMU's own, and every instance reuses it. (pythonfmu 0.7.0's binary released one reference to the slave script's module dictionary
+    at every fmi2Instantiate, which fmu_src/slave.py compensates for FMUs that keep it.)"""
     folder = fmu_dir if version == 2 else fmi3_dir
-    script = "spiral_reference" if version == 2 else "spiral_reference_fmi3"
     values = []
     for k in range(40):
         fmu = Standalone(path(folder, "SpiralReference"), f"r{k}", {"radius": 1.0 + k})
@@ -157,8 +156,6 @@ def test_one_process_instantiates_an_fmu_again_and_again(fmu_dir, fmi3_dir, vers
         values.append(fmu.get(["p_d.y"])[0])
         fmu.free()
     assert values == [1.0 + k for k in range(40)]  # p_d.y(0) = R
-    module = sys.modules[script]
-    assert module.__name__ == script and module.SpiralReference.__name__ == "SpiralReference"
 
 
 # ------------------------------------------- exceptions in a step for FMI 3.0
@@ -210,17 +207,6 @@ def test_processes_that_load_fmi3_and_fmi2_fmus_exit_cleanly(fmu_dir, fmi3_dir):
     assert codes == [0] * 20
 
 
-def test_the_exit_guard_covers_pythonfmu3_libraries(fmi3_dir):
-    from cosim.engine import fmi
-
-    fmu = Standalone(path(fmi3_dir, "SpiralReference"), "ref")
-    library = Path(fmu.inst.fmu.dll._name).resolve()
-    fmu.free()
-    assert library.parent.name == "x86_64-linux" or library.suffix != ".so"
-    assert str(library) in fmi._kept_loaded  # held open until exit
-    assert str(library) in map(str, (Path(p).resolve() for p in fmi._loaded_fmu_libraries()))  # found by the guard
-
-
 VALGRIND_SCRIPT = textwrap.dedent(
     """
     import sys
@@ -237,18 +223,20 @@ VALGRIND_SCRIPT = textwrap.dedent(
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_exit_guard_removes_the_pythonfmu3_use_after_free_at_exit(fmi3_dir, tmp_path):
-    """The crash at exit made visible: pythonfmu3's library destructor reads freed memory in
-    ``finalizePythonInterpreter`` during ``_dl_fini`` (measured with the guard unregistered:
-    six invalid reads there); with the guard valgrind reports none."""
+def test_no_use_after_free_at_exit_of_a_python_host(fmi3_dir, tmp_path):
+    """pythonfmu3's library destructor read freed memory in ``finalizePythonInterpreter``
+    during ``_dl_fini`` (six invalid reads at exit); the project's native layer never
+    finalizes Python, and valgrind reports no invalid access in a Python host either."""
     log = tmp_path / "valgrind.txt"
     code = VALGRIND_SCRIPT.format(tests=str(Path(__file__).parent), fmu=str(path(fmi3_dir, "SpiralReference")))
-    proc = subprocess.run(["valgrind", "--undef-value-errors=no", f"--log-file={log}", sys.executable, "-c", code],
+    suppressions = Path(__file__).parent / "hosts" / "valgrind.supp"  # one report inside ld.so
+    proc = subprocess.run(["valgrind", "--undef-value-errors=no", f"--suppressions={suppressions}",
+                           f"--log-file={log}", sys.executable, "-c", code],
                           env={**os.environ, "PYTHONMALLOC": "malloc"}, capture_output=True, text=True, timeout=600)
     assert (proc.returncode, proc.stdout.strip()) == (0, "ran"), proc.stderr
     report = log.read_text()
     assert "ERROR SUMMARY" in report
-    assert "finalizePythonInterpreter" not in report
+    assert re.findall(r"Invalid (?:read|write|free)[^\n]*", report) == [], report[-6000:]
 
 
 # ------------------------------------------------------------------------- the master

@@ -8,12 +8,10 @@ for exact equality with the hand calculation below.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import textwrap
@@ -23,12 +21,7 @@ import interop_setup as setup
 import numpy as np
 import pytest
 
-from cosim.interop.runners import (
-    InteropError,
-    pythonfmu_host_env,
-    run_ecos,
-    run_libcosim,
-)
+from cosim.interop.runners import InteropError, run_ecos, run_libcosim
 
 H = 0.25
 STEPS = 12  # the ecos command line needs at least 10 steps (it divides by steps // 10)
@@ -215,19 +208,16 @@ def test_default_record_is_every_output_in_document_order(libcosim_runtime, ecos
     assert run_ecos(chain["inline"], H, 1.0).dtype.names == names
 
 
-def test_in_process_runs_match_and_leave_a_pythonfmu_library_loaded(libcosim_runtime,
-                                                                     ecos_runtime, chain,
-                                                                     tmp_path):
+def test_in_process_runs_match(libcosim_runtime, ecos_runtime, chain, tmp_path):
     """isolated=False, in a process of its own so that pytest's process loads no FMU."""
     out = tmp_path / "in_process.npz"
     code = textwrap.dedent(f"""
         import numpy as np
-        from cosim.interop.runners import finalize_pythonfmu_libraries, run_ecos, run_libcosim
+        from cosim.interop.runners import run_ecos, run_libcosim
         ssp, record = {str(chain["inline"])!r}, {list(RECORD)!r}
         lc = run_libcosim(ssp, {H}, {STOP}, record, isolated=False)
         ec = run_ecos(ssp, {H}, {STOP}, record, isolated=False)
-        counts = [finalize_pythonfmu_libraries(), finalize_pythonfmu_libraries()]
-        np.savez({str(out)!r}, lc=lc, ec=ec, counts=counts)
+        np.savez({str(out)!r}, lc=lc, ec=ec)
     """)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300, env=python_env(), check=False)
@@ -235,10 +225,6 @@ def test_in_process_runs_match_and_leave_a_pythonfmu_library_loaded(libcosim_run
     with np.load(out) as data:
         assert_exact(data["lc"], expected("libcosim"))
         assert_exact(data["ec"], expected("ecos"))
-        # a pythonfmu library (the first one the process loaded) is still mapped after the
-        # tools freed their instances, so its destructor would run at exit; the atexit guard
-        # finalizes it first, and calling it again is harmless
-        assert all(data["counts"] >= 1)
 
 
 def test_project_master_in_jacobi_mode_matches_both_tools_on_the_spiral(
@@ -321,36 +307,10 @@ def test_bad_requests_name_the_problem(libcosim_runtime, chain):
 # ---------------------------------------------------------------------- non-Python hosts
 
 
-def test_ecos_proxyfmu_processes_run_pythonfmu_with_the_host_env(ecos_runtime, chain):
+def test_ecos_proxyfmu_processes_run_the_pythonfmu_fmus_with_no_environment_set(ecos_runtime, chain):
+    """ecos's proxyfmu programs (not Python) load the FMUs; the native layer starts Python."""
+    assert "LD_PRELOAD" not in os.environ and "PYTHONEXECUTABLE" not in os.environ
     assert_exact(run_ecos(chain["proxy"], H, STOP, RECORD), expected("ecos"))
-
-
-def test_ecos_proxyfmu_without_libpython_cannot_start(ecos_runtime, chain):
-    """Without the host env the proxies die; ecos refuses, and its host process then often
-    crashes at exit (SIGSEGV) or aborts at once (std::future_error)."""
-    code = textwrap.dedent(f"""
-        import ecospy
-        ecospy.EcosLib.set_log_level("off")
-        try:
-            ecospy.EcosSimulation(step_size={H}, ssp_path={str(chain["proxy"])!r})
-            print("constructed", flush=True)
-        except Exception as exc:
-            print("refused:", exc, flush=True)
-    """)
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONEXECUTABLE")}
-    # its own session: the proxies that did start outlive it, and are ended with its group
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
-    try:
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    assert "constructed" not in stdout
-    refused = "refused: Unable to create/bind proxyfmu process" in stdout
-    assert refused or proc.returncode in (-signal.SIGSEGV, -signal.SIGABRT), (
-        proc.returncode, stdout, stderr)
 
 
 def read_ecos_csv(path: Path) -> dict[str, np.ndarray]:
@@ -369,8 +329,14 @@ def run_ecos_cli(ecos_runtime, target: Path, cwd: Path, env: dict[str, str],
         cwd=cwd, env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
-def test_ecos_command_line_runs_the_ssp_with_the_host_env(ecos_runtime, chain, tmp_path):
-    proc = run_ecos_cli(ecos_runtime, chain["inline"], tmp_path, pythonfmu_host_env(),
+def host_env() -> dict[str, str]:
+    """This environment without anything set for Python: a non-Python host needs nothing."""
+    drop = ("LD_PRELOAD", "PYTHONEXECUTABLE", "PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")
+    return {k: v for k, v in os.environ.items() if k not in drop}
+
+
+def test_ecos_command_line_runs_the_ssp_with_no_environment_set(ecos_runtime, chain, tmp_path):
+    proc = run_ecos_cli(ecos_runtime, chain["inline"], tmp_path, host_env(),
                         "--parameterSet", "parameters")
     assert proc.returncode == 0, proc.stderr
     csv = read_ecos_csv(tmp_path / "chain_inline.csv")
@@ -380,17 +346,10 @@ def test_ecos_command_line_runs_the_ssp_with_the_host_env(ecos_runtime, chain, t
     np.testing.assert_array_equal(csv["iterations"], np.arange(STEPS + 1))
 
 
-def test_ecos_command_line_crashes_without_libpython_preloaded(ecos_runtime, chain, tmp_path):
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONEXECUTABLE")}
-    proc = run_ecos_cli(ecos_runtime, chain["inline"], tmp_path, env,
-                        "--parameterSet", "parameters")
-    assert proc.returncode != 0  # SIGSEGV: the FMU's Python C-API symbols are unresolved
-
-
 def test_non_python_host_embeds_this_interpreter_with_numpy_and_scipy(ecos_runtime, fmus,
                                                                       tmp_path):
     facts = tmp_path / "probe.json"
-    env = pythonfmu_host_env() | {"INTEROP_PROBE_OUT": str(facts)}
+    env = host_env() | {"INTEROP_PROBE_OUT": str(facts)}
     proc = run_ecos_cli(ecos_runtime, fmus["InteropProbe"], tmp_path, env)
     assert proc.returncode == 0, proc.stderr
     probe = json.loads(facts.read_text())
@@ -412,16 +371,12 @@ def probe_ssp(tmp_path_factory, fmus):
                            [probe, *setup.CHAIN_COMPONENTS], setup.CHAIN_CONNECTIONS, fmus)
 
 
-def in_process_script(ssp: Path, guarded: bool) -> str:
-    """Python code that runs both tools in its own process, with or without the exit guard."""
+def in_process_script(ssp: Path) -> str:
+    """Python code that runs both tools in its own process."""
     final_x = float(expected("ecos")["integ.x"][-1])
     return textwrap.dedent(f"""
-        import atexit
         import scipy.integrate
-        import cosim.engine.fmi
         import cosim.interop.runners as interop
-        if not {guarded!r}:
-            atexit.unregister(cosim.engine.fmi._at_exit)  # no exit guard
         for run in (interop.run_libcosim, interop.run_ecos):
             result = run({str(ssp)!r}, {H}, {STOP}, ["probe.y", "integ.x"], isolated=False)
             assert result["probe.y"][-1] == 3.0 and result["integ.x"][-1] == {final_x!r}
@@ -433,33 +388,7 @@ def test_a_process_that_ran_both_tools_in_process_exits_cleanly(libcosim_runtime
                                                                 probe_ssp):
     """No crash at exit (docs/fmi-notes.md): the exit status after in-process runs."""
     for _ in range(3):
-        proc = subprocess.run([sys.executable, "-c", in_process_script(probe_ssp, True)],
+        proc = subprocess.run([sys.executable, "-c", in_process_script(probe_ssp)],
                               capture_output=True, text=True, timeout=300, env=python_env(),
                               check=False)
         assert (proc.returncode, proc.stdout.strip()) == (0, "ran"), proc.stderr
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_exit_guard_removes_the_use_after_free_at_exit(libcosim_runtime, ecos_runtime,
-                                                       probe_ssp, tmp_path):
-    """Without the guard the pythonfmu destructor reads freed memory at exit; with it, not."""
-    env = python_env() | {"PYTHONMALLOC": "malloc"}
-    procs = {}
-    for guarded in (False, True):
-        log = tmp_path / f"valgrind-{'guarded' if guarded else 'unguarded'}.txt"
-        command = ["valgrind", f"--log-file={log}", sys.executable, "-c",
-                   in_process_script(probe_ssp, guarded)]
-        procs[guarded] = (subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
-                                           stderr=subprocess.PIPE, text=True), log)
-    reports = {}
-    for guarded, (proc, log) in procs.items():
-        out, err = proc.communicate(timeout=1500)
-        assert out.strip() == "ran", err
-        if guarded:  # the unguarded process may crash at exit: that is what the guard is for
-            assert proc.returncode == 0, err
-        reports[guarded] = log.read_text()
-    unguarded = reports[False].split("Invalid read")
-    assert any("finalizePythonInterpreter" in block and "_dl_fini" in block
-               for block in unguarded[1:])
-    assert "finalizePythonInterpreter" not in reports[True]

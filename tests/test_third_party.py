@@ -317,8 +317,9 @@ def test_build_without_a_compiler_says_why_and_builds_the_rest(tmp_path, capsys,
     out = tmp_path / "fmus"
     code, stdout, err = run_cli(["build", "--out", out], capsys)
     assert code == 0, err
-    assert ("AUVPlantC.fmu not built: no C compiler found: the command '/nonexistent' is not on "
-            "the PATH") in stdout
+    assert "AUVPlantC.fmu not built: no C compiler found: '/nonexistent' (CC) is not on the PATH" in stdout
+    # the Python FMUs keep pythonfmu's binary, and the build says so once (FMI 2.0 set)
+    assert err.count("the project's native FMI layer is not built (no C compiler found") == 1, err
     assert not (out / "AUVPlantC.fmu").exists()
     for name in ("AUVPlant.fmu", "BacksteppingController.fmu", "SpiralReference.fmu", "spiral.ssp"):
         assert f"wrote {out / name}" in stdout and (out / name).is_file(), name
@@ -328,7 +329,7 @@ def test_build_without_a_compiler_says_why_and_builds_the_rest(tmp_path, capsys,
 def test_an_invalid_plant_parameter_fails_the_run_naming_it(plant, spiral_ssp, request, tmp_path, capsys):
     """``--param plant.m=-1``: the FMU refuses it with an error status and a logged message,
     which the master passes on: the C plant at initialization with fmi2Error, the Python plant
-    in the fmi2SetReal that sets it (pythonfmu turns its exception into fmi2Fatal)."""
+    in the fmi2SetReal that sets it (the native layer turns its exception into fmi2Error)."""
     replace = ["--replace", f"plant={request.getfixturevalue('native_plant')}"] if plant == "AUVPlantC" else []
     code, _, err = run_cli(["run", "--system", spiral_ssp, *replace, "--param", "plant.m=-1",
                             "--stop-time", "1", "--no-plot", "--out", tmp_path], capsys)
@@ -336,5 +337,5 @@ def test_an_invalid_plant_parameter_fails_the_run_naming_it(plant, spiral_ssp, r
     if plant == "AUVPlantC":
         assert "component 'plant' (AUVPlantC.fmu): fmi2ExitInitializationMode returned fmi2Error at t = 0.0 s" in err
     else:
-        assert "component 'plant' (AUVPlant.fmu): fmi2SetReal returned fmi2Fatal" in err
+        assert "component 'plant' (AUVPlant.fmu): fmi2SetReal returned fmi2Error" in err
     assert "vehicle parameter m must be > 0, got -1" in err

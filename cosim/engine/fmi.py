@@ -8,11 +8,6 @@ with the same interface; :func:`instance_for` picks the class from the model des
 ``fmi3DoStep``) go straight to the library with preallocated ctypes buffers of float64; every
 status is checked and a non-OK one raises :class:`~cosim.errors.FMUError` naming component,
 function, status, time and the FMU's last log message.
-
-The exit guard (``docs/fmi-notes.md``, "Crash at process exit"): pythonfmu's and pythonfmu3's
-library destructor crashes the host at exit. An ``atexit`` hook calls the exported ``finalizePythonInterpreter()``
-of every pythonfmu or pythonfmu3 library loaded in the process
-(:func:`finalize_pythonfmu_libraries`), before C++ static destruction.
 """
 
 from __future__ import annotations
@@ -21,9 +16,7 @@ import atexit
 import contextlib
 import ctypes
 import enum
-import os
 import shutil
-import sys
 import tempfile
 import itertools
 import threading
@@ -56,82 +49,16 @@ except Exception:  # pragma: no cover - fmpy raises whatever loading its library
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 _lock = threading.Lock()
-_kept_loaded: dict[str, ctypes.CDLL] = {}  # pythonfmu libraries held open until exit
 _extracted: dict[tuple[str, float], Path] = {}
 _cache_root: Path | None = None
 
 
-class _DlPhdrInfo(ctypes.Structure):
-    _fields_ = [("dlpi_addr", ctypes.c_void_p), ("dlpi_name", ctypes.c_char_p),
-                ("dlpi_phdr", ctypes.c_void_p), ("dlpi_phnum", ctypes.c_uint16)]
-
-
-_PHDR_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(_DlPhdrInfo), ctypes.c_size_t, ctypes.c_void_p)
-
-
-def _loaded_fmu_libraries() -> list[str]:
-    """Paths of the loaded shared objects that lie in an FMU's ``binaries/`` folder."""
-    names: list[str] = []
-
-    def collect(info, _size, _data):
-        name = info.contents.dlpi_name
-        if name and b"/binaries/" in name:
-            names.append(os.fsdecode(name))
-        return 0
-
-    ctypes.CDLL(None).dl_iterate_phdr(_PHDR_CALLBACK(collect), None)
-    return names
-
-
-def finalize_pythonfmu_libraries() -> int:
-    """Call ``finalizePythonInterpreter()`` of every loaded pythonfmu or pythonfmu3 library, whoever
-    loaded it (this master, fmpy, libcosim, ecos); return how many.
-
-    Libraries are found among the loaded objects (not by file, which may be deleted by now)
-    and reopened with ``RTLD_NOLOAD``. Calling it more than once is harmless.
-    """
-    if not sys.platform.startswith("linux"):
-        return 0
-    count = 0
-    for name in _loaded_fmu_libraries():
-        try:
-            library = ctypes.CDLL(name, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
-        except OSError:
-            continue
-        finalize = getattr(library, "finalizePythonInterpreter", None)
-        if finalize is not None:
-            finalize.restype = None
-            finalize()
-            count += 1
-    return count
-
-
 def _at_exit() -> None:
-    try:
-        finalize_pythonfmu_libraries()
-    except Exception:  # pragma: no cover - exit path, nothing to report to
-        pass
     if _cache_root is not None:
         shutil.rmtree(_cache_root, ignore_errors=True)
 
 
 atexit.register(_at_exit)
-
-
-def finalize_at_exit(library_path: str | Path) -> None:
-    """Keep a pythonfmu or pythonfmu3 library loaded until the exit hook has finalized it.
-
-    The hook (:func:`finalize_pythonfmu_libraries`) finds every loaded pythonfmu library; this
-    extra handle makes sure a library the importer unloads is still there to be finalized.
-    Libraries that do not export ``finalizePythonInterpreter`` are left alone.
-    """
-    path = str(Path(library_path).resolve())
-    with _lock:
-        if path in _kept_loaded:
-            return
-        lib = ctypes.CDLL(path)
-        if hasattr(lib, "finalizePythonInterpreter"):
-            _kept_loaded[path] = lib
 
 
 def extracted(fmu: Path) -> Path:
@@ -190,8 +117,6 @@ class _Instance:
 
     #: FMI function name prefix, e.g. "fmi2"
     prefix = ""
-    #: the fmpy class of the FMU (FMU2Slave, FMU3Slave)
-    slave_class: type = FMU2Slave
 
     def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
                  *, log_depth: int = 20) -> None:
@@ -205,10 +130,6 @@ class _Instance:
         self.time: float | None = None
         self.state = State.NEW
         self.unzipdir = extracted(self.fmu_path)
-        self.fmu = self.slave_class(
-            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
-        )
 
     # -- logging --------------------------------------------------------------------
 
@@ -265,8 +186,6 @@ class _Instance:
             raise FMUError(self.component, self._instantiate_function, "failed", None,
                            self.last_log or str(exc), fmu=self.fmu_path.name) from None
         self.state = State.LIVE
-        if hasattr(self.fmu.dll, "finalizePythonInterpreter"):
-            finalize_at_exit(self.fmu.dll._name)
         self._c = self.fmu.component
         self._bind_hot_calls(ctypes.PyDLL(self.fmu.dll._name))
 
@@ -328,7 +247,14 @@ class Fmi2Instance(_Instance):
     """One FMI 2.0 co-simulation instance of a component."""
 
     prefix = "fmi2"
-    slave_class = FMU2Slave
+
+    def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
+                 *, log_depth: int = 20) -> None:
+        super().__init__(component, fmu_path, model_description, log_depth=log_depth)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
+            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
+        )
 
     def _logger(self, env, instance_name, status, category, message) -> None:
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
@@ -419,9 +345,16 @@ class Fmi3Instance(_Instance):
     """
 
     prefix = "fmi3"
-    slave_class = FMU3Slave
-    _start_time = 0.0  # of the experiment, kept by setup_experiment for fmi3EnterInitializationMode
-    _stop_time: float | None = None
+
+    def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
+                 *, log_depth: int = 20) -> None:
+        super().__init__(component, fmu_path, model_description, log_depth=log_depth)
+        self.fmu = FMU3Slave(
+            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
+            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
+        )
+        self._start_time = 0.0
+        self._stop_time: float | None = None
 
     def _logger(self, env, status, category, message) -> None:
         self._record(status, message)  # FMI 3.0 messages are plain text

@@ -21,7 +21,6 @@ import os
 import signal
 import subprocess
 import sys
-import sysconfig
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -33,13 +32,9 @@ from auv_model.integrators import step_count
 from cosim.engine.preflight import value_kind, with_interfaces
 from cosim.errors import CosimError, SSPError
 from cosim.ssp.archive import read_model
-from cosim.engine.fmi import finalize_pythonfmu_libraries
 
 __all__ = [
     "InteropError",
-    "finalize_pythonfmu_libraries",
-    "libpython_path",
-    "pythonfmu_host_env",
     "run_ecos",
     "run_libcosim",
 ]
@@ -214,38 +209,13 @@ def _result(plan: _Plan, time: np.ndarray, columns: np.ndarray, tool: str) -> np
 
 
 # --------------------------------------------------------------------------------------
-# Environment for non-Python hosts, and the exit guard
-
-
-def libpython_path() -> Path:
-    """Full path of the shared libpython of this interpreter (what a non-Python host preloads)."""
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        raise InteropError(f"{sys.executable} is linked statically (no libpython shared library); "
-                           "a non-Python host cannot run pythonfmu FMUs with this interpreter")
-    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
-    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
-        if name and (libdir / name).is_file():
-            return (libdir / name).resolve()
-    raise InteropError(f"libpython of {sys.executable} not found in {libdir}")
-
-
-def pythonfmu_host_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """Environment for a non-Python process that loads pythonfmu FMUs built for this Python.
-
-    Returns a copy of ``base`` (default ``os.environ``) with this interpreter's libpython
-    prepended to ``LD_PRELOAD`` and ``PYTHONEXECUTABLE`` set to ``sys.executable``. Pass it
-    to the tool's process only; the calling process is not changed.
-    """
-    env = dict(os.environ if base is None else base)
-    preload = [str(libpython_path())] + [p for p in env.get("LD_PRELOAD", "").split(":") if p]
-    env["LD_PRELOAD"] = ":".join(dict.fromkeys(preload))
-    env["PYTHONEXECUTABLE"] = sys.executable
-    return env
+# The environment of ecos's proxyfmu processes
 
 
 @contextlib.contextmanager
 def _child_environment(active: bool, path_prefix: Path | None = None) -> Iterator[None]:
-    """Set :func:`pythonfmu_host_env` (and a ``PATH`` prefix) while a tool starts processes.
+    """Put ``path_prefix`` first on ``PATH`` while a tool starts processes (ecos finds its
+    ``proxyfmu`` program there); the FMUs need nothing else set.
 
     os.environ is restored afterwards: only the processes started meanwhile see the change.
     """
@@ -253,7 +223,6 @@ def _child_environment(active: bool, path_prefix: Path | None = None) -> Iterato
         yield
         return
     saved = dict(os.environ)
-    os.environ.update(pythonfmu_host_env())
     if path_prefix is not None:
         os.environ["PATH"] = os.pathsep.join([str(path_prefix), saved.get("PATH", "")])
     try:
@@ -380,7 +349,7 @@ def run_ecos(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
     ecos applies SSP parameter bindings only by the name of their ParameterSet: the default
     is the single name the SSD uses; with several names, ``parameter_set`` must choose one.
     Components with a ``proxyfmu://localhost?file=...`` source run in ecos's ``proxyfmu``
-    processes, which get :func:`pythonfmu_host_env`. Returns ``steps + 1`` rows; ``time`` is
+    processes (the project's FMUs need no environment there). Returns ``steps + 1`` rows; ``time`` is
     the time ecos reports (its running sum of ``h``). Raises :class:`InteropError` as
     :func:`run_libcosim` does.
     """

@@ -43,7 +43,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import fmpy
 import numpy as np
 from fmpy import read_model_description, simulate_fmu
 from fmpy.cross_check import validate_result as validate_submitted_result
@@ -52,7 +51,7 @@ from fmpy.model_description import ModelDescription
 from fmpy.util import read_ref_opt_file, validate_result
 from fmu_src.build import BuildError, build_fmu, built_start_values
 
-from cosim.engine.fmi import RealBuffer, extracted, finalize_at_exit, instance_for
+from cosim.engine.fmi import RealBuffer, extracted, instance_for
 from cosim.engine.master import Master, RunSettings, step_count
 from cosim.engine.results import from_arrays, write_csv
 from cosim.engine.system import System
@@ -360,7 +359,6 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
         return report
 
     unzipdir = extracted(fmu)
-    _guard_library(unzipdir, md)
     try:
         result = simulate_fmu(
             str(unzipdir), validate=False, start_time=start, stop_time=stop, step_size=step,
@@ -384,14 +382,6 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
         report.max_abs_difference = max(
             (float(np.abs(result[n] - reference[n]).max()) for n in reference.dtype.names[1:]), default=0.0)
     return report
-
-
-def _guard_library(unzipdir: Path, md: ModelDescription) -> None:
-    """Register the FMU library's exit finalizer before FMPy loads it (the pythonfmu exit guard of cosim.engine.fmi)."""
-    platform = fmpy.platform_tuple if md.fmiVersion.startswith("3") else fmpy.platform
-    library = unzipdir / "binaries" / platform / f"{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
-    if library.is_file():
-        finalize_at_exit(library)
 
 
 __all__ = [

@@ -1,4 +1,5 @@
-"""Build the test FMUs with pythonfmu and post-process their modelDescription.xml.
+"""Build the test FMUs with pythonfmu (and the project's native FMI layer) and post-process
+their modelDescription.xml.
 
 pythonfmu 0.7.0 writes neither units nor output dependencies; ``declare`` adds them (and can
 remove start values to make an invalid FMU), the way a project build step would.
@@ -13,13 +14,19 @@ from pathlib import Path
 from lxml import etree
 from pythonfmu.builder import FmuBuilder
 
+from fmu_src.native_layer import install_layer
+
 SOURCES = Path(__file__).parent
 
 
-def build(script: str, out_dir: Path, project_files: Iterable[Path] = ()) -> Path:
-    """Build ``tests/fmus/<script>`` (or a script path) into ``out_dir``."""
+def build(script: str, out_dir: Path, project_files: Iterable[Path] = (), *, native_layer: bool = True) -> Path:
+    """Build ``tests/fmus/<script>`` (or a script path) into ``out_dir``, with the project's
+    native FMI layer in place of pythonfmu's binary (``native_layer=False`` keeps pythonfmu's)."""
     path = Path(script) if Path(script).is_absolute() else SOURCES / script
-    return Path(FmuBuilder.build_FMU(path, dest=out_dir, project_files=list(project_files)))
+    fmu = Path(FmuBuilder.build_FMU(path, dest=out_dir, project_files=list(project_files)))
+    if native_layer:
+        install_layer(fmu)
+    return fmu
 
 
 def declare(fmu: Path, out: Path, *, dependencies: Mapping[str, Sequence[str]] | None = None,

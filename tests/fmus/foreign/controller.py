@@ -1,0 +1,3 @@
+"""The foreign FMU's own ``controller`` module (not this project's package)."""
+
+GAIN = 7.0

@@ -1,0 +1,112 @@
+/* fmi2_host: a minimal FMI 2.0 co-simulation importer, the way a third-party tool uses an FMU.
+ *
+ *   fmi2_host LIBRARY RESOURCES_DIR GUID CYCLES STEPS [VR=VALUE ...] [VR ...]
+ *
+ * Each cycle: dlopen LIBRARY, fmi2Instantiate (resource location file://RESOURCES_DIR),
+ * enter initialization, set the Reals VR=VALUE, exit initialization, STEPS x fmi2DoStep (h = 0.05 s), print the Reals VR ... as
+ * "t=<time> vr<VR>=<value> ...", fmi2Terminate, fmi2FreeInstance, dlclose. Then exit(0).
+ * Messages of the FMU's logger go to stderr as "[status category] message".
+ * Exit status: 0 on success, 2 for bad arguments or a library that does not load, 3 when
+ * fmi2Instantiate returns NULL, 4 when an FMI function returns fmi2Error or worse.
+ */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+static const char *status_name(fmi2Status s) {
+    switch (s) {
+    case fmi2OK: return "ok";
+    case fmi2Warning: return "warning";
+    case fmi2Discard: return "discard";
+    case fmi2Error: return "error";
+    case fmi2Fatal: return "fatal";
+    default: return "pending";
+    }
+}
+
+static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    (void)env;
+    va_list args;
+    va_start(args, message);
+    fprintf(stderr, "[%s %s] %s: ", status_name(status), category ? category : "", instance ? instance : "");
+    vfprintf(stderr, message, args);
+    fputc('\n', stderr);
+    va_end(args);
+}
+
+#define LOAD(name)                                                                      \
+    fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name);              \
+    if (!name) { fprintf(stderr, "fmi2_host: fmi2" #name " not found\n"); return 2; }
+
+#define CHECK(call)                                                                     \
+    do { fmi2Status s_ = (call);                                                        \
+         if (s_ > fmi2Warning) { fprintf(stderr, "fmi2_host: %s returned %s\n", #call, status_name(s_)); \
+                                 return 4; } } while (0)
+
+static fmi2ValueReference set_vr[64];
+static double set_value[64];
+static int n_set = 0;
+
+static int cycle(const char *library, const char *uri, const char *guid, int steps,
+                 int n_vr, const fmi2ValueReference *vr) {
+    void *lib = dlopen(library, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "fmi2_host: %s\n", dlerror()); return 2; }
+    LOAD(Instantiate) LOAD(SetupExperiment) LOAD(EnterInitializationMode) LOAD(ExitInitializationMode)
+    LOAD(DoStep) LOAD(GetReal) LOAD(SetReal) LOAD(Terminate) LOAD(FreeInstance)
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = Instantiate("instance", fmi2CoSimulation, guid, uri, &callbacks, fmi2False, fmi2False);
+    if (!c) { fprintf(stderr, "fmi2_host: fmi2Instantiate returned NULL\n"); dlclose(lib); return 3; }
+    const double h = 0.05;
+    CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(EnterInitializationMode(c));
+    if (n_set > 0) CHECK(SetReal(c, set_vr, (size_t)n_set, set_value));
+    CHECK(ExitInitializationMode(c));
+    for (int k = 0; k < steps; k++) CHECK(DoStep(c, k * h, h, fmi2True));
+    const double t = steps * h;
+    if (n_vr > 0) {
+        double values[64];
+        CHECK(GetReal(c, vr, (size_t)n_vr, values));
+        printf("t=%.17g", t);
+        for (int i = 0; i < n_vr; i++) printf(" vr%u=%.17g", vr[i], values[i]);
+        printf("\n");
+        fflush(stdout);
+    }
+    CHECK(Terminate(c));
+    FreeInstance(c);
+    if (dlclose(lib) != 0) { fprintf(stderr, "fmi2_host: dlclose: %s\n", dlerror()); return 2; }
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    if (argc < 6) {
+        fprintf(stderr, "usage: %s LIBRARY RESOURCES_DIR GUID CYCLES STEPS [VR=VALUE ...] [VR ...]\n", argv[0]);
+        return 2;
+    }
+    char uri[4096];
+    snprintf(uri, sizeof uri, "file://%s", argv[2]);
+    int cycles = atoi(argv[4]), steps = atoi(argv[5]);
+    int n_vr = argc - 6;
+    fmi2ValueReference vr[64];
+    if (n_vr > 64) n_vr = 64;
+    int k = 0;
+    for (int i = 0; i < n_vr; i++) {
+        char *eq = strchr(argv[6 + i], '=');
+        if (eq && n_set < 64) {
+            set_vr[n_set] = (fmi2ValueReference)strtoul(argv[6 + i], NULL, 10);
+            set_value[n_set++] = strtod(eq + 1, NULL);
+        } else {
+            vr[k++] = (fmi2ValueReference)strtoul(argv[6 + i], NULL, 10);
+        }
+    }
+    n_vr = k;
+    for (int i = 0; i < cycles; i++) {
+        int rc = cycle(argv[1], uri, argv[3], steps, n_vr, vr);
+        if (rc != 0) return rc;
+    }
+    return 0;
+}

@@ -1,0 +1,384 @@
+"""The Python FMUs in hosts that are not this project's Python: minimal C importers for FMI 2.0
+and FMI 3.0 co-simulation (tests/hosts/fmi2_host.c, fmi3_host.c) and a fresh virtualenv
+that holds FMPy alone (no scipy, no numpy of the project's, not this project).
+
+What is checked:
+
+* each FMU loads, runs, unloads and exits cleanly in the C hosts, 20 runs in a row, also
+  through load/unload cycles in one process, with no environment set for it (and a foreign
+  PYTHONHOME/PYTHONPATH that must not matter); valgrind sees no invalid access;
+* each FMU runs the code it bundles whatever else the process loaded: the FMI 2.0 and 3.0
+  plant, two plants whose code differs by a marker constant, a foreign pythonfmu FMU with
+  its own ``controller`` and ``auv_model`` modules, a host that imported the project's own
+  packages, in every order;
+* an FMU whose Python code needs a module that is not there fails to instantiate, and the
+  host's logger is told the module, the interpreter and the fix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+from dataclasses import dataclass
+from itertools import permutations
+from pathlib import Path
+
+import pytest
+from lxml import etree
+
+import fmu_factory
+from controller.reference import Spiral, reference_table
+from fmu_src import compiler
+from fmu_src.native_layer import install_layer
+
+HOSTS = Path(__file__).parent / "hosts"
+FOREIGN = Path(__file__).parent / "fmus" / "foreign"
+MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
+STEPS = 200  # of 0.05 s
+RUNS = 20
+
+pytestmark = pytest.mark.skipif(not compiler.compiler_available(), reason="no C compiler (gcc) on the PATH")
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+@pytest.fixture(scope="session")
+def c_hosts() -> dict[int, Path]:
+    """FMI version -> the compiled C host program."""
+    headers = compiler.fmi_headers()
+    return {
+        v: compiler.compile_executable(
+            f"fmi{v}_host", [HOSTS / f"fmi{v}_host.c"], flags=["-Wall", "-Wextra", "-Werror"],
+            include_dirs=[headers], libraries=["-ldl"], depends=sorted(headers.glob(f"fmi{v}*.h")))
+        for v in (2, 3)
+    }
+
+
+def host_env(**extra: str) -> dict[str, str]:
+    """The test's environment without anything Python-related: a host sets nothing for the FMUs."""
+    drop = ("PYTHONPATH", "PYTHONHOME", "PYTHONEXECUTABLE", "LD_PRELOAD", "VIRTUAL_ENV", "AUV_COSIM_LIBPYTHON")
+    return {k: v for k, v in os.environ.items() if k not in drop} | extra
+
+
+@dataclass(frozen=True)
+class Unpacked:
+    version: int
+    library: Path
+    resources: Path
+    token: str
+    refs: dict[str, int]
+
+
+def unpack(fmu: Path, dest: Path) -> Unpacked:
+    shutil.rmtree(dest, ignore_errors=True)
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(dest)
+    root = etree.parse(str(dest / "modelDescription.xml")).getroot()
+    version = 3 if root.get("fmiVersion").startswith("3") else 2
+    identifier = root.find("CoSimulation").get("modelIdentifier")
+    folder = "linux64" if version == 2 else "x86_64-linux"
+    refs = {v.get("name"): int(v.get("valueReference")) for v in root.find("ModelVariables")
+            if isinstance(v.tag, str)}
+    token = root.get("guid") if version == 2 else root.get("instantiationToken")
+    return Unpacked(version, dest / "binaries" / folder / f"{identifier}.so", dest / "resources", token, refs)
+
+
+def run_host(hosts, fmu: Unpacked, names, *, cycles=1, steps=STEPS, env=None, wrapper=(), start=None):
+    sets = [f"{fmu.refs[n]}={v!r}" for n, v in (start or {}).items()]  # set in initialization mode
+    argv = [*wrapper, str(hosts[fmu.version]), str(fmu.library), str(fmu.resources), fmu.token, str(cycles),
+            str(steps), *sets, *(str(fmu.refs[n]) for n in names)]
+    return subprocess.run(argv, capture_output=True, text=True, env=env or host_env(), timeout=600)
+
+
+def printed_values(stdout: str) -> list[list[float]]:
+    """One list of values per cycle from the host's "t=... vrN=value ..." lines."""
+    return [[float(x) for x in re.findall(r"vr\d+=(\S+)", line)] for line in stdout.splitlines()
+            if line.startswith("t=")]
+
+
+#: outputs printed per FMU (FMI 2.0 and 3.0 share the names)
+OUTPUTS = {
+    "AUVPlant": ["eta.x", "eta.z", "nu.u"],
+    "BacksteppingController": ["tau.X", "tau.M", "tau.N"],
+    "SpiralReference": ["p_d.x", "p_d.y", "p_d.z"],
+}
+
+
+def fmu_path(folder: Path, model: str) -> Path:
+    return folder / f"{model}.fmu"
+
+
+@pytest.fixture(scope="session")
+def unpacked(fmu_dir, fmi3_dir, tmp_path_factory):
+    """(version, model) -> the FMU unpacked once for the C hosts."""
+    root = tmp_path_factory.mktemp("unpacked")
+    return {(v, m): unpack(fmu_path(folder, m), root / f"{m}{v}")
+            for v, folder in ((2, fmu_dir), (3, fmi3_dir)) for m in MODELS}
+
+
+def _spiral_at(t: float) -> list[float]:
+    spiral = Spiral(**{name: default for name, default, _, _ in reference_table()})
+    p, _, _ = spiral.evaluate(t)
+    return list(p)
+
+
+# ------------------------------------------------------------------------- C hosts
+
+
+@pytest.mark.parametrize("version", (2, 3))
+@pytest.mark.parametrize("model", MODELS)
+def test_c_host_runs_each_fmu_twenty_times_and_exits_cleanly(c_hosts, unpacked, version, model):
+    """load, instantiate, initialize, 200 steps, terminate, free, dlclose, exit: 20 runs, each
+    exit status 0 (no signal). A foreign PYTHONHOME and PYTHONPATH in the host's environment
+    do not matter (the layer starts Python isolated from them)."""
+    fmu = unpacked[version, model]
+    env = host_env(PYTHONHOME="/nonexistent/python-home", PYTHONPATH="/nonexistent/python-path")
+    statuses, outputs = [], []
+    for _ in range(RUNS):
+        proc = run_host(c_hosts, fmu, OUTPUTS[model], env=env)
+        statuses.append(proc.returncode)
+        outputs.append(printed_values(proc.stdout))
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    assert statuses == [0] * RUNS
+    values = outputs[0][0]
+    assert len(values) == 3 and all(math.isfinite(x) for x in values)
+    assert all(o == outputs[0] for o in outputs)  # every run computes the same
+    if model == "SpiralReference":  # the FMU's output at t = 10 s is the reference's formula
+        assert values == pytest.approx(_spiral_at(STEPS * 0.05), rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_c_host_loads_and_unloads_each_fmu_three_times_in_one_process(c_hosts, unpacked, version):
+    """The whole cycle three times in one process (dlopen ... dlclose, dlopen again): every
+    cycle works and computes the same, and the process exits with status 0."""
+    for model in MODELS:
+        proc = run_host(c_hosts, unpacked[version, model], OUTPUTS[model], cycles=3)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        cycles = printed_values(proc.stdout)
+        assert len(cycles) == 3 and cycles[0] == cycles[1] == cycles[2]
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+@pytest.mark.parametrize("version", (2, 3))
+def test_valgrind_sees_no_invalid_access(c_hosts, unpacked, version):
+    """Two load/unload cycles of the plant under valgrind (Python's allocator off, so that
+    valgrind sees every block): no invalid read, write or free, exit status 0.
+    ``tests/hosts/valgrind.supp`` suppresses one report inside the dynamic loader (ld.so)."""
+    proc = run_host(c_hosts, unpacked[version, "AUVPlant"], OUTPUTS["AUVPlant"], cycles=2, steps=20,
+                    env=host_env(PYTHONMALLOC="malloc"),
+                    wrapper=("valgrind", "--error-exitcode=99", f"--suppressions={HOSTS / 'valgrind.supp'}"))
+    invalid = re.findall(r"Invalid (?:read|write|free)[^\n]*", proc.stderr)
+    assert invalid == [], proc.stderr[-6000:]
+    assert "ERROR SUMMARY: 0 errors" in proc.stderr
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(printed_values(proc.stdout)) == 2
+
+
+@pytest.mark.parametrize("version", (2, 3))
+@pytest.mark.parametrize(("model", "name", "value"), [
+    ("SpiralReference", "radius", -1.0), ("BacksteppingController", "k_theta", -1.0),
+    ("BacksteppingController", "omega_f", 0.0), ("AUVPlant", "m", -5.0)])
+def test_c_host_logger_receives_the_cause_of_a_refused_parameter(c_hosts, unpacked, version, model, name, value):
+    """An invalid parameter set in initialization mode: the set or ExitInitializationMode
+    returns an error (no crash), and the host's logger gets the exception's cause naming the
+    parameter, with status and category."""
+    proc = run_host(c_hosts, unpacked[version, model], OUTPUTS[model], start={name: value})
+    assert proc.returncode == 4, proc.stderr  # an FMI function returned an error status
+    refused = re.search(r"_host: (\w+)\(c.*\) returned error", proc.stderr)
+    assert refused and refused.group(1) in ("SetReal", "SetFloat64", "ExitInitializationMode"), proc.stderr
+    causes = [line for line in proc.stderr.splitlines()
+              if line.startswith("[error logStatusError]") and " failed: " in line and "Error: " in line]
+    assert len(causes) == 1 and name in causes[0], proc.stderr
+
+
+# --------------------------------------------------------------- a missing module
+
+
+MISSING = "auv_cosim_missing_dependency"
+
+
+@pytest.fixture(scope="session")
+def needs_missing_module(tmp_path_factory) -> Path:
+    """A test FMU whose slave module imports a module that exists nowhere."""
+    out = tmp_path_factory.mktemp("missing")
+    fmu = fmu_factory.build("cosim_test_source.py", out)
+    with zipfile.ZipFile(fmu) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    script = "resources/cosim_test_source.py"
+    members[script] = f"import {MISSING}  # a dependency the host does not have\n".encode() + members[script]
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    assert install_layer(fmu)  # the digest of the changed code
+    return fmu
+
+
+def _assert_names_module_interpreter_and_fix(text: str) -> None:
+    assert f"No module named '{MISSING}'" in text
+    assert f"Python {sys.version.split()[0]} with prefix" in text  # the interpreter found
+    assert f"fix: install '{MISSING}' into that Python" in text
+
+
+def test_c_host_is_told_which_module_is_missing(c_hosts, needs_missing_module, tmp_path):
+    fmu = unpack(needs_missing_module, tmp_path / "fmu")
+    proc = run_host(c_hosts, fmu, ["y"])
+    assert proc.returncode == 3, proc.stderr  # fmi2Instantiate returned NULL; no crash
+    assert "fmi2Instantiate returned NULL" in proc.stderr
+    _assert_names_module_interpreter_and_fix(proc.stderr)
+    assert "[error logStatusError]" in proc.stderr  # with status and category
+
+
+def test_fmpy_is_told_which_module_is_missing(fmpy_venv, needs_missing_module, tmp_path):
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps([{"fmu": str(needs_missing_module), "outputs": ["y"]}]))
+    proc = subprocess.run([str(fmpy_venv), str(HOSTS / "run_fmus.py"), str(plan)], capture_output=True, text=True,
+                          env=host_env(), timeout=300, cwd=tmp_path)
+    assert proc.returncode == 1 and "Failed to instantiate" in proc.stderr  # FMPy's exception, no crash
+    _assert_names_module_interpreter_and_fix(proc.stdout)  # printed by FMPy's logger callback
+
+
+# ------------------------------------------------------------------ collisions
+
+
+@pytest.fixture(scope="session")
+def fmpy_venv(tmp_path_factory) -> Path:
+    """The python of a fresh virtualenv with FMPy alone (FMPy's own dependencies, no scipy,
+    not this project); FMPy at the version this environment has."""
+    import fmpy
+
+    root = tmp_path_factory.mktemp("fmpy_venv")
+    subprocess.run([sys.executable, "-m", "venv", str(root)], check=True, env=host_env(), timeout=600)
+    python = root / "bin" / "python"
+    subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                    f"fmpy=={fmpy.__version__}"], check=True, env=host_env(), timeout=900)
+    probe = subprocess.run([str(python), "-c", "import importlib.util as u; print([m for m in "
+                            "('scipy', 'fmu_src', 'auv_model', 'controller', 'pythonfmu') if u.find_spec(m)])"],
+                           capture_output=True, text=True, env=host_env(), check=True, cwd=root)
+    assert probe.stdout.strip() == "[]"  # none of these is importable in it
+    return python
+
+
+def run_plan(python: Path, plan: list[dict], tmp_path: Path, code: str | None = None, env=None) -> list[dict]:
+    """Run the FMUs of ``plan`` side by side in one process (tests/hosts/run_fmus.py)."""
+    plan_file = tmp_path / f"plan{len(list(tmp_path.glob('plan*.json')))}.json"
+    plan_file.write_text(json.dumps(plan))
+    argv = [str(python), str(HOSTS / "run_fmus.py"), str(plan_file)] if code is None else \
+        [str(python), "-c", code, str(HOSTS), str(plan_file)]
+    proc = subprocess.run(argv, capture_output=True, text=True, env=env or host_env(), timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+PLANT_START = {"tau.X": 66.2, "tau.N": 1.5}
+PLANT_OUT = ["eta.x", "eta.y", "nu.u", "nu.r"]
+
+
+def _marked_plant(plant: Path, out: Path, marker: float) -> Path:
+    """A copy of the plant FMU whose bundled code adds ``marker`` to the output eta.x."""
+    with zipfile.ZipFile(plant) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    members["resources/fmu_src/adapters.py"] += (
+        f"\n\n_MARKER = {marker!r}  # this build's marker constant\n"
+        "_publish_unmarked = PlantAdapter._publish\n\n\n"
+        "def _publish_marked(self):\n"
+        "    _publish_unmarked(self)\n"
+        "    self._values[self._out.start] = self.state[0] + _MARKER\n\n\n"
+        "PlantAdapter._publish = _publish_marked\n"
+    ).encode()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    assert install_layer(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def collision_fmus(fmu_dir, fmi3_dir, tmp_path_factory) -> dict[str, dict]:
+    """Plan items by name: the FMI 2.0 and 3.0 plant, two marked plants, the controller and a
+    foreign FMU with its own ``controller`` and ``auv_model``."""
+    root = tmp_path_factory.mktemp("collisions")
+    foreign_out = root / "foreign"
+    build = ("import sys; sys.path.insert(0, sys.argv[1]); import fmu_factory; "
+             "print(fmu_factory.build(sys.argv[2], sys.argv[3], [sys.argv[4], sys.argv[5]]))")
+    # built in a process of its own: pythonfmu's builder imports the script, whose
+    # `import controller` must find the foreign module, not this project's package
+    proc = subprocess.run([sys.executable, "-c", build, str(Path(__file__).parent / "fmus"),
+                           str(FOREIGN / "foreign_gain.py"), str(foreign_out), str(FOREIGN / "controller.py"),
+                           str(FOREIGN / "auv_model")], capture_output=True, text=True, check=True, cwd=root)
+    foreign = Path(proc.stdout.strip().splitlines()[-1])
+    plant2 = fmu_path(fmu_dir, "AUVPlant")
+    return {
+        "plant2": {"fmu": str(plant2), "start": PLANT_START, "outputs": PLANT_OUT},
+        "plant3": {"fmu": str(fmu_path(fmi3_dir, "AUVPlant")), "start": PLANT_START, "outputs": PLANT_OUT},
+        "marked1000": {"fmu": str(_marked_plant(plant2, root / "m1000" / "AUVPlant.fmu", 1000.0)),
+                       "start": PLANT_START, "outputs": PLANT_OUT},
+        "marked2000": {"fmu": str(_marked_plant(plant2, root / "m2000" / "AUVPlant.fmu", 2000.0)),
+                       "start": PLANT_START, "outputs": PLANT_OUT},
+        "controller": {"fmu": str(fmu_path(fmu_dir, "BacksteppingController")),
+                       "start": {"eta.x": 1.0, "p_d.x": 3.0, "p_d.y": 2.0}, "outputs": ["tau.X", "tau.N", "u_d"]},
+        "foreign": {"fmu": str(foreign), "start": {"u": 3.0}, "outputs": ["y", "marker"]},
+    }
+
+
+@pytest.fixture(scope="session")
+def alone(fmpy_venv, collision_fmus, tmp_path_factory) -> dict[str, dict]:
+    """The outputs of each FMU run alone in a process of its own."""
+    tmp = tmp_path_factory.mktemp("alone")
+    return {name: run_plan(fmpy_venv, [item], tmp)[0] for name, item in collision_fmus.items()}
+
+
+def test_the_fmus_run_alone_in_a_python_without_scipy_or_the_project(alone):
+    assert alone["plant2"] == alone["plant3"]  # FMI 2.0 and FMI 3.0: the same model
+    assert alone["plant2"]["nu.u"] > 0.25 and alone["plant2"]["nu.r"] > 0.0  # the thrust moved it (1 s)
+    # each marked build's output shows its own marker constant (and nothing else changed)
+    for marker in (1000.0, 2000.0):
+        marked = alone[f"marked{marker:.0f}"]
+        assert marked["eta.x"] == alone["plant2"]["eta.x"] + marker
+        assert {k: v for k, v in marked.items() if k != "eta.x"} == \
+               {k: v for k, v in alone["plant2"].items() if k != "eta.x"}
+    assert alone["foreign"] == {"y": 21.0, "marker": 4242.0}  # its own controller.GAIN, auv_model.MARKER
+
+
+COMBINATIONS = {
+    "fmi2-and-fmi3-plant": ("plant2", "plant3"),
+    "two-marked-plants": ("marked1000", "marked2000", "plant2"),
+    "foreign-and-project-controller": ("foreign", "controller", "plant2"),
+}
+
+
+@pytest.mark.parametrize("order", [order for combo in COMBINATIONS.values() for order in permutations(combo)],
+                         ids=lambda order: "-then-".join(order))
+def test_fmus_side_by_side_each_run_their_own_code(fmpy_venv, collision_fmus, alone, order, tmp_path):
+    """FMUs that bundle modules of the same names, loaded, instantiated and stepped together in
+    one process in this order: each computes exactly what it computes alone (the markers show
+    whose code runs) and none breaks another."""
+    results = run_plan(fmpy_venv, [collision_fmus[name] for name in order], tmp_path)
+    assert dict(zip(order, results)) == {name: alone[name] for name in order}
+
+
+def test_a_host_that_imported_the_project_gets_the_fmus_own_code(collision_fmus, alone, tmp_path):
+    """This project's Python, which has imported auv_model, controller and fmu_src (and a
+    changed copy of the plant adapter): the FMUs run their bundled code, and the host's modules
+    are the same objects afterwards."""
+    code = (
+        "import sys, runpy\n"
+        "import auv_model, controller, fmu_src.adapters, fmu_src.slave\n"
+        "fmu_src.adapters.PlantAdapter._publish = lambda self: None  # the host's copy differs\n"
+        "before = {n: id(m) for n, m in sys.modules.items() if n.split('.')[0] in ('auv_model', 'controller', 'fmu_src')}\n"
+        "sys.argv = [sys.argv[1] + '/run_fmus.py', sys.argv[2]]\n"
+        "runpy.run_path(sys.argv[0], run_name='__main__')\n"
+        "after = {n: id(m) for n, m in sys.modules.items() if n.split('.')[0] in ('auv_model', 'controller', 'fmu_src')}\n"
+        "assert before == after, sorted(set(before.items()) ^ set(after.items()))\n"
+    )
+    env = host_env(PYTHONPATH=str(Path(__file__).parent.parent))
+    for order in (("plant2", "controller", "plant3"), ("plant3", "foreign", "marked1000")):
+        results = run_plan(Path(sys.executable), [collision_fmus[n] for n in order], tmp_path, code=code, env=env)
+        assert dict(zip(order, results)) == {name: alone[name] for name in order}
