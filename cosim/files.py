@@ -84,17 +84,22 @@ def _create_temporary(path: Path) -> tuple[int, Path]:
 def _prepare(path: Path) -> None:
     """Make ``path``'s folder and refuse a final name that is an existing folder."""
     folder = path.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise OutputError(errno.ENOTDIR, f"cannot write {path}: {_nearest_file(folder)} is a "
-                                         f"file, expected a folder") from None
-    except OSError as error:
-        raise OutputError(error.errno, f"cannot write {path}: cannot make the folder {folder} "
-                                       f"({_reason(error)})") from None
+    _make_folder(folder, lambda file: f"cannot write {path}: {file} is a file, expected a folder",
+                 lambda reason: f"cannot write {path}: cannot make the folder {folder} ({reason})")
     if path.is_dir() and not path.is_symlink():
         raise OutputError(errno.EISDIR, f"cannot write {path}: it is a folder, expected a file "
                                         f"or no file")
+
+
+def _make_folder(folder: Path, file_in_the_way: Callable[[Path], str], failed: Callable[[str], str]) -> None:
+    """``folder`` and its parents made; else an :class:`OutputError` whose message is
+    ``file_in_the_way(the file where a folder should be)`` or ``failed(the reason)``."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputError(errno.ENOTDIR, file_in_the_way(_nearest_file(folder))) from None
+    except OSError as error:
+        raise OutputError(error.errno, failed(_reason(error))) from None
 
 
 def _nearest_file(folder: Path) -> Path:
@@ -294,14 +299,8 @@ def check_output_dir(path: str | PathLike[str], option: str = "--out") -> Path:
     if folder.exists() and not folder.is_dir():
         raise OutputError(errno.ENOTDIR, f"{label}: is an existing file, expected a folder "
                                          f"(or a path where one can be made)")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise OutputError(errno.ENOTDIR, f"{label}: cannot make the folder: "
-                                         f"{_nearest_file(folder)} is a file") from None
-    except OSError as error:
-        raise OutputError(error.errno, f"{label}: cannot make the folder ({_reason(error)})") \
-            from None
+    _make_folder(folder, lambda file: f"{label}: cannot make the folder: {file} is a file",
+                 lambda reason: f"{label}: cannot make the folder ({reason})")
     try:
         handle, probe = _create_temporary(folder / "write-check")
     except OSError as error:

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 import cosim
+from cosim.engine.preflight import strongly_connected
 
 #: Third-party packages slow enough to import that a module may defer them.
 HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy")
@@ -93,38 +94,9 @@ def _graph() -> dict[str, set[str]]:
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """The strongly connected components with more than one module (Tarjan)."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on_stack: set[str] = set()
-    components: list[list[str]] = []
-
-    def connect(node: str) -> None:
-        index[node] = low[node] = len(index)
-        stack.append(node)
-        on_stack.add(node)
-        for nxt in sorted(graph[node]):
-            if nxt not in index:
-                connect(nxt)
-                low[node] = min(low[node], low[nxt])
-            elif nxt in on_stack:
-                low[node] = min(low[node], index[nxt])
-        if low[node] == index[node]:
-            component = []
-            while True:
-                member = stack.pop()
-                on_stack.discard(member)
-                component.append(member)
-                if member == node:
-                    break
-            if len(component) > 1:
-                components.append(sorted(component))
-
-    for node in sorted(graph):
-        if node not in index:
-            connect(node)
-    return components
+    """The strongly connected components with more than one module (the pre-flight's Tarjan)."""
+    components = strongly_connected({node: sorted(graph[node]) for node in sorted(graph)})
+    return [sorted(c) for c in components if len(c) > 1]
 
 
 def _reachable(graph: dict[str, set[str]], start: str) -> set[str]:

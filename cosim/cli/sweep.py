@@ -168,6 +168,16 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _study_done(study) -> int:
+    """Print a study's sweep line and table; the exit status (130: interrupted)."""
+    print(_report_line(study.report))
+    print(study.text)
+    if study.report.interrupted:
+        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
+        return 130
+    return 0
+
+
 def cmd_montecarlo(args) -> int:
     from cosim.studies.montecarlo import Uncertainty, run_montecarlo
 
@@ -176,12 +186,7 @@ def cmd_montecarlo(args) -> int:
                            uncertainty=uncertainty, step=args.step, stop_time=args.stop_time,
                            algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
                            progress=not args.no_progress, plot=not args.no_plot)
-    print(_report_line(study.report))
-    print(study.text)
-    if study.report.interrupted:
-        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
-        return 130
-    return 0
+    return _study_done(study)
 
 
 def cmd_study(args) -> int:
@@ -193,12 +198,7 @@ def cmd_study(args) -> int:
     study = run_insensitivity(_system_path(args.system), args.out, scales=scales, step=args.step,
                               stop_time=args.stop_time, workers=args.workers, scheduler=args.scheduler,
                               progress=not args.no_progress, plot=not args.no_plot)
-    print(_report_line(study.report))
-    print(study.text)
-    if study.report.interrupted:
-        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
-        return 130
-    return 0
+    return _study_done(study)
 
 
 COMMANDS = {"sweep": cmd_sweep, "study": cmd_study}

@@ -117,6 +117,8 @@ class _Instance:
 
     #: FMI function name prefix, e.g. "fmi2"
     prefix = ""
+    #: the fmpy class of the FMU (FMU2Slave, FMU3Slave)
+    slave_class: type = FMU2Slave
 
     def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
                  *, log_depth: int = 20) -> None:
@@ -130,6 +132,10 @@ class _Instance:
         self.time: float | None = None
         self.state = State.NEW
         self.unzipdir = extracted(self.fmu_path)
+        self.fmu = self.slave_class(
+            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
+            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
+        )
 
     # -- logging --------------------------------------------------------------------
 
@@ -247,14 +253,7 @@ class Fmi2Instance(_Instance):
     """One FMI 2.0 co-simulation instance of a component."""
 
     prefix = "fmi2"
-
-    def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
-                 *, log_depth: int = 20) -> None:
-        super().__init__(component, fmu_path, model_description, log_depth=log_depth)
-        self.fmu = FMU2Slave(
-            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
-        )
+    slave_class = FMU2Slave
 
     def _logger(self, env, instance_name, status, category, message) -> None:
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
@@ -345,16 +344,9 @@ class Fmi3Instance(_Instance):
     """
 
     prefix = "fmi3"
-
-    def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
-                 *, log_depth: int = 20) -> None:
-        super().__init__(component, fmu_path, model_description, log_depth=log_depth)
-        self.fmu = FMU3Slave(
-            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
-        )
-        self._start_time = 0.0
-        self._stop_time: float | None = None
+    slave_class = FMU3Slave
+    _start_time = 0.0  # of the experiment, kept by setup_experiment for fmi3EnterInitializationMode
+    _stop_time: float | None = None
 
     def _logger(self, env, status, category, message) -> None:
         self._record(status, message)  # FMI 3.0 messages are plain text

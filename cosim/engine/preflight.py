@@ -44,7 +44,7 @@ __all__ = [
     "FMUInterface", "SIUnit", "assert_valid", "check_system", "execution_order",
     "load_interfaces", "output_dependencies", "pythonfmu_modules", "si_unit",
     "units_compatible", "value_kind",
-    "variable_unit", "with_interfaces",
+    "strongly_connected", "variable_unit", "with_interfaces",
 ]
 
 # ----------------------------------------------------------------------------- FMU interface
@@ -373,7 +373,7 @@ def _dataflow_graph(system: System, interfaces: Mapping[str, FMUInterface],
     return graph
 
 
-def _strongly_connected(graph: Mapping[Node, list[Node]]) -> list[list[Node]]:
+def strongly_connected(graph: Mapping[Node, list[Node]]) -> list[list[Node]]:
     """Tarjan's algorithm, iterative; components in discovery order."""
     index: dict[Node, int] = {}
     low: dict[Node, int] = {}
@@ -458,7 +458,7 @@ def _loop_message(system: System, interfaces: Mapping[str, FMUInterface],
 def _algebraic_loops(system: System, interfaces: Mapping[str, FMUInterface]) -> list[str]:
     graph = _dataflow_graph(system, interfaces)
     return [_loop_message(system, interfaces, graph, members)
-            for members in _strongly_connected(graph)
+            for members in strongly_connected(graph)
             if len(members) > 1 or members[0] in graph.get(members[0], ())]
 
 
