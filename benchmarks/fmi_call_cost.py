@@ -1,9 +1,10 @@
 """Cost per FMI call of a Python FMU: pythonfmu's binary against the project's native FMI
 layer (fmu_src/native/fmu_layer.c), measured side by side in one run.
 
-The FMU is a pass-through Python FMU (``y = u``, pythonfmu's own variable getters and
+The FMUs are a pass-through Python FMU (``y = u``, pythonfmu's own variable getters and
 setters: the Python work per call is small, so the figures are the binary's overhead plus
-pythonfmu's Python API) and the project's ``SpiralReference`` (the adapter's batched access).
+pythonfmu's Python API) and the project's ``AUVPlant`` (the adapters' batched access; its
+step integrates the model, so DoStep is mostly the model's own cost).
 C code (``fmi_call_cost.c``) times N calls of fmi2SetReal (one input), fmi2GetReal (three
 outputs), fmi2DoStep and the three in turn, in two hosts: a C program (Python started by the
 FMU's binary) and this Python process, calling the C code with the GIL held as the project's
@@ -88,7 +89,7 @@ def main() -> None:
         script = tmp / "pass_through3.py"
         script.write_text(PASS_THROUGH)
         plain = {"PassThrough3": Path(FmuBuilder.build_FMU(script, dest=tmp / "pythonfmu")),
-                 "SpiralReference": build_fmu("SpiralReference", tmp / "pythonfmu", native_layer=False)}
+                 "AUVPlant": build_fmu("AUVPlant", tmp / "pythonfmu", native_layer=False)}
         cases = []
         for name, fmu in plain.items():
             layered = tmp / "layer" / fmu.name
@@ -97,7 +98,7 @@ def main() -> None:
             if not install_layer(layered):
                 raise SystemExit("no C compiler: the native layer cannot be built")
             inputs, outputs = (("u",), ("y0", "y1", "y2")) if name == "PassThrough3" else \
-                (("radius",), ("p_d.x", "p_d.y", "p_d.z"))
+                (("tau.X",), ("eta.x", "eta.y", "eta.z"))
             for variant, path, env in (("pythonfmu", fmu, _pythonfmu_env()), ("layer", layered, None)):
                 lib, res, guid, refs = _unpack(path, tmp / "x" / variant / name)
                 argv = [str(lib), str(res), guid, str(args.calls), str(refs[inputs[0]]),
