@@ -34,19 +34,18 @@ sys.path.insert(0, str(HERE.parent))
 
 _CYCLES = """
 import json, resource, sys, time
-from fmpy import read_model_description
 from cosim.engine.master import Master, RunSettings
+from cosim.engine.preflight import with_interfaces
 from cosim.studies.pool import InstancePool
 from cosim.ssp.archive import read_system
-system = read_system(sys.argv[1])
-mds = {c.name: read_model_description(str(system.source_path(c.name))) for c in system.components}
+system = with_interfaces(read_system(sys.argv[1]))  # each model description read once
 pool = InstancePool() if sys.argv[2] == "pooled" else None
 runs = int(sys.argv[3])
 settings = RunSettings(step=0.05, stop_time=0.05)
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 started = time.perf_counter()
 for _ in range(runs):
-    Master(system, settings, mds, instance_factory=pool).run()
+    Master(system, settings, instance_factory=pool).run()
 elapsed = time.perf_counter() - started
 print(json.dumps({"ms_per_run": 1e3 * elapsed / runs, "rss_start_mb": rss0 / 1024,
                   "rss_end_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

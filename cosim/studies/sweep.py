@@ -78,12 +78,11 @@ import numpy as np
 import pyarrow as pa
 from distributed import Client, LocalCluster, Reschedule, as_completed, get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
-from fmpy import read_model_description
-from fmpy.model_description import ModelDescription
 from tqdm import tqdm
 
 # What a worker runs, imported here so that forked worker processes start with it loaded.
 from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import ResultsError, from_arrays, write_csv
 from cosim.engine.system import System
 from cosim.errors import CosimError
@@ -236,8 +235,7 @@ class BatchOutcome:
 
 @dataclass
 class _WorkerSystem:
-    system: System
-    model_descriptions: dict[str, ModelDescription]
+    system: System  # with its components' interfaces, read once in this process
     pool: InstancePool
     #: the bound names and value types the pre-flight check passed for (see :func:`_binding_key`)
     checked: set[tuple[tuple[str, str], ...]] = field(default_factory=set)
@@ -261,9 +259,7 @@ def _worker_system(digest: str) -> _WorkerSystem:
             raise SweepError(f"system {digest[:16]} was not shipped to this process "
                              f"(worker plugin {plugin_name(digest)} missing)")
         path = candidate
-    system = read_system(path)
-    mds = {c.name: read_model_description(str(system.source_path(c.name))) for c in system.components}
-    _WORKER_SYSTEMS[digest] = _WorkerSystem(system, mds, InstancePool())
+    _WORKER_SYSTEMS[digest] = _WorkerSystem(with_interfaces(read_system(path)), InstancePool())
     return _WORKER_SYSTEMS[digest]
 
 
@@ -324,7 +320,7 @@ def _simulate(job: CaseJob):
         settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
         key = _binding_key(job.parameters)
         check = key not in context.checked
-        master = Master(system, settings, context.model_descriptions, instance_factory=context.pool, check=check,
+        master = Master(system, settings, instance_factory=context.pool, check=check,
                         order=context.order)
         if check:
             context.checked.add(key)
