@@ -165,6 +165,23 @@ def test_c_host_loads_and_unloads_each_fmu_three_times_in_one_process(c_hosts, u
         assert len(cycles) == 3 and cycles[0] == cycles[1] == cycles[2]
 
 
+@pytest.fixture(scope="session")
+def numpy_probe(tmp_path_factory) -> Path:
+    """A test FMU whose Python code imports numpy and scipy (extension modules with their own
+    libraries: with pythonfmu's binary, which finalizes Python, a C host aborted at exit)."""
+    import interop_setup
+
+    return interop_setup.build_test_fmus(tmp_path_factory.mktemp("probe"))["InteropProbe"]
+
+
+def test_c_host_runs_an_fmu_that_imports_numpy_and_scipy_twenty_times(c_hosts, numpy_probe, tmp_path):
+    fmu = unpack(numpy_probe, tmp_path / "probe")
+    for _ in range(RUNS):
+        proc = run_host(c_hosts, fmu, ["y"], cycles=2, steps=20, start={"a": 9.0})
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert printed_values(proc.stdout) == [[3.0], [3.0]]  # y = sqrt(a), twice
+
+
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 @pytest.mark.parametrize("version", (2, 3))
 def test_valgrind_sees_no_invalid_access(c_hosts, unpacked, version):
