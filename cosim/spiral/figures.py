@@ -46,7 +46,8 @@ REFERENCE_COLOR = "#555555"
 COMPONENT_COLORS = ("#1f5fa8", "#d1495b", "#2a9d4b")  # x, y, z
 THRESHOLD_COLOR = "#8c6d1f"
 
-_STYLE = {
+#: The matplotlib settings of every figure of the project (the studies' too).
+STYLE = {
     "font.size": 9,
     "axes.titlesize": 10,
     "axes.labelsize": 9,
@@ -69,7 +70,8 @@ def _unit(name: str) -> str:
     return UNITS[name].replace(".", " ")
 
 
-def _new_figure(width_in: float, height_in: float) -> Figure:
+def new_figure(width_in: float, height_in: float) -> Figure:
+    """A figure of the project's layout and resolution, drawn without a GUI backend."""
     figure = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
     FigureCanvasAgg(figure)
     return figure
@@ -95,8 +97,8 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
     north, east, down = (np.asarray(result[name], dtype=float) for name in POSITION_COLUMNS)
     north_d, east_d, down_d = (np.asarray(result[name], dtype=float) for name in REFERENCE_COLUMNS)
 
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(11.0, 5.2)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(11.0, 5.2)
         grid = figure.add_gridspec(1, 2, width_ratios=(1.35, 1.0))
         ax3 = figure.add_subplot(grid[0], projection="3d")
         ax3.plot(east_d, north_d, down_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
@@ -177,8 +179,8 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
     steady = _steady(time)
     show_steady = int(np.count_nonzero(steady)) >= 2
 
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(8.5, 8.0 if show_steady else 6.0)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(8.5, 8.0 if show_steady else 6.0)
         rows = 3 if show_steady else 2
         axes = figure.subplots(rows, 1, height_ratios=(1.25, 1.0, 1.0)[:rows])
         ax_norm, ax_comp = axes[0], axes[1]
@@ -280,8 +282,8 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
     show_steady = int(np.count_nonzero(steady)) >= 2
     drift = roll_drift(result, steady)
 
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(11.0 if show_steady else 7.5, 7.0)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(11.0 if show_steady else 7.5, 7.0)
         columns = 2 if show_steady else 1
         axes = np.asarray(figure.subplots(3, columns, squeeze=False,
                                           width_ratios=(1.4, 1.0)[:columns]))
@@ -343,7 +345,7 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
 def save_figure(figure: Figure, path: Path | str) -> Path:
     """Write ``figure`` as PNG at :data:`DPI` and return the path."""
     path = Path(path)
-    with matplotlib.rc_context(_STYLE):
+    with matplotlib.rc_context(STYLE):
         figure.savefig(path, dpi=DPI, format="png")
     return path
 

@@ -170,11 +170,11 @@ def _mm(value: float | None) -> float:
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
     import matplotlib  # deferred with the figures module: matplotlib is slow to import
 
-    from cosim.spiral.figures import _STYLE, _new_figure, save_figure
+    from cosim.spiral.figures import STYLE, new_figure, save_figure
 
     s = [r[SCALE] for r in rows]
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(10.5, 4.2)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(10.5, 4.2)
         left, right = figure.subplots(1, 2)
         left.plot(s, [_mm(r["reference_max_error_m"]) for r in rows], marker="o",
                   label="continuous-time reference")

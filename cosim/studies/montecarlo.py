@@ -216,11 +216,11 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
     """Two panels: the distribution functions of the errors [mm] and of the settle times [s]."""
     import matplotlib  # deferred with the figures module: matplotlib is slow to import
 
-    from cosim.spiral.figures import _STYLE, _new_figure, save_figure
+    from cosim.spiral.figures import STYLE, new_figure, save_figure
 
     ok = [r for r in rows if r.get("status") == "ok"]
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(10.5, 4.2)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(10.5, 4.2)
         left, right = figure.subplots(1, 2)
         for metric, label in (("final_error_m", "|e| at the stop time"), ("max_error_after_100s_m", "max |e|, t >= 100 s")):
             _ecdf(left, _values(ok, metric) * 1e3, label, len(ok), "mm")

@@ -19,7 +19,7 @@ from matplotlib.ticker import FuncFormatter
 
 from cosim.engine.preflight import load_interfaces, variable_unit
 from cosim.engine.system import split_name
-from cosim.spiral.figures import _STYLE, _new_figure, save_figure
+from cosim.spiral.figures import STYLE, new_figure, save_figure
 
 #: Metrics drawn against each varied parameter: (column, axis label).
 PLOTTED_METRICS = (
@@ -168,8 +168,8 @@ def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folde
         as_lines = len(groups) <= MAX_LINES and all(len(g) >= 2 for g in groups.values())
         labelled = len(groups) <= MAX_LINES
         n_rows, n_cols = (2, 2) if len(metrics) == 4 else (1, len(metrics))
-        with matplotlib.rc_context(_STYLE):
-            figure = _new_figure(10.0 if n_cols > 1 else 6.0, 7.0 if n_rows == 2 else 4.0)
+        with matplotlib.rc_context(STYLE):
+            figure = new_figure(10.0 if n_cols > 1 else 6.0, 7.0 if n_rows == 2 else 4.0)
             axes = [figure.add_subplot(n_rows, n_cols, i + 1) for i in range(len(metrics))]
             for ax, (metric, label) in zip(axes, metrics):
                 drawn = []
