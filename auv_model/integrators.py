@@ -37,7 +37,8 @@ def step_count(start_time: float, stop_time: float, step: float,
     check, for every fixed-step run of the project, that a stop time is a whole number of steps.
 
     Raises ``error`` (the caller's exception class, :class:`ParameterError` by default) naming
-    the values and, for a stop time off the grid, the two nearest stop times on it.
+    the values and, for a stop time off the grid, the two nearest stop times on it (only the one
+    above when the step is longer than the run, and a step that fits).
     """
     if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
         raise error(f"step must be a finite number > 0 s, got {step!r}")
@@ -48,10 +49,14 @@ def step_count(start_time: float, stop_time: float, step: float,
         raise error(f"stop time {stop_time!r} s must be after the start time {start_time!r} s")
     n = round(span / step)
     if n < 1 or abs(n * step - span) > 1e-9 * max(1.0, abs(span)):
+        below, above = math.floor(span / step), math.ceil(span / step)
+        if below >= 1:
+            choice = f"choose a stop time of {start_time + below * step:.9g} or {start_time + above * step:.9g} s"
+        else:  # the step is longer than the run: one step, or a step that fits
+            choice = f"choose a stop time of {start_time + above * step:.9g} s or a step of at most {span:.9g} s"
         raise error(
             f"stop time {stop_time!r} s is not a whole number of steps of {step!r} s from {start_time!r} s "
-            f"({span / step:.6g} steps); choose a stop time of {start_time + math.floor(span / step) * step:.9g} "
-            f"or {start_time + math.ceil(span / step) * step:.9g} s"
+            f"({span / step:.6g} steps); {choice}"
         )
     return n
 

@@ -14,14 +14,21 @@ be made, is a folder, and a file can be created in it) and raises :class:`Output
 line naming the folder and the cause.
 
 The temporary names are ``.<name>.<random>.tmp``; :func:`remove_temporaries` deletes the ones a
-killed process left behind.
+killed process left behind. :func:`scratch_dir` is the process's own temporary folder for
+unpacked FMUs and SSP archives, removed when the process ends.
 """
 
 from __future__ import annotations
 
+import atexit
 import errno
+import multiprocessing.util
 import os
+import re
 import secrets
+import shutil
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -33,7 +40,7 @@ from .errors import CosimError
 
 __all__ = [
     "AtomicFile", "OutputError", "TEMPORARY_SUFFIX", "atomic_path", "atomic_write",
-    "check_output_dir", "remove_temporaries",
+    "check_output_dir", "remove_temporaries", "scratch_dir", "staged_files",
 ]
 
 #: The suffix of every temporary file this module creates.
@@ -278,6 +285,28 @@ def atomic_path(path: str | PathLike[str], *, durable: bool = True) -> Iterator[
     _replace(temporary, path, durable=durable)
 
 
+@contextmanager
+def staged_files(folder: str | PathLike[str], *, durable: bool = True) -> Iterator[Path]:
+    """A hidden staging folder inside ``folder`` for a tool that writes files by itself (an FMU
+    builder); when the block ends normally, every file written there is moved over the file of
+    the same name in ``folder`` (each rename atomic, links replaced), and the staging folder is
+    removed, also when the block raises."""
+    folder = Path(folder)
+    check_output_dir(folder, option="")
+    staging = Path(tempfile.mkdtemp(prefix=".staging-", suffix=TEMPORARY_SUFFIX, dir=folder))
+    try:
+        yield staging
+        for path in sorted(staging.rglob("*")):
+            if path.is_file() and not path.is_symlink():
+                target = folder / path.relative_to(staging)
+                _prepare(target)
+                if durable:
+                    _fsync_file(path)
+                _replace(path, target, durable=durable)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
 def _fsync_file(path: Path) -> None:
     handle = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
     try:
@@ -344,3 +373,58 @@ def remove_temporaries(folder: str | PathLike[str], *, older_than_s: float = 0.0
             continue
         removed.append(Path(entry.path))
     return removed
+
+
+# -- scratch space ---------------------------------------------------------------------------
+
+_SCRATCH_PREFIX = "auv_cosim_"
+#: Set to a process's scratch folder for the processes it starts (worker processes of a sweep),
+#: which make theirs inside it: the parent removes them with its own, even when they are killed.
+SCRATCH_ENV = "AUV_COSIM_SCRATCH"
+_scratch_lock = threading.Lock()
+_scratch: dict[int, Path] = {}  # by process id: a forked child makes its own
+
+
+def scratch_dir() -> Path:
+    """This process's temporary folder (FMUs and SSP archives unpacked for a run), created on
+    first use in the system's temporary folder (or in the scratch folder of the process that
+    started this one, see :data:`SCRATCH_ENV`) and removed when the process exits normally, also
+    after Ctrl-C or SIGTERM stopped a run, and in worker processes of :mod:`multiprocessing`
+    (which skip ``atexit``). Folders of processes that no longer exist (killed with SIGKILL) are
+    removed when the next one is made."""
+    pid = os.getpid()
+    with _scratch_lock:
+        folder = _scratch.get(pid)
+        if folder is None or not folder.is_dir():
+            inherited = os.environ.get(SCRATCH_ENV)
+            parent = Path(inherited) if inherited and Path(inherited).is_dir() else Path(tempfile.gettempdir())
+            _remove_orphaned_scratch(parent)
+            folder = Path(tempfile.mkdtemp(prefix=f"{_SCRATCH_PREFIX}{pid}_", dir=parent))
+            _scratch[pid] = folder
+            os.environ[SCRATCH_ENV] = str(folder)
+            atexit.register(_remove_scratch, pid)
+            multiprocessing.util.Finalize(None, _remove_scratch, args=(pid,), exitpriority=0)
+        return folder
+
+
+def _remove_scratch(pid: int) -> None:
+    if os.getpid() != pid:  # a forked child inherits the hooks of its parent
+        return
+    folder = _scratch.pop(pid, None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _remove_orphaned_scratch(root: Path) -> None:
+    for folder in root.glob(f"{_SCRATCH_PREFIX}*_*"):
+        match = re.fullmatch(rf"{_SCRATCH_PREFIX}(\d+)_\w+", folder.name)
+        if not match or not folder.is_dir() or folder.is_symlink():
+            continue
+        try:
+            if folder.stat().st_uid != os.getuid():
+                continue
+            os.kill(int(match.group(1)), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except (PermissionError, OSError):
+            continue

@@ -11,7 +11,7 @@ from cosim.cli.commands import main
 from cosim.engine.results import read_csv
 from cosim.spiral.scenario import spiral_system
 from cosim.ssp.archive import read_system
-from cosim.spiral.summary import SUMMARY_KEYS
+from cosim.spiral.summary import RECORD_KEYS
 
 
 def run_cli(args, capsys):
@@ -28,7 +28,7 @@ def test_plain_run_builds_the_fmus_on_demand(tmp_path, monkeypatch, capsys):
     built = list((tmp_path / "cache").rglob("spiral.ssp"))
     assert len(built) == 1 and (built[0].parent / "AUVPlant.fmu").is_file()
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert list(summary) == list(SUMMARY_KEYS) and summary["steps"] == 40
+    assert list(summary) == list(RECORD_KEYS) and summary["steps"] == 40
     code, out, err = run_cli(["run", "--stop-time", "1", "--out", tmp_path / "r2", "--no-plot"], capsys)
     assert code == 0 and "building" not in err  # the cache is reused
 
@@ -55,7 +55,7 @@ def test_reference_command_matches_scenario_A(tmp_path, capsys):
     code, stdout, err = run_cli(["reference", "--out", out, "--no-plot"], capsys)
     assert code == 0, err
     s = json.loads((out / "summary.json").read_text())
-    assert s["algorithm"] == "reference" and list(s) == list(SUMMARY_KEYS)
+    assert s["algorithm"] == "reference" and list(s) == list(RECORD_KEYS)
     assert s["final_error_m"] < 1e-6 and s["max_error_after_100s_m"] < 1e-6
     assert s["settle_time_10cm_s"] == pytest.approx(20.6, abs=0.5)
     assert s["settle_time_1cm_s"] == pytest.approx(32.2, abs=0.5)
@@ -161,7 +161,11 @@ def test_run_of_a_system_without_the_tracking_columns_writes_its_results(tmp_pat
     assert code == 0, err
     result = read_csv(tmp_path / "o" / "results.csv")
     assert len(result) == 5 and np.array_equal(result["b.y"], 2 * result["a.c"])
-    assert "no summary.json" in out and not (tmp_path / "o" / "summary.json").exists()
+    assert "no metrics or figures: the system has no plant.eta.x" in out
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["time_reached_s"] == 2.0 and summary["steps"] == 4
+    assert summary["final_error_m"] is None and summary["provenance"]["step_s"] == 0.5
+    assert not list((tmp_path / "o").glob("*.png"))
 
 
 def test_a_build_time_initial_state_is_not_overridden_by_the_system(tmp_path, capsys):

@@ -157,7 +157,9 @@ def test_streamed_chunks_are_on_disk_before_finish(tmp_path):
     for k in range(40):
         recorder.record(k * 0.1, np.array([k, -k], dtype=float))
         assert recorder.capacity <= 16  # grows 3 -> 6 -> 12 -> 16, then flushes
-    on_disk = read_csv(path)
+    # the rows go to a temporary file beside the path, which keeps its old content until finish()
+    assert recorder.stream_file.parent == tmp_path and recorder.stream_file != path and not path.exists()
+    on_disk = read_csv(recorder.stream_file)
     assert len(on_disk) == 32
     assert on_disk["a.y"].tolist() == [-float(k) for k in range(32)]
     # result() in streaming mode flushes the pending rows and reads the file back
@@ -165,7 +167,8 @@ def test_streamed_chunks_are_on_disk_before_finish(tmp_path):
     assert so_far.dtype.names == ("time", "a.x")
     assert so_far["a.x"].tolist() == [float(k) for k in range(40)]
     recorder.finish()
-    assert len(read_csv(path)) == 40
+    assert len(read_csv(path)) == 40 and recorder.stream_file == path
+    assert [p.name for p in tmp_path.iterdir()] == ["partial.csv"]
 
 
 def test_failed_run_keeps_what_was_recorded(tmp_path):

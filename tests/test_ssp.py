@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -14,6 +15,7 @@ import pytest
 from lxml import etree
 
 from cosim.errors import SSPError, SystemCheckError
+from cosim.files import scratch_dir
 from cosim.ssp.archive import (PARAMETER_SET_NAME, SSC_NAMESPACE, SSD_NAMESPACE, SSV_NAMESPACE, read_ssd,
                        read_ssp, read_system, write_ssd, write_ssp)
 from cosim.engine.system import Component, Connection, System
@@ -122,21 +124,37 @@ def test_ssp_round_trip_gives_an_equal_system(system, tmp_path):
 
 
 def test_ssd_round_trip_writes_relative_sources(system, tmp_path):
-    path = write_ssd(system, tmp_path / "sub" / "SystemStructure.ssd")
+    folder = tmp_path / "sub"
+    (folder / "resources").mkdir(parents=True)
+    for c in system.components:
+        shutil.copyfile(system.source_path(c.name), folder / "resources" / c.fmu_name)
+        system = system.replace_component(c.name, folder / "resources" / c.fmu_name)
+    path = write_ssd(system, folder / "SystemStructure.ssd")
     read = read_ssd(path)
     assert read == system
     assert read.source_path("snk") == system.source_path("snk")
     sources = etree.parse(str(path)).getroot().xpath("//ssd:Component/@source", namespaces=NS)
-    assert all(not Path(s).is_absolute() and s.startswith("../") for s in sources)
+    assert sorted(sources) == ["resources/CosimTestSink.fmu", "resources/CosimTestSource.fmu"]
 
 
-def test_default_cache_extraction_is_reused(system, tmp_path, monkeypatch):
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+def test_an_ssd_is_not_written_with_sources_outside_its_folder(system, tmp_path):
+    with pytest.raises(SystemCheckError, match=r"component 'src': .*CosimTestSource.fmu is outside .*sub, "
+                                               r"the folder of the .ssd"):
+        write_ssd(system, tmp_path / "sub" / "SystemStructure.ssd")
+    assert not (tmp_path / "sub" / "SystemStructure.ssd").exists()
+
+
+def test_an_archive_is_unpacked_per_process_and_removed_at_exit(system, tmp_path):
     path = write_ssp(system, tmp_path / "demo.ssp")
     first, second = read_ssp(path), read_ssp(path)
-    assert first.base_dir == second.base_dir
-    assert first.base_dir.is_relative_to(tmp_path / "cache" / "auv-cosim" / "ssp")
+    assert first.base_dir != second.base_dir
+    assert first.base_dir.is_relative_to(scratch_dir()) and second.base_dir.is_relative_to(scratch_dir())
     assert read_system(path) == system
+    script = (f"from cosim.ssp.archive import read_ssp; from cosim.files import scratch_dir; "
+              f"s = read_ssp({str(path)!r}); print(scratch_dir()); assert s.base_dir.is_dir()")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert not Path(proc.stdout.strip()).exists()
 
 
 def test_written_ssd_is_valid_ssp_1_0(system, tmp_path):

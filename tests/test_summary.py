@@ -174,7 +174,7 @@ def test_write_summary_is_strict_json_with_nulls_for_non_finite(tmp_path):
     path = write_summary(summary, tmp_path / "summary.json")
     text = path.read_text()
     assert "NaN" not in text and "Infinity" not in text
-    assert text.startswith('{\n  "stop_time_s": 120.0,\n  "step_s": 0.05,\n  "algorithm": "gauss-seidel",')
+    assert text.startswith('{\n  "stop_time_s": 120.0,\n  "time_reached_s": 120.0,\n  "step_s": 0.05,\n  "algorithm": "gauss-seidel",')
     assert text.endswith("}\n")
     written = json.loads(text, parse_constant=lambda name: pytest.fail(f"non-strict JSON constant {name}"))
     assert list(written) == list(SUMMARY_KEYS)
@@ -198,3 +198,50 @@ def test_empty_result_gives_nulls():
     assert summary["final_error_m"] is None
     assert summary["settle_time_10cm_s"] is None
     assert summary["peak_abs_tau"] == {"X": None, "M": None, "N": None}
+
+
+@pytest.mark.parametrize("block_rows", [1, 7, 997, 100000])
+def test_a_results_file_summarised_in_blocks_gives_the_same_numbers(tmp_path, block_rows):
+    """The streamed path (a run too large for memory) reduces the CSV a block at a time; the
+    error crosses 10 cm, goes back above it, and settles, so the settle time spans blocks."""
+    from cosim.engine.results import write_csv
+    from cosim.spiral.summary import summarize_csv
+
+    bump = lambda t: nominal(t) + 0.2 * np.exp(-((t - 40.0) / 2.0) ** 2)  # noqa: E731
+    result = spiral_result(bump)
+    path = write_csv(result, tmp_path / "results.csv")
+    settings = dict(stop_time=STOP, step=H, algorithm="gauss-seidel", wall_time_s=12.5, steps=6000)
+    whole = run_summary(result)
+    assert whole["settle_time_10cm_s"] > 40.0  # settled only after the bump
+    blocked = summarize_csv(path, block_rows=block_rows, **settings)
+    assert blocked.keys() == whole.keys()
+    for key, value in whole.items():  # sums over blocks differ from one sum in the last digits only
+        if isinstance(value, dict):
+            assert blocked[key] == pytest.approx(value, rel=1e-12, abs=1e-12), key
+        elif isinstance(value, float):
+            assert blocked[key] == pytest.approx(value, rel=1e-12), key
+        else:
+            assert blocked[key] == value, key
+    for key in ("final_error_m", "max_error_after_100s_m", "settle_time_10cm_s", "settle_time_1cm_s"):
+        assert blocked[key] == whole[key]  # no arithmetic: exact
+
+
+def test_a_run_that_stopped_early_has_null_metrics_and_says_how_far_it_came():
+    result = spiral_result(nominal, stop=150.0)
+    summary = run_summary(result, completed=False, steps=3000)
+    assert summary["time_reached_s"] == 150.0 and summary["stop_time_s"] == STOP and summary["steps"] == 3000
+    metrics = ("final_error_m", "max_error_after_100s_m", "rms_error_after_100s_m", "settle_time_10cm_s",
+               "settle_time_1cm_s")
+    assert all(summary[key] is None for key in metrics)
+    assert set(summary["peak_abs_tau"].values()) == {None} == set(summary["mean_tau_after_100s"].values())
+
+
+def test_the_summary_record_says_how_the_run_ended():
+    from cosim.spiral.summary import RECORD_KEYS, summary_record
+
+    record = summary_record(run_summary(spiral_result(nominal)), status="completed", provenance={"x": 1})
+    assert tuple(record) == RECORD_KEYS and record["status"] == "completed" and record["error"] is None
+    failed = summary_record(None, status="failed", error="component 'plant': fmi2DoStep returned fmi2Error")
+    assert failed["error"].startswith("component 'plant'") and failed["final_error_m"] is None
+    with pytest.raises(ValueError, match="status must be one of completed, interrupted, failed"):
+        summary_record(None, status="done")

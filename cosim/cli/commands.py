@@ -3,22 +3,33 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
+import signal
 import sys
+import threading
+import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from fmpy.validation import validate_fmu
 
+from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
-from cosim.engine.master import Master, RunSettings, SimulationError
+from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
+from cosim.engine.master import Master, RunInterrupted, RunSettings, SimulationError
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.engine.preflight import check_system, with_interfaces
-from cosim.engine.results import write_csv
+from cosim.engine.provenance import now, provenance
+from cosim.engine.results import plan_recording, write_csv
 from cosim.errors import CosimError
+from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, build_project, cached_build
+from cosim.spiral.scenario import NOMINAL_BINDINGS
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.spiral.summary import TRACKING_COLUMNS, missing_columns, summarize, write_summary
+from cosim.spiral.summary import (TRACKING_COLUMNS, TRANSIENT_END_S, summarize, summarize_csv, summary_record,
+                                  write_summary)
 from cosim.ssp.archive import read_system
 from cosim.version import package_version
 
@@ -77,6 +88,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_seconds(args) -> None:
+    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0."""
+    for option, name in (("--step", "step"), ("--stop-time", "stop_time")):
+        value = getattr(args, name, None)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            what = "the step" if name == "step" else "the stop time"
+            raise CosimError(f"{option} {value!r}: {what} must be a finite number > 0 s")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter, e.g. plant.m=200 or controller.K.x=0.3 (repeatable)")
@@ -84,25 +104,73 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG figures")
 
 
-def _write_outputs(out: Path, result, summary, plot: bool, title: str) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    written = [write_csv(result, out / "results.csv")]
-    if summary is not None:
-        written.append(write_summary(summary, out / "summary.json"))
-    if plot and len(result) > 1:
-        from cosim.spiral.figures import plot_all  # matplotlib
-
-        written += plot_all(result, out, title=title)
-    return written
-
-
 def _print_summary(summary) -> None:
+    shorter = summary.get("time_reached_s") is not None and summary["time_reached_s"] < TRANSIENT_END_S
     for label, key, unit in SUMMARY_LINES:
         value = summary.get(key)
-        text = "never" if value is None else f"{value:.6g} {unit}"
+        if value is not None:
+            text = f"{value:.6g} {unit}"
+        elif "after_100s" in key and shorter:
+            text = f"n/a: the run is shorter than {TRANSIENT_END_S:g} s"
+        else:
+            text = "never"
         print(f"  {label:<28} {text}")
     peak = summary["peak_abs_tau"]
     print(f"  {'peak |X|, |M|, |N|':<28} {peak['X']:.4g} N, {peak['M']:.4g} N m, {peak['N']:.4g} N m")
+
+
+def _changed(values: Mapping[str, object], defaults: Mapping[str, object]) -> dict[str, object]:
+    """The entries of ``values`` that differ from ``defaults`` (numbers compared as numbers)."""
+    changed = {}
+    for name, value in values.items():
+        default = defaults.get(name)
+        try:
+            same = default is not None and float(value) == float(default)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            same = value == default
+        if not same:
+            changed[name] = value
+    return changed
+
+
+def _title(base: str, changed: Mapping[str, object], replaced: Mapping[str, str] | None = None) -> str:
+    """A figure title: ``base``, then the parameters that differ from the defaults and the
+    replaced components."""
+    parts = [f"{name} = {value:g}" if isinstance(value, float) else f"{name} = {value}"
+             for name, value in changed.items()]
+    parts += [f"{component} = {Path(path).name}" for component, path in (replaced or {}).items()]
+    return base + ("; " + ", ".join(parts) if parts else "")
+
+
+#: A temporary file this old in an output folder was left by a killed command (s).
+STALE_TEMPORARY_S = 600.0
+
+
+class _Progress:
+    """The time reached, rewritten in place on stderr when it is a terminal (else nothing)."""
+
+    def __init__(self, start: float, stop: float, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.start, self.stop = start, stop
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.shown = False
+        self._last = -math.inf
+
+    def __call__(self, t: float) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self._last < 0.5:
+            return
+        self._last = now
+        share = 100.0 * (t - self.start) / (self.stop - self.start)
+        self.stream.write(f"\r  t = {t:.1f} s of {self.stop:g} s ({share:.0f} %)\033[K")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self.shown = False
 
 
 def cmd_build(args) -> int:
@@ -120,58 +188,149 @@ def cmd_build(args) -> int:
 
 
 def cmd_run(args) -> int:
+    _check_seconds(args)
+    started = now()
+    out = check_output_dir(args.out)
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
+    note = None
     if args.system is None:
         if not (build_cache_dir() / SPIRAL_SSP).is_file():
             print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
-        system = read_system(cached_build() / SPIRAL_SSP)
+        system_path, note = cached_build() / SPIRAL_SSP, "the spiral system built by this version"
     else:
-        system = read_system(args.system)
+        system_path = args.system
+    system = read_system(system_path)
+    replaced: dict[str, str] = {}
     for item in args.replace:
         comp, path = next(iter(split_assignments([item], "--replace").items()))
         if not Path(path).is_file():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
+        try:
+            check_fmu(path)
+        except ArchiveError as exc:
+            raise CosimError(f"--replace {comp}: {exc}") from None
         system = system.replace_component(comp, path)
+        replaced[comp] = path
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = with_interfaces(system)
+    parameters: dict[str, object] = {}
+    changed: dict[str, object] = {}
     if args.param:
-        system = system.with_parameters(typed_parameters(split_assignments(args.param),
-                                                         settable_parameter_kinds(system)))
+        parameters = typed_parameters(split_assignments(args.param), settable_parameter_kinds(system))
+        changed = _changed(parameters, {**_start_values(system), **system.parameters()})
+        system = system.with_parameters(parameters)
     stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)
     settings = RunSettings(step=args.step, stop_time=stop, algorithm=args.algorithm)
-    master = Master(system, settings)
-    failure = None
+    progress = _Progress(system.start_time, stop)
+    master = Master(system, settings, progress=progress, stop=STOP)
+    columns = sum(1 for md in master.model_descriptions.values() for v in md.modelVariables
+                  if v.causality == "output" and v.type in ("Real", "Float64"))
+    plan = plan_recording(master.n + 1, columns, out, what=f"--step {args.step:g} s to {stop:g} s")
+    results_path = out / "results.csv"
+    if plan.stream:
+        print(f"streaming the results to {results_path} as the run goes: {plan.describe()}", file=sys.stderr)
+        settings = dataclasses.replace(settings, stream_to=results_path)
+        master = Master(system, settings, master.model_descriptions, check=False, progress=progress, stop=STOP)
+    status, error, signum = "completed", None, None
     try:
         run = master.run()
+    except RunInterrupted as exc:
+        run, status, error, signum = exc.partial, "interrupted", str(exc), exc.signum
     except SimulationError as exc:
-        run, failure = exc.partial, exc
-    tracking = not missing_columns(run.result, TRACKING_COLUMNS)  # a spiral-like system
-    summary = summarize(run.result, stop_time=stop, step=args.step, algorithm=args.algorithm,
-                        wall_time_s=run.wall_time_s, steps=run.steps,
-                        loop=run.loop) if len(run.result) and tracking else None
-    title = f"co-simulation, h = {args.step:g} s, {args.algorithm}"
-    _write_outputs(args.out, run.result, summary, not args.no_plot and failure is None and tracking, title)
-    if failure is not None:
-        raise CosimError(f"{failure} (results up to the failure in {args.out / 'results.csv'})")
-    print(f"co-simulated {system.name}: {run.steps} steps of {args.step:g} s ({args.algorithm}); results in {args.out}")
-    if summary is None:
-        print(f"  no summary.json or figures: the system has no {', '.join(missing_columns(run.result, TRACKING_COLUMNS))}")
+        run, status, error = exc.partial, "failed", str(exc)
+        if STOP.requested:  # a second Ctrl-C broke into an FMU call
+            status, signum = "interrupted", STOP.signum
+            error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
+    finally:
+        progress.close()
+    tracking = all(c in run.columns for c in TRACKING_COLUMNS)  # a spiral-like system
+    if not plan.stream:
+        write_csv(run.result, results_path)
+    metrics = None
+    if tracking:
+        measure = dict(stop_time=stop, step=args.step, algorithm=args.algorithm, wall_time_s=run.wall_time_s,
+                       steps=run.steps, completed=status == "completed", loop=run.loop)
+        metrics = summarize_csv(results_path, **measure) if plan.stream else summarize(run.result, **measure)
+    record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
+                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=args.step,
+                        stop_time=stop)
+    summary = summary_record(metrics, status=status, error=error, provenance=record)
+    if metrics is None:
+        summary["time_reached_s"] = _last_recorded_time(run, results_path)
+        summary["steps"], summary["wall_time_s"], summary["loop"] = run.steps, run.wall_time_s, run.loop
+    write_summary(summary, out / "summary.json")
+    if not args.no_plot and status == "completed" and tracking and not plan.stream and len(run.result) > 1:
+        from cosim.spiral.figures import plot_all
+
+        plot_all(run.result, out, title=_title(f"co-simulation, h = {args.step:g} s, {args.algorithm}",
+                                               changed, replaced))
+    if status == "interrupted":
+        raise Interrupted(f"{error}; results up to there in {results_path}, summary.json says "
+                          f"\"status\": \"interrupted\"", signum)
+    if status == "failed":
+        first, *more = error.splitlines()  # an FMU's log may hold a whole traceback
+        detail = "; the FMU's full message is in summary.json" if more else ""
+        raise CosimError(f"{first} (results up to the failure in {results_path}{detail})")
+    print(f"co-simulated {system.name}: {run.steps} steps of {args.step:g} s ({args.algorithm}); results in {out}")
+    if metrics is None:
+        missing = [c for c in TRACKING_COLUMNS if c not in run.columns]
+        print(f"  no metrics or figures: the system has no {', '.join(missing)}")
     else:
-        _print_summary(summary)
+        if plan.stream and not args.no_plot:
+            print(f"  no figures: the {plan.rows} rows were streamed to disk, not kept in memory")
+        _print_summary(metrics)
     return 0
 
 
-def cmd_reference(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS, run_reference  # scipy
+def _last_recorded_time(run, results_path: Path) -> float | None:
+    """The time of the last row of a run's results (kept in memory, or streamed to the file)."""
+    if len(run.result):
+        return float(run.result["time"][-1])
+    if run.results_path is None:
+        return None
+    with open(results_path, "rb") as file:
+        file.seek(0, 2)
+        file.seek(max(0, file.tell() - 65536))
+        lines = file.read().splitlines()
+    try:
+        return float(lines[-1].split(b",")[0]) if len(lines) > 1 else None
+    except ValueError:  # only the header
+        return None
 
+
+def _start_values(system) -> dict[str, object]:
+    """{"component.variable": start value in the FMU} of every variable with one."""
+    return {f"{name}.{v.name}": v.start for name, interface in system.interfaces.items()
+            for v in interface.model_description.modelVariables if v.start is not None}
+
+
+def cmd_reference(args) -> int:
+    from cosim.spiral.reference import PARAMETER_KINDS, PARAMETER_TABLES, run_reference  # scipy
+
+    _check_seconds(args)
+    started = now()
+    out = check_output_dir(args.out)
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
-    result, record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
-    summary = summarize(result, stop_time=args.stop_time, step=args.step, algorithm="reference",
-                        wall_time_s=wall, steps=len(result) - 1)
-    _write_outputs(args.out, result, summary, not args.no_plot and record.completed, "continuous-time reference")
-    if not record.completed:
-        raise CosimError(f"reference run failed: {record.error} (results so far in {args.out / 'results.csv'})")
-    print(f"continuous-time reference (solve_ivp RK45): results in {args.out}")
-    _print_summary(summary)
+    defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
+    changed = _changed(bindings, {**defaults, **NOMINAL_BINDINGS})
+    result, loop_record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
+    status = "completed" if loop_record.completed else "failed"
+    error = None if loop_record.completed else f"reference run failed: {loop_record.error}"
+    metrics = summarize(result, stop_time=args.stop_time, step=args.step, algorithm="reference",
+                        wall_time_s=wall, steps=len(result) - 1, completed=loop_record.completed)
+    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings, algorithm="reference",
+                        step=args.step, stop_time=args.stop_time)
+    write_csv(result, out / "results.csv")
+    write_summary(summary_record(metrics, status=status, error=error, provenance=record), out / "summary.json")
+    if not args.no_plot and loop_record.completed and len(result) > 1:
+        from cosim.spiral.figures import plot_all
+
+        plot_all(result, out, title=_title("continuous-time reference", changed))
+    if error is not None:
+        raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
+    print(f"continuous-time reference (solve_ivp RK45): results in {out}")
+    _print_summary(metrics)
     return 0
 
 
@@ -183,7 +342,11 @@ def cmd_validate(args) -> int:
         elif path.is_dir():
             problems = check_cross_check(path).problems
         elif path.suffix.lower() == ".fmu":
-            problems = validate_fmu(str(path))
+            try:
+                check_fmu(path)
+                problems = validate_fmu(str(path))
+            except ArchiveError as exc:
+                problems = [str(exc)]
         else:
             try:
                 problems = check_system(read_system(path), validate_fmus=True)
@@ -207,15 +370,51 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"auv-cosim: warning: {message}", file=sys.stderr if file is None else file)
 
 
+class Interrupted(CosimError):
+    """A command stopped by a signal; ``signum`` gives its exit status (130 for SIGINT)."""
+
+    def __init__(self, message: str, signum: int | None) -> None:
+        super().__init__(message)
+        self.signum = signum or signal.SIGINT
+
+
+def _sigterm_as_keyboard_interrupt(signum, frame):
+    STOP.request(signum)
+    raise KeyboardInterrupt(signal_name(signum))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    args.argv = argv
+    command = args.command
     try:
-        with warnings.catch_warnings():
-            warnings.showwarning = _show_warning
-            return COMMANDS[args.command](args)
+        if command == "run":  # a signal stops the co-simulation at the next communication point
+            with stop_on_signals(), warnings.catch_warnings():
+                warnings.showwarning = _show_warning
+                return COMMANDS[command](args)
+        previous = signal.signal(signal.SIGTERM, _sigterm_as_keyboard_interrupt) \
+            if threading.current_thread() is threading.main_thread() else None
+        STOP.clear()
+        try:
+            with warnings.catch_warnings():
+                warnings.showwarning = _show_warning
+                code = COMMANDS[command](args)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+        return exit_status(STOP.signum) if code == exit_status(signal.SIGINT) and STOP.requested else code
+    except Interrupted as exc:
+        print(f"auv-cosim {command}: {exc}", file=sys.stderr)
+        return exit_status(exc.signum)
+    except KeyboardInterrupt:
+        signum = STOP.signum or signal.SIGINT
+        print(f"auv-cosim {command}: interrupted by signal {signal_name(signum)}; the outputs already "
+              f"written are complete, the others were not written", file=sys.stderr)
+        return exit_status(signum)
     except (CosimError, ValueError, OSError) as exc:
         lines = str(exc).strip().splitlines() or [type(exc).__name__]
-        print(f"auv-cosim {args.command}: error: {lines[0]}", file=sys.stderr)
+        print(f"auv-cosim {command}: error: {lines[0]}", file=sys.stderr)
         for line in lines[1:]:
             print(f"  {line}", file=sys.stderr)
         return 1

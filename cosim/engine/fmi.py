@@ -12,12 +12,9 @@ function, status, time and the FMU's last log message.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import ctypes
 import enum
-import shutil
-import tempfile
 import itertools
 import threading
 import weakref
@@ -26,7 +23,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -39,7 +36,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
+from cosim.archives import extract, open_archive
 from cosim.errors import FMUError
+from cosim.files import scratch_dir
 
 try:  # fmpy's C logger proxy, missing on some platforms
     from fmpy.logging import addLoggerProxy
@@ -50,28 +49,20 @@ OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 _lock = threading.Lock()
 _extracted: dict[tuple[str, float], Path] = {}
-_cache_root: Path | None = None
-
-
-def _at_exit() -> None:
-    if _cache_root is not None:
-        shutil.rmtree(_cache_root, ignore_errors=True)
-
-
-atexit.register(_at_exit)
 
 
 def extracted(fmu: Path) -> Path:
-    """The FMU unpacked into this process's cache (once per file and modification time)."""
-    global _cache_root
+    """The FMU unpacked into this process's scratch folder (:func:`cosim.files.scratch_dir`,
+    removed when the process ends), once per file and modification time; the archive is
+    checked first (:func:`cosim.archives.open_archive`: no member outside it, bounded size)."""
     fmu = Path(fmu).resolve()
     key = (str(fmu), fmu.stat().st_mtime)
     with _lock:
         if key not in _extracted:
-            if _cache_root is None:
-                _cache_root = Path(tempfile.mkdtemp(prefix="auv_cosim_fmus_"))
-            target = _cache_root / f"{len(_extracted)}_{fmu.stem}"
-            _extracted[key] = Path(extract(str(fmu), unzipdir=str(target)))
+            target = scratch_dir() / f"fmu{len(_extracted)}_{fmu.stem}"
+            with open_archive(fmu, "FMU") as archive:
+                extract(archive, target, fmu)
+            _extracted[key] = target
         return _extracted[key]
 
 

@@ -78,7 +78,7 @@ def _load_or_build() -> ctypes.PyDLL:
     lib.run_points.argtypes = [
         ctypes.POINTER(Node), ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int, ctypes.c_double,
         ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_double),
-        ctypes.c_long, ctypes.POINTER(Failure),
+        ctypes.c_long, ctypes.POINTER(Failure), ctypes.POINTER(ctypes.c_int),
     ]
     return lib
 
@@ -122,14 +122,17 @@ class NativeLoop:
         """The FMI function that failed (after :meth:`run` returned -1)."""
         return FUNCTION_NAMES[self.versions[self.failure.node]][self.failure.function]
 
-    def run(self, t0: float, h: float, k0: int, block: np.ndarray, last: int) -> int:
+    def run(self, t0: float, h: float, k0: int, block: np.ndarray, last: int, stop=None) -> int:
         """Communication points k0 .. k0 + len(block) - 1 into ``block`` (rows: time, outputs).
 
-        Returns the rows written; -1 if an FMU failed (see :attr:`failure`).
+        ``stop`` is a ``ctypes.c_int`` read after every recorded point: non-zero ends the block
+        there (before the step). Returns the rows written; -1 if an FMU failed (see
+        :attr:`failure`).
         """
         assert block.flags.c_contiguous and block.dtype == np.float64
         k1 = k0 + block.shape[0] - 1
         return self.lib.run_points(
             self._c_nodes, self._order, len(self.nodes), self.jacobi, t0, h, k0, k1, last,
             block.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), block.shape[1], ctypes.byref(self.failure),
+            None if stop is None else ctypes.pointer(stop),
         )

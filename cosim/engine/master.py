@@ -36,6 +36,7 @@ from auv_model.integrators import step_count as whole_steps
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
+from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
 from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
 from cosim.engine.preflight import check_system, execution_order, with_interfaces
@@ -43,6 +44,10 @@ from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+
+#: Communication points between two looks at the progress (and, in the compiled loop, between
+#: two returns to Python, where signal handlers run).
+PROGRESS_POINTS = 4096
 
 #: The variable types the master exchanges (float64 in both FMI versions).
 REAL_TYPES = ("Real", "Float64")
@@ -76,6 +81,25 @@ class SimulationError(CosimError, RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.cause = cause
+
+
+class RunInterrupted(SimulationError):
+    """A stop was requested (Ctrl-C, SIGTERM: :mod:`cosim.engine.interrupts`); the run ended
+    at the communication point ``time`` after recording it. ``signum`` is the signal."""
+
+    def __init__(self, partial: "RunResult", signum: int | None, time: float) -> None:
+        self.signum = signum
+        self.time = time
+        cause = f"signal {signal_name(signum)}" if signum else "a stop request"
+        super().__init__(f"interrupted at t = {time:.12g} s by {cause}", partial)
+
+
+class _Stopped(CosimError):
+    """Raised by the loops when the stop request is seen (turned into :class:`RunInterrupted`)."""
+
+    def __init__(self, time: float) -> None:
+        super().__init__(f"stopped at t = {time!r} s")
+        self.time = time
 
 
 @dataclass(frozen=True)
@@ -151,8 +175,14 @@ class Master:
     def __init__(self, system: System, settings: RunSettings = RunSettings(),
                  model_descriptions: Mapping[str, ModelDescription] | None = None, *, check: bool = True,
                  validate_fmus: bool = False, instance_factory: InstanceFactory | None = None,
-                 native_loop: bool = True, order: Sequence[str] | None = None) -> None:
+                 native_loop: bool = True, order: Sequence[str] | None = None,
+                 stop: StopRequest | None = None, progress: Callable[[float], None] | None = None) -> None:
         self.system = system
+        # checked at every communication point: a set request ends the run there (RunInterrupted);
+        # the command line passes cosim.engine.interrupts.STOP, which its signal handlers set
+        self.stop = stop
+        # called with the time reached every PROGRESS_POINTS communication points or so
+        self.progress = progress
         # run the communication points in the compiled loop of cosim.engine.loop where it builds
         self.use_native_loop = native_loop
         # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
@@ -289,6 +319,12 @@ class Master:
                     self._python_loop(nodes, recorder)
             finally:
                 wall = _time.perf_counter() - started
+        except _Stopped as stopped:
+            signum = self.stop.signum if self.stop is not None else None
+            interrupted = RunInterrupted(self._result(recorder, columns, self.steps_done, wall, error=""),
+                                         signum, stopped.time)
+            interrupted.partial.error = str(interrupted)
+            raise interrupted from None
         except (FMUError, CosimError, OSError) as exc:
             partial = self._result(recorder, columns, self.steps_done, wall, error=str(exc))
             raise SimulationError(str(exc), partial, exc) from exc
@@ -324,6 +360,8 @@ class Master:
         gauss_seidel = s.algorithm == "gauss-seidel"
         h, t0, n_steps = s.step, self.t0, self.n
         record = recorder.record
+        stop = self.stop.flag if self.stop is not None else None
+        progress = self.progress
         insts = [node.inst for node in nodes]
         row = np.empty(sum(node.outputs.n for node in nodes))
         slices, start = [], 0
@@ -348,6 +386,10 @@ class Master:
             record(t, row)
             if k == n_steps:
                 break
+            if stop is not None and stop.value:
+                raise _Stopped(t)
+            if progress is not None and k % PROGRESS_POINTS == 0:
+                progress(t)
             for inst in insts:
                 inst.do_step(t, h)
             self.steps_done = k + 1
@@ -358,10 +400,12 @@ class Master:
         :meth:`_python_loop`."""
         s = self.settings
         loop = NativeLoop(lib, nodes, jacobi=s.algorithm == "jacobi")
+        stop = self.stop.flag if self.stop is not None else None
         k, last = 0, self.n
         while k <= last:
-            block = recorder.reserve(last + 1 - k)
-            written = loop.run(self.t0, s.step, k, block, last)
+            # a block at a time, so that signal handlers and the progress report run in between
+            block = recorder.reserve(min(last + 1 - k, PROGRESS_POINTS))
+            written = loop.run(self.t0, s.step, k, block, last, stop)
             if written < 0:
                 f = loop.failure
                 failed_in_step = f.function == STEP
@@ -378,6 +422,11 @@ class Master:
             recorder.commit(written)
             k += written
             self.steps_done = min(k, last)
+            if k <= last and stop is not None and stop.value:
+                self.steps_done = k - 1
+                raise _Stopped(self.t0 + (k - 1) * s.step)
+            if self.progress is not None and k <= last:
+                self.progress(self.t0 + (k - 1) * s.step)
 
     def _result(self, recorder, columns, steps, wall, error=None) -> RunResult:
         """The run's result; when streaming, the rows are in the CSV file only (reading them

@@ -37,6 +37,7 @@ from fmpy.validation import validate_fmu
 
 from fmu_src.units import SIUnit, si_unit
 
+from cosim.archives import ArchiveError, check_fmu
 from cosim.errors import SystemCheckError
 from cosim.engine.system import Component, Connection, ParameterValue, System
 
@@ -146,7 +147,12 @@ def units_compatible(a: str, b: str) -> bool:
 
 
 def _read_model_description(path: Path) -> tuple[ModelDescription | None, str | None]:
-    # Schema and rule validation is validate_fmu's job; this only needs the structure.
+    # Schema and rule validation is validate_fmu's job; this only needs the structure, after
+    # the archive and its XML are found safe to read.
+    try:
+        check_fmu(path)
+    except ArchiveError as error:
+        return None, str(error).removeprefix(f"{path}: ")
     try:
         return read_model_description(str(path), validate=False), None
     except Exception as error:  # fmpy raises bare Exception, zipfile and lxml errors alike
@@ -568,6 +574,11 @@ def _check_fmu_files(system: System, covered: Iterable[str], validate: bool) -> 
     users = _users(paths)
     if validate:
         for path, components in users.items():
+            try:
+                check_fmu(path)
+            except ArchiveError as error:
+                problems.append(f"{_who(path, components)}: {str(error).removeprefix(f'{path}: ')}")
+                continue
             problems += [f"{_who(path, components)}: {p}" for p in validate_fmu(str(path))]
     return problems + _check_module_collisions(users)
 

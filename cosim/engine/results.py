@@ -8,14 +8,20 @@ structured variable name, e.g. ``plant.eta.x`` or ``controller.tau.X``.
 communication step, and can stream full chunks to a CSV file so that memory stays bounded
 for very long runs. :func:`write_csv` and :func:`read_csv` use the FMI cross-check CSV layout
 and round-trip every float64 exactly; :func:`write_parquet` and :func:`read_parquet` are the
-columnar alternative for large sweeps (they need the optional ``pyarrow`` package).
+columnar alternative for large sweeps (they need the optional ``pyarrow`` package). Every file
+is written to a temporary name and renamed into place (:mod:`cosim.files`), so a folder never
+holds a cut or empty results file, whenever the writer is stopped.
 """
 
 from __future__ import annotations
 
 import csv
+import os
+import shutil
+import itertools
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import IO
@@ -24,6 +30,7 @@ import numpy as np
 from numpy.lib import recfunctions
 
 from cosim.errors import CosimError
+from cosim.files import AtomicFile, atomic_path
 
 TIME = "time"
 
@@ -93,6 +100,64 @@ def require_columns(result: np.ndarray, names: Iterable[str], needed_by: str) ->
         raise MissingColumnsError(missing, available, needed_by)
 
 
+#: Results held in memory up to this size (MB); a larger run streams its rows to disk.
+DEFAULT_MEMORY_LIMIT_MB = 1000
+#: The environment variable that sets another memory limit (MB).
+MEMORY_LIMIT_ENV = "AUV_COSIM_MAX_MEMORY_MB"
+#: Characters a value takes in a CSV row, for the size estimate (a float64's shortest repr,
+#: typically 17 to 19 digits with sign, point and exponent, and the comma).
+CSV_BYTES_PER_VALUE = 20
+
+
+def memory_limit_bytes() -> int:
+    """The in-memory limit of a run's results: ``$AUV_COSIM_MAX_MEMORY_MB`` MB, else the default."""
+    text = os.environ.get(MEMORY_LIMIT_ENV, "").strip()
+    try:
+        megabytes = float(text) if text else float(DEFAULT_MEMORY_LIMIT_MB)
+    except ValueError:
+        megabytes = float("nan")
+    if not 0 < megabytes < float("inf"):
+        raise ResultsError(f"{MEMORY_LIMIT_ENV}={text!r}: expected a number of megabytes > 0")
+    return int(megabytes * 10**6)
+
+
+def _size(count: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if count >= scale:
+            return f"{count / scale:.3g} {unit}"
+    return f"{count:.0f} B"
+
+
+@dataclass(frozen=True)
+class RecordingPlan:
+    """How a run of ``rows`` rows of ``columns`` values (time excluded) is recorded: in memory,
+    or streamed to the CSV file when the rows would take more than :func:`memory_limit_bytes`."""
+
+    rows: int
+    columns: int
+    memory_bytes: int
+    csv_bytes: int
+    stream: bool
+
+    def describe(self) -> str:
+        return (f"{self.rows} rows of {self.columns + 1} columns (about {_size(self.memory_bytes)} in "
+                f"memory, {_size(self.csv_bytes)} of CSV)")
+
+
+def plan_recording(rows: int, columns: int, folder: Path | str, *, what: str = "the run") -> RecordingPlan:
+    """The :class:`RecordingPlan` of a run, estimated before it starts; a run whose CSV would not
+    fit in the free space of ``folder`` is refused with the figures (:class:`ResultsError`)."""
+    values = int(rows) * (int(columns) + 1)
+    memory = values * 8
+    csv_bytes = values * CSV_BYTES_PER_VALUE
+    plan = RecordingPlan(int(rows), int(columns), memory, csv_bytes, memory > memory_limit_bytes())
+    free = shutil.disk_usage(folder).free
+    if csv_bytes > free:
+        raise ResultsError(f"{what} would record {plan.describe()}, more than the {_size(free)} free in "
+                           f"{folder}; choose a larger --step or a shorter --stop-time")
+    return plan
+
+
 class Recorder:
     """Collects the rows of a run: one call of :meth:`record` per communication point.
 
@@ -141,9 +206,9 @@ class Recorder:
         self._count = 0  # rows held in the buffer
         self._flushed = 0  # rows already written to the stream
         self._finished = False
-        self._file: IO[str] | None = None
+        self._file: AtomicFile | None = None
         if self.path is not None:
-            self._file = open(self.path, "w", encoding="utf-8", newline="")
+            self._file = AtomicFile(self.path)
             self._file.write(_csv_header(self.names))
             self._file.flush()
         self._row_format = _row_format(self._width + 1)
@@ -210,18 +275,22 @@ class Recorder:
         self._file.flush()
 
     def finish(self) -> Path | None:
-        """End recording; in streaming mode write the remaining rows and close the file.
+        """End recording; in streaming mode write the remaining rows and put the file in place.
 
-        Returns the streamed file's path (None in memory mode). Calling it again does nothing;
-        :meth:`record` afterwards is an error, :meth:`result` still works.
+        The streamed rows go to a temporary file beside :attr:`path` that replaces it only
+        here (:class:`cosim.files.AtomicFile`): until then, and if the process is killed, the
+        folder keeps whatever file it held. Returns the streamed file's path (None in memory
+        mode). Calling it again does nothing; :meth:`record` afterwards is an error,
+        :meth:`result` still works.
         """
         if not self._finished:
             self._finished = True
             if self._file is not None:
                 try:
                     self._flush()
+                    self._file.commit()
                 finally:
-                    self._file.close()
+                    self._file.discard()
                     self._file = None
         return self.path
 
@@ -253,6 +322,12 @@ class Recorder:
         return self._count
 
     @property
+    def stream_file(self) -> Path | None:
+        """The file the rows are streamed to now: a temporary file beside :attr:`path` until
+        :meth:`finish` puts it in place, then :attr:`path` (None in memory mode)."""
+        return self._file.temporary if self._file is not None else self.path
+
+    @property
     def streaming(self) -> bool:
         """True if the rows go to :attr:`path`."""
         return self.path is not None
@@ -272,6 +347,7 @@ class Recorder:
             return recfunctions.unstructured_to_structured(np.array(block, copy=True), dtype=dtype)
         if self._file is not None:
             self._flush()
+            return read_csv(self._file.temporary, columns=columns)
         return read_csv(self.path, columns=columns)
 
 
@@ -292,7 +368,7 @@ def write_csv(result: np.ndarray, path: Path | str) -> Path:
     _check_result_layout(result, names)
     row_format = _row_format(len(names))
     values = recfunctions.structured_to_unstructured(result[list(names)], dtype=np.float64)
-    with open(path, "w", encoding="utf-8", newline="") as file:
+    with AtomicFile(path) as file:
         file.write(_csv_header(names))
         _write_rows(file, values, row_format)
     return path
@@ -331,6 +407,30 @@ def read_csv(path: Path | str, columns: Sequence[str] | None = None) -> np.ndarr
     return recfunctions.unstructured_to_structured(np.ascontiguousarray(data), dtype=dtype)
 
 
+def read_csv_blocks(path: Path | str, columns: Sequence[str] | None = None,
+                    block_rows: int = 1 << 20) -> Iterator[np.ndarray]:
+    """The rows of a CSV file written by :func:`write_csv` as results of at most ``block_rows``
+    rows each, in order (``columns`` as for :func:`read_csv`), so that a file larger than memory
+    can be reduced block by block."""
+    path = Path(path)
+    with open(path, encoding="utf-8", newline="") as file:
+        header_line = file.readline()
+        if not header_line.strip():
+            raise ResultsError(f"{path}: empty file, expected a header line starting with \"time\"")
+        names = tuple(next(csv.reader([header_line])))
+        if names[0] != TIME:
+            raise ResultsError(f"{path}: the first column is {names[0]!r}, expected 'time'")
+        selected = _selected_columns(names, columns, f"read_csv_blocks({path})")
+        usecols = [names.index(name) for name in selected]
+        dtype = np.dtype([(name, np.float64) for name in selected])
+        while lines := list(itertools.islice(file, block_rows)):
+            try:
+                data = np.loadtxt(lines, delimiter=",", dtype=np.float64, ndmin=2, usecols=usecols)
+            except ValueError as exc:
+                raise ResultsError(f"{path}: not a numeric CSV with {len(names)} columns: {exc}") from exc
+            yield recfunctions.unstructured_to_structured(np.ascontiguousarray(data), dtype=dtype)
+
+
 # -- Parquet -------------------------------------------------------------------------------
 
 
@@ -344,7 +444,8 @@ def write_parquet(result: np.ndarray, path: Path | str) -> Path:
     names = _field_names(result)
     _check_result_layout(result, names)
     table = pa.table({name: np.ascontiguousarray(result[name], dtype=np.float64) for name in names})
-    pq.write_table(table, path)
+    with atomic_path(path) as temporary:
+        pq.write_table(table, temporary)
     return path
 
 
@@ -442,7 +543,7 @@ def _row_format(width: int) -> str:
     return ",".join(["%r"] * width) + "\n"
 
 
-def _write_rows(file: IO[str], block: np.ndarray, row_format: str) -> None:
+def _write_rows(file: IO[str] | AtomicFile, block: np.ndarray, row_format: str) -> None:
     """Append the CSV lines of a 2-D float64 block; ``%r`` of a float is its shortest exact repr.
 
     Formatted a few thousand rows at a time, so the text never costs more memory than the block.
@@ -453,6 +554,7 @@ def _write_rows(file: IO[str], block: np.ndarray, row_format: str) -> None:
 
 
 __all__ = [
-    "DEFAULT_CHUNK_ROWS", "MissingColumnsError", "Recorder", "ResultsError", "TIME", "column", "from_arrays",
-    "read_csv", "read_parquet", "require_columns", "result_dtype", "write_csv", "write_parquet",
+    "DEFAULT_CHUNK_ROWS", "DEFAULT_MEMORY_LIMIT_MB", "MEMORY_LIMIT_ENV", "MissingColumnsError", "Recorder",
+    "RecordingPlan", "memory_limit_bytes", "plan_recording", "ResultsError", "TIME", "column", "from_arrays",
+    "read_csv", "read_csv_blocks", "read_parquet", "require_columns", "result_dtype", "write_csv", "write_parquet",
 ]

@@ -32,6 +32,7 @@ from fmu_src.native_plant import NativeBuildError, build_native_plant
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
 from cosim.spiral.crosscheck import write_cross_check
+from cosim.files import check_output_dir, staged_files
 from cosim.spiral.scenario import FMU_NAMES, spiral_system
 from cosim.ssp.archive import write_ssp
 from cosim.version import package_version
@@ -84,9 +85,11 @@ def build_fmu_set(folder: Path, *, fmi_version: int = 2,
     """
     folder = Path(folder)
     try:
-        fmus = build_all(folder, start_values, fmi_version=fmi_version)
+        with staged_files(folder) as staging:  # each FMU appears whole, or not at all
+            built = build_all(staging, start_values, fmi_version=fmi_version)
     except BuildError as exc:
         raise CosimError(str(exc)) from exc
+    fmus = {model: folder / path.name for model, path in built.items()}
     ssp = write_ssp(_spiral_system_of_build(folder, start_values or {}), folder / SPIRAL_SSP)
     folders = None
     if cross_check:
@@ -116,8 +119,7 @@ def build_project(out_dir: Path, *, native: bool = True,
     ``fmi_versions=(2, 3)`` adds the FMI 3.0 FMUs and their spiral.ssp in ``out_dir/fmi3``.
     ``cross_check`` adds the FMI cross-check folders of every FMU set (see the module doc).
     """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_output_dir(out_dir)
     unknown = sorted(set(fmi_versions) - set(FMI_VERSIONS))
     if unknown:
         raise CosimError(f"FMI version(s) {unknown} are not supported; choose from {list(FMI_VERSIONS)}")
@@ -134,7 +136,8 @@ def build_project(out_dir: Path, *, native: bool = True,
     native_fmu, note = None, None
     if native:
         try:
-            native_fmu = build_native_plant(out_dir)
+            with staged_files(out_dir) as staging:
+                native_fmu = out_dir / build_native_plant(staging).name
         except NativeBuildError as exc:
             note = str(exc)
     return BuildReport(out_dir, fmus, ssp, native_fmu, note, sets)

@@ -51,6 +51,7 @@ from fmpy.model_description import ModelDescription
 from fmpy.util import read_ref_opt_file, validate_result
 from fmu_src.build import BuildError, build_fmu, built_start_values
 
+from cosim.files import atomic_path, atomic_write, staged_files
 from cosim.engine.fmi import RealBuffer, extracted, instance_for
 from cosim.engine.master import Master, RunSettings, step_count
 from cosim.engine.results import from_arrays, write_csv
@@ -168,13 +169,11 @@ def _write_folder(system: System, name: str, md: ModelDescription, result: np.nd
 
     in_path = write_csv(inputs, folder / f"{model}_in.csv") if input_names else None
     ref_path = write_csv(reference, folder / f"{model}_ref.csv")
-    opt_path = folder / f"{model}_ref.opt"
-    opt_path.write_text(
-        f"StartTime, {settings.start_time!r}\nStopTime, {settings.stop_time!r}\n"
-        f"StepSize, {settings.step!r}\nRelTol, {settings.rel_tol!r}\n", encoding="utf-8")
-    readme = folder / "ReadMe.md"
-    readme.write_text(_readme(system, name, md, input_names, drivers, outputs, noise, time, deviation, settings),
-                      encoding="utf-8")
+    opt_path = atomic_write(folder / f"{model}_ref.opt",
+                            f"StartTime, {settings.start_time!r}\nStopTime, {settings.stop_time!r}\n"
+                            f"StepSize, {settings.step!r}\nRelTol, {settings.rel_tol!r}\n")
+    readme = atomic_write(folder / "ReadMe.md",
+                          _readme(system, name, md, input_names, drivers, outputs, noise, time, deviation, settings))
     return CrossCheckFolder(model, folder, fmu, ref_path, opt_path, readme, in_path, float(deviation.max()))
 
 
@@ -184,11 +183,14 @@ def _fmu_copy(system: System, name: str, md: ModelDescription, folder: Path) -> 
     bindings = dict(system.component(name).parameters)
     target = folder / f"{md.modelName}.fmu"
     if not bindings:
-        shutil.copy2(source, target)
+        with atomic_path(target) as temporary:
+            shutil.copy2(source, temporary)
         return target
     version = int(md.fmiVersion.split(".")[0])
     try:
-        return build_fmu(md.modelName, folder, {**built_start_values(source), **bindings}, fmi_version=version)
+        with staged_files(folder) as staging:
+            built = build_fmu(md.modelName, staging, {**built_start_values(source), **bindings}, fmi_version=version)
+        return folder / built.name
     except BuildError as exc:
         raise CrossCheckError(f"component '{name}': {exc}") from exc
 

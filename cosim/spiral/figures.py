@@ -24,6 +24,7 @@ from matplotlib.patches import Patch
 from fmu_src.interface import UNITS
 
 from cosim.engine.results import TIME, ResultsError, require_columns
+from cosim.files import atomic_path
 from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
@@ -343,10 +344,11 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
 
 
 def save_figure(figure: Figure, path: Path | str) -> Path:
-    """Write ``figure`` as PNG at :data:`DPI` and return the path."""
+    """Write ``figure`` as PNG at :data:`DPI` and return the path (replaced atomically,
+    :func:`cosim.files.atomic_path`)."""
     path = Path(path)
-    with matplotlib.rc_context(STYLE):
-        figure.savefig(path, dpi=DPI, format="png")
+    with matplotlib.rc_context(STYLE), atomic_path(path) as temporary:
+        figure.savefig(temporary, dpi=DPI, format="png")
     return path
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from fmu_src.interface import ETA, P_D, TAU
 
 from cosim.engine.results import TIME, column, require_columns
+from cosim.files import atomic_write
 
 #: Component names of the spiral system.
 PLANT = "plant"
@@ -45,6 +46,7 @@ _TIME_SLACK_S = 1e-9
 #: The keys of a summary, in the order they are written.
 SUMMARY_KEYS = (
     "stop_time_s",
+    "time_reached_s",
     "step_s",
     "algorithm",
     "final_error_m",
@@ -59,6 +61,11 @@ SUMMARY_KEYS = (
     "loop",
 )
 
+#: How a run ended, as ``summary.json`` says in ``status``.
+STATUSES = ("completed", "interrupted", "failed")
+
+#: The keys of ``summary.json``: how the run ended, the metrics, how it was made.
+RECORD_KEYS = ("status", "error", *SUMMARY_KEYS, "provenance")
 
 #: The columns a tracking summary and its figures need.
 TRACKING_COLUMNS = POSITION_COLUMNS + REFERENCE_COLUMNS + TAU_COLUMNS
@@ -103,6 +110,80 @@ def settle_time(time: np.ndarray, error: np.ndarray, threshold: float) -> float 
     return float(time[last + 1])
 
 
+class _Metrics:
+    """The summary metrics, accumulated over the rows of a run in blocks (so that a run
+    streamed to disk is summarised without holding it in memory); one block gives exactly
+    what :func:`summarize` computes."""
+
+    def __init__(self) -> None:
+        self.rows = 0
+        self.last_time: float | None = None
+        self.last_error: float | None = None
+        self.steady = 0
+        self.steady_max = -math.inf
+        self.steady_square_sum = 0.0
+        self.peak = dict.fromkeys(TAU_KEYS, 0.0)
+        self.steady_tau_sum = dict.fromkeys(TAU_KEYS, 0.0)
+        # per threshold: the settle time candidate, and whether the last sample was not below
+        self.settle: dict[str, float | None] = dict.fromkeys(SETTLE_THRESHOLDS_M)
+        self.pending = dict.fromkeys(SETTLE_THRESHOLDS_M, False)
+
+    def add(self, time: np.ndarray, error: np.ndarray, tau: dict[str, np.ndarray]) -> None:
+        if time.size == 0:
+            return
+        steady = time >= TRANSIENT_END_S - _TIME_SLACK_S
+        n_steady = int(np.count_nonzero(steady))
+        if n_steady:
+            self.steady += n_steady
+            self.steady_max = float(np.max([self.steady_max, np.max(error[steady])]))
+            self.steady_square_sum += float(np.sum(np.square(error[steady])))
+            for key in TAU_KEYS:
+                self.steady_tau_sum[key] += float(np.sum(tau[key][steady]))
+        for key in TAU_KEYS:
+            self.peak[key] = float(np.max([self.peak[key], np.max(np.abs(tau[key]))]))
+        for key, threshold in SETTLE_THRESHOLDS_M.items():
+            not_below = np.flatnonzero(~(error < threshold))
+            if not_below.size == 0:
+                if self.pending[key] or self.rows == 0:
+                    self.settle[key] = float(time[0])
+                self.pending[key] = False
+            elif not_below[-1] == time.size - 1:
+                self.settle[key], self.pending[key] = None, True
+            else:
+                self.settle[key], self.pending[key] = float(time[not_below[-1] + 1]), False
+        self.rows += time.size
+        self.last_time, self.last_error = float(time[-1]), float(error[-1])
+
+    def summary(self, *, stop_time: float, step: float, algorithm: str, wall_time_s: float, steps: int,
+                completed: bool = True, loop: str | None = None) -> dict[str, Any]:
+        reached = completed and self.rows > 0
+        has_steady = reached and self.steady > 0
+        summary: dict[str, Any] = {
+            "stop_time_s": float(stop_time),
+            "time_reached_s": self.last_time,
+            "step_s": float(step),
+            "algorithm": str(algorithm),
+            "final_error_m": self.last_error if reached else None,
+            "max_error_after_100s_m": self.steady_max if has_steady else None,
+            "rms_error_after_100s_m": math.sqrt(self.steady_square_sum / self.steady) if has_steady else None,
+        }
+        for key in SETTLE_THRESHOLDS_M:
+            summary[key] = self.settle[key] if reached and not self.pending[key] else None
+        summary["peak_abs_tau"] = {key: self.peak[key] if reached else None for key in TAU_KEYS}
+        summary["mean_tau_after_100s"] = {
+            key: self.steady_tau_sum[key] / self.steady if has_steady else None for key in TAU_KEYS}
+        summary["steps"] = int(steps)
+        summary["wall_time_s"] = float(wall_time_s)
+        summary["loop"] = loop
+        return summary
+
+
+def _add_rows(metrics: _Metrics, result: np.ndarray) -> None:
+    metrics.add(np.asarray(result[TIME], dtype=np.float64), error_norm(result),
+                {key: np.asarray(result[column(CONTROLLER, "tau." + key)], dtype=np.float64)
+                 for key in TAU_KEYS})
+
+
 def summarize(
     result: np.ndarray,
     *,
@@ -111,71 +192,73 @@ def summarize(
     algorithm: str,
     wall_time_s: float,
     steps: int,
+    completed: bool = True,
     loop: str | None = None,
 ) -> dict[str, Any]:
-    """The metrics of ``summary.json`` for one run, as a dict with the keys :data:`SUMMARY_KEYS`.
+    """The metrics of one run, as a dict with the keys :data:`SUMMARY_KEYS`.
 
     ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
     :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).
-    ``stop_time``, ``step``, ``algorithm`` (``"reference"`` for the continuous-time reference run),
-    ``wall_time_s`` (of the simulation loop alone), ``steps`` and ``loop`` (the master's stepping
-    loop, ``"compiled"`` or ``"python"``; None for the reference run) are copied into the summary.
+    ``stop_time`` (the one asked for), ``step``, ``algorithm`` (``"reference"`` for the
+    continuous-time reference run), ``wall_time_s`` (of the simulation loop alone), ``steps`` and
+    ``loop`` (the master's stepping loop, ``"compiled"`` or ``"python"``; None for the reference
+    run) are copied into the summary; ``time_reached_s`` is the last recorded time.
 
-    * ``final_error_m``: |e| at the last recorded row, which is the stop time unless the run
-      failed early.
+    * ``final_error_m``: |e| at the stop time.
     * ``max_error_after_100s_m``, ``rms_error_after_100s_m``, ``mean_tau_after_100s``: over the
-      samples with t ≥ 100 s, each sample weighted equally (the grids are uniform). If the run
-      recorded nothing at t ≥ 100 s (a stop time below 100 s, or a failure before), these are
-      None (``mean_tau_after_100s`` is then ``{"X": None, "M": None, "N": None}``).
+      samples with t ≥ 100 s, each sample weighted equally (the grids are uniform); None if the
+      run is shorter than 100 s (``mean_tau_after_100s`` is then ``{"X": None, "M": None, "N": None}``).
     * ``settle_time_10cm_s``, ``settle_time_1cm_s``: see :func:`settle_time`; None if never settled.
     * ``peak_abs_tau``: max |X|, |M|, |N| over the whole run (N, N m, N m).
+
+    A run that did not reach its stop time (``completed=False``: interrupted or failed) never
+    covered the windows these metrics are defined over, so all of them are None; only
+    ``time_reached_s``, ``steps`` and ``wall_time_s`` describe it.
 
     Values are Python floats or None; a non-finite value (a diverged run) stays a float here and
     becomes null in :func:`write_summary`.
     """
     require_columns(result, TRACKING_COLUMNS, "summarize")
-    time = np.asarray(result[TIME], dtype=np.float64)
-    error = error_norm(result)
-    steady = time >= TRANSIENT_END_S - _TIME_SLACK_S
-    has_steady = bool(np.any(steady))
-    has_rows = time.size > 0
+    metrics = _Metrics()
+    _add_rows(metrics, result)
+    return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
+                           steps=steps, completed=completed, loop=loop)
 
-    def tau(key: str) -> np.ndarray:
-        return np.asarray(result[column(CONTROLLER, "tau." + key)], dtype=np.float64)
 
-    summary: dict[str, Any] = {
-        "stop_time_s": float(stop_time),
-        "step_s": float(step),
-        "algorithm": str(algorithm),
-        "final_error_m": float(error[-1]) if has_rows else None,
-        "max_error_after_100s_m": float(np.max(error[steady])) if has_steady else None,
-        "rms_error_after_100s_m": (
-            float(np.sqrt(np.mean(np.square(error[steady])))) if has_steady else None
-        ),
-    }
-    for key, threshold in SETTLE_THRESHOLDS_M.items():
-        summary[key] = settle_time(time, error, threshold)
-    summary["peak_abs_tau"] = {
-        key: float(np.max(np.abs(tau(key)))) if has_rows else None for key in TAU_KEYS
-    }
-    summary["mean_tau_after_100s"] = {
-        key: float(np.mean(tau(key)[steady])) if has_steady else None for key in TAU_KEYS
-    }
-    summary["steps"] = int(steps)
-    summary["wall_time_s"] = float(wall_time_s)
-    summary["loop"] = loop
-    return summary
+def summarize_csv(path: Path | str, *, block_rows: int = 1 << 20, **settings: Any) -> dict[str, Any]:
+    """:func:`summarize` of a results CSV, read a block of rows at a time, so that memory stays
+    bounded however long the run (``settings`` as for :func:`summarize`)."""
+    from cosim.engine.results import read_csv_blocks
+
+    metrics = _Metrics()
+    for block in read_csv_blocks(path, TRACKING_COLUMNS, block_rows):
+        _add_rows(metrics, block)
+    return metrics.summary(**settings)
+
+
+def summary_record(metrics: Mapping[str, Any] | None, *, status: str, error: str | None = None,
+                   provenance: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The content of ``summary.json``: ``status`` (one of :data:`STATUSES`), ``error`` (the
+    message of a failed run, the signal of an interrupted one, else None), the metrics of
+    :func:`summarize` (None for a system without the tracking columns) and ``provenance``
+    (:func:`cosim.engine.provenance.provenance`)."""
+    if status not in STATUSES:
+        raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
+    record: dict[str, Any] = {"status": status, "error": error}
+    record.update(metrics if metrics is not None else dict.fromkeys(SUMMARY_KEYS))
+    record["provenance"] = dict(provenance) if provenance is not None else None
+    return record
 
 
 def write_summary(summary: Mapping[str, Any], path: Path | str) -> Path:
     """Write ``summary`` as JSON (indent 2, trailing newline) and return the path.
 
-    NaN and infinities become null, so the file is strict JSON that any parser reads.
+    NaN and infinities become null, so the file is strict JSON that any parser reads. The file
+    is replaced atomically (:func:`cosim.files.atomic_write`).
     """
     path = Path(path)
     text = json.dumps(_json_safe(summary), indent=2, allow_nan=False)
-    path.write_text(text + "\n", encoding="utf-8")
-    return path
+    return atomic_write(path, text + "\n")
 
 
 def read_summary(path: Path | str) -> dict[str, Any]:
@@ -201,6 +284,7 @@ def _json_safe(value: Any) -> Any:
 
 __all__ = [
     "CONTROLLER", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
-    "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm", "position_error",
-    "read_summary", "settle_time", "summarize", "write_summary",
+    "RECORD_KEYS", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
+    "position_error", "read_summary", "settle_time", "summarize", "summarize_csv", "summary_record",
+    "write_summary",
 ]

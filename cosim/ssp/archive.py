@@ -6,9 +6,13 @@ parameter, one inline parameter set ``initialValues`` per component, a default e
 ``docs/ssp-notes.md`` says why each choice, and what each tool accepts.
 
 The reader accepts both binding forms (several bindings per component apply in order, later
-values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources; it
-raises :class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a truncated
-or corrupt archive, a missing ``SystemStructure.ssd``, a component whose FMU is missing,
+values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources that
+resolve inside the archive (for an ``.ssd`` on disk: inside its folder); it raises
+:class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a DOCTYPE or entity
+reference (SSP files have neither), a truncated, corrupt or oversized archive (more than
+``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked, see :mod:`cosim.archives`), a missing
+``SystemStructure.ssd``, a component or parameter ``source`` outside the archive (naming the
+element, the attribute and the path), a component whose FMU is missing, an empty system name,
 unknown or unsupported types and elements, and connections to undeclared connectors; then it
 validates the SSD and every ``.ssv`` file against the SSP 1.0 schemas that FMPy ships (as FMPy's
 own reader does) and reports every violation with its line. :func:`read_model` also keeps what
@@ -27,8 +31,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-import zlib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -41,8 +44,10 @@ from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from fmu_src.units import BASE_UNITS, si_unit
 from lxml import etree
 
-from cosim.cache import cache_dir
+from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, safe_parser,
+                             syntax_error_text)
 from cosim.errors import SSPError, SystemCheckError
+from cosim.files import atomic_write, scratch_dir
 from cosim.version import package_version
 from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, value_kind,
                         variable_unit)
@@ -240,19 +245,6 @@ def _interfaces_for_writing(system: System,
     return interfaces
 
 
-def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
-    """Write through ``write(file)`` into a temporary sibling, then rename it to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "wb") as file:
-            write(file)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def _relative_uri(target: Path, base: Path) -> str:
     try:
         relative = Path(os.path.relpath(target, base.resolve()))
@@ -264,18 +256,27 @@ def _relative_uri(target: Path, base: Path) -> str:
 def write_ssd(system: System, path: str | PathLike[str],
               model_descriptions: Mapping[str, ModelDescription] | None = None,
               check: bool = True) -> Path:
-    """Write ``system`` as a ``.ssd`` file; FMU sources are written relative to its directory.
+    """Write ``system`` as a ``.ssd`` file; FMU sources are written relative to its directory,
+    which must hold them (a reader refuses sources outside the folder of an ``.ssd``, so an FMU
+    elsewhere is an error here; :func:`write_ssp` packs FMUs from anywhere).
 
     Connectors are taken from the FMUs (or ``model_descriptions``, by component name). With
     ``check`` the system must pass :func:`cosim.engine.preflight.check_system` (without FMU
     validation) first, else :class:`SystemCheckError`.
     """
     path = Path(path)
+    folder = path.parent.resolve()
+    outside = [f"component '{c.name}': {system.source_path(c.name)}" for c in system.components
+               if not system.source_path(c.name).resolve().is_relative_to(folder)]
+    if outside:
+        raise SystemCheckError([f"{p} is outside {folder}, the folder of the .ssd (readers take "
+                                f"only sources inside it); put the FMUs there or write an .ssp"
+                                for p in outside], system.name)
     interfaces = _interfaces_for_writing(system, model_descriptions, check)
     sources = {c.name: _relative_uri(system.source_path(c.name), path.parent)
                for c in system.components}
     data = _serialize(_ssd_tree(system, interfaces, sources))
-    _atomic_write(path, lambda file: file.write(data))
+    atomic_write(path, data)
     return path
 
 
@@ -345,7 +346,7 @@ def write_ssp(system: System, path: str | PathLike[str],
                         archive.open(_zip_entry(member, zipfile.ZIP_STORED), "w") as target:
                     shutil.copyfileobj(source, target)
 
-    _atomic_write(path, write)
+    atomic_write(path, write)
     return path
 
 
@@ -353,12 +354,17 @@ def write_ssp(system: System, path: str | PathLike[str],
 
 
 class _Document:
-    """An SSD or SSV file being read: its display name (for errors) and its directory."""
+    """An SSD or SSV file being read: its display name (for errors), its directory, and the
+    folder every file it names must lie in (``root``: the unpacked archive, or the folder of an
+    ``.ssd`` on disk; ``container`` says which, for messages)."""
 
-    def __init__(self, file: Path, display: str) -> None:
+    def __init__(self, file: Path, display: str, root: Path | None = None,
+                 container: str | None = None) -> None:
         self.file = file
         self.display = display
         self.directory = file.parent
+        self.root = (root or file.parent).resolve()
+        self.container = container or f"the folder of the .ssd ({self.root})"
 
     def error(self, message: str, element: etree._Element | None = None) -> SSPError:
         if element is not None:
@@ -367,14 +373,19 @@ class _Document:
                         line=element.sourceline if element is not None else None)
 
     def parse(self) -> etree._Element:
-        parser = etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True)
+        """The document's root; a DOCTYPE or an entity reference is refused (SSP files have
+        neither, and they are how entity-expansion attacks come in)."""
         try:
-            return etree.parse(str(self.file), parser).getroot()
+            tree = etree.parse(str(self.file), safe_parser())
         except etree.XMLSyntaxError as error:
-            raise SSPError(f"malformed XML: {error.msg}", path=self.display,
-                           line=error.lineno) from error
+            raise SSPError(f"malformed XML: {syntax_error_text(error)}", path=self.display,
+                           line=error.lineno) from None
         except OSError as error:
-            raise SSPError(f"cannot read file: {error}", path=self.display) from error
+            raise SSPError(f"cannot read file: {error}", path=self.display) from None
+        refused = refused_xml(tree, "SSP")
+        if refused is not None:
+            raise SSPError(refused[0], path=self.display, line=refused[1])
+        return tree.getroot()
 
     def attribute(self, element: etree._Element, name: str) -> str:
         value = element.get(name)
@@ -470,7 +481,7 @@ def _binding(doc: _Document, binding: etree._Element) -> ParameterSet:
         file = _source_path(doc, binding, source)
         if not file.is_file():
             raise doc.error(f"parameter file not found: {file}", binding)
-        ssv = _Document(file, str(file))
+        ssv = _Document(file, str(file), doc.root, doc.container)
         root = ssv.parse()
         _validate(ssv, root, _SSV_SCHEMA)
         return _parameter_set(ssv, root)
@@ -509,19 +520,34 @@ def _connector_names(doc: _Document, component: etree._Element) -> set[str]:
     return names
 
 
-def _source_path(doc: _Document, element: etree._Element, source: str) -> Path:
+def _source_path(doc: _Document, element: etree._Element, source: str,
+                 attribute: str = "source") -> Path:
+    """The file ``source`` names, which must lie inside ``doc.root`` (the archive, or the folder
+    of an ``.ssd``): an absolute path, a ``file:`` URI or a relative path that leads out of it
+    is refused, naming the element, the attribute and the path."""
     if source.startswith(PROXY_SCHEME):  # ecos: the FMU runs in a proxyfmu process
         _, found, source = source.partition("file=")
         if not found:
             raise doc.error(f"proxyfmu source without a 'file=' part: {source!r}", element)
     uri = urlparse(source)
     if uri.scheme == "file":
-        return Path(url2pathname(uri.path))
-    if uri.scheme and len(uri.scheme) > 1:  # one letter: a Windows drive
+        if uri.netloc not in ("", "localhost"):
+            raise doc.error(f"attribute '{attribute}' = {source!r}: a file: URI on another host "
+                            f"is not supported; expected a path inside {doc.container}", element)
+        path = Path(url2pathname(uri.path))
+    elif uri.scheme and len(uri.scheme) > 1:  # one letter: a Windows drive
         raise doc.error(f"unsupported source URI {source!r} (expected a relative path or "
                         f"a file: URI)", element)
-    path = Path(unquote(source))
-    return path if path.is_absolute() else (doc.directory / path).resolve()
+    else:
+        path = Path(unquote(source))
+    resolved = (doc.directory / path).resolve()  # an absolute path stays itself
+    if path.is_absolute() or not resolved.is_relative_to(doc.root):
+        where = "outside the archive" if doc.container == "the archive" else \
+            f"outside {doc.container}"
+        example = "resources/X.fmu" if element.tag == _ssd("Component") else "resources/X.ssv"
+        raise doc.error(f"attribute '{attribute}' = {source!r} points {where}; expected a path "
+                        f"inside it, such as {example}", element)
+    return resolved
 
 
 def _component(doc: _Document, element: etree._Element) -> tuple[Component, set[str], tuple[ParameterSet, ...]]:
@@ -644,6 +670,8 @@ def _read_document(doc: _Document) -> SspModel:
     if system is None:
         raise doc.error("no ssd:System element", root)
     name = doc.attribute(system, "name")
+    if not name.strip():
+        raise doc.error("attribute 'name' is empty; expected the system's name", system)
     elements = _elements(doc, system)
     connections = _connections(doc, system, {c.name: names for c, names, _ in elements})
     components = [component for component, _, _ in elements]
@@ -672,43 +700,6 @@ def _read_ssd(path: str | PathLike[str]) -> SspModel:
     return _read_document(_Document(file, str(path)))
 
 
-def _check_members(archive: zipfile.ZipFile, display: str) -> None:
-    names = archive.namelist()
-    for name in names:
-        parts = Path(name).parts
-        if name.startswith(("/", "\\")) or ".." in parts or ":" in name:
-            raise SSPError(f"unsafe member path {name!r} in archive", path=display)
-    if SSD_FILE_NAME not in names:
-        found = ", ".join(n for n in names if n.endswith(".ssd")) or "no .ssd file"
-        raise SSPError(f"no {SSD_FILE_NAME} at the root of the archive (found: {found})",
-                       path=display)
-
-
-def _extract(archive: zipfile.ZipFile, destination: Path, reuse: bool) -> None:
-    """Extract into ``destination`` through a temporary sibling, so readers never see half.
-
-    With ``reuse``, a complete earlier extraction (content-keyed cache) is kept as it is.
-    """
-    marker = destination / ".complete"
-    if reuse and marker.is_file():
-        return
-    destination.parent.mkdir(parents=True, exist_ok=True)
-    temporary = Path(tempfile.mkdtemp(dir=destination.parent, prefix=".extract-"))
-    try:
-        archive.extractall(temporary)
-        (temporary / ".complete").touch()
-        if reuse and marker.is_file():  # a concurrent reader finished first: keep its copy
-            return
-        if destination.exists():
-            shutil.rmtree(destination)
-        os.replace(temporary, destination)
-    except OSError:
-        if not (reuse and marker.is_file()):  # else a concurrent extraction won the race
-            raise
-    finally:
-        shutil.rmtree(temporary, ignore_errors=True)
-
-
 def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> System:
     """Read an ``.ssp`` archive; see :func:`read_model`."""
     return _read_ssp(path, extract_dir).system
@@ -717,27 +708,34 @@ def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None 
 def _read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> SspModel:
     """Read an ``.ssp`` archive; its FMUs are extracted and sources point at them.
 
-    The archive is extracted into ``extract_dir`` (replacing what is there), by default into a
-    per-user cache directory keyed by the archive's content
-    (``ssp/<sha256>`` under :func:`cosim.cache.cache_root`), so reading the same file again costs nothing
-    and leaves no stray temporary directories.
+    The archive is checked first (:func:`cosim.archives.open_archive`: no member outside it,
+    at most ``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked) and extracted into ``extract_dir``
+    (replacing what is there), by default into a folder of its own in this process's scratch
+    folder (:func:`cosim.files.scratch_dir`), removed when the process ends. Every file the SSD
+    names must lie inside the archive.
     """
     file = Path(path)
     if not file.is_file():
         raise SSPError("no such file", path=path)
     display = str(path)
     try:
-        with zipfile.ZipFile(file) as archive:
-            _check_members(archive, display)
-            cached = extract_dir is None
-            destination = (cache_dir("ssp") / _file_digest(file)[:32] if cached
-                           else Path(extract_dir)).resolve()
-            _extract(archive, destination, reuse=cached)
-    except (zipfile.BadZipFile, zlib.error, EOFError) as error:
-        raise SSPError(f"not a valid SSP archive (truncated or corrupt zip file: {error})",
-                       path=display) from error
+        with open_archive(file, "SSP archive") as archive:
+            names = archive.namelist()
+            if SSD_FILE_NAME not in names:
+                found = ", ".join(n for n in names if n.endswith(".ssd")) or "no .ssd file"
+                raise SSPError(f"no {SSD_FILE_NAME} at the root of the archive (found: {found})",
+                               path=display)
+            if extract_dir is None:
+                destination = Path(tempfile.mkdtemp(prefix=f"{file.stem}_", dir=scratch_dir()))
+            else:
+                destination = Path(extract_dir).resolve()
+                if destination.exists():
+                    shutil.rmtree(destination)
+            extract(archive, destination, file)
+    except ArchiveError as error:
+        raise SSPError(str(error)) from None
     ssd = destination / SSD_FILE_NAME
-    return _read_document(_Document(ssd, f"{display}/{SSD_FILE_NAME}"))
+    return _read_document(_Document(ssd, f"{display}/{SSD_FILE_NAME}", destination, "the archive"))
 
 
 def read_model(path: str | PathLike[str]) -> SspModel:

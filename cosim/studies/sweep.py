@@ -87,7 +87,7 @@ from cosim.engine.results import ResultsError, from_arrays, write_csv
 from cosim.engine.system import System
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.summary import TRACKING_COLUMNS, summarize, write_summary
+from cosim.spiral.summary import TRACKING_COLUMNS, summarize, summary_record, write_summary
 from cosim.ssp.archive import read_system, write_ssp
 from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
 from cosim.studies.pool import InstancePool
@@ -360,8 +360,9 @@ def run_case(job: CaseJob) -> CaseOutcome:
     if result is not None and len(result):
         try:
             summary = summarize(result, stop_time=job.stop_time, step=job.step, algorithm=job.algorithm,
-                                wall_time_s=wall, steps=steps, loop=loop)
+                                wall_time_s=wall, steps=steps, loop=loop, completed=error is None)
             row.update(flatten(summary))
+            summary = summary_record(summary, status="completed" if error is None else "failed", error=error)
         except ResultsError as exc:  # a system without the spiral's columns: no tracking metrics
             row["error"] = error or f"no metrics: {exc}"
     csv = None

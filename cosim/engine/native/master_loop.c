@@ -104,9 +104,13 @@ int exchange_jacobi(Node* nodes, const int* order, int n_nodes, Failure* fail) {
 /* Communication points k0 .. k1 (inclusive) of the grid t_k = t0 + k h. At each: exchange,
  * record the row [t_k, outputs of node order[0], order[1], ...] into rows, and, if k < last,
  * step every node from t_k to t_{k+1}. Returns the number of rows written, or -1 with *fail
- * set (the rows up to and including the failing point are written: fail->tick + 1 - k0). */
+ * set (the rows up to and including the failing point are written: fail->tick + 1 - k0).
+ * If *stop is non-zero after a point is recorded (a signal handler of the host set it, maybe
+ * during an FMU call), the loop returns before stepping: fewer rows than asked for, the last
+ * one the point the run stopped at. */
 long run_points(Node* nodes, const int* order, int n_nodes, int jacobi, double t0, double h,
-                long k0, long k1, long last, double* rows, long row_width, Failure* fail) {
+                long k0, long k1, long last, double* rows, long row_width, Failure* fail,
+                const volatile int* stop) {
     long k;
     int i;
     size_t j;
@@ -121,6 +125,7 @@ long run_points(Node* nodes, const int* order, int n_nodes, int jacobi, double t
             for (j = 0; j < n->n_out; j++) *row++ = n->out[j];
         }
         if (k == last) break;
+        if (stop && *stop) return k - k0 + 1;
         for (i = 0; i < n_nodes; i++) CHECK(do_step(&nodes[order[i]], t, h), order[i], STEP);
     }
     return k1 - k0 + 1;

@@ -1,0 +1,238 @@
+"""Zip archives (FMUs and SSP files) and their XML, checked before anything is read or unpacked.
+
+:func:`open_archive` opens an ``.fmu`` or ``.ssp`` and refuses, with one line naming the file
+and the cause, a file that is not a zip archive or is truncated or corrupt, a member whose
+path is absolute or leaves the archive (``/x``, ``../x``, ``C:x``, a backslash path), and an
+archive whose members expand to more than :func:`max_extract_bytes` (default
+:data:`DEFAULT_MAX_EXTRACT_MB` MB; the environment variable ``AUV_COSIM_MAX_EXTRACT_MB`` sets
+another limit). :func:`extract` unpacks a checked archive and counts the bytes it writes, so an
+archive whose members lie about their size is stopped at the limit too.
+
+:func:`parse_xml` parses the XML of an FMU or SSP file with a parser that refuses a document
+type declaration (neither FMI nor SSP files have one, and it is the vehicle of entity
+expansion attacks), resolves no entity, and reads nothing from the network.
+:func:`read_model_description` reads an FMU's model description through these checks and then
+with fmpy.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import zipfile
+import zlib
+from os import PathLike
+from pathlib import Path, PurePosixPath
+from typing import IO
+
+from fmpy import read_model_description as _fmpy_read_model_description
+from fmpy.model_description import ValidationError
+from lxml import etree
+
+from cosim.errors import CosimError
+
+__all__ = [
+    "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu", "extract",
+    "max_extract_bytes", "open_archive", "parse_xml", "read_model_description",
+]
+
+#: The default bound on the bytes an archive may expand to (MB, 10^6 bytes).
+DEFAULT_MAX_EXTRACT_MB = 512
+#: The environment variable that sets another bound (MB).
+MAX_EXTRACT_ENV = "AUV_COSIM_MAX_EXTRACT_MB"
+
+_KINDS = {".fmu": "FMU", ".ssp": "SSP archive"}
+
+
+class ArchiveError(CosimError, ValueError):
+    """An FMU or SSP archive that is unsafe or unreadable; the message names file and cause."""
+
+
+def max_extract_bytes() -> int:
+    """The extraction bound in bytes: ``$AUV_COSIM_MAX_EXTRACT_MB`` MB, else the default."""
+    text = os.environ.get(MAX_EXTRACT_ENV, "").strip()
+    if not text:
+        return DEFAULT_MAX_EXTRACT_MB * 10**6
+    try:
+        megabytes = float(text)
+    except ValueError:
+        megabytes = float("nan")
+    if not megabytes > 0 or megabytes == float("inf"):
+        raise ArchiveError(f"{MAX_EXTRACT_ENV}={text!r}: expected a number of megabytes > 0")
+    return int(megabytes * 10**6)
+
+
+def _limit_text(limit: int) -> str:
+    source = f"set by {MAX_EXTRACT_ENV}" if os.environ.get(MAX_EXTRACT_ENV, "").strip() else \
+        f"the default; {MAX_EXTRACT_ENV} sets another"
+    return f"the limit of {_megabytes(limit)} MB ({source})"
+
+
+def _megabytes(count: int) -> str:
+    return f"{count / 10**6:.4g}"
+
+
+def _kind(path: Path) -> str:
+    return _KINDS.get(path.suffix.lower(), "archive")
+
+
+def _unsafe(name: str) -> bool:
+    if name.startswith(("/", "\\")) or "\\" in name or re.match(r"^[A-Za-z]:", name):
+        return True
+    return ".." in PurePosixPath(name).parts
+
+
+def open_archive(path: str | PathLike[str], kind: str | None = None) -> zipfile.ZipFile:
+    """The zip archive ``path``, checked (see the module doc); the caller closes it."""
+    path = Path(path)
+    kind = kind or _kind(path)
+    if not path.is_file():
+        raise ArchiveError(f"{path}: no such file" if not path.exists()
+                           else f"{path}: not a file, expected an {kind}")
+    try:
+        archive = zipfile.ZipFile(path)
+    except zipfile.BadZipFile as error:
+        with open(path, "rb") as file:
+            zip_like = file.read(4) in (b"PK\x03\x04", b"PK\x05\x06")
+        detail = ("no central directory at its end, the file is cut short"
+                  if str(error) == "File is not a zip file" else str(error))
+        cause = f"truncated or corrupt zip archive: {detail}" if zip_like else "not a zip archive"
+        raise ArchiveError(f"{path}: not a valid {kind} ({cause})") from None
+    except (OSError, EOFError, zlib.error, ValueError) as error:
+        raise ArchiveError(f"{path}: not a valid {kind} (truncated or corrupt zip archive: "
+                           f"{error})") from None
+    try:
+        _check_members(archive, path, kind)
+    except BaseException:
+        archive.close()
+        raise
+    return archive
+
+
+def _check_members(archive: zipfile.ZipFile, path: Path, kind: str) -> None:
+    total = 0
+    for info in archive.infolist():
+        if _unsafe(info.filename):
+            raise ArchiveError(f"{path}: unsafe member path {info.filename!r} in the {kind} "
+                               f"(absolute or leaving the archive); expected relative paths "
+                               f"inside it")
+        total += info.file_size
+    limit = max_extract_bytes()
+    if total > limit:
+        biggest = max(archive.infolist(), key=lambda i: i.file_size)
+        raise ArchiveError(f"{path}: expands to {_megabytes(total)} MB ({biggest.filename}: "
+                           f"{_megabytes(biggest.file_size)} MB), above {_limit_text(limit)}")
+
+
+def extract(archive: zipfile.ZipFile, destination: str | PathLike[str], path: Path | None = None) -> Path:
+    """Unpack a checked ``archive`` into ``destination``, counting the bytes written against
+    :func:`max_extract_bytes` (a member that expands beyond its declared size is cut off by
+    zipfile's own check, this bounds the total)."""
+    destination = Path(destination)
+    label = path or Path(archive.filename or "archive")
+    limit = max_extract_bytes()
+    written = 0
+    try:
+        for info in archive.infolist():
+            target = destination / info.filename
+            if info.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with archive.open(info) as source, open(target, "wb") as out:
+                while block := source.read(1 << 20):
+                    written += len(block)
+                    if written > limit:
+                        raise ArchiveError(f"{label}: expands to more than {_megabytes(limit)} MB, "
+                                           f"above {_limit_text(limit)}")
+                    out.write(block)
+            mode = (info.external_attr >> 16) & 0o777
+            if mode & 0o111:
+                target.chmod(0o755)
+    except (zipfile.BadZipFile, zlib.error, EOFError) as error:
+        raise ArchiveError(f"{label}: not a valid {_kind(label)} (truncated or corrupt zip archive: "
+                           f"{error})") from None
+    return destination
+
+
+def syntax_error_text(error: etree.XMLSyntaxError) -> str:
+    """lxml's message of a syntax error, with an undefined entity said plainly."""
+    message = error.msg or str(error)
+    entity = re.match(r"Entity '([^']*)' not defined", message)
+    if entity:
+        message = (f"undefined entity '{entity.group(1)}' (without a DTD only &lt; &gt; &amp; "
+                   f"&quot; &apos; exist)")
+    return message
+
+
+def refused_xml(tree: etree._ElementTree, kind: str) -> tuple[str, int | None] | None:
+    """(why, line) if a parsed tree has a DOCTYPE or an entity reference, else None."""
+    if tree.docinfo.doctype:
+        return (f"the DOCTYPE {tree.docinfo.doctype} is refused: {kind} files have no document "
+                f"type declaration", None)
+    for element in tree.iter(etree.Entity):
+        return (f"the entity reference &{element.name}; is refused: {kind} files use only the "
+                f"predefined entities", element.sourceline)
+    return None
+
+
+def safe_parser() -> etree.XMLParser:
+    """A parser that resolves no entity, loads no DTD and reads nothing from the network."""
+    return etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False,
+                           dtd_validation=False, huge_tree=False, remove_comments=True)
+
+
+def parse_xml(source: str | PathLike[str] | IO[bytes], display: str, kind: str = "FMI") -> etree._ElementTree:
+    """Parse FMI or SSP XML safely (see the module doc); errors name ``display`` and the line.
+
+    ``kind`` (``"FMI"`` or ``"SSP"``) names the standard in the messages. Raises
+    :class:`ArchiveError` for a DOCTYPE, an entity reference and malformed XML.
+    """
+    try:
+        tree = etree.parse(os.fspath(source) if isinstance(source, PathLike) else source, safe_parser())
+    except etree.XMLSyntaxError as error:
+        message = syntax_error_text(error)
+        if "line" not in message and error.lineno:
+            message += f" (line {error.lineno})"
+        raise ArchiveError(f"{display}: not well-formed XML: {message}") from None
+    except OSError as error:
+        raise ArchiveError(f"{display}: cannot read the file: {error}") from None
+    refused = refused_xml(tree, kind)
+    if refused is not None:
+        why, line = refused
+        raise ArchiveError(f"{display}: {why}" + (f" (line {line})" if line else ""))
+    return tree
+
+
+def check_fmu(path: str | PathLike[str]) -> None:
+    """Raise :class:`ArchiveError` for an FMU that is not a safe zip archive with a
+    well-formed ``modelDescription.xml`` at its root."""
+    path = Path(path)
+    with open_archive(path, "FMU") as archive:
+        try:
+            data = archive.open("modelDescription.xml")
+        except KeyError:
+            raise ArchiveError(f"{path}: not a valid FMU (no modelDescription.xml at the root of "
+                               f"the archive)") from None
+        except (zipfile.BadZipFile, zlib.error, EOFError) as error:
+            raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
+                               f"{error})") from None
+        with data:
+            try:
+                parse_xml(data, f"{path}: modelDescription.xml")
+            except (zipfile.BadZipFile, zlib.error, EOFError) as error:
+                raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
+                                   f"{error})") from None
+
+
+def read_model_description(path: str | PathLike[str]):
+    """fmpy's model description of the FMU ``path``, after :func:`check_fmu`; any problem
+    fmpy finds is an :class:`ArchiveError` naming the FMU."""
+    check_fmu(path)
+    try:
+        return _fmpy_read_model_description(os.fspath(path))
+    except ValidationError as error:
+        problems = "; ".join(str(p) for p in getattr(error, "problems", [error]))
+        raise ArchiveError(f"{path}: invalid modelDescription.xml: {problems}") from None
+    except Exception as error:  # fmpy raises bare Exception for an unsupported FMI version
+        raise ArchiveError(f"{path}: cannot read modelDescription.xml: {error}") from None
