@@ -17,7 +17,7 @@ import numpy as np
 
 from fmu_src.interface import ETA, P_D, TAU
 
-from cosim.engine.results import TIME, column, require_columns
+from cosim.engine.results import TIME, column, read_csv_blocks, require_columns
 from cosim.files import atomic_write
 
 #: Component names of the spiral system.
@@ -228,8 +228,6 @@ def summarize(
 def summarize_csv(path: Path | str, *, block_rows: int = 1 << 20, **settings: Any) -> dict[str, Any]:
     """:func:`summarize` of a results CSV, read a block of rows at a time, so that memory stays
     bounded however long the run (``settings`` as for :func:`summarize`)."""
-    from cosim.engine.results import read_csv_blocks
-
     metrics = _Metrics()
     for block in read_csv_blocks(path, TRACKING_COLUMNS, block_rows):
         _add_rows(metrics, block)
