@@ -312,6 +312,11 @@ def test_an_output_folder_that_is_a_file_is_refused_before_the_run(spiral_ssp, w
     assert stdout == ""
     code, _, err = run_cli(["reference", *STOP, "--out", "/etc/hostname"], capsys)
     assert code == 1 and "--out /etc/hostname: is an existing file" in err
+    for command in (["sweep", "--vary", "reference.radius=20,25", "--system", spiral_ssp],
+                    ["study", "insensitivity", "--system", spiral_ssp], ["build"]):
+        code, _, err = run_cli([*command, "--out", "/etc/hostname"], capsys)
+        assert code == 1 and err.startswith(f"auv-cosim {command[0]}: error: --out /etc/hostname: is an existing "
+                                            f"file, expected a folder"), err
 
 
 def test_an_ssd_with_an_empty_system_name_is_refused(spiral_ssp, world, capsys):

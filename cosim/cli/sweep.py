@@ -14,6 +14,7 @@ from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
+from cosim.files import check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, define_cases, kind_of
@@ -139,6 +140,7 @@ def _import_report() -> None:
 def cmd_sweep(args) -> int:
     from cosim.studies.sweep import SystemPackage, run_sweep
 
+    check_output_dir(args.out)
     path = _system_path(args.system)
     system = with_interfaces(read_system(path))
     kinds = settable_parameter_kinds(system)
@@ -190,6 +192,7 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_study(args) -> int:
+    check_output_dir(args.out)
     if args.study == "montecarlo":
         return cmd_montecarlo(args)
     from cosim.studies.insensitivity import run_insensitivity
