@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from cosim.engine.results import read_csv
+from cosim.files import SCRATCH_ENV
 
 REPO = Path(__file__).resolve().parent.parent
 OUTPUTS = ("results.csv", "summary.json", "trajectory.png", "errors.png", "controls.png")
@@ -29,11 +30,14 @@ CLI = [sys.executable, "-c", "import sys; from cosim.cli import main; sys.exit(m
 
 
 def env(tmp_path: Path) -> dict[str, str]:
-    """This environment with the repository first on PYTHONPATH and a private temporary folder."""
+    """This environment with the repository first on PYTHONPATH and a private temporary folder
+    (for the command's scratch folder)."""
     tmp = tmp_path / "tmp"
     tmp.mkdir(exist_ok=True)
     paths = [str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-    return dict(os.environ, PYTHONPATH=os.pathsep.join(paths), TMPDIR=str(tmp))
+    environment = dict(os.environ, PYTHONPATH=os.pathsep.join(paths), TMPDIR=str(tmp))
+    environment.pop(SCRATCH_ENV, None)  # else the command nests its scratch in this process's
+    return environment
 
 
 def folder_state(folder: Path) -> tuple:
@@ -164,14 +168,25 @@ def test_ctrl_c_and_sigterm_stop_the_run_at_a_communication_point(system, tmp_pa
     assert not list(out.glob(".*.tmp"))
 
 
+def catches(pid: int, signum: int) -> bool:
+    """True if process ``pid`` has a handler for ``signum`` (its SigCgt mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = int(re.search(r"^SigCgt:\s*([0-9a-f]+)$", status, re.M).group(1), 16)
+    return bool(mask >> (signum - 1) & 1)
+
+
 @pytest.mark.slow
 def test_a_run_interrupted_before_it_simulates_exits_cleanly(system, tmp_path):
-    """SIGTERM early (during start-up, a run far too long to have finished) still ends with
-    status 143 and one line, no traceback."""
+    """SIGTERM as soon as the command handles it (while it reads the system and checks it, a run
+    far too long to have finished) ends with status 143 and one line, no traceback."""
     proc = subprocess.Popen([*CLI, "run", "--system", str(system), "--stop-time", "100000", "--out",
                              str(tmp_path / "out")], env=env(tmp_path), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(0.5)
+    while proc.poll() is None and not catches(proc.pid, signal.SIGTERM):
+        time.sleep(0.01)  # until the command has its handler (its modules are loaded)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 143, err
@@ -229,7 +244,7 @@ def test_an_interrupted_sweep_removes_the_unpacked_fmus_of_its_workers(system, t
                             env=env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     scratch = tmp_path / "tmp"
     deadline = time.monotonic() + 600
-    while len(list(scratch.rglob("modelDescription.xml"))) < 3 and time.monotonic() < deadline:
+    while len(list(scratch.rglob("modelDescription.xml"))) < 3 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)  # until the workers have unpacked their FMUs
     unpacked = list(scratch.rglob("modelDescription.xml"))
     proc.send_signal(signum)

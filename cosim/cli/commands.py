@@ -393,16 +393,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             with stop_on_signals(), warnings.catch_warnings():
                 warnings.showwarning = _show_warning
                 return COMMANDS[command](args)
-        previous = signal.signal(signal.SIGTERM, _sigterm_as_keyboard_interrupt) \
-            if threading.current_thread() is threading.main_thread() else None
         STOP.clear()
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous = {signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+                    signal.SIGTERM: signal.signal(signal.SIGTERM, _sigterm_as_keyboard_interrupt)} \
+            if main_thread else {}
         try:
             with warnings.catch_warnings():
                 warnings.showwarning = _show_warning
                 code = COMMANDS[command](args)
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
         return exit_status(STOP.signum) if code == exit_status(signal.SIGINT) and STOP.requested else code
     except Interrupted as exc:
         print(f"auv-cosim {command}: {exc}", file=sys.stderr)

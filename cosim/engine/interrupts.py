@@ -71,13 +71,16 @@ STOP = StopRequest()
 
 
 @contextmanager
-def stop_on_signals(signals: Sequence[int] = SIGNALS, stop: StopRequest = STOP) -> Iterator[StopRequest]:
+def stop_on_signals(signals: Sequence[int] = SIGNALS, stop: StopRequest = STOP, *,
+                    clear: bool = True) -> Iterator[StopRequest]:
     """Within the block, each of ``signals`` requests a stop instead of its default action.
 
-    The previous handlers come back on leaving the block and the request is cleared on entry.
-    Outside the main thread (where Python allows no signal handlers) the block runs unchanged.
+    The previous handlers come back on leaving the block; the request is cleared on entry unless
+    ``clear`` is false (a request already made stands). Outside the main thread (where Python
+    allows no signal handlers) the block runs unchanged.
     """
-    stop.clear()
+    if clear:
+        stop.clear()
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
