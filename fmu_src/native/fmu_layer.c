@@ -105,7 +105,8 @@ static struct {
 
 /* the Python found (or the reason it was not), the loader's namespace, interned names */
 static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
-static int python_ready = 0;
+static int api_ready = 0;    /* Python found and running (set under python_lock) */
+static int python_ready = 0; /* ... and the loader set up (set with the GIL held) */
 static char python_problem[2048];
 static char python_found[1100];
 static PyObject *loader_load, *loader_describe, *loader_traceback;
@@ -238,10 +239,10 @@ static int compiled_version_matches(void) {
     return strncmp(py.GetVersion(), expected, strlen(expected)) == 0;
 }
 
-/* Find (and if needed start) Python; 0 on success, else python_problem says why. */
-static int ensure_python(const char *resources) {
+/* Find (and if needed start) Python under python_lock; 0 on success, else python_problem says why. */
+static int locate_python(const char *resources) {
     pthread_mutex_lock(&python_lock);
-    if (python_ready) { pthread_mutex_unlock(&python_lock); return 0; }
+    if (api_ready) { pthread_mutex_unlock(&python_lock); return 0; }
     char text[4096] = "", library[1024], executable[1024], path[1200];
     snprintf(path, sizeof path, "%s/%s", resources, PYTHON_FILE);
     read_text(path, text, sizeof text);
@@ -284,8 +285,21 @@ static int ensure_python(const char *resources) {
         goto fail;
     }
     if (!py.IsInitialized() && initialize_python(library, executable) != 0) goto fail;
+    api_ready = 1;
+    pthread_mutex_unlock(&python_lock);
+    return 0;
+fail:
+    pthread_mutex_unlock(&python_lock);
+    return -1;
+}
 
+/* Python ready for FMUs: found, running, and the loader set up (under the GIL, not under
+ * python_lock: a thread that holds the GIL may wait for python_lock). */
+static int ensure_python(const char *resources) {
+    if (locate_python(resources) != 0) return -1;
+    if (python_ready) return 0;
     PyGILState_STATE gil = py.GILState_Ensure();
+    if (python_ready) { py.GILState_Release(gil); return 0; }
     PyObject *ns = py.Dict_New(), *code = NULL, *result = NULL;
     if (ns && py.Dict_SetItemString(ns, "__builtins__", py.Eval_GetBuiltins()) == 0 &&
         py.Dict_SetItemString(ns, "__name__", py.Unicode_InternFromString("auv_cosim_fmu_loader")) == 0)
@@ -305,14 +319,9 @@ static int ensure_python(const char *resources) {
         py.Err_Clear();
         snprintf(python_problem, sizeof python_problem, "the FMU loader could not be set up in %s", python_found);
     }
+    if (ok) python_ready = 1;
     py.GILState_Release(gil);
-    if (!ok) goto fail;
-    python_ready = 1;
-    pthread_mutex_unlock(&python_lock);
-    return 0;
-fail:
-    pthread_mutex_unlock(&python_lock);
-    return -1;
+    return ok ? 0 : -1;
 }
 
 /* ------------------------------------------------------------------------- instances */
