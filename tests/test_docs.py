@@ -286,3 +286,9 @@ def test_every_name_of_the_api_table_is_where_the_page_says():
         module = importlib.import_module(cells[1].strip("`"))
         for name in re.findall(r"`(\w+)", cells[0]):
             assert hasattr(module, name), f"docs/api.md: {module.__name__} has no {name}"
+
+
+def test_the_docs_index_lists_every_page():
+    index = (DOCS / "README.md").read_text(encoding="utf-8")
+    pages = sorted(p.name for p in DOCS.glob("*.md") if p.name != "README.md")
+    assert [p for p in pages if f"]({p})" not in index] == []
