@@ -226,7 +226,7 @@ def store_section(work: Path, count: int) -> dict:
            "append_mean_last_100_ms": window(count - 50), "load_s": load_s, "table_read_s": table_s,
            "read_table_s": read_s}
     assert rows == complete == count
-    print(f"\n3. Scale\n   case store, {count} one-row parts (a part per case, the worst case): append "
+    print(f"   case store, {count} one-row parts (a part per case, the worst case): append "
           f"{out['append_10th_ms']:.2f} ms for the 10th, {out['append_last_ms']:.2f} ms for the {count}th (means over "
           f"100 appends with the consolidations: {out['append_mean_first_100_ms']:.2f} and "
           f"{out['append_mean_last_100_ms']:.2f} ms); reading the record for a rerun {load_s:.2f} s; the consolidated "
@@ -244,14 +244,17 @@ def scale_section(ssp: Path, work: Path, sizes: tuple[int, ...]) -> dict:
                 "reference.radius=18,22", "--stop-time", "1", "--workers", "2", "--no-progress", "--out", str(folder)]
         run = run_command(args)
         rerun = run_command(args)
+        start = run_command([*args, "--no-plot"])  # reading the record and the summary, no figures
         started = time.perf_counter()
         rows = pq.read_table(folder / "cases.parquet").num_rows
         read_s = time.perf_counter() - started
         parts = len(list((folder / "cases").glob("part-*.parquet")))
-        out[n] = {**run, "rerun_wall_s": rerun["wall_s"], "table_read_s": read_s, "rows": rows, "parts": parts}
+        out[n] = {**run, "rerun_wall_s": rerun["wall_s"], "rerun_no_plot_wall_s": start["wall_s"], "table_read_s": read_s,
+                  "rows": rows, "parts": parts}
         print(f"   {n} cases of 1 s: {run['wall_s']:.1f} s ({n / run['wall_s']:.0f} cases/s) in {parts} parts; peak RSS "
               f"client {run['client_rss_mb']:.0f} MB, largest worker {run['worker_rss_mb']:.0f} MB; rerun with "
-              f"nothing to do {rerun['wall_s']:.2f} s; the table ({rows} rows) reads in {read_s:.3f} s")
+              f"nothing to do {rerun['wall_s']:.2f} s ({start['wall_s']:.2f} s without the figures); the table ({rows} rows) "
+              f"reads in {read_s:.3f} s")
     return out
 
 
@@ -273,9 +276,10 @@ def main(argv: list[str] | None = None) -> int:
             results["reuse"] = reuse_section(ssp, 300 if args.quick else 2000)
         if 2 in sections:
             results["throughput"] = throughput_section(ssp, work, args.rounds or (1 if args.quick else 3))
-        if 3 in sections:
-            results["store"] = store_section(work, 1000 if args.quick else 10_000)
+        if 3 in sections:  # the sweeps first: a child's peak memory counts the parent's at the fork
+            print("\n3. Scale")
             results["scale"] = scale_section(ssp, work, (300, 1000) if args.quick else (1000, 10_000))
+            results["store"] = store_section(work, 1000 if args.quick else 10_000)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0

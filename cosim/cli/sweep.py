@@ -133,7 +133,8 @@ def _report_line(report) -> str:
 
 
 def _import_report() -> None:
-    """Import the report's modules (matplotlib) while the cases run, not after them."""
+    """Import what the figures need (matplotlib) while the cases run, not after them."""
+    import cosim.spiral.figures  # noqa: F401
     import cosim.studies.report  # noqa: F401
 
 
@@ -154,7 +155,7 @@ def cmd_sweep(args) -> int:
     report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
                        workers=args.workers, scheduler=args.scheduler, keep_results=args.keep_results,
                        retry_failed=args.retry_failed, progress=not args.no_progress,
-                       background=_import_report)
+                       background=None if args.no_plot else _import_report)
     from cosim.studies.report import parameter_units, summary_table, sweep_figures
 
     table = summary_table(report.rows, names)

@@ -14,12 +14,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-from matplotlib.ticker import FuncFormatter
-
 from cosim.engine.preflight import load_interfaces, variable_unit
 from cosim.engine.system import split_name
-from cosim.spiral.figures import STYLE, new_figure, save_figure
+
+# deferred, for the start-up of a sweep that draws no figure: matplotlib (and cosim.spiral.figures)
 
 #: Metrics drawn against each varied parameter: (column, axis label).
 PLOTTED_METRICS = (
@@ -95,6 +93,8 @@ def log_fits(values: Sequence[Any]) -> bool:
 def _log_axis(axis, set_scale) -> None:
     """A log scale with plain numbers; of the minor ticks only 2 and 5 times a power of ten are
     labelled (all nine crowd into each other)."""
+    from matplotlib.ticker import FuncFormatter
+
     set_scale("log")
     axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
 
@@ -151,6 +151,10 @@ def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folde
     shorter than 100 s, a settle time never reached) gets no panel; a parameter with no
     metric to draw gets no figure.
     """
+    import matplotlib
+
+    from cosim.spiral.figures import STYLE, new_figure, save_figure
+
     units = {"step": "s", **(units or {})}
     ok = [r for r in rows if r.get("status") == "ok"]
     written = []

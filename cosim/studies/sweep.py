@@ -44,6 +44,12 @@ A worker whose FMU failed fatally
     the rest elsewhere and restarts the worker through its nanny (a worker without a nanny is
     retired instead).
 
+Where the code lives
+    This module is the command's side; :mod:`cosim.studies.worker` the workers' (the plugin,
+    the jobs, :func:`~cosim.studies.worker.run_batch`). The command imports the latter, and
+    Dask, only when it starts a cluster, so a rerun with nothing to run starts in the time it
+    takes to read the table.
+
 What is kept
     See :mod:`cosim.studies.store`: each finished batch is one Parquet part file, durable
     before the next batch is looked at; ``DIR/cases.parquet`` is the consolidated table. Case
@@ -73,31 +79,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import dask
 import numpy as np
 import pyarrow as pa
-from distributed import Client, LocalCluster, Reschedule, as_completed, get_worker
-from distributed.diagnostics.plugin import WorkerPlugin
-from tqdm import tqdm
 
-# What a worker runs, imported here so that forked worker processes start with it loaded.
-from cosim.engine.master import Master, RunSettings, SimulationError
-from cosim.engine.preflight import with_interfaces
-from cosim.engine.results import ResultsError, from_arrays, write_csv
-from cosim.engine.system import System
+from cosim.engine.results import from_arrays
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.summary import TRACKING_COLUMNS, summarize, summary_record, write_summary
-from cosim.ssp.archive import read_system, write_ssp
-from cosim.studies.cases import REFERENCE, Case, SweepSettings, unique_cases
-from cosim.studies.pool import InstancePool
+from cosim.spiral.summary import TRACKING_COLUMNS, summarize, write_summary
+from cosim.studies.cases import Case, SweepSettings, unique_cases
 from cosim.studies.store import ID, CaseStore, rows_table, schema_for
 from cosim.version import package_version
 
-# deferred below: cosim.spiral.reference (scipy), for the reference cases only
+# deferred, for the start-up of a rerun with nothing to run: Dask, tqdm, the master and the
+# worker side (cosim.studies.worker), imported when a cluster is started
 
-#: Folder of the shipped systems inside a worker's local directory.
-SYSTEMS_DIR = "auv-cosim-systems"
+# deferred below: cosim.spiral.reference (scipy), for the reference cases only
 
 #: Files of a sweep folder.
 SYSTEM_FILE = "system.ssp"
@@ -147,6 +143,8 @@ class SystemPackage:
     @classmethod
     def from_path(cls, path: Path) -> SystemPackage:
         """An ``.ssp`` as it is; an ``.ssd`` or a folder packed with its FMUs (reproducibly)."""
+        from cosim.ssp.archive import read_system, write_ssp
+
         path = Path(path)
         if path.is_file() and (path.suffix.lower() == ".ssp"):
             read_system(path)  # fail here, not on every worker, if it is not a system
@@ -156,133 +154,7 @@ class SystemPackage:
             return cls(packed.read_bytes())
 
 
-def _store_package(folder: Path, digest: str, data: bytes) -> Path:
-    """``folder/<digest>.ssp``, written unless it is already there."""
-    path = Path(folder) / f"{digest}.ssp"
-    return path if path.is_file() else atomic_write(path, data, durable=False)
-
-
-#: digest -> the archive's path in this process (set by :class:`SystemFiles` on a worker).
-_SYSTEM_FILES: dict[str, Path] = {}
-
-
-class SystemFiles(WorkerPlugin):
-    """Ships a :class:`SystemPackage` to every worker, present and future."""
-
-    def __init__(self, package: SystemPackage) -> None:
-        self.digest = package.digest
-        self.data = package.data
-        self.name = plugin_name(package.digest)
-
-    def setup(self, worker) -> None:
-        path = _store_package(Path(worker.local_directory) / SYSTEMS_DIR, self.digest, self.data)
-        _SYSTEM_FILES[self.digest] = path
-        _worker_system(self.digest)  # read it now, while the client is still submitting
-
-    def teardown(self, worker) -> None:
-        """Free the system's FMU instances in this worker (unless its interpreter is damaged)."""
-        context = _WORKER_SYSTEMS.pop(self.digest, None)
-        _SYSTEM_FILES.pop(self.digest, None)
-        if context is not None and not context.pool.poisoned:
-            context.pool.close()
-
-
-def plugin_name(digest: str) -> str:
-    return f"auv-cosim-system-{digest[:16]}"
-
-
-# ============================================================================ cases (worker side)
-
-
-@dataclass(frozen=True)
-class CaseJob:
-    """What a worker needs to run one case."""
-
-    case_id: str
-    system_digest: str
-    parameters: Mapping[str, Any]  # fixed and case bindings, component.variable -> value
-    step: float
-    stop_time: float
-    algorithm: str
-    keep_results: bool = False
-    columns: Mapping[str, Any] = field(default_factory=dict)  # the case's own table columns (values, labels)
-
-
-@dataclass
-class CaseOutcome:
-    row: dict[str, Any]  # case id, status, error, the summary metrics, elapsed_s, worker
-    results_csv: bytes | None = None  # zlib-compressed results.csv, if asked for
-    summary: dict[str, Any] | None = None
-    poisoned: bool = False  # the worker process must run nothing more (see InstancePool.poisoned)
-
-
-@dataclass(frozen=True)
-class BatchJob:
-    """Cases a worker runs one after the other, and the schema of their rows."""
-
-    cases: tuple[CaseJob, ...]
-    schema: pa.Schema
-
-
-@dataclass
-class BatchOutcome:
-    table: pa.Table  # one row per case run, in the batch's order
-    kept: dict[str, tuple[bytes | None, dict[str, Any] | None]]  # case id -> (results.csv, summary)
-    unrun: tuple[str, ...] = ()  # case ids left unrun because the worker's interpreter is damaged
-    poisoned: bool = False
-    worker: str = ""
-
-
-@dataclass
-class _WorkerSystem:
-    system: System  # with its components' interfaces, read once in this process
-    pool: InstancePool
-    #: the bound names and value types the pre-flight check passed for (see :func:`_binding_key`)
-    checked: set[tuple[tuple[str, str], ...]] = field(default_factory=set)
-    order: list[str] | None = None  # the execution order (the same for every parameter set)
-
-
-#: digest -> the system read once in this process, with its instance pool.
-_WORKER_SYSTEMS: dict[str, _WorkerSystem] = {}
-
-
-def _worker_system(digest: str) -> _WorkerSystem:
-    if digest in _WORKER_SYSTEMS:
-        return _WORKER_SYSTEMS[digest]
-    path = _SYSTEM_FILES.get(digest)
-    if path is None:
-        try:
-            candidate = Path(get_worker().local_directory) / SYSTEMS_DIR / f"{digest}.ssp"
-        except ValueError:  # not on a worker
-            candidate = None
-        if candidate is None or not candidate.is_file():
-            raise SweepError(f"system {digest[:16]} was not shipped to this process "
-                             f"(worker plugin {plugin_name(digest)} missing)")
-        path = candidate
-    _WORKER_SYSTEMS[digest] = _WorkerSystem(with_interfaces(read_system(path)), InstancePool())
-    return _WORKER_SYSTEMS[digest]
-
-
-def _binding_key(parameters: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
-    """What the pre-flight check of a system with these bindings depends on: the bound names
-    and the Python types of their values (a binding's value is checked only for its type)."""
-    return tuple(sorted((name, type(value).__name__) for name, value in parameters.items()))
-
-
-def _worker_address() -> str | None:
-    """The address of the Dask worker running this code; None outside a worker."""
-    try:
-        return get_worker().address
-    except ValueError:
-        return None
-
-
-def _poisoned() -> bool:
-    return any(ws.pool.poisoned for ws in _WORKER_SYSTEMS.values())
-
-
-#: Pause of a damaged worker before it hands a task back (while the client restarts it).
-_RESCHEDULE_PAUSE_S = 0.5
+# ============================================================================ the table's columns
 
 
 def _metric_template() -> dict[str, Any]:
@@ -310,96 +182,6 @@ def flatten(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def metric_columns() -> tuple[str, ...]:
     """The flattened keys of ``summary.json`` (``final_error_m``, ``peak_abs_tau.X``, ...)."""
     return tuple(_metric_template())
-
-
-def _simulate(job: CaseJob):
-    """(result, error, steps, loop wall time, stepping loop) of one co-simulation case on this worker."""
-    context = _worker_system(job.system_digest)
-    try:
-        system = context.system.with_parameters(job.parameters)
-        settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
-        key = _binding_key(job.parameters)
-        check = key not in context.checked
-        master = Master(system, settings, instance_factory=context.pool, check=check,
-                        order=context.order)
-        if check:
-            context.checked.add(key)
-        context.order = master.order
-        try:
-            run = master.run()
-            error = None
-        except SimulationError as exc:
-            run, error = exc.partial, str(exc)
-        return run.result, error, run.steps, run.wall_time_s, run.loop
-    finally:
-        context.pool.settle()
-
-
-def run_case(job: CaseJob) -> CaseOutcome:
-    """Run one case and summarise it. Every error of the case itself (a bad value, an FMU
-    that fails, a diverging run) is the case's result, recorded with its message."""
-    started = time.perf_counter()
-    result, error, steps, wall, loop = None, None, 0, 0.0, None
-    try:
-        if job.algorithm == REFERENCE:
-            from cosim.spiral.reference import run_reference  # scipy
-
-            result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
-            steps = len(result) - 1
-            if not record.completed:
-                error = f"reference run failed: {record.error}"
-        else:
-            result, error, steps, wall, loop = _simulate(job)
-    except Exception as exc:  # the task boundary: whatever stopped the case is its recorded error
-        error = str(exc).strip() or type(exc).__name__
-    row = {ID: job.case_id, **job.columns, "status": OK if error is None else FAILED, "error": error}
-    row.update(dict.fromkeys(metric_columns()))
-    row.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=steps,
-               wall_time_s=float(wall), loop=loop)
-    summary = None
-    if result is not None and len(result):
-        try:
-            summary = summarize(result, stop_time=job.stop_time, step=job.step, algorithm=job.algorithm,
-                                wall_time_s=wall, steps=steps, loop=loop, completed=error is None)
-            row.update(flatten(summary))
-            summary = summary_record(summary, status="completed" if error is None else "failed", error=error)
-        except ResultsError as exc:  # a system without the spiral's columns: no tracking metrics
-            row["error"] = error or f"no metrics: {exc}"
-    csv = None
-    if job.keep_results and result is not None:
-        fd, tmp = tempfile.mkstemp(prefix="auv_cosim_case_", suffix=".csv")
-        os.close(fd)
-        try:
-            write_csv(result, tmp)
-            csv = zlib.compress(Path(tmp).read_bytes(), 1)
-        finally:
-            os.unlink(tmp)
-    row["elapsed_s"] = time.perf_counter() - started
-    row["worker"] = _worker_address() or f"pid {os.getpid()}"
-    return CaseOutcome(row, csv, summary, _poisoned())
-
-
-def run_batch(batch: BatchJob) -> BatchOutcome:
-    """Run the cases of ``batch`` in order; their rows as one table of ``batch.schema``.
-
-    A worker whose interpreter is damaged hands the task back to the scheduler before it
-    starts, and returns the cases it could not run after the damage as ``unrun``."""
-    worker = _worker_address()
-    if _poisoned() and worker is not None:
-        time.sleep(_RESCHEDULE_PAUSE_S)
-        raise Reschedule()  # to a sound worker; this one is being restarted
-    rows, kept = [], {}
-    poisoned = False
-    for k, job in enumerate(batch.cases):
-        outcome = run_case(job)
-        rows.append(outcome.row)
-        if job.keep_results and (outcome.results_csv is not None or outcome.summary is not None):
-            kept[job.case_id] = (outcome.results_csv, outcome.summary)
-        if outcome.poisoned:
-            poisoned = True
-            break
-    unrun = tuple(job.case_id for job in batch.cases[len(rows):])
-    return BatchOutcome(rows_table(rows, batch.schema), kept, unrun, poisoned, worker or f"pid {os.getpid()}")
 
 
 # ============================================================================ the sweep (client side)
@@ -475,6 +257,9 @@ def table_columns(names: Sequence[str]) -> list[str]:
 def _open_client(workers: int | None, scheduler: str | None, wanted: int):
     """(client, cluster or None, worker count): a LocalCluster of processes, or the cluster
     at ``scheduler``."""
+    import dask
+    from distributed import Client, LocalCluster
+
     if scheduler:
         try:
             client = Client(scheduler, timeout="30s")
@@ -612,6 +397,12 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
                  background: Callable[[], None] | None = None) -> None:
     """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
     what was opened."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    # imported before the local cluster forks its workers, so that they start with it loaded
+    from cosim.studies.worker import BatchJob, BatchOutcome, CaseJob, SystemFiles, run_batch
+
     def job(case_id: str) -> CaseJob:
         case = by_id[case_id]
         return CaseJob(case_id, package.digest, {**settings.fixed, **case.parameters()}, case.step(settings),
@@ -718,19 +509,13 @@ def _lost_row(case_id: str, case: Case, settings: SweepSettings, exc: BaseExcept
 
 __all__ = [
     "BATCH_STEPS",
-    "BatchJob",
-    "BatchOutcome",
-    "CaseJob",
-    "CaseOutcome",
     "SweepError",
     "SweepReport",
-    "SystemFiles",
     "SystemPackage",
     "batches",
     "column_types",
     "flatten",
     "metric_columns",
-    "run_batch",
-    "run_case",
     "run_sweep",
+    "table_columns",
 ]
