@@ -141,7 +141,6 @@ def _import_report() -> None:
 def cmd_sweep(args) -> int:
     from cosim.studies.sweep import SystemPackage, run_sweep
 
-    check_output_dir(args.out)
     path = _system_path(args.system)
     system = with_interfaces(read_system(path))
     kinds = settable_parameter_kinds(system)
@@ -151,6 +150,7 @@ def cmd_sweep(args) -> int:
     package = SystemPackage.from_path(path)
     settings = SweepSettings(package.digest, stop, args.step, args.algorithm, fixed)
     _check_steps(cases, settings, system.start_time)
+    check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
                        workers=args.workers, scheduler=args.scheduler, keep_results=args.keep_results,
