@@ -237,7 +237,8 @@ def test_assert_valid_raises_every_problem(loop):
 
 @pytest.fixture(scope="module")
 def helpers(tmp_path_factory) -> dict[str, Path]:
-    """Two versions of one project module, each shipped in FMUs built with it."""
+    """Two versions of one project module, each shipped in FMUs built with it: with
+    pythonfmu's binary (``<FMU>_<version>``) and with the native layer (``..._layer``)."""
     out = tmp_path_factory.mktemp("helpers")
     built = {}
     for version in ("a", "b"):
@@ -245,8 +246,10 @@ def helpers(tmp_path_factory) -> dict[str, Path]:
         helper.parent.mkdir()
         helper.write_text(f"VERSION = {version!r}\n")
         for script in ("cosim_test_source.py", "cosim_test_sink.py"):
-            fmu = fmu_factory.build(script, out / version, project_files=[helper])
-            built[f"{fmu.stem}_{version}"] = fmu
+            for layer in (False, True):
+                fmu = fmu_factory.build(script, out / version / str(layer), project_files=[helper],
+                                        native_layer=layer)
+                built[f"{fmu.stem}_{version}{'_layer' if layer else ''}"] = fmu
     return built
 
 
@@ -258,6 +261,14 @@ def test_pythonfmu_module_collision_names_fmus_and_module(helpers):
         "pythonfmu module collision: CosimTestSource.fmu (component 'src') and "
         "CosimTestSink.fmu (component 'snk') ship different versions of the top-level module "
         "'cosim_test_helper'")
+
+
+def test_fmus_with_the_native_layer_never_collide(helpers):
+    """The layer imports each FMU's modules apart; only FMUs with pythonfmu's binary share them."""
+    system = System("s", (Component("src", helpers["CosimTestSource_a_layer"]),
+                          Component("snk", helpers["CosimTestSink_b_layer"]),
+                          Component("old", helpers["CosimTestSink_a"])))
+    assert not [p for p in check_system(system) if "collision" in p]
 
 
 def test_identical_shared_module_is_no_collision(helpers):

@@ -544,9 +544,26 @@ def _who(path: Path, components: list[str]) -> str:
     return f"{path.name} (component{'s' if len(components) > 1 else ''} {names})"
 
 
+#: The resource file of an FMU with the project's native FMI layer, which imports the FMU's
+#: modules apart from every other FMU's (fmu_src/native/loader.py): such FMUs never collide.
+NATIVE_LAYER_FILE = "resources/auv_cosim_python.txt"
+
+
+def _isolates_its_modules(path: Path) -> bool:
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return NATIVE_LAYER_FILE in archive.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def _check_module_collisions(users: Mapping[Path, list[str]]) -> list[str]:
+    """Modules of one name in different versions among the FMUs that share ``sys.modules``
+    (those with pythonfmu's binary; FMUs with the native layer keep theirs apart)."""
     variants: dict[str, dict[str, list[str]]] = {}
     for path, components in users.items():
+        if _isolates_its_modules(path):
+            continue
         for module, digest in (pythonfmu_modules(path) or {}).items():
             variants.setdefault(module, {}).setdefault(digest, []).append(_who(path, components))
     problems = []
