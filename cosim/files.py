@@ -315,31 +315,44 @@ def _fsync_file(path: Path) -> None:
         os.close(handle)
 
 
-def check_output_dir(path: str | PathLike[str], option: str = "--out") -> Path:
+def check_output_dir(path: str | PathLike[str], option: str = "--out", *, create: bool = True) -> Path:
     """Make sure ``path`` is a folder that outputs can be written to, before any work.
 
     It may exist (a folder, or a link to one) or be creatable; a file of that name, a file in
     the way of its parents, or a folder where no file can be created is an :class:`OutputError`
     with one line naming ``option``, the path and the cause. Returns ``path``. The folder is
-    created if it did not exist.
+    created if it did not exist; with ``create=False`` nothing is made, and the nearest existing
+    folder above it is checked instead.
     """
     folder = Path(path)
     label = f"{option} {folder}" if option else str(folder)
     if folder.exists() and not folder.is_dir():
         raise OutputError(errno.ENOTDIR, f"{label}: is an existing file, expected a folder "
                                          f"(or a path where one can be made)")
+    if not create and not folder.exists():
+        blocker = _nearest_file(folder)
+        if blocker != folder:
+            raise OutputError(errno.ENOTDIR, f"{label}: cannot make the folder: {blocker} is a file")
+        existing = next((p for p in folder.parents if p.is_dir()), Path("."))
+        _probe(existing, f"{label}: cannot make the folder in {existing}")
+        return folder
     _make_folder(folder, lambda file: f"{label}: cannot make the folder: {file} is a file",
                  lambda reason: f"{label}: cannot make the folder ({reason})")
+    _probe(folder, f"{label}: the folder is not writable")
+    return folder
+
+
+def _probe(folder: Path, problem: str) -> None:
+    """Create and delete a file in ``folder``; an :class:`OutputError` saying ``problem`` if that
+    fails."""
     try:
         handle, probe = _create_temporary(folder / "write-check")
     except OSError as error:
         if isinstance(error, OutputError):
             raise
-        raise OutputError(error.errno, f"{label}: the folder is not writable "
-                                       f"({_reason(error)})") from None
+        raise OutputError(error.errno, f"{problem} ({_reason(error)})") from None
     os.close(handle)
     probe.unlink(missing_ok=True)
-    return folder
 
 
 def remove_temporaries(folder: str | PathLike[str], *, older_than_s: float = 0.0,

@@ -197,3 +197,15 @@ def test_remove_temporaries_by_age_and_size(tmp_path):
     assert sorted(p.name for p in remove_temporaries(tmp_path, older_than_s=60)) == [old_full.name]
     assert fresh.exists() and kept.exists() and visible_tmp.exists()
     assert remove_temporaries(tmp_path / "missing") == []
+
+
+def test_check_output_dir_can_check_without_making_anything(tmp_path):
+    assert check_output_dir(tmp_path / "a" / "b", create=False) == tmp_path / "a" / "b"
+    assert not (tmp_path / "a").exists() and list(tmp_path.iterdir()) == []
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputError, match=r"--out .*/f/sub: cannot make the folder: .*/f is a file"):
+        check_output_dir(tmp_path / "f" / "sub", create=False)
+    with pytest.raises(OutputError, match=r"--out .*/f: is an existing file"):
+        check_output_dir(tmp_path / "f", create=False)
+    with pytest.raises(OutputError, match=r"^--out /proc/sys/x/y: cannot make the folder in /proc/sys \("):
+        check_output_dir("/proc/sys/x/y", create=False)

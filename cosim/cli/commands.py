@@ -269,8 +269,8 @@ def cmd_run(args) -> int:
                           f"\"status\": \"interrupted\"", signum)
     if status == "failed":
         first, *more = error.splitlines()  # an FMU's log may hold a whole traceback
-        detail = "; the FMU's full message is in summary.json" if more else ""
-        raise CosimError(f"{first} (results up to the failure in {results_path}{detail})")
+        detail = "; the full message in summary.json" if more else ""
+        raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
     print(f"co-simulated {system.name}: {run.steps} steps of {args.step:g} s ({args.algorithm}); results in {out}")
     if metrics is None:
         missing = [c for c in TRACKING_COLUMNS if c not in run.columns]
