@@ -253,3 +253,21 @@ def test_an_interrupted_sweep_removes_the_unpacked_fmus_of_its_workers(system, t
     assert proc.returncode == status, err
     assert "interrupted: rerun the same command" in err
     assert not list(scratch.glob("auv_cosim_*")), list(scratch.rglob("*"))[:20]
+
+
+@pytest.mark.slow
+def test_an_interrupted_reference_run_exits_143_and_leaves_the_folder_as_it_was(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.csv").write_text("previous\n")
+    proc = subprocess.Popen([*CLI, "reference", "--stop-time", "100000", "--out", str(out)], env=env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    while proc.poll() is None and not catches(proc.pid, signal.SIGTERM):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 143, err
+    assert err.splitlines()[-1] == ("auv-cosim reference: interrupted by signal SIGTERM; the outputs already "
+                                    "written are complete, the others were not written")
+    assert "Traceback" not in err
+    assert [p.name for p in out.iterdir()] == ["results.csv"] and (out / "results.csv").read_text() == "previous\n"
