@@ -5,9 +5,10 @@ alone (loading and initialization excluded); comparisons are ratios of figures m
 the same invocation. Sections:
 
 1. The spiral (300 s, h = 0.05 s) through the project's master with the three pythonfmu FMUs,
-   against the direct loop over the same pure objects (no FMI: the limit for this Python
-   code), against libcosim and ecos running the same ``spiral.ssp``, and with the native C
-   plant in place of the Python one.
+   with the controller's sampling compensation on (the default) and off, against the direct
+   loop over the same pure objects (no FMI: the limit for this Python code; without and with
+   compensation), against libcosim and ecos running the same ``spiral.ssp``, and with the
+   native C plant in place of the Python one.
 2. The master's own cost per communication step on chains of 2, 4 and 16 trivial C
    pass-through FMUs (built here), against libcosim and ecos on the same SSP files.
 3. How cost grows: loop time against stop time (expected linear) and against the number of
@@ -63,7 +64,9 @@ def spiral_section(fmus: Path, repeats: int, stop: float) -> dict:
     ssp, native_ssp = fmus / "spiral.ssp", fmus / "spiral_native.ssp"
     rows = {
         "master (3 pythonfmu FMUs)": measure("master", ssp, 0.05, stop, repeats),
+        "master, compensation off": measure("master", ssp, 0.05, stop, repeats, "--uncompensated"),
         "direct loop, no FMI (limit)": measure("direct", ssp, 0.05, stop, repeats),
+        "direct loop, compensated": measure("direct-compensated", ssp, 0.05, stop, repeats),
         "libcosim": measure("libcosim", ssp, 0.05, stop, repeats),
         "ecos": measure("ecos", ssp, 0.05, stop, repeats),
         "master, native C plant": measure("master", native_ssp, 0.05, stop, repeats) if native_ssp.exists() else None,
@@ -74,6 +77,10 @@ def spiral_section(fmus: Path, repeats: int, stop: float) -> dict:
     for name, data in rows.items():
         print(f"   {name:<30} {fmt(data and data['median_s']):>8} {fmt(data and data['per_step_us'], '.1f'):>8} "
               f"{fmt(ratio(data, base), '.2f'):>9}")
+    on_off = ratio(rows["master (3 pythonfmu FMUs)"], rows["master, compensation off"])
+    direct_on_off = ratio(rows["direct loop, compensated"], base)
+    print(f"   sampling compensation (controller.compensate_sampling, docs/sampling.md): master on / off "
+          f"{fmt(on_off, '.2f')}, direct loop on / off {fmt(direct_on_off, '.2f')}")
     return {name: data for name, data in rows.items()}
 
 

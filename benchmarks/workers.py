@@ -1,9 +1,11 @@
 """One timed co-simulation loop per call, run in a fresh process by ``benchmarks/run.py``.
 
-``python benchmarks/workers.py KIND SSP STEP STOP REPEATS [--stream FILE]`` prints a JSON
-object ``{"loop_s": [...], "steps": n, "max_rss_kb": ...}``. KIND is ``master``,
-``master-jacobi``, ``direct`` (the pure objects, no FMI), ``libcosim`` or ``ecos``. Only the
-stepping loop is timed: loading, instantiation and initialization are not.
+``python benchmarks/workers.py KIND SSP STEP STOP REPEATS [--stream FILE] [--uncompensated]``
+prints a JSON object ``{"loop_s": [...], "steps": n, "max_rss_kb": ...}``. KIND is ``master``,
+``master-jacobi``, ``direct`` (the pure objects, no FMI, the law at the sample instants),
+``direct-compensated`` (the same with the controller's sampling compensation), ``libcosim`` or
+``ecos``. ``--uncompensated`` runs the master with ``controller.compensate_sampling = false``.
+Only the stepping loop is timed: loading, instantiation and initialization are not.
 """
 
 from __future__ import annotations
@@ -18,13 +20,17 @@ from pathlib import Path
 NANOSECONDS = 1_000_000_000
 
 
-def time_master(ssp: str, step: float, stop: float, algorithm: str, stream: str | None) -> tuple[float, int]:
+def time_master(ssp: str, step: float, stop: float, algorithm: str, stream: str | None,
+                compensate: bool = True) -> tuple[float, int]:
     from cosim.engine.master import Master, RunSettings
     from cosim.ssp.archive import read_system
 
     settings = RunSettings(step=step, stop_time=stop, algorithm=algorithm,
                            stream_to=Path(stream) if stream else None)
-    run = Master(read_system(ssp), settings).run()
+    system = read_system(ssp)
+    if not compensate:
+        system = system.with_parameters({"controller.compensate_sampling": False})
+    run = Master(system, settings).run()
     return run.wall_time_s, run.steps
 
 
@@ -58,6 +64,38 @@ def time_direct(ssp: str, step: float, stop: float) -> tuple[float, int]:
         tau, cmd = out.tau, (out.theta_d, out.psi_d, out.u_d)
         x = rk4_steps(lambda _t, s: derivative(s, tau), t, x, step, step)
         z = advance(z, *cmd, step)
+    return time.perf_counter() - started, n
+
+
+def time_direct_compensated(ssp: str, step: float, stop: float) -> tuple[float, int]:
+    """:func:`time_direct` with the controller as the FMU runs it with its sampling
+    compensation (controller.sampling.DigitalController)."""
+    import numpy as np
+
+    from auv_model import AUVModel
+    from auv_model.integrators import rk4_steps
+    from controller import BacksteppingController, Spiral
+    from controller.sampling import DigitalController
+    from cosim.spiral.scenario import NOMINAL_BINDINGS
+
+    plant, spiral = AUVModel(), Spiral()
+    ctrl = DigitalController(BacksteppingController())
+    x = [NOMINAL_BINDINGS.get(f"plant.eta0.{c}", 0.0) for c in ("x", "y", "z", "phi", "theta", "psi")] + [0.0] * 6
+    n = round(stop / step)
+    rows = np.empty((n + 1, 33))
+    derivative = plant.derivative_list
+    started = time.perf_counter()
+    for k in range(n + 1):
+        t = k * step
+        ref = spiral.evaluate(t)
+        given = ctrl.output(t, x[:6], x[6:], *ref)
+        out = given[1]
+        rows[k] = (t, *x, *out.tau, out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e, *ref[0], *ref[1], *ref[2])
+        if k == n:
+            break
+        tau = out.tau
+        x = rk4_steps(lambda _t, s: derivative(s, tau), t, x, step, step)
+        ctrl.step(step, given)
     return time.perf_counter() - started, n
 
 
@@ -103,9 +141,12 @@ def main(argv: list[str]) -> int:
     loops, steps = [], 0
     for _ in range(repeats):
         if kind in ("master", "master-jacobi"):
-            elapsed, steps = time_master(ssp, step, stop, "jacobi" if kind == "master-jacobi" else "gauss-seidel", stream)
+            elapsed, steps = time_master(ssp, step, stop, "jacobi" if kind == "master-jacobi" else "gauss-seidel", stream,
+                                         "--uncompensated" not in argv)
         elif kind == "direct":
             elapsed, steps = time_direct(ssp, step, stop)
+        elif kind == "direct-compensated":
+            elapsed, steps = time_direct_compensated(ssp, step, stop)
         elif kind == "libcosim":
             elapsed, steps = time_libcosim(ssp, step, stop)
         elif kind == "ecos":

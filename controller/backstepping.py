@@ -91,11 +91,12 @@ class BacksteppingController:
 
     # -- control law --------------------------------------------------------------------
 
-    def evaluate(self, eta, nu, p_d, p_d_dot, p_d_ddot, z) -> ControlOutput:
+    def evaluate(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, command=None) -> ControlOutput:
         """tau_a, diagnostics and the filter-state derivative for the given inputs and filter state.
 
         ``p_d_ddot`` is part of the interface (the reference provides it); the filtered
-        derivative estimates do not need it.
+        derivative estimates do not need it. ``command``: the guidance command for these inputs
+        when the caller has computed it already (:mod:`controller.sampling`).
         """
         c = self.params
         values = (*eta, *nu, *p_d, *p_d_dot)
@@ -104,7 +105,7 @@ class BacksteppingController:
             raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
 
-        cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=psi_f)
+        cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=psi_f) if command is None else command
 
         z_dot = self.filter_derivative(z, cmd.theta_d, cmd.psi_d, cmd.u_d)
         _, th_f_ddot, _, psi_f_ddot, u_f_dot = z_dot
@@ -171,10 +172,7 @@ class BacksteppingController:
         (:func:`filter_transition`); psi is filtered towards psi_f + wrap(psi_d - psi_f) (the nearest
         turn of psi_d), and u_f - u_d decays by exp(-w_u h). Phi is computed once per step size.
         """
-        try:
-            a00, a01, a10, a11, decay = self._discrete[h]
-        except KeyError:
-            a00, a01, a10, a11, decay = self._discretize(h)
+        a00, a01, a10, a11, decay = self.filter_transition(h)
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
         e = th_f - theta_d
         d = wrap(psi_d - psi_f)  # psi_f moves towards psi_f + d
@@ -185,6 +183,13 @@ class BacksteppingController:
             -a10 * d + a11 * psi_f_dot,
             u_d + decay * (u_f - u_d),
         )
+
+    def filter_transition(self, h: float) -> tuple[float, float, float, float, float]:
+        """(Phi_00, Phi_01, Phi_10, Phi_11, exp(-w_u h)): the filters' transition over h seconds."""
+        try:
+            return self._discrete[h]
+        except KeyError:
+            return self._discretize(h)
 
     def _discretize(self, h: float) -> tuple[float, float, float, float, float]:
         if not (h > 0.0 and math.isfinite(h)):

@@ -22,6 +22,7 @@ from auv_model.integrators import rk4_steps, step_count
 
 from .backstepping import BacksteppingController
 from .reference import Trajectory
+from .sampling import DigitalController
 
 #: Columns of the controller record, after tau: the controller FMU's diagnostic outputs.
 DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
@@ -144,34 +145,49 @@ def simulate_continuous(
 
 def simulate_sampled(
     loop: ClosedLoop, eta0, nu0, *, stop_time: float, step: float, t0: float = 0.0,
-    plant_substep: float | None = None,
+    plant_substep: float | None = None, algorithm: str = "gauss-seidel",
 ) -> LoopRecord:
     """The sampled-data loop: at each t_k = t0 + k h the controller output is computed from the
     plant state and reference at t_k, then the plant is integrated to t_{k+1} by RK4 and the
-    filters advanced exactly, with the inputs held. ``plant_substep`` defaults to h (one RK4
-    step).
+    filters advanced, with the output held (the controller as :class:`DigitalController`
+    runs it, with or without sampling compensation). ``plant_substep`` defaults to h (one
+    RK4 step).
+
+    ``algorithm="jacobi"`` is the exchange of a Jacobi master (and of libcosim and ecos): the
+    output for the step from t_k (k >= 1) is computed from the inputs at t_{k-1}, and the
+    filters step with the inputs at t_k. A diverging loop stops with the controller's
+    :class:`~controller.sampling.DivergedError` message; the rows so far are kept.
     """
+    if algorithm not in ("gauss-seidel", "jacobi"):
+        raise ParameterError(f"algorithm must be 'gauss-seidel' or 'jacobi', got {algorithm!r}")
+    jacobi = algorithm == "jacobi"
     n = step_count(t0, stop_time, step)
     x = loop.initial_state(eta0, nu0, t0).tolist()
-    plant, ctrl, trajectory = loop.plant, loop.controller, loop.trajectory
+    plant, trajectory = loop.plant, loop.trajectory
+    ctrl = DigitalController(loop.controller)
     plant_substep = step if plant_substep is None else plant_substep
     rows = _Rows(n + 1)
-    xp, z = x[:12], x[12:]
+    xp = x[:12]
+    seen = None  # the controller's inputs when it computed its output (Jacobi: one step old)
     for k in range(n + 1):
         t = t0 + k * step
         try:
             ref = trajectory.evaluate(t)
-            out = ctrl.evaluate(xp[:6], xp[6:], *ref, z)
+            inputs = (xp[:6], xp[6:], *ref)
+            if not jacobi or seen is None:
+                seen = inputs
+            given = ctrl.output(t, *seen, stale=seen is not inputs)
         except ValueError as exc:
             return rows.record(False, f"t = {t:.9g} s: {exc}")
-        rows.add(t, xp + z, ref, out)
+        z, out = given[:2]
+        rows.add(t, xp + list(z), ref, out)
         if k == n:
             break
         tau = out.tau
-        cmd = (out.theta_d, out.psi_d, out.u_d)
         try:
             xp = rk4_steps(lambda _t, s: plant.derivative_list(s, tau), t, xp, step, plant_substep)
-            z = list(ctrl.advance_filters(z, *cmd, step))
+            ctrl.step(step, given, None if seen is inputs else inputs)
         except ValueError as exc:
             return rows.record(False, f"t = {t:.9g} s: {exc}")
+        seen = inputs
     return rows.record()

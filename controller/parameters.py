@@ -22,6 +22,10 @@ def _g(default: Any, unit: str, description: str, name: str | None = None) -> An
     return field(default=default, metadata=meta)
 
 
+#: The largest input delay (in communication steps) the sampling compensation accounts for.
+MAX_INPUT_DELAY = 10
+
+
 @dataclass(frozen=True)
 class ControllerParameters:
     """Guidance, backstepping, tracking-differentiator and limit settings (defaults: the nominal values)."""
@@ -51,6 +55,23 @@ class ControllerParameters:
     )
     cross_term: bool = _g(True, "", "include the -G^-T z1 Lyapunov cross term in the rate laws")
     five_dof: bool = _g(False, "", "5-DOF controller: read phi = p = 0")
+    compensate_sampling: bool = _g(
+        True, "", "choose the held output so that the sampled loop tracks like the continuous law "
+        "(false: the continuous law evaluated at the sample instants)"
+    )
+    sample_time: float = _g(
+        0.0, "s", "controller step assumed for the first output (0: the first output is uncompensated; "
+        "later outputs use the last communication step size)"
+    )
+    input_delay_steps: float = _g(
+        -1.0, "1", "age of the inputs in communication steps when the outputs are computed, a whole number "
+        "(0 for Gauss-Seidel, 1 for Jacobi, libcosim and ecos); -1: detect (1 when the outputs are read "
+        "before the inputs are set after a step, else 0)"
+    )
+    divergence_speed: float = _g(
+        10.0, "m/s", "the closed loop counts as diverged when a body speed (m/s) or rate (rad/s) exceeds this "
+        "(the nominal vehicle cruises at 1 m/s); 0: no check"
+    )
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -65,6 +86,10 @@ class ControllerParameters:
         checked by the whole set); returns it as a float or a Boolean. Raises
         :class:`ParameterError` naming the parameter and its valid range."""
         return _checked(_FIELDS[name], value)
+
+    @property
+    def input_delay(self) -> int:
+        return int(self.input_delay_steps)
 
     @property
     def K(self) -> tuple[float, float, float]:
@@ -87,7 +112,19 @@ def _checked(f: dataclasses.Field, value: Any) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ParameterError(f"controller parameter {name} must be a finite number, got {value!r}")
     value = float(value)
-    if name != "e_sat" and value <= 0.0:
+    if name == "divergence_speed":
+        if value < 0.0:
+            raise ParameterError(f"controller parameter divergence_speed must be >= 0 (0: no check), got {value}")
+    elif name == "sample_time":
+        if value < 0.0:
+            raise ParameterError(f"controller parameter sample_time must be >= 0 s (0: the last step size), got {value}")
+    elif name == "input_delay_steps":
+        if value not in range(-1, MAX_INPUT_DELAY + 1):
+            raise ParameterError(
+                f"controller parameter input_delay_steps must be a whole number from 0 to {MAX_INPUT_DELAY}, "
+                f"or -1 (detect), got {value}"
+            )
+    elif name != "e_sat" and value <= 0.0:
         raise ParameterError(f"controller parameter {name} must be > 0, got {value}")
     if name == "theta_max" and not value < math.pi / 2:
         raise ParameterError(

@@ -34,6 +34,7 @@ from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.integrators import rk4_steps
 from auv_model.tables import from_values, names
 from controller import BacksteppingController, ControllerParameters
+from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
@@ -458,15 +459,19 @@ class ControllerAdapter(AdapterCore):
     """Guidance and backstepping of :mod:`controller` (outputs X, M, N and diagnostics).
 
     Direct feedthrough: tau at t_k is computed from the inputs at t_k and the filter state, so
-    a get after a set returns outputs recomputed from the new inputs. A step integrates the
-    five tracking-differentiator states over [t_k, t_k + h] with the inputs held (exactly: the
-    filters are linear). The filters start at the raw commands computed from the inputs of the
-    first step (zero rates).
+    a get after a set returns outputs recomputed from the new inputs. The controller runs as
+    :class:`controller.sampling.DigitalController`: with ``compensate_sampling`` (the default)
+    the output held over a step is chosen so that the loop tracks like the continuous law,
+    using the last communication step size; a step advances the five tracking-differentiator
+    states over [t_k, t_k + h] exactly. Outputs read after a step before any input is set
+    (a Jacobi master, libcosim, ecos) come from inputs one step old, which the compensation
+    detects (``input_delay_steps`` = -1). The filters start at the raw commands computed from
+    the inputs of the first step (zero rates).
     """
 
     description = (
         "3-D trajectory tracking of an underactuated AUV: kinematic guidance, attitude and dynamic "
-        "backstepping with tracking differentiators (sampled-data, direct feedthrough)"
+        "backstepping with tracking differentiators (sampled-data with sampling compensation, direct feedthrough)"
     )
 
     def __init__(self, **kwargs: Any) -> None:
@@ -476,49 +481,66 @@ class ControllerAdapter(AdapterCore):
         self.register_table(controller_table(), ControllerParameters.check_value)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
         self.law: BacksteppingController | None = None
-        self.z: tuple | None = None  # filter state; None until the first step fixes it
-        self._last: tuple | None = None  # (filter state, output) of the current inputs
+        self.digital: DigitalController | None = None
+        self._last: tuple | None = None  # DigitalController.output for the current inputs
+        self._fresh = True  # inputs set since the last step
+        self._stale: tuple | None = None  # the output computed from inputs not set since the last step
 
     def _initialize(self, keep_state: bool = False) -> None:
         params = from_values(ControllerParameters, self.parameter_values(CONTROLLER_NAMES))
         model = VehicleParameters(**self.parameter_values(VEHICLE_NAMES))
         self.law = BacksteppingController(params, model)
-        if not keep_state:
-            self.z = None
+        state = self.digital.state() if keep_state and self.digital is not None else None
+        self.digital = DigitalController(self.law)
+        if state is not None:
+            self.digital.restore(state)
+
+    def _set_floats(self, vrs: list[int], values: list[float]) -> None:
+        super()._set_floats(vrs, values)
+        self._fresh = True
 
     def _inputs(self):
         x = self._values[self._in]
         return x[0:6], x[6:12], x[12:15], x[15:18], x[18:21]
 
     def _evaluate(self):
-        """(filter state, output) for the current inputs, computed once per input change."""
+        """DigitalController.output for the current inputs, computed once per input change."""
         if self._dirty or self._last is None:
-            eta, nu, p_d, p_d_dot, p_d_ddot = self._inputs()
-            z = self.z if self.z is not None else self.law.initial_filter_state(eta, nu, p_d, p_d_dot)
-            self._last = (z, self.law.evaluate(eta, nu, p_d, p_d_dot, p_d_ddot, z))
+            self._last = self.digital.output(self.time, *self._inputs(), stale=not self._fresh)
+            if not self._fresh and self._stale is None:
+                self._stale = self._last
             self._dirty = False
         return self._last
 
     def _refresh(self) -> None:
         if self.law is None:  # initialization mode: a provisional law from the parameters as set so far
             self._initialize()
-        _, out = self._evaluate()
+        out = self._evaluate()[1]
         values = self._values
         values[self._out] = (*out.tau, out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e)
 
     def _step(self, t: float, h: float) -> None:
-        z, out = self._evaluate()
-        law = self.law
-        cmd = (out.theta_d, out.psi_d, out.u_d)
-        self.z = law.advance_filters(z, *cmd, h)
-        self._last = None
+        if self._stale is not None and self._fresh:
+            # outputs read before the inputs were set (a Jacobi master): those were held over
+            # the step, whatever was read after the inputs changed (ecos re-reads them)
+            self.digital.step(h, self._stale, self._inputs())
+        elif self._last is None:  # no output given at this time: the one for the current inputs
+            self.digital.step(h, self._evaluate())
+        elif self._dirty:  # inputs set after the output was given: the filters follow them
+            self.digital.step(h, self._last, self._inputs())
+        else:
+            self.digital.step(h, self._last)
+        self._last = self._stale = None
+        self._fresh = False
 
     def _internal_state(self):
-        return None if self.z is None else list(self.z)
+        return {"digital": None if self.digital is None else self.digital.state(), "fresh": self._fresh}
 
     def _restore_internal_state(self, state) -> None:
-        self.z = None if state is None else tuple(state)
-        self._last = None
+        if state["digital"] is not None:
+            self.digital.restore(state["digital"])
+        self._fresh = state["fresh"]
+        self._last = self._stale = None
 
 
 # ============================================================================ reference

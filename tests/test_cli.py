@@ -45,9 +45,19 @@ def test_run_writes_results_summary_and_figures(spiral_ssp, tmp_path, capsys):
     assert len(result) == 2401 and result["time"][-1] == 120.0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["algorithm"] == "gauss-seidel" and summary["step_s"] == 0.05
+    assert summary["final_error_m"] < 1e-5  # sampling compensation: 3.9e-6 m at 120 s
+    assert summary["settle_time_10cm_s"] == pytest.approx(20.6, abs=0.5)
+    assert "final error" in stdout
+
+
+def test_run_without_sampling_compensation_has_the_sampled_data_bias(spiral_ssp, tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", out, "--no-plot",
+                                 "--param", "controller.compensate_sampling=false"], capsys)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["final_error_m"] == pytest.approx(0.0335, rel=0.05)
     assert summary["settle_time_10cm_s"] == pytest.approx(23.0, abs=1.0)
-    assert "final error" in stdout
 
 
 def test_reference_command_matches_scenario_A(tmp_path, capsys):

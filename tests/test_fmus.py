@@ -14,6 +14,7 @@ from fmpy.validation import validate_fmu
 
 from auv_model import CANONICAL, AUVModel, rk4_integrate
 from controller import NOMINAL, BacksteppingController, Spiral
+from controller.sampling import DigitalController
 from cosim.errors import FMUError
 from cosim.spiral.reference import PARAMETER_TABLES, run_reference
 from fmu_src import interface as io
@@ -120,13 +121,18 @@ def test_plant_reproduces_the_reference_trajectory_under_recorded_tau(fmu_dir):
     assert d_05 / d_025 == pytest.approx(4.0, rel=0.12)
 
 
-def test_controller_matches_the_pure_controller(fmu_dir, reference_run):
+@pytest.mark.parametrize("compensate", [False, True])
+def test_controller_matches_the_pure_controller(fmu_dir, reference_run, compensate):
     """Fed a recorded plant trajectory and reference, the controller FMU's tau equals the pure
-    controller driven identically (filters advanced over each step with the inputs held)."""
+    controller driven identically: without sampling compensation the law at the inputs with the
+    filters advanced over each step with its commands held; with it, the pure
+    controller.sampling.DigitalController."""
     result, record = reference_run
-    ctrl = Standalone(path(fmu_dir, "BacksteppingController"), "controller")
+    ctrl = Standalone(path(fmu_dir, "BacksteppingController"), "controller",
+                      start_values={"compensate_sampling": compensate})
     ctrl.initialize()
-    law = BacksteppingController(NOMINAL, CANONICAL)
+    law = BacksteppingController(NOMINAL.replace(compensate_sampling=compensate), CANONICAL)
+    digital = DigitalController(law)
     h = 0.05
     z = None
     worst = 0.0
@@ -135,14 +141,20 @@ def test_controller_matches_the_pure_controller(fmu_dir, reference_run):
         ctrl.set(dict(zip(io.CONTROLLER_INPUTS, inputs)))
         tau_fmu = ctrl.get(io.TAU)
         eta, nu = record.eta[k], record.nu[k]
-        if z is None:
-            z = np.array(law.initial_filter_state(eta, nu, record.p_d[k], record.p_d_dot[k]))
-        out = law.evaluate(eta, nu, record.p_d[k], record.p_d_dot[k], record.p_d_ddot[k], z)
+        if compensate:
+            given = digital.output(k * h, list(eta), list(nu), list(record.p_d[k]), list(record.p_d_dot[k]),
+                                   list(record.p_d_ddot[k]))
+            out = given[1]
+            digital.step(h, given)
+        else:
+            if z is None:
+                z = np.array(law.initial_filter_state(eta, nu, record.p_d[k], record.p_d_dot[k]))
+            out = law.evaluate(eta, nu, record.p_d[k], record.p_d_dot[k], record.p_d_ddot[k], z)
+            cmd = (out.theta_d, out.psi_d, out.u_d)
+            z = law.advance_filters(z, *cmd, h)
         worst = max(worst, np.abs(tau_fmu - out.tau).max())
-        cmd = (out.theta_d, out.psi_d, out.u_d)
-        z = law.advance_filters(z, *cmd, h)
+        diag = ctrl.get(io.CONTROLLER_DIAGNOSTICS)
         ctrl.step(k * h, h)
-    diag = ctrl.get(io.CONTROLLER_DIAGNOSTICS)
     ctrl.free()
     assert worst < 1e-9
     assert diag[0] == pytest.approx(out.u_d, abs=1e-12)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from auv_model import CANONICAL, AUVModel, PlantSettings
-from controller import BacksteppingController, ClosedLoop, Spiral, simulate_sampled
+from controller import NOMINAL, BacksteppingController, ClosedLoop, Spiral, simulate_sampled
 from cosim.errors import SystemCheckError
 from cosim.engine.master import Master, RunSettings, SimulationError
 from cosim.spiral.reference import run_reference
@@ -16,21 +16,26 @@ from fmu_src.build import build_fmu
 
 ETA0, NU0 = [-3.0, 17.0, 2.0, 0.0, 0.0, 0.0], [0.0] * 6
 
-# the sampled-data bias of docs/cosimulation.md: h -> (|e|(300 s), max |e| for t >= 100 s)
+# the sampled-data bias of the law without sampling compensation (controller.compensate_sampling
+# = false): h -> (|e|(300 s), max |e| for t >= 100 s)
 SAMPLED_DATA_BIAS = {0.2: (0.153, 0.156), 0.1: (0.0698, 0.0698), 0.05: (0.0335, 0.0335), 0.02: (0.0131, 0.0131),
              0.01: (0.0065, 0.0065)}
+UNCOMPENSATED = {"controller.compensate_sampling": False}
 
 _runs: dict = {}
 
 
-def cosim(fmu_dir, h, algorithm="gauss-seidel", stop_time=300.0, system=None):
-    key = (str(fmu_dir), h, algorithm, stop_time, system is None)
-    if system is not None or key not in _runs:
-        run = Master(system or spiral_system(fmu_dir), RunSettings(step=h, stop_time=stop_time, algorithm=algorithm)).run()
-        if system is not None:
-            return run
+def cosim(fmu_dir, h, algorithm="gauss-seidel", stop_time=300.0, system=None, compensate=True):
+    key = (str(fmu_dir), h, algorithm, stop_time, compensate)
+    if system is None and key in _runs:
+        return _runs[key]
+    chosen = system or spiral_system(fmu_dir)
+    if not compensate:
+        chosen = chosen.with_parameters(UNCOMPENSATED)
+    run = Master(chosen, RunSettings(step=h, stop_time=stop_time, algorithm=algorithm)).run()
+    if system is None:
         _runs[key] = run
-    return _runs[key]
+    return run
 
 
 def errors(result):
@@ -40,7 +45,8 @@ def errors(result):
 
 @pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
 def test_sampled_data_bias_gauss_seidel(fmu_dir, h):
-    run = cosim(fmu_dir, h)
+    """Without sampling compensation the held output costs about 0.67 h m."""
+    run = cosim(fmu_dir, h, compensate=False)
     assert run.completed and run.steps == round(300 / h)
     final, max_after = errors(run.result)
     want_final, want_max = SAMPLED_DATA_BIAS[h]
@@ -55,11 +61,11 @@ def test_sampled_data_bias_jacobi(fmu_dir, h):
     0.05, -3.2 % at 0.02, -1.6 % at 0.01 against the Gauss-Seidel figures (a relative
     difference proportional to h, not "less than 1 %"). The test asserts the
     table within 15 % where h <= 0.05 s, and for every h that the relative difference to
-    Gauss-Seidel is 1.5 h (1/s) within 20 %."""
-    run = cosim(fmu_dir, h, "jacobi")
+    Gauss-Seidel is 1.5 h (1/s) within 20 %. (All without sampling compensation.)"""
+    run = cosim(fmu_dir, h, "jacobi", compensate=False)
     assert run.completed and run.steps == round(300 / h)
     final, max_after = errors(run.result)
-    gs_final, _ = errors(cosim(fmu_dir, h).result)
+    gs_final, _ = errors(cosim(fmu_dir, h, compensate=False).result)
     assert (gs_final - final) / gs_final == pytest.approx(1.5 * h, rel=0.2)
     if h <= 0.05:
         want_final, want_max = SAMPLED_DATA_BIAS[h]
@@ -72,7 +78,7 @@ def jacobi_loop(h, stop_time=300.0):
     so the controller's tau at t_k comes from its inputs of t_{k-1} and its filters at t_k."""
     from auv_model import rk4_integrate
 
-    plant, law, spiral = AUVModel(), BacksteppingController(), Spiral()
+    plant, law, spiral = AUVModel(), BacksteppingController(NOMINAL.replace(compensate_sampling=False)), Spiral()
     n = round(stop_time / h)
     x = np.array(ETA0 + NU0)
     held = (x[:6], x[6:], *spiral.evaluate(0.0))  # the initialization exchange
@@ -94,17 +100,22 @@ def jacobi_loop(h, stop_time=300.0):
 
 
 def test_jacobi_equals_the_jacobi_exchange_of_the_pure_objects(fmu_dir):
-    r = cosim(fmu_dir, 0.1, "jacobi").result
+    r = cosim(fmu_dir, 0.1, "jacobi", compensate=False).result
     pos, tau = jacobi_loop(0.1)
     assert np.abs(np.column_stack([r[f"plant.eta.{c}"] for c in "xyz"]) - pos).max() < 1e-9
     assert np.abs(np.column_stack([r[f"controller.tau.{c}"] for c in "XMN"]) - tau).max() < 1e-7
 
 
-def test_gauss_seidel_equals_the_direct_sampled_loop(fmu_dir):
-    """The master's Gauss-Seidel mode is exactly the sampled-data loop of the pure objects."""
-    run = cosim(fmu_dir, 0.05)
-    loop = ClosedLoop(AUVModel(), BacksteppingController(), Spiral())
-    direct = simulate_sampled(loop, ETA0, NU0, stop_time=300.0, step=0.05)
+@pytest.mark.parametrize("compensate", [True, False])
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_master_equals_the_direct_sampled_loop(fmu_dir, algorithm, compensate):
+    """Both algorithms of the master are exactly the sampled-data loop of the pure objects
+    (controller.closed_loop.simulate_sampled), with and without sampling compensation."""
+    h = 0.05 if algorithm == "gauss-seidel" else 0.1
+    run = cosim(fmu_dir, h, algorithm, compensate=compensate)
+    loop = ClosedLoop(AUVModel(), BacksteppingController(NOMINAL.replace(compensate_sampling=compensate)), Spiral())
+    direct = simulate_sampled(loop, ETA0, NU0, stop_time=300.0, step=h, algorithm=algorithm,
+                              plant_substep=PlantSettings().max_substep)
     r = run.result
     pos = np.column_stack([r[f"plant.eta.{c}"] for c in "xyz"])
     tau = np.column_stack([r[f"controller.tau.{c}"] for c in "XMN"])
@@ -113,22 +124,39 @@ def test_gauss_seidel_equals_the_direct_sampled_loop(fmu_dir):
     assert np.array_equal(r["time"], direct.time)
 
 
-def test_converges_to_the_reference_at_first_order(fmu_dir):
+def distances_to_the_reference(fmu_dir, steps, compensate):
     ref, record, _ = run_reference(stop_time=300.0, output_step=0.05)
     p_ref = record.eta[:, :3]
     t_ref = record.time
     dist = {}
-    for h in (0.2, 0.1, 0.05, 0.02):
-        r = cosim(fmu_dir, h).result
+    for h in steps:
+        r = cosim(fmu_dir, h, compensate=compensate).result
         stride = round(0.2 / h)
         p = np.column_stack([r[f"plant.eta.{c}"] for c in "xyz"])[::stride]
         t = r["time"][::stride]
         q = p_ref[::4]
         assert np.allclose(t, t_ref[::4])
         dist[h] = np.linalg.norm(p - q, axis=1)[t >= 100].max()
+    return dist
+
+
+def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir):
+    dist = distances_to_the_reference(fmu_dir, (0.2, 0.1, 0.05, 0.02), compensate=False)
     assert dist[0.2] / dist[0.1] == pytest.approx(2.0, rel=0.15)
     assert dist[0.1] / dist[0.05] == pytest.approx(2.0, rel=0.1)
     assert dist[0.05] / dist[0.02] == pytest.approx(2.5, rel=0.1)
+
+
+def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
+    """The fitted order of the distance to the continuous loop (t >= 100 s) is 2 below 0.1 s
+    (measured 2.05, 2.02, 2.01 from 0.1 to 0.01 s), and the distance is ~1.6e-3 h^2 m."""
+    steps = (0.1, 0.05, 0.02, 0.01)
+    dist = distances_to_the_reference(fmu_dir, steps, compensate=True)
+    order = np.polyfit(np.log(steps), np.log([dist[h] for h in steps]), 1)[0]
+    assert 1.9 <= order <= 2.3
+    for a, b in zip(steps, steps[1:]):
+        assert dist[a] / dist[b] >= (a / b) ** 1.9
+    assert dist[0.05] < 1e-5
 
 
 def test_initialization_exchange_gives_the_controller_the_true_initial_state(fmu_dir):

@@ -23,6 +23,8 @@ from cosim.cli.commands import main
 from cosim.spiral.summary import SUMMARY_KEYS
 from cosim.studies.report import log_fits
 from cosim.studies.store import read_cases
+from cosim.spiral.scenario import spiral_system
+from cosim.ssp.archive import write_ssp
 
 # the sampled-data bias, radius 20 m: h -> (|e|(300 s), max |e| for t >= 100 s)
 SAMPLED_DATA_BIAS = {0.05: (0.0335, 0.0335), 0.1: (0.0698, 0.0698)}
@@ -115,7 +117,7 @@ def grid_2x2(spiral_ssp, tmp_path_factory):
     """The 2 x 2 sweep of step and radius at 300 s on a LocalCluster of 2 worker processes."""
     folder = tmp_path_factory.mktemp("sweep") / "grid"
     args = ["sweep", "--system", spiral_ssp, "--vary", "step=0.05,0.1", "--vary", "reference.radius=20,30",
-            "--stop-time", "300", "--workers", "2", "--out", folder]
+            "--param", "controller.compensate_sampling=false", "--stop-time", "300", "--workers", "2", "--out", folder]
     code, out, err = sweep(args)
     assert code == 0, err
     return folder, args, out, err
@@ -444,9 +446,30 @@ def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
 # ------------------------------------------------------------------------ the insensitivity study
 
 
-def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(spiral_ssp, tmp_path):
+def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
+    """The default controller: the co-simulated error is no more than the continuous design's
+    for the same unknown couplings plus 1 mm (measured 3.75 against 3.31 mm at x1, 3.97
+    against 4.42 mm at x3), and without couplings the sampled-data bias is 4.0e-6 m."""
     folder = tmp_path / "study"
-    code, out, err = sweep(["study", "insensitivity", "--system", spiral_ssp, "--scales", "1", "--stop-time", "300",
+    code, out, err = sweep(["study", "insensitivity", "--system", spiral_ssp, "--scales", "1,3", "--stop-time", "300",
+                            "--workers", "2", "--no-progress", "--no-plot", "--out", folder])
+    assert code == 0, err
+    import csv
+
+    with open(folder / "insensitivity.csv", newline="") as f:
+        rows = {float(r["coupling_scale"]): {k: float(v) if v else None for k, v in r.items()} for r in csv.DictReader(f)}
+    assert rows[0.0]["sampled_data_bias_m"] < 1e-5
+    for scale in (1.0, 3.0):
+        assert rows[scale]["cosim_max_error_m"] <= rows[scale]["reference_max_error_m"] + 1e-3
+
+
+def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(fmu_dir, tmp_path):
+    """Without sampling compensation (an SSP binding controller.compensate_sampling = false) the
+    sampled-data bias and the coupling bias add as vectors."""
+    folder = tmp_path / "study"
+    uncompensated = write_ssp(spiral_system(fmu_dir).with_parameters({"controller.compensate_sampling": False}),
+                              tmp_path / "uncompensated.ssp")
+    code, out, err = sweep(["study", "insensitivity", "--system", uncompensated, "--scales", "1", "--stop-time", "300",
                             "--workers", "2", "--no-progress", "--out", folder])
     assert code == 0, err
     import csv

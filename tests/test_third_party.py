@@ -210,10 +210,11 @@ def test_spiral_ssp_in_libcosim_agrees_with_the_jacobi_master_at_every_point(lib
     for inp, out in zip(PLANT_INPUTS, CONTROLLER_TAU):
         used = np.concatenate((ours[out][:1], ours[out][:-1]))
         np.testing.assert_allclose(lc[inp], used, rtol=1e-9, atol=1e-9, err_msg=inp)
-    # both are Jacobi: the Gauss-Seidel trajectory is centimetres away, far beyond the tolerance
-    assert max_difference(project_runs["gauss_seidel_python"], ours, POSITION) > 1e-2
+    # both are Jacobi: the Gauss-Seidel trajectory is 0.09 mm away, far beyond the tolerance
+    assert max_difference(project_runs["gauss_seidel_python"], ours, POSITION) > 1e-5
     assert final_error(lc) == pytest.approx(final_error(ours), abs=POSITION_TOL)
-    assert final_error(lc) == pytest.approx(0.0335 * (1 - 0.077), rel=0.02)  # README: Jacobi at h = 0.05 s
+    # the controller detects the step of input delay and compensates it: 9.3e-5 m at h = 0.05 s
+    assert final_error(lc) == pytest.approx(9.26e-5, rel=0.02)
 
 
 def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_python, project_runs):
@@ -229,7 +230,9 @@ def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_py
     for inp, out in zip(PLANT_INPUTS, CONTROLLER_TAU):
         np.testing.assert_allclose(ec[inp], ours[out], rtol=1e-9, atol=1e-9, err_msg=inp)
     # its controller.tau is re-evaluated from the next inputs: not the value the plant receives
-    assert np.abs(ec["controller.tau.X"] - ec["plant.tau.X"]).max() > 1.0
+    # (6.7e-3 N apart at the end with sampling compensation, which the controller holds to the
+    # output read before the inputs changed)
+    assert np.abs(ec["controller.tau.X"] - ec["plant.tau.X"]).max() > 1e-3
     assert final_error(ec) == pytest.approx(final_error(ours), abs=POSITION_TOL)
 
 
@@ -257,7 +260,7 @@ def test_gauss_seidel_master_with_the_native_plant_equals_the_pythonfmu_plant(na
     assert len(native) == len(python) == ROWS
     for name in PLANT_OUTPUTS + CONTROLLER_TAU:
         np.testing.assert_allclose(native[name], python[name], rtol=0, atol=1e-9, err_msg=name)
-    assert final_error(native) == pytest.approx(0.0335, rel=0.15)  # sampled-data bias at h = 0.05 s
+    assert final_error(native) == pytest.approx(4.0e-6, rel=0.05)  # compensated sampled-data bias, h = 0.05 s
 
 
 def test_native_plant_alone_matches_the_pythonfmu_plant_under_the_same_tau(native_plant, project_runs):
@@ -293,7 +296,7 @@ def test_run_with_the_native_plant_gives_the_pythonfmu_plants_final_error(spiral
     assert "6000 steps of 0.05 s (gauss-seidel)" in out
     python, native = (json.loads((tmp_path / p / "summary.json").read_text()) for p in ("python", "native"))
     assert native["final_error_m"] == pytest.approx(python["final_error_m"], abs=1e-6)
-    assert native["final_error_m"] == pytest.approx(0.0335, rel=0.15)
+    assert native["final_error_m"] == pytest.approx(4.0e-6, rel=0.05)
     rows = {p: read_csv(tmp_path / p / "results.csv", PLANT_OUTPUTS) for p in ("python", "native")}
     assert len(rows["native"]) == ROWS
     assert max_difference(rows["native"], rows["python"], PLANT_OUTPUTS) <= 1e-9

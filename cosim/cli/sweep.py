@@ -75,6 +75,24 @@ def add_parsers(sub) -> None:
     _cluster_options(i)
     i.add_argument("--out", type=Path, required=True, help="the study folder")
     _add_montecarlo(studies)
+    _add_sampling(studies)
+
+
+def _add_sampling(studies) -> None:
+    sa = studies.add_parser(
+        "sampling",
+        help="tracking error against the controller's step, sampling compensation off and on",
+        description="Co-simulates the system at each step with the controller's sampling compensation off and on "
+                    "(controller.compensate_sampling), and runs the continuous-time reference once; writes "
+                    "OUT/sampling.parquet and the log-log figure OUT/sampling.png (docs/sampling.md).",
+    )
+    sa.add_argument("--steps", default="0.01,0.02,0.05,0.1,0.2,0.3,0.5", metavar="H1,H2,...",
+                    help="communication steps in s (default 0.01,0.02,0.05,0.1,0.2,0.3,0.5)")
+    sa.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    sa.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    sa.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
+    _cluster_options(sa)
+    sa.add_argument("--out", type=Path, required=True, help="the study folder")
 
 
 def _add_montecarlo(studies) -> None:
@@ -192,10 +210,30 @@ def cmd_montecarlo(args) -> int:
     return _study_done(study)
 
 
+def cmd_sampling(args) -> int:
+    from cosim.studies.sampling import run_sampling
+
+    try:
+        steps = [float(v) for v in args.steps.split(",") if v.strip()]
+    except ValueError:
+        raise CosimError(f"--steps {args.steps!r}: expected comma-separated numbers") from None
+    study = run_sampling(_system_path(args.system), args.out, steps=steps, stop_time=args.stop_time,
+                         algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
+                         progress=not args.no_progress, plot=not args.no_plot)
+    print(_report_line(study.report))
+    print(study.text)
+    if study.report.interrupted:
+        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
+        return 130
+    return 0
+
+
 def cmd_study(args) -> int:
     check_output_dir(args.out)
     if args.study == "montecarlo":
         return cmd_montecarlo(args)
+    if args.study == "sampling":
+        return cmd_sampling(args)
     from cosim.studies.insensitivity import run_insensitivity
 
     scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})

@@ -1,0 +1,303 @@
+"""The control law as a digital controller: the output held over a step tracks like the continuous law.
+
+A controller that samples every h and holds its output lags the continuous design by about
+half a step, which on the spiral is a steady error of 0.67 h m. :class:`SampledLaw` chooses
+the held output with what the controller knows (its own vehicle model, its step, the outputs
+it gave, the reference's derivatives), so that the sampled loop follows the continuous one
+to second order in h with a small constant. Per step [t_k, t_k + h]:
+
+1. **Predict the middle of the step.** From the measured state x_k, the controller's model
+   is integrated over h/2 (two-stage Runge-Kutta) with its last output held; with inputs
+   that are ``delay`` steps old, the outputs it gave over those steps are replayed first.
+   The reference is carried to the same time by its Taylor series (p_d, p_d_dot, p_d_ddot).
+2. **Filters driven by a ramp.** The tracking differentiators see the raw commands
+   (u_d, theta_d, psi_d) of the guidance as a ramp through their values at t_k and at the
+   predicted middle of the step, and are advanced exactly for that ramp (a first-order-hold
+   discretization). A staircase input would bias the filtered rates by w_f^2 c h^2 / 12 for a
+   command moving at rate c, which the law turns into a heading error.
+3. **The law at the middle of the step**, on the predicted state and filter state: the
+   one-point Gauss quadrature of the continuous law's output over the step.
+4. **Implicit correction.** The prediction used the last output; the output that is
+   consistent with its own prediction solves tau = law(x_mid(tau)). Linearized, the
+   actuated rates (u, q, r) respond to tau with the gains (k_u, k_q, k_r), so one Newton step
+   gives tau_k = (tau_mid + c tau_prev) / (1 + c) with c = k h / 2 per channel. On the
+   integrator v' = tau this is the implicit midpoint rule, stable at any k h, where the plain
+   prediction is stable only for k h < 1.
+
+On a steady motion (a helix) the continuous closed loop is a fixed point of the sampled one
+(constant tau, commands moving as ramps), which is why the remaining error is small.
+See docs/sampling.md for the equations and measurements.
+
+Plain floats only, no numpy: this runs inside the controller FMU at every step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from auv_model.integrators import rk4_step
+
+from auv_model.errors import NonFiniteError
+
+from .backstepping import _INPUT_NAMES as INPUT_NAMES
+from .backstepping import BacksteppingController
+from .guidance import wrap
+
+Vector3 = tuple[float, float, float]
+
+
+class Ramp(NamedTuple):
+    """Raw commands along a step as a ramp: value at the step's start and rate of change."""
+
+    start: Vector3  # (theta_d, psi_d, u_d) at t_k
+    rate: Vector3  # d/dt of (theta_d, psi_d, u_d)
+
+
+class SampledLaw:
+    """Sampling compensation around a :class:`~controller.backstepping.BacksteppingController`."""
+
+    def __init__(self, law: BacksteppingController) -> None:
+        self.law = law
+        c = law.params
+        self._gains = (c.k_u, c.k_q, c.k_r)
+        self._derivative = law.model.derivative_list
+        self._transition = law.filter_transition
+        self._lag = 2.0 * c.zeta_f / c.omega_f  # the second-order filters' lag behind a ramp, per unit rate
+        self._inv_omega_u = 1.0 / c.omega_u
+
+    # -- prediction ---------------------------------------------------------------------
+
+    def _predict(self, x: list[float], tau, h: float) -> list[float]:
+        """x after h seconds with tau held, by the controller's model (the midpoint rule, a
+        two-stage Runge-Kutta step; a cheaper Euler step for the velocities loses the large
+        transients at h = 0.5 s)."""
+        f = self._derivative
+        d = f(x, tau)
+        q = 0.5 * h
+        d = f([a + q * b for a, b in zip(x, d)], tau)
+        return [a + h * b for a, b in zip(x, d)]
+
+    def _replay(self, x: list[float], applied, h: float) -> list[float]:
+        """x carried over the steps whose outputs ``applied`` were held (one RK4 step each)."""
+        f = self._derivative
+        for tau in applied:
+            x = rk4_step(lambda _t, s, tau=tau: f(s, tau), 0.0, x, h)
+        return x
+
+    @staticmethod
+    def _reference(p_d, p_d_dot, p_d_ddot, s: float):
+        """(p_d, p_d_dot) s seconds later, by the reference's Taylor series."""
+        hs = 0.5 * s * s
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = p_d, p_d_dot, p_d_ddot
+        return ((px + vx * s + ax * hs, py + vy * s + ay * hs, pz + vz * s + az * hs),
+                (vx + ax * s, vy + ay * s, vz + az * s))
+
+    @staticmethod
+    def _ramp(c0, c1, dt: float) -> Ramp:
+        """The ramp through the guidance commands c0 (at t) and c1 (dt later)."""
+        return Ramp((c0.theta_d, c0.psi_d, c0.u_d),
+                    ((c1.theta_d - c0.theta_d) / dt, wrap(c1.psi_d - c0.psi_d) / dt, (c1.u_d - c0.u_d) / dt))
+
+    # -- the output and the filters -----------------------------------------------------
+
+    def output(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, applied, delay: int = 0):
+        """(output, ramp) for the step [t, t + h] that starts now.
+
+        ``eta`` ... ``p_d_ddot`` are the inputs, ``delay`` steps old (0: taken at t); ``z`` the
+        filter state at t; ``applied`` the outputs held over the last steps, oldest first: at
+        least ``delay`` of them, or none (then ``delay`` must be 0 and the uncompensated law at
+        the inputs is the first guess). The filters' ramp runs through the commands at the
+        inputs (carried to t) and at the predicted middle of the step. The diagnostics of the output are those of the law at the middle of the step, except
+        the position error e, which is the measured one.
+        """
+        law = self.law
+        x = [*eta, *nu]
+        e = (eta[0] - p_d[0], eta[1] - p_d[1], eta[2] - p_d[2])
+        if delay:
+            x = self._replay(x, applied[-delay:], h)
+            p_d, p_d_dot = self._reference(p_d, p_d_dot, p_d_ddot, delay * h)
+        if applied:
+            guess = applied[-1]
+        else:
+            guess = law.evaluate(x[:6], x[6:], p_d, p_d_dot, p_d_ddot, z).tau
+        hh = 0.5 * h
+        xm = self._predict(x, guess, hh)
+        pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
+        eta_m, nu_m = xm[:6], xm[6:]
+        gm = law._guidance(eta_m, nu_m, pm, vm, psi_hold=z[2])
+        g0 = law._guidance(x[:6], x[6:], p_d, p_d_dot, psi_hold=z[2])
+        ramp = self._ramp(g0, gm, hh)
+        out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh), gm)
+        # the implicit correction (a convex combination: within the actuator limits when the law clips)
+        X, M, N = out.tau
+        ku, kq, kr = self._gains
+        cu, cq, cr = hh * ku, hh * kq, hh * kr
+        tau = ((X + cu * guess[0]) / (1.0 + cu), (M + cq * guess[1]) / (1.0 + cq), (N + cr * guess[2]) / (1.0 + cr))
+        return out._replace(tau=tau, e=e), ramp
+
+    def ramp(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, tau) -> Ramp:
+        """The command ramp over [t, t + h] for inputs taken at t with ``tau`` held (for the
+        filters when the inputs changed after the output was given): through the commands at
+        t and at the predicted middle of the step."""
+        law = self.law
+        hh = 0.5 * h
+        xm = self._predict([*eta, *nu], tau, hh)
+        pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
+        g0 = law._guidance(eta, nu, p_d, p_d_dot, psi_hold=z[2])
+        gm = law._guidance(xm[:6], xm[6:], pm, vm, psi_hold=z[2])
+        return self._ramp(g0, gm, hh)
+
+    def advance_filters(self, z, ramp: Ramp, h: float) -> tuple[float, float, float, float, float]:
+        """z after h seconds driven by the ramp: the exact solution of the filter equations.
+
+        For an input c0 + c1 s the second-order filter's deviation from its ramp-following
+        steady state (lag 2 zeta c1 / w_f, rate c1) evolves by the same transition matrix as
+        with a held input, and the first-order one's deviation from its lag c1 / w_u decays by
+        exp(-w_u h).
+        """
+        a00, a01, a10, a11, decay = self._transition(h)
+        th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
+        (th0, psi0, u0), (r_th, r_psi, r_u) = ramp
+        lag = self._lag
+        # theta: y = theta_f - (th0 + r s) tends to -lag r, theta_f_dot to r
+        y = th_f - th0 + lag * r_th
+        v = th_f_dot - r_th
+        th = th0 + r_th * h - lag * r_th + a00 * y + a01 * v
+        th_dot = r_th + a10 * y + a11 * v
+        # psi: towards the turn of psi_d nearest to psi_f
+        p0 = psi_f + wrap(psi0 - psi_f)
+        y = psi_f - p0 + lag * r_psi
+        v = psi_f_dot - r_psi
+        ps = p0 + r_psi * h - lag * r_psi + a00 * y + a01 * v
+        ps_dot = r_psi + a10 * y + a11 * v
+        # u: y = u_f - (u0 + r s) tends to -r / w_u
+        lag_u = r_u * self._inv_omega_u
+        uf = u0 + r_u * h - lag_u + decay * (u_f - u0 + lag_u)
+        return (th, th_dot, ps, ps_dot, uf)
+
+
+class DivergenceWatch:
+    """Tells a diverged closed loop from the inputs the controller sees.
+
+    The loop is declared diverged when a body speed or rate exceeds ``speed_limit`` (m/s or
+    rad/s; the controller's ``divergence_speed``, 0: never); non-finite inputs are refused
+    before, naming the inputs. The message says from when the position error grew: the last
+    time it was within twice its smallest value so far (:meth:`record` notes it each step).
+    """
+
+    def __init__(self, omega_f: float, speed_limit: float = 10.0) -> None:
+        self.omega_f = omega_f
+        self.speed_limit = speed_limit
+        self.e_min = math.inf
+        self.t_low = self.e_low = None
+
+    def check(self, t: float, eta, nu, p_d, h: float | None, compensated: bool) -> None:
+        """Raise :class:`DivergedError` if a speed or rate exceeds the limit (the inputs are finite)."""
+        limit = self.speed_limit
+        if limit and (abs(nu[0]) > limit or abs(nu[1]) > limit or abs(nu[2]) > limit or abs(nu[3]) > limit
+                      or abs(nu[4]) > limit or abs(nu[5]) > limit):
+            e = math.dist(eta[:3], p_d)
+            fast = max(abs(x) for x in nu)
+            since = "" if self.t_low is None else f", growing since t = {self.t_low:.6g} s (|e| = {self.e_low:.3g} m)"
+            step = "the step" if h is None else f"the step h = {h:.6g} s"
+            hint = ("" if compensated else
+                    "; the sampling compensation (compensate_sampling = true) extends the stable range")
+            raise DivergedError(
+                f"the closed loop diverged: at t = {t:.6g} s the position error is {e:.3g} m and the largest speed "
+                f"or rate {fast:.3g} (m/s, rad/s) exceeds divergence_speed = {limit:g}{since}; {step} is likely too "
+                f"large for the controller's gains and filters (omega_f h = "
+                f"{'?' if h is None else format(h * self.omega_f, '.3g')}): use a smaller step{hint}"
+            )
+
+    def record(self, t: float, e) -> None:
+        """Note the position error e = (ex, ey, ez) at t (for the message's "growing since")."""
+        n = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        if n <= 2.0 * self.e_min:
+            self.t_low, self.e_low = t, n
+            if n < self.e_min:
+                self.e_min = n
+
+
+class DivergedError(ValueError):
+    """The closed loop diverged (raised by :class:`DivergenceWatch`)."""
+
+
+class DigitalController:
+    """The controller as a sampled-data component: what the controller FMU runs, and the pure
+    sampled loop with it, so that both compute the same numbers.
+
+    :meth:`output` gives the output for the step that starts at the current time (from the
+    current inputs); :meth:`step` advances the filters over the step with the output held.
+    With ``compensate_sampling`` false the output is the law at the inputs and the filters
+    are driven by its commands held (the continuous law evaluated at the sample instants).
+    """
+
+    def __init__(self, law: BacksteppingController) -> None:
+        c = law.params
+        self.law = law
+        self.sampled = SampledLaw(law) if c.compensate_sampling else None
+        self.delay = c.input_delay
+        self.z: tuple | None = None  # filter state; None until the first output fixes it
+        self.applied: list = []  # outputs held over the last steps, oldest first (at most max(delay, 1))
+        self.h = c.sample_time or None  # the step assumed for the next output
+        self.watch = DivergenceWatch(c.omega_f, c.divergence_speed)
+
+    def output(self, t: float, eta, nu, p_d, p_d_dot, p_d_ddot, *, stale: bool = False):
+        """(filter state, output, ramp or None, inputs) for the step from t; the inputs as they are now.
+
+        ``stale`` says that the inputs were not set since the last step (a Jacobi master reads
+        the outputs before it sets the inputs): with ``input_delay_steps`` = -1 (detect) the
+        inputs are then taken as one step old, else as current.
+        """
+        law = self.law
+        if not math.isfinite(sum(eta) + sum(nu) + sum(p_d) + sum(p_d_dot)):
+            values = (*eta, *nu, *p_d, *p_d_dot)
+            bad = [n for n, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
+            raise NonFiniteError(f"controller input(s) {bad} are not finite")
+        self.watch.check(t, eta, nu, p_d, self.h, self.sampled is not None)
+        z = self.z if self.z is not None else law.initial_filter_state(eta, nu, p_d, p_d_dot)
+        inputs = (eta, nu, p_d, p_d_dot, p_d_ddot)
+        if self.sampled is None or self.h is None:
+            out, ramp = law.evaluate(eta, nu, p_d, p_d_dot, p_d_ddot, z), None
+        else:
+            delay = min(int(stale) if self.delay < 0 else self.delay, len(self.applied))
+            out, ramp = self.sampled.output(eta, nu, p_d, p_d_dot, p_d_ddot, z, self.h, self.applied, delay)
+        self.watch.record(t, out.e)
+        return z, out, ramp, inputs
+
+    def step(self, h: float, given, inputs=None) -> None:
+        """Advance over [t, t + h] with the output ``given`` (as :meth:`output` returned it) held.
+
+        ``inputs`` (eta, nu, p_d, p_d_dot, p_d_ddot) are the inputs at t when they differ from
+        those the output was computed from (a master that sets them after reading the outputs):
+        the filters then follow the commands of the current inputs.
+        """
+        z, out, ramp, seen = given
+        law = self.law
+        if inputs is not None and self.z is None:  # the filters start at the commands of these inputs
+            z = law.initial_filter_state(*inputs[:4])
+        if self.sampled is None:
+            if inputs is not None:
+                out = law.evaluate(*inputs, z)
+            self.z = law.advance_filters(z, out.theta_d, out.psi_d, out.u_d, h)
+        else:
+            if inputs is not None or ramp is None:  # (ramp None: the first output, before h was known)
+                ramp = self.sampled.ramp(*(seen if inputs is None else inputs), z, h, out.tau)
+            self.z = self.sampled.advance_filters(z, ramp, h)
+        self.applied.append(out.tau)
+        del self.applied[: -max(self.delay, 1)]
+        self.h = h
+
+    # -- complete state (for FMU get/set state) -------------------------------------
+
+    def state(self) -> dict:
+        w = self.watch
+        return {"z": None if self.z is None else list(self.z), "applied": [list(t) for t in self.applied],
+                "h": self.h, "watch": [w.e_min, w.t_low, w.e_low]}
+
+    def restore(self, state: dict) -> None:
+        self.z = None if state["z"] is None else tuple(state["z"])
+        self.applied = [tuple(t) for t in state["applied"]]
+        self.h = state["h"]
+        self.watch.e_min, self.watch.t_low, self.watch.e_low = state["watch"]

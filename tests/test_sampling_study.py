@@ -1,0 +1,62 @@
+"""``auv-cosim study sampling``: the error against the controller's step, compensation off and on."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import pyarrow.parquet as pq
+import pytest
+
+from cosim.cli.commands import main
+
+
+def study(args):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def sampling_study(spiral_ssp, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("study") / "sampling"
+    args = ["study", "sampling", "--system", spiral_ssp, "--steps", "0.1,0.5", "--stop-time", "120",
+            "--workers", "2", "--no-progress", "--out", folder]
+    code, out, err = study(args)
+    assert code == 0, err
+    return folder, args, out
+
+
+def test_table_figure_and_printed_summary(sampling_study):
+    folder, _, out = sampling_study
+    rows = pq.read_table(folder / "sampling.parquet").to_pylist()
+    assert [(r["step_s"], r["compensate_sampling"], r["algorithm"]) for r in rows] == [
+        (None, None, "reference"), (0.1, False, "gauss-seidel"), (0.1, True, "gauss-seidel"),
+        (0.5, False, "gauss-seidel"), (0.5, True, "gauss-seidel")]
+    by = {(r["step_s"], r["compensate_sampling"]): r for r in rows}
+    reference = rows[0]
+    assert reference["status"] == "ok" and reference["final_error_m"] < 1e-5
+    assert by[0.1, False]["final_error_m"] == pytest.approx(0.0696, rel=0.05)  # 0.67 h m
+    assert by[0.1, True]["final_error_m"] < 1e-4  # measured 1.6e-5 m at 300 s
+    assert by[0.5, True]["status"] == "ok" and by[0.5, True]["max_error_after_100s_m"] < 1e-2
+    diverged = by[0.5, False]
+    assert diverged["status"] == "failed"  # (its errors are those of the rows before the divergence)
+    assert "the closed loop diverged" in diverged["error"] and "h = 0.5 s is likely too large" in diverged["error"]
+    assert (folder / "sampling.png").stat().st_size > 10_000
+    assert "continuous design: final" in out and "diverged" in out
+    assert (folder / "summary.txt").read_text().lstrip().startswith("h   off: final")
+
+
+def test_a_rerun_recomputes_nothing(sampling_study):
+    folder, args, _ = sampling_study
+    code, out, err = study(args)
+    assert code == 0, err
+    assert "5 of 5 cases finished, 5 of them before this run" in out
+
+
+def test_bad_steps_are_refused(spiral_ssp, tmp_path):
+    code, _, err = study(["study", "sampling", "--system", spiral_ssp, "--steps", "0.1,0.07", "--out", tmp_path / "s"])
+    assert code != 0 and "step 0.07 s" in err and "not a whole number of steps" in err
+    code, _, err = study(["study", "sampling", "--system", spiral_ssp, "--steps", "0.1,x", "--out", tmp_path / "s"])
+    assert code != 0 and "--steps '0.1,x': expected comma-separated numbers" in err
