@@ -495,8 +495,8 @@ class ControllerAdapter(AdapterCore):
         if state is not None:
             self.digital.restore(state)
 
-    def _set_floats(self, vrs: list[int], values: list[float]) -> None:
-        super()._set_floats(vrs, values)
+    def _set_floats(self, vrs: list[int], values: list[float], function: str = "fmi2SetReal") -> None:
+        super()._set_floats(vrs, values, function)
         self._fresh = True
 
     def _inputs(self):
