@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.engine.params import settable_parameter_kinds
 from cosim.errors import CosimError
 from cosim.spiral.summary import TRANSIENT_END_S
 from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings
@@ -151,7 +152,6 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
                  stop_time: float = 300.0, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, progress: bool = True, plot: bool = True) -> SamplingStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    from cosim.cli.commands import _system_parameter_kinds
     from cosim.engine.master import step_count
     from cosim.ssp.archive import read_system
     from cosim.studies.cases import kind_of
@@ -172,7 +172,7 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
             problems.append(f"step {h:g} s: {exc}")
     if problems:
         raise CosimError("\n".join(problems))
-    kinds = _system_parameter_kinds(system)
+    kinds = settable_parameter_kinds(system)
     if "compensate_sampling" not in kinds.get("controller", {}):
         raise CosimError("the system's component 'controller' has no parameter compensate_sampling "
                          "(a controller FMU built before the sampling compensation?)")
