@@ -291,3 +291,18 @@ def test_gauss_seidel_reads_independent_outputs_of_mixed_components_first(mixed_
     assert np.array_equal(r["a.c"], 7.0 + r["time"])
     assert np.array_equal(r["b.y"], 2.0 * r["a.c"])  # k (r - u) with k = 2, u = 0, r = a.c at the same t
     assert np.array_equal(r["a.y"], r["b.y"])
+
+
+@pytest.mark.parametrize("h, compensate", [(1.0, True), (0.5, False)])
+def test_a_diverging_loop_stops_with_the_controllers_message(fmu_dir, h, compensate):
+    """Beyond the stable range the controller refuses the step with a message that says the
+    loop diverged, from when, and that the step is likely too large; the master stops there
+    and keeps the rows so far (measured: t = 6 s at h = 1 s, t = 18.5 s at h = 0.5 s without
+    compensation)."""
+    with pytest.raises(SimulationError) as info:
+        cosim(fmu_dir, h, compensate=compensate)
+    message = str(info.value)
+    assert "component 'controller'" in message and "the closed loop diverged" in message
+    assert "growing since t = " in message and f"the step h = {h:g} s is likely too large" in message
+    partial = info.value.partial
+    assert not partial.completed and 1 < partial.steps < round(300 / h)
