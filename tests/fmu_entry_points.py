@@ -31,14 +31,18 @@ ACCESSORS = {2: ("get_real", "set_real"), 3: ("get_float64", "set_float64")}
 COUPLINGS = {"Y_rdot": -20.0, "N_vdot": -20.0, "Z_qdot": 20.0, "M_wdot": 20.0,
              "Y_r": 30.0, "N_v": -40.0, "Z_q": -30.0, "M_w": 40.0}
 
-#: The cases: name -> (plant parameters, controller parameters, reference parameters).
+#: The cases: name -> (plant parameters, controller parameters, reference parameters). The
+#: first two were recorded before the controller's sampling compensation existed and run with
+#: it off; "compensated" runs the default controller (recorded when the compensation came).
 CASES = {
-    "canonical": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0}, {}, {}),
+    "canonical": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0}, {"compensate_sampling": False}, {}),
     "coupled": (
         {**COUPLINGS, "eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3, "nu0.u": 0.5},
-        {**COUPLINGS, "saturate_error": True, "command_filtered": True, "saturate_tau": True},
+        {**COUPLINGS, "saturate_error": True, "command_filtered": True, "saturate_tau": True,
+         "compensate_sampling": False},
         {"radius": 15.0, "omega": 0.07},
     ),
+    "compensated": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3}, {}, {"omega": 0.07}),
 }
 
 STEP, STEPS = 0.05, 100

@@ -259,7 +259,9 @@ def test_project_master_in_jacobi_mode_matches_both_tools_on_the_spiral(
         np.testing.assert_allclose(ec[name], ours[name], rtol=0, atol=1e-9, err_msg=name)
     for name in controller:  # ecos reports these re-evaluated from the next step's inputs
         np.testing.assert_allclose(lc[name], ours[name], rtol=1e-9, atol=1e-9, err_msg=name)
-    assert np.max(np.abs(ec["controller.tau.X"] - ours["controller.tau.X"])) > 1.0
+    # (6.7e-3 N apart with the sampling compensation, which holds the output read before the
+    # inputs changed; 1 N and more without it)
+    assert np.max(np.abs(ec["controller.tau.X"] - ours["controller.tau.X"])) > 1e-3
 
 
 # ---------------------------------------------------------------------- SSP bindings

@@ -220,12 +220,7 @@ def cmd_sampling(args) -> int:
     study = run_sampling(_system_path(args.system), args.out, steps=steps, stop_time=args.stop_time,
                          algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
                          progress=not args.no_progress, plot=not args.no_plot)
-    print(_report_line(study.report))
-    print(study.text)
-    if study.report.interrupted:
-        print("interrupted: rerun the same command to complete the study", file=sys.stderr)
-        return 130
-    return 0
+    return _study_done(study)
 
 
 def cmd_study(args) -> int:

@@ -18,10 +18,15 @@ from typing import Any
 
 import numpy as np
 
+from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
+from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
+from cosim.files import atomic_path
 from cosim.spiral.summary import TRANSIENT_END_S
-from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings
+from cosim.ssp.archive import read_system
+from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings, kind_of
+from cosim.studies.sweep import SystemPackage, run_sweep
 
 STUDY_TABLE = "sampling.parquet"
 STUDY_FIGURE = "sampling.png"
@@ -71,10 +76,8 @@ def sampling_table(report) -> list[dict[str, Any]]:
 
 
 def write_table(rows: Sequence[dict[str, Any]], path: Path) -> Path:
-    import pyarrow as pa
+    import pyarrow as pa  # deferred: pyarrow is slow to import and only the table needs it
     import pyarrow.parquet as pq
-
-    from cosim.files import atomic_path
 
     schema = pa.schema([("step_s", pa.float64()), ("compensate_sampling", pa.bool_()), ("algorithm", pa.string()),
                         ("status", pa.string()), ("final_error_m", pa.float64()),
@@ -117,12 +120,12 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
-    import matplotlib
+    import matplotlib  # deferred with the figures module: matplotlib is slow to import
 
-    from cosim.spiral.figures import _STYLE, _new_figure, save_figure
+    from cosim.spiral.figures import STYLE, new_figure, save_figure
 
-    with matplotlib.rc_context(_STYLE):
-        figure = _new_figure(6.8, 4.6)
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(6.8, 4.6)
         ax = figure.subplots()
         for on, label, marker in ((False, "compensation off (law at the sample instants)", "s"),
                                   (True, "compensation on (controller.compensate_sampling)", "o")):
@@ -152,18 +155,13 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
                  stop_time: float = 300.0, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, progress: bool = True, plot: bool = True) -> SamplingStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    from cosim.engine.master import step_count
-    from cosim.ssp.archive import read_system
-    from cosim.studies.cases import kind_of
-    from cosim.studies.sweep import SystemPackage, run_sweep
-
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
         raise CosimError(f"the study needs steps > 0 s, got {steps}")
     if stop_time < TRANSIENT_END_S:
         raise CosimError(f"the study measures the error after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
-    system = read_system(system_path)
+    system = with_interfaces(read_system(system_path))
     problems = []
     for h in steps:
         try:
