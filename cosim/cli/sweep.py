@@ -14,7 +14,7 @@ from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
-from cosim.files import check_output_dir
+from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, define_cases, kind_of
@@ -177,7 +177,7 @@ def cmd_sweep(args) -> int:
     from cosim.studies.report import parameter_units, summary_table, sweep_figures
 
     table = summary_table(report.rows, names)
-    (args.out / "summary.txt").write_text(table + "\n", encoding="utf-8")
+    atomic_write(args.out / "summary.txt", table + "\n")
     if not args.no_plot:
         sweep_figures(report.rows, names, args.out, parameter_units(system, names))
     print(_report_line(report))

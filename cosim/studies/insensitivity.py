@@ -39,6 +39,7 @@ from cosim.engine.params import settable_parameter_kinds
 from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import read_csv
 from cosim.errors import CosimError
+from cosim.files import AtomicFile, atomic_write
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
@@ -154,7 +155,8 @@ def format_table(rows: Sequence[dict[str, float | None]]) -> str:
 
 
 def write_table(rows: Sequence[dict[str, float | None]], path: Path) -> Path:
-    with open(path, "w", encoding="utf-8", newline="") as f:
+    """The study's table as CSV, replaced atomically (:class:`cosim.files.AtomicFile`)."""
+    with AtomicFile(path) as f:
         writer = csv.writer(f)
         writer.writerow(COLUMNS)
         for r in rows:
@@ -225,5 +227,5 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step) if plot else None
     text = format_table(rows)
-    (Path(folder) / "summary.txt").write_text(text + "\n", encoding="utf-8")
+    atomic_write(Path(folder) / "summary.txt", text + "\n")
     return InsensitivityStudy(report, rows, text, table_path, figure)
