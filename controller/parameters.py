@@ -70,7 +70,7 @@ class ControllerParameters:
     )
     divergence_speed: float = _g(
         10.0, "m/s", "the closed loop counts as diverged when a body speed (m/s) or rate (rad/s) exceeds this "
-        "(the nominal vehicle cruises at 1 m/s); 0: no check"
+        "and twice the fastest of the start (the nominal vehicle cruises at 1 m/s); 0: no check"
     )
 
     def __post_init__(self) -> None:

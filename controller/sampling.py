@@ -191,10 +191,16 @@ class DivergenceWatch:
         self.speed_limit = speed_limit
         self.e_min = math.inf
         self.t_low = self.e_low = None
+        self.limit: float | None = None  # the limit in force: also at least twice the start's speeds
 
     def check(self, t: float, eta, nu, p_d, h: float | None, compensated: bool) -> None:
-        """Raise :class:`DivergedError` if a speed or rate exceeds the limit (the inputs are finite)."""
-        limit = self.speed_limit
+        """Raise :class:`DivergedError` if a speed or rate exceeds the limit (the inputs are finite).
+
+        The limit is ``speed_limit``, or twice the largest speed or rate of the first inputs
+        seen if that is more: a start the user chose fast is not a divergence."""
+        limit = self.limit
+        if limit is None:
+            limit = self.limit = max(self.speed_limit, 2.0 * max(abs(x) for x in nu)) if self.speed_limit else 0.0
         if limit and (abs(nu[0]) > limit or abs(nu[1]) > limit or abs(nu[2]) > limit or abs(nu[3]) > limit
                       or abs(nu[4]) > limit or abs(nu[5]) > limit):
             e = math.dist(eta[:3], p_d)
@@ -205,7 +211,7 @@ class DivergenceWatch:
                     "; the sampling compensation (compensate_sampling = true) extends the stable range")
             raise DivergedError(
                 f"the closed loop diverged: at t = {t:.6g} s the position error is {e:.3g} m and the largest speed "
-                f"or rate {fast:.3g} (m/s, rad/s) exceeds divergence_speed = {limit:g}{since}; {step} is likely too "
+                f"or rate {fast:.3g} (m/s, rad/s) exceeds {limit:g} (divergence_speed){since}; {step} is likely too "
                 f"large for the controller's gains and filters (omega_f h = "
                 f"{'?' if h is None else format(h * self.omega_f, '.3g')}): use a smaller step{hint}"
             )
@@ -294,10 +300,10 @@ class DigitalController:
     def state(self) -> dict:
         w = self.watch
         return {"z": None if self.z is None else list(self.z), "applied": [list(t) for t in self.applied],
-                "h": self.h, "watch": [w.e_min, w.t_low, w.e_low]}
+                "h": self.h, "watch": [w.e_min, w.t_low, w.e_low, w.limit]}
 
     def restore(self, state: dict) -> None:
         self.z = None if state["z"] is None else tuple(state["z"])
         self.applied = [tuple(t) for t in state["applied"]]
         self.h = state["h"]
-        self.watch.e_min, self.watch.t_low, self.watch.e_low = state["watch"]
+        self.watch.e_min, self.watch.t_low, self.watch.e_low, self.watch.limit = state["watch"]

@@ -199,9 +199,17 @@ def test_divergence_watch():
     w.check(0.0, (100.0, 0, 0, 0, 0, 0), (4.0, 0, 0, 0, 0.5, 0.5), (0.0, 0.0, 0.0), 0.05, True)
     for t, e in ((0.0, 100.0), (1.0, 0.1), (2.0, 0.15), (3.0, 0.5)):
         w.record(t, (e, 0.0, 0.0))
-    with pytest.raises(DivergedError, match=r"exceeds divergence_speed = 10, growing since t = 2 s \(\|e\| = 0.15 m\)"):
+    with pytest.raises(DivergedError, match=r"exceeds 10 \(divergence_speed\), growing since t = 2 s \(\|e\| = 0.15 m\)"):
         w.check(9.0, (30.0, 0, 0, 0, 0, 0), (0.0, 0, 0, 0, 0, 12.0), (0.0, 0.0, 0.0), 0.05, True)
     DivergenceWatch(4.0, 0.0).check(0.0, (0.0,) * 6, (1e6,) * 6, (0.0, 0.0, 0.0), None, True)  # 0: no check
+
+
+def test_a_fast_start_is_not_a_divergence():
+    """A start above divergence_speed is the user's choice (here nu0.u = 12 m/s), and the loop
+    brings it back: the watch's limit is then twice the start's speed."""
+    loop = loop_of("nominal")
+    r = simulate_sampled(loop, ETA0, (12.0, 0, 0, 0, 0, 0), stop_time=120.0, step=0.05, plant_substep=SUBSTEP)
+    assert r.completed, r.error
 
 
 def test_non_finite_inputs_are_named():
