@@ -166,6 +166,43 @@ def test_c_host_loads_and_unloads_each_fmu_three_times_in_one_process(c_hosts, u
 
 
 @pytest.fixture(scope="session")
+def threads_host() -> Path:
+    """tests/hosts/fmi2_threads_host.c compiled: two FMUs instantiated at once by two threads."""
+    headers = compiler.fmi_headers()
+    return compiler.compile_executable(
+        "fmi2_threads_host", [HOSTS / "fmi2_threads_host.c"], flags=["-Wall", "-Wextra", "-Werror"],
+        include_dirs=[headers], libraries=["-ldl", "-lpthread"], depends=sorted(headers.glob("fmi2*.h")))
+
+
+def run_threads_host(host: Path, first: Unpacked, second: Unpacked) -> subprocess.CompletedProcess:
+    argv = [str(host), str(first.library), str(first.resources), first.token,
+            str(second.library), str(second.resources), second.token]
+    return subprocess.run(argv, capture_output=True, text=True, env=host_env(), timeout=600)
+
+
+def test_two_threads_instantiating_two_fmus_at_once_start_python_once(threads_host, unpacked):
+    """A host without Python whose two threads instantiate two different FMUs at the same
+    moment (a barrier): the two libraries (each with its own statics) start Python once, both
+    instances run, and the process exits with status 0, 10 runs in a row."""
+    plant, reference = unpacked[2, "AUVPlant"], unpacked[2, "SpiralReference"]
+    for _ in range(10):
+        proc = run_threads_host(threads_host, plant, reference)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert sorted(line.split()[0] for line in proc.stdout.splitlines()) == ["thread0", "thread1"]
+
+
+def test_two_threads_instantiating_one_fmu_at_once_both_run(threads_host, unpacked):
+    """Two instances of one FMU instantiated at the same moment by two threads: its modules
+    are imported once (the loads do not interleave on sys.modules) and both compute the same."""
+    plant = unpacked[2, "AUVPlant"]
+    for _ in range(5):
+        proc = run_threads_host(threads_host, plant, plant)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        values = sorted(proc.stdout.splitlines())
+        assert len(values) == 2 and values[0].split()[1] == values[1].split()[1]
+
+
+@pytest.fixture(scope="session")
 def numpy_probe(tmp_path_factory) -> Path:
     """A test FMU whose Python code imports numpy and scipy (extension modules with their own
     libraries: with pythonfmu's binary, which finalizes Python, a C host aborted at exit)."""
@@ -259,6 +296,17 @@ def test_fmpy_is_told_which_module_is_missing(fmpy_venv, needs_missing_module, t
                           env=host_env(), timeout=300, cwd=tmp_path)
     assert proc.returncode == 1 and "Failed to instantiate" in proc.stderr  # FMPy's exception, no crash
     _assert_names_module_interpreter_and_fix(proc.stdout)  # printed by FMPy's logger callback
+
+
+def test_fmpy_threads_instantiating_one_fmu_at_once_both_run(fmpy_venv, unpacked):
+    """FMPy in a Python program: two threads instantiate one FMU at the same moment (the
+    Python of the process, loads of the FMU's modules racing on sys.modules): both run."""
+    for model in ("AUVPlant", "BacksteppingController"):
+        for _ in range(5):
+            proc = subprocess.run([str(fmpy_venv), str(HOSTS / "fmpy_threads.py"), str(unpacked[2, model].resources.parent)],
+                                  capture_output=True, text=True, env=host_env(), timeout=300)
+            assert proc.returncode == 0, proc.stderr[-3000:]
+            assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"0": "ok", "1": "ok"}
 
 
 # ------------------------------------------------------------------ collisions

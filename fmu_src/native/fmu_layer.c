@@ -25,17 +25,21 @@
  *    cannot be found, the instantiation returns NULL and the logger names what is missing,
  *    the interpreter found and the fix.
  */
+#define _GNU_SOURCE 1 /* dladdr */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h> /* types and constants only: every function is called through `py` */
 
 #include <dlfcn.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #if AUV_FMI_VERSION == 2
 #include "fmi2Functions.h"
@@ -239,6 +243,30 @@ static int compiled_version_matches(void) {
     return strncmp(py.GetVersion(), expected, strlen(expected)) == 0;
 }
 
+/* A lock shared by every copy of this layer in the process (each FMU's library is a copy of
+ * its own, with its own statics): flock on a descriptor opened on the file that holds the
+ * Python C API. Locks of two descriptors of one file exclude each other also within one
+ * process, so two FMUs instantiated at once by two threads start Python once. -1 if the
+ * file cannot be opened (then python_lock alone serializes this copy's threads). */
+static int lock_python_file(void) {
+    Dl_info info;
+    if (!dladdr((void *)py.IsInitialized, &info) || !info.dli_fname || !info.dli_fname[0]) return -1;
+    const char *file = info.dli_fname;
+    int fd = open(file, O_RDONLY | O_CLOEXEC);
+    if (fd < 0 && strchr(file, '/') == NULL) fd = open("/proc/self/exe", O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return -1;
+    while (flock(fd, LOCK_EX) != 0) {
+        if (errno != EINTR) { close(fd); return -1; }
+    }
+    return fd;
+}
+
+static void unlock_python_file(int fd) {
+    if (fd < 0) return;
+    flock(fd, LOCK_UN);
+    close(fd);
+}
+
 /* Find (and if needed start) Python under python_lock; 0 on success, else python_problem says why. */
 static int locate_python(const char *resources) {
     pthread_mutex_lock(&python_lock);
@@ -284,7 +312,12 @@ static int locate_python(const char *resources) {
                  PY_MAJOR_VERSION, PY_MINOR_VERSION);
         goto fail;
     }
-    if (!py.IsInitialized() && initialize_python(library, executable) != 0) goto fail;
+    if (!py.IsInitialized()) {
+        int fd = lock_python_file();
+        int failed = !py.IsInitialized() && initialize_python(library, executable) != 0; /* checked again */
+        unlock_python_file(fd);
+        if (failed) goto fail;
+    }
     api_ready = 1;
     pthread_mutex_unlock(&python_lock);
     return 0;
