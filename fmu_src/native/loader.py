@@ -14,6 +14,11 @@ imported or that other FMUs bundle. :func:`load` therefore
 3. moves the modules that step 2 imported from the FMU's folders into a table of this FMU's
    own and restores ``sys.modules`` and ``sys.path`` as they were.
 
+The whole of :func:`load` runs under one re-entrant lock of the process, shared by every
+copy of the layer (each FMU's binary runs this file in a namespace of its own): two threads
+that instantiate FMUs at once would otherwise interleave steps 1 and 3 on ``sys.modules`` and
+``sys.path``.
+
 The slave class keeps its modules alive through its functions' globals. Code of the FMU that
 imports one of its own modules again at run time (inside a function) would not see its table:
 the project's FMU code imports only at module level.
@@ -22,10 +27,14 @@ the project's FMU code imports only at module level.
 import importlib
 import os
 import sys
+import threading
 import traceback
 
 #: (resources folder, build digest) -> (slave class, {module name: module})
 _FMUS = {}
+
+#: The lock of every load in the process, whichever FMU's copy of this file runs it.
+_LOCK = sys.__dict__.setdefault("_auv_cosim_fmu_load_lock", threading.RLock())
 
 
 def _bundled_names(resources):
@@ -63,6 +72,14 @@ def load(resources, digest, fmi_version):
     key = (resources, digest, fmi_version)
     if key in _FMUS:
         return _FMUS[key][0]
+    with _LOCK:
+        if key not in _FMUS:  # another thread may have loaded it meanwhile
+            _FMUS[key] = _load(resources, fmi_version)
+        return _FMUS[key][0]
+
+
+def _load(resources, fmi_version):
+    """(slave class, {module name: module}) of the FMU, imported in isolation (under _LOCK)."""
     with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
         module_name = f.read().strip()
     bundled = _bundled_names(resources)
@@ -94,8 +111,7 @@ def load(resources, digest, fmi_version):
         for name in [n for n in sys.modules if _top(n) in bundled]:
             own[name] = sys.modules.pop(name)
         sys.modules.update(saved)
-    _FMUS[key] = (cls, own)
-    return cls
+    return cls, own
 
 
 def _missing(name, module_name, resources):
