@@ -252,6 +252,18 @@ def test_c_host_logger_receives_the_cause_of_a_refused_parameter(c_hosts, unpack
     assert len(causes) == 1 and name in causes[0], proc.stderr
 
 
+def test_c_host_logger_gets_a_message_with_printf_conversions_as_text(c_hosts, tmp_path):
+    """A slave logs "100%s %n 1%% done" (pythonfmu's FMI 2.0 convention: '%%' is a '%'): the
+    host's logger is called with the text as an argument, not as its format, so the host does
+    not crash and shows "100%s %n 1% done" for every step."""
+    fmu = unpack(fmu_factory.build("cosim_test_percent.py", tmp_path / "build"), tmp_path / "fmu")
+    proc = run_host(c_hosts, fmu, ["y"], steps=3)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert printed_values(proc.stdout) == [[3.0]]
+    logged = [line for line in proc.stderr.splitlines() if line.startswith("[warning logStatusWarning]")]
+    assert logged == [f"[warning logStatusWarning] instance: 100%s %n {k}% done" for k in (1, 2, 3)], proc.stderr
+
+
 # --------------------------------------------------------------- a missing module
 
 

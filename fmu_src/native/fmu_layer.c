@@ -444,10 +444,21 @@ static void drain_log(Instance *inst) {
         if (!text) { py.Err_Clear(); text = "(a log message that is not text)"; }
         if (code > S_OK || inst->logging_on) {
 #if AUV_FMI_VERSION == 2
-            /* pythonfmu's convention: the text is the logger's format (a '%' is written '%%') */
-            if (inst->callbacks.logger)
-                inst->callbacks.logger(inst->callbacks.componentEnvironment, inst->name, (fmi2Status)code, category,
-                                       text);
+            /* pythonfmu's convention: the text is a printf format without arguments, a '%'
+             * written '%%'. It is never given to the host's logger as its format (a '%s' or
+             * '%n' in it would crash the host): '%%' becomes '%', any other '%' stays as it is,
+             * and the text goes as the argument of "%s". */
+            char *plain = malloc(strlen(text) + 1);
+            if (plain) {
+                char *o = plain;
+                for (const char *c = text; *c; c++) {
+                    *o++ = *c;
+                    if (c[0] == '%' && c[1] == '%') c++;
+                }
+                *o = '\0';
+            }
+            emit(inst, inst->name, (Status)code, category, plain ? plain : text);
+            free(plain);
 #else
             emit(inst, inst->name, (Status)code, category, text);
 #endif
