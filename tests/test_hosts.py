@@ -321,6 +321,23 @@ def test_fmpy_threads_instantiating_one_fmu_at_once_both_run(fmpy_venv, unpacked
             assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"0": "ok", "1": "ok"}
 
 
+def test_fmpy_reloading_an_fmu_from_fresh_folders_imports_its_modules_once(fmpy_venv, fmu_dir):
+    """fmpy.simulate_fmu 30 times (a fresh folder, a fresh copy of the library each run): the
+    FMU's Python code is imported once per process (the layer's table is the process's, keyed
+    by the code digest), so the module objects of the process do not grow with the runs."""
+    proc = subprocess.run([str(fmpy_venv), str(HOSTS / "fmpy_reload.py"), str(fmu_path(fmu_dir, "AUVPlant")), "30"],
+                          capture_output=True, text=True, env=host_env(), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen["rows"] == 6  # every run simulated 0 ... 0.25 s
+    assert seen["first"]["loads"] == seen["last"]["loads"] == 1
+    imported = seen["first"]["fmu_modules"][0]
+    assert imported >= 10  # one import of the FMU's code is many modules (fmu_src, auv_model, pythonfmu, ...)
+    assert seen["last"]["fmu_modules"] == [imported]
+    # 29 more runs would have added 29 * imported module objects
+    assert seen["last"]["module_objects"] - seen["first"]["module_objects"] < imported / 2
+
+
 # ------------------------------------------------------------------ collisions
 
 

@@ -338,13 +338,20 @@ static int ensure_python(const char *resources) {
         py.Dict_SetItemString(ns, "__name__", py.Unicode_InternFromString("auv_cosim_fmu_loader")) == 0)
         code = py.CompileString(LOADER_SOURCE, "fmu_src/native/loader.py", Py_file_input);
     if (code) result = py.Eval_EvalCode(code, ns, ns);
-    if (result) {
-        loader_load = py.Dict_GetItemString(ns, "load");
-        loader_describe = py.Dict_GetItemString(ns, "describe_exception");
-        loader_traceback = py.Dict_GetItemString(ns, "format_traceback");
+    /* the process's loader (sys._auv_cosim_fmu_loader_1): the first copy's, whichever this is */
+    PyObject *shared = result ? py.Dict_GetItemString(ns, "SHARED") : NULL;
+    if (shared && PyDict_Check(shared)) {
+        loader_load = py.Dict_GetItemString(shared, "load");
+        loader_describe = py.Dict_GetItemString(shared, "describe_exception");
+        loader_traceback = py.Dict_GetItemString(shared, "format_traceback");
+        if (loader_load) py.IncRef(loader_load);
+        if (loader_describe) py.IncRef(loader_describe);
+        if (loader_traceback) py.IncRef(loader_traceback);
         for (int i = 0; i < M_COUNT; i++) method_name[i] = py.Unicode_InternFromString(METHOD_NAMES[i]);
     }
-    /* ns, loader_* and method_name stay referenced for the life of the process */
+    /* loader_* and method_name stay referenced for the life of the process; this copy's
+     * namespace only while its functions are the shared ones */
+    if (ns) py.DecRef(ns);
     if (code) py.DecRef(code);
     if (result) py.DecRef(result);
     int ok = result && loader_load && loader_describe && loader_traceback;

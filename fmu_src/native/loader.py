@@ -14,8 +14,12 @@ imported or that other FMUs bundle. :func:`load` therefore
 3. moves the modules that step 2 imported from the FMU's folders into a table of this FMU's
    own and restores ``sys.modules`` and ``sys.path`` as they were.
 
-The whole of :func:`load` runs under one re-entrant lock of the process, shared by every
-copy of the layer (each FMU's binary runs this file in a namespace of its own): two threads
+Every FMU's binary is a copy of the layer that runs this file in a namespace of its own, but
+the process has one loader: the first copy's functions, its table and a re-entrant lock are
+kept in ``sys._auv_cosim_fmu_loader_1`` (:data:`SHARED`) and every copy uses them. The table is
+keyed by the FMU's code digest and FMI version, so an FMU unpacked again into a fresh folder
+(what ``fmpy.simulate_fmu`` does for every run) is imported once per process, its slaves given
+the current resources folder; the whole of :func:`load` runs under the lock, since two threads
 that instantiate FMUs at once would otherwise interleave steps 1 and 3 on ``sys.modules`` and
 ``sys.path``.
 
@@ -30,11 +34,12 @@ import sys
 import threading
 import traceback
 
-#: (resources folder, build digest) -> (slave class, {module name: module})
-_FMUS = {}
-
-#: The lock of every load in the process, whichever FMU's copy of this file runs it.
-_LOCK = sys.__dict__.setdefault("_auv_cosim_fmu_load_lock", threading.RLock())
+#: The loader of the process, shared by every copy of this file: "fmus", the table
+#: (build digest, FMI version) -> (slave class, {module name: module}) (FMUs without a digest
+#: are keyed by their resources folder), "lock", and the functions the C layer calls.
+SHARED = sys.__dict__.setdefault("_auv_cosim_fmu_loader_1", {"fmus": {}, "lock": threading.RLock()})
+_FMUS = SHARED["fmus"]
+_LOCK = SHARED["lock"]
 
 
 def _bundled_names(resources):
@@ -68,8 +73,8 @@ def _slave_class(module, bases):
 
 def load(resources, digest, fmi_version):
     """The slave class of the FMU whose resources folder is ``resources`` (imported once per
-    (folder, digest) and FMI version, in isolation, see the module docstring)."""
-    key = (resources, digest, fmi_version)
+    process, code digest and FMI version, in isolation, see the module docstring)."""
+    key = (digest, fmi_version) if digest else (resources, fmi_version)
     if key in _FMUS:
         return _FMUS[key][0]
     with _LOCK:
@@ -133,3 +138,7 @@ def describe_exception(exc):
 def format_traceback(exc):
     """The full traceback of ``exc`` (sent to the logger when debug logging is on)."""
     return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+
+
+for _function in (load, describe_exception, format_traceback):
+    SHARED.setdefault(_function.__name__, _function)  # the first copy's, for every copy
