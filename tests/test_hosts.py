@@ -34,7 +34,7 @@ from lxml import etree
 
 import fmu_factory
 from controller.reference import Spiral, reference_table
-from fmu_src import compiler
+from fmu_src import compiler, native_layer
 from fmu_src.native_layer import install_layer
 
 HOSTS = Path(__file__).parent / "hosts"
@@ -200,6 +200,44 @@ def test_two_threads_instantiating_one_fmu_at_once_both_run(threads_host, unpack
         assert proc.returncode == 0, proc.stderr[-3000:]
         values = sorted(proc.stdout.splitlines())
         assert len(values) == 2 and values[0].split()[1] == values[1].split()[1]
+
+
+DEBIAN_LIBPYTHON = Path(f"/usr/lib/x86_64-linux-gnu/libpython{sys.version_info.major}.{sys.version_info.minor}.so.1.0")
+
+
+@pytest.mark.skipif(not DEBIAN_LIBPYTHON.is_file(), reason=f"{DEBIAN_LIBPYTHON} is not installed")
+@pytest.mark.parametrize("version", (2, 3))
+def test_c_host_runs_the_fmus_with_a_debian_libpython_named_by_the_variable(c_hosts, unpacked, version):
+    """AUV_COSIM_LIBPYTHON names Debian's libpython, whose prefix (/usr) is not two folders
+    above it (/usr/lib/x86_64-linux-gnu): the layer finds the prefix by its lib/python3.X/os.py,
+    and the FMUs compute what they compute with the recorded Python."""
+    for model in ("AUVPlant", "SpiralReference"):
+        fmu = unpacked[version, model]
+        expected = run_host(c_hosts, fmu, OUTPUTS[model], steps=20)
+        proc = run_host(c_hosts, fmu, OUTPUTS[model], steps=20, env=host_env(AUV_COSIM_LIBPYTHON=str(DEBIAN_LIBPYTHON)))
+        assert expected.returncode == 0 and proc.returncode == 0, proc.stderr[-3000:]
+        assert printed_values(proc.stdout) == printed_values(expected.stdout)
+
+
+def test_a_failed_start_of_python_is_remembered_and_reported_to_every_instantiation(threads_host, unpacked, tmp_path):
+    """A libpython whose installation is broken (its prefix has a lib/python3.X/os.py but no
+    standard library): the first instantiation reports why Python could not be initialized,
+    and a second one (another thread, at once) gets the same cause; Python's initialization
+    is not tried twice in the process (that would fail otherwise, or crash)."""
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    prefix = tmp_path / "broken"
+    (prefix / "lib" / f"python{version}").mkdir(parents=True)
+    (prefix / "lib" / f"python{version}" / "os.py").write_text("")
+    library = prefix / "lib" / f"libpython{version}.so.1.0"
+    shutil.copy(native_layer._libpython(), library)
+    plant = unpacked[2, "AUVPlant"]
+    argv = [str(threads_host), *[str(x) for x in (plant.library, plant.resources, plant.token)] * 2]
+    proc = subprocess.run(argv, capture_output=True, text=True, env=host_env(AUV_COSIM_LIBPYTHON=str(library)),
+                          timeout=300)
+    assert proc.returncode == 3, proc.stderr[-3000:]  # NULL from fmi2Instantiate, no crash
+    causes = sorted(line.split(": ", 1)[1] for line in proc.stderr.splitlines() if line.startswith("[4 logStatusFatal]"))
+    assert len(causes) == 2 and causes[0] == causes[1], proc.stderr[-3000:]
+    assert f"Python ({library}) could not be initialized: " in causes[0]
 
 
 @pytest.fixture(scope="session")

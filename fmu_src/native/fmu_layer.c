@@ -110,6 +110,7 @@ static struct {
 /* the Python found (or the reason it was not), the loader's namespace, interned names */
 static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
 static int api_ready = 0;    /* Python found and running (set under python_lock) */
+static int python_failed = 0; /* its initialization failed: python_problem says why, never tried again */
 static int python_ready = 0; /* ... and the loader set up (set with the GIL held) */
 static char python_problem[2048];
 static char python_found[1100];
@@ -202,8 +203,21 @@ static int resolve_api(void *h) {
     return missing ? -1 : 0;
 }
 
-/* "<prefix>" of "<prefix>/lib/libpython3.x.so.1.0" (the library's own installation) */
+/* The prefix of the library's installation: the nearest folder above it that holds
+ * lib/python3.X/os.py ("/usr" for Debian's /usr/lib/x86_64-linux-gnu/libpython3.X.so.1.0,
+ * "<prefix>" for "<prefix>/lib/libpython3.X.so.1.0"); the folder two levels up if none does
+ * (then the initialization's error names what is missing). */
 static void prefix_of_library(const char *library, char *out, size_t size) {
+    char probe[1200];
+    snprintf(out, size, "%s", library);
+    for (char *slash = strrchr(out, '/'); slash; slash = strrchr(out, '/')) {
+        *slash = '\0';
+        snprintf(probe, sizeof probe, "%s/lib/python%d.%d/os.py", out, PY_MAJOR_VERSION, PY_MINOR_VERSION);
+        if (is_file(probe)) {
+            if (!out[0]) snprintf(out, size, "/");
+            return;
+        }
+    }
     snprintf(out, size, "%s", library);
     for (int i = 0; i < 2; i++) {
         char *slash = strrchr(out, '/');
@@ -271,6 +285,7 @@ static void unlock_python_file(int fd) {
 static int locate_python(const char *resources) {
     pthread_mutex_lock(&python_lock);
     if (api_ready) { pthread_mutex_unlock(&python_lock); return 0; }
+    if (python_failed) { pthread_mutex_unlock(&python_lock); return -1; } /* python_problem is kept */
     char text[4096] = "", library[1024], executable[1024], path[1200];
     snprintf(path, sizeof path, "%s/%s", resources, PYTHON_FILE);
     read_text(path, text, sizeof text);
@@ -316,7 +331,10 @@ static int locate_python(const char *resources) {
         int fd = lock_python_file();
         int failed = !py.IsInitialized() && initialize_python(library, executable) != 0; /* checked again */
         unlock_python_file(fd);
-        if (failed) goto fail;
+        if (failed) { /* Py_InitializeFromConfig must not run twice in a process */
+            python_failed = 1;
+            goto fail;
+        }
     }
     api_ready = 1;
     pthread_mutex_unlock(&python_lock);
