@@ -240,6 +240,33 @@ def test_a_failed_start_of_python_is_remembered_and_reported_to_every_instantiat
     assert f"Python ({library}) could not be initialized: " in causes[0]
 
 
+@pytest.mark.parametrize("version", (2, 3))
+def test_c_host_is_told_that_the_resource_location_is_wrong(c_hosts, unpacked, version, tmp_path):
+    """A resource location that is not the FMU's resources folder: the instantiation fails
+    with a message naming the file it could not read, why, and what to check (not "no Python")."""
+    fmu = unpacked[version, "AUVPlant"]
+    wrong = tmp_path / "not-the-resources"
+    proc = run_host(c_hosts, Unpacked(fmu.version, fmu.library, wrong, fmu.token, fmu.refs), ["eta.x"])
+    assert proc.returncode == 3, proc.stderr[-3000:]
+    assert f"cannot read {wrong}/auv_cosim_python.txt: No such file or directory (is the resource location right?)" \
+        in proc.stderr
+    assert "no Python found" not in proc.stderr
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_c_host_runs_an_fmu_unpacked_into_a_folder_with_percent_and_space(c_hosts, unpacked, version, tmp_path):
+    """The FMU unpacked into "dir%41 x%" (FMI 2.0: the percent-encoded URI file://.../dir%2541%20x%25,
+    FMI 3.0: the plain path): the layer finds that folder and computes what it computes elsewhere."""
+    fmu = unpacked[version, "SpiralReference"]
+    folder = tmp_path / "dir%41 x%"
+    shutil.copytree(fmu.resources.parent, folder)
+    here = Unpacked(version, folder / fmu.library.relative_to(fmu.resources.parent), folder / "resources", fmu.token,
+                    fmu.refs)
+    proc = run_host(c_hosts, here, OUTPUTS["SpiralReference"], steps=20)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert printed_values(proc.stdout)[0] == pytest.approx(_spiral_at(20 * 0.05), rel=1e-12, abs=1e-12)
+
+
 @pytest.fixture(scope="session")
 def numpy_probe(tmp_path_factory) -> Path:
     """A test FMU whose Python code imports numpy and scipy (extension modules with their own

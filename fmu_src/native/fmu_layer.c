@@ -29,6 +29,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h> /* types and constants only: every function is called through `py` */
 
+#include <ctype.h>
 #include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -609,6 +610,16 @@ static Instance *instantiate(Instance *inst, const char *fmi_function) {
         free_instance(inst);
         return NULL;
     }
+    char record[1200];
+    snprintf(record, sizeof record, "%s/%s", inst->resources, PYTHON_FILE);
+    FILE *f = fopen(record, "rb"); /* every FMU with this layer has it */
+    if (!f) {
+        emitf(inst, S_FATAL, "logStatusFatal", "%s: cannot read %s: %s (is the resource location right?)",
+              fmi_function, record, strerror(errno));
+        free_instance(inst);
+        return NULL;
+    }
+    fclose(f);
     if (ensure_python(inst->resources) != 0) {
         emitf(inst, S_FATAL, "logStatusFatal", "%s: %s", fmi_function, python_problem);
         free_instance(inst);
@@ -654,7 +665,7 @@ static char *path_of_uri(const char *uri) {
     char *out = malloc(strlen(p) + 1), *o = out;
     if (!out) return NULL;
     for (; *p; p++) {
-        if (is_uri && p[0] == '%' && p[1] && p[2]) {
+        if (is_uri && p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
             char hex[3] = {p[1], p[2], 0};
             *o++ = (char)strtol(hex, NULL, 16);
             p += 2;

@@ -2,7 +2,8 @@
  *
  *   fmi2_host LIBRARY RESOURCES_DIR GUID CYCLES STEPS [VR=VALUE ...] [VR ...]
  *
- * Each cycle: dlopen LIBRARY, fmi2Instantiate (resource location file://RESOURCES_DIR),
+ * Each cycle: dlopen LIBRARY, fmi2Instantiate (resource location: RESOURCES_DIR as a
+ * percent-encoded file URI),
  * enter initialization, set the Reals VR=VALUE, exit initialization, STEPS x fmi2DoStep (h = 0.05 s), print the Reals VR ... as
  * "t=<time> vr<VR>=<value> ...", fmi2Terminate, fmi2FreeInstance, dlclose. Then exit(0).
  * Messages of the FMU's logger go to stderr as "[status category] message".
@@ -37,6 +38,18 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     vfprintf(stderr, message, args);
     fputc('\n', stderr);
     va_end(args);
+}
+
+/* "file://" + the path with every byte outside [A-Za-z0-9/._~-] written %XX */
+static void file_uri(const char *path, char *out, size_t size) {
+    size_t n = (size_t)snprintf(out, size, "file://");
+    for (const unsigned char *p = (const unsigned char *)path; *p && n + 4 < size; p++) {
+        if ((*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || (*p >= '0' && *p <= '9') || strchr("/._~-", *p))
+            out[n++] = (char)*p;
+        else
+            n += (size_t)snprintf(out + n, size - n, "%%%02X", *p);
+    }
+    out[n] = '\0';
 }
 
 #define LOAD(name)                                                                      \
@@ -88,7 +101,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     char uri[4096];
-    snprintf(uri, sizeof uri, "file://%s", argv[2]);
+    file_uri(argv[2], uri, sizeof uri);
     int cycles = atoi(argv[4]), steps = atoi(argv[5]);
     int n_vr = argc - 6;
     fmi2ValueReference vr[64];
