@@ -267,6 +267,19 @@ def test_c_host_runs_an_fmu_unpacked_into_a_folder_with_percent_and_space(c_host
     assert printed_values(proc.stdout)[0] == pytest.approx(_spiral_at(20 * 0.05), rel=1e-12, abs=1e-12)
 
 
+def test_c_host_gets_an_error_for_a_step_before_initialization_or_after_terminate(c_hosts, unpacked):
+    """fmi2DoStep right after fmi2Instantiate and after fmi2Terminate (out of FMI's order)
+    returns fmi2Error with a message naming the call and the order, and the run in between
+    is not disturbed."""
+    proc = run_host(c_hosts, unpacked[2, "AUVPlant"], OUTPUTS["AUVPlant"], cycles="order", steps=5)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "DoStep before initialization: error" in proc.stdout
+    assert "DoStep after Terminate: error" in proc.stdout
+    assert "fmi2DoStep(t=0) called before ExitInitializationMode" in proc.stderr
+    assert "fmi2DoStep(t=0.25) called after Terminate" in proc.stderr
+    assert len(printed_values(proc.stdout)) == 1
+
+
 @pytest.fixture(scope="session")
 def numpy_probe(tmp_path_factory) -> Path:
     """A test FMU whose Python code imports numpy and scipy (extension modules with their own

@@ -397,6 +397,7 @@ typedef struct {
     size_t vr_n[2];
     int logging_on;
     int visible;
+    int stepping;           /* 0 before ExitInitializationMode, 1 after (doStep allowed), -1 after Terminate */
 #if AUV_FMI_VERSION == 2
     fmi2CallbackFunctions callbacks;
 #else
@@ -783,6 +784,12 @@ static Status set_values(Instance *inst, int method, const char *what, const uns
 }
 
 static Status do_step(Instance *inst, double t, double h, int *event, int *terminate, int *early) {
+    if (inst->stepping != 1) {
+        emitf(inst, S_ERROR, "logStatusError", "fmi%dDoStep(t=%g) called %s (the FMI order: instantiate, enter "
+              "and exit initialization mode, then do steps)", AUV_FMI_VERSION, t,
+              inst->stepping < 0 ? "after Terminate" : "before ExitInitializationMode");
+        return S_ERROR;
+    }
     PyObject *args[2] = {py.Float_FromDouble(t), py.Float_FromDouble(h)};
     PyObject *result = args[0] && args[1] ? call(inst, M_STEP, "do_step", args, 2) : NULL;
     if (args[0]) py.DecRef(args[0]);
@@ -888,6 +895,7 @@ static Status reset(Instance *inst) {
     PyObject *slave = new_slave(inst);
     if (!slave) return report_exception(inst, "reset");
     set_slave(inst, slave);
+    inst->stepping = 0;
     drain_log(inst);
     return S_OK;
 }
@@ -958,11 +966,14 @@ FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(I);
-    LEAVE(call_status(I, M_EXIT, "fmi2ExitInitializationMode", NULL, 0));
+    Status s = call_status(I, M_EXIT, "fmi2ExitInitializationMode", NULL, 0);
+    if (s <= S_WARNING) I->stepping = 1;
+    LEAVE(s);
 }
 
 FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) {
     ENTER(I);
+    I->stepping = -1;
     LEAVE(call_status(I, M_TERMINATE, "fmi2Terminate", NULL, 0));
 }
 
@@ -1149,11 +1160,14 @@ FMI3_Export fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Bo
 
 FMI3_Export fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     ENTER(I);
-    LEAVE(call_status(I, M_EXIT, "fmi3ExitInitializationMode", NULL, 0));
+    Status s = call_status(I, M_EXIT, "fmi3ExitInitializationMode", NULL, 0);
+    if (s <= S_WARNING) I->stepping = 1;
+    LEAVE(s);
 }
 
 FMI3_Export fmi3Status fmi3Terminate(fmi3Instance instance) {
     ENTER(I);
+    I->stepping = -1;
     LEAVE(call_status(I, M_TERMINATE, "fmi3Terminate", NULL, 0));
 }
 

@@ -6,6 +6,8 @@
  * percent-encoded file URI),
  * enter initialization, set the Reals VR=VALUE, exit initialization, STEPS x fmi2DoStep (h = 0.05 s), print the Reals VR ... as
  * "t=<time> vr<VR>=<value> ...", fmi2Terminate, fmi2FreeInstance, dlclose. Then exit(0).
+ * CYCLES "order": one cycle that also calls fmi2DoStep right after fmi2Instantiate and after
+ * fmi2Terminate, printing "DoStep before initialization: <status>" and "DoStep after Terminate: <status>".
  * Messages of the FMU's logger go to stderr as "[status category] message".
  * Exit status: 0 on success, 2 for bad arguments or a library that does not load, 3 when
  * fmi2Instantiate returns NULL, 4 when an FMI function returns fmi2Error or worse.
@@ -65,6 +67,8 @@ static fmi2ValueReference set_vr[64];
 static double set_value[64];
 static int n_set = 0;
 
+static int order_check = 0; /* CYCLES "order": also fmi2DoStep before initialization and after fmi2Terminate */
+
 static int cycle(const char *library, const char *uri, const char *guid, int steps,
                  int n_vr, const fmi2ValueReference *vr) {
     void *lib = dlopen(library, RTLD_NOW | RTLD_LOCAL);
@@ -75,6 +79,7 @@ static int cycle(const char *library, const char *uri, const char *guid, int ste
     fmi2Component c = Instantiate("instance", fmi2CoSimulation, guid, uri, &callbacks, fmi2False, fmi2False);
     if (!c) { fprintf(stderr, "fmi2_host: fmi2Instantiate returned NULL\n"); dlclose(lib); return 3; }
     const double h = 0.05;
+    if (order_check) printf("DoStep before initialization: %s\n", status_name(DoStep(c, 0.0, h, fmi2True)));
     CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
     CHECK(EnterInitializationMode(c));
     if (n_set > 0) CHECK(SetReal(c, set_vr, (size_t)n_set, set_value));
@@ -90,6 +95,7 @@ static int cycle(const char *library, const char *uri, const char *guid, int ste
         fflush(stdout);
     }
     CHECK(Terminate(c));
+    if (order_check) printf("DoStep after Terminate: %s\n", status_name(DoStep(c, t, h, fmi2True)));
     FreeInstance(c);
     if (dlclose(lib) != 0) { fprintf(stderr, "fmi2_host: dlclose: %s\n", dlerror()); return 2; }
     return 0;
@@ -102,7 +108,8 @@ int main(int argc, char **argv) {
     }
     char uri[4096];
     file_uri(argv[2], uri, sizeof uri);
-    int cycles = atoi(argv[4]), steps = atoi(argv[5]);
+    order_check = strcmp(argv[4], "order") == 0;
+    int cycles = order_check ? 1 : atoi(argv[4]), steps = atoi(argv[5]);
     int n_vr = argc - 6;
     fmi2ValueReference vr[64];
     if (n_vr > 64) n_vr = 64;
