@@ -10,6 +10,9 @@ version and Python (cached by digest, :mod:`fmu_src.compiler`), writes
 ``resources/auv_cosim_python.txt`` the libpython and executable of the Python building the
 FMU (the one a host without Python gets) and a digest of the FMU's Python code.
 
+The C++ sources of pythonfmu's binary that pythonfmu3 (and some pythonfmu versions) put
+into ``sources/`` are removed: built by an importer, they would replace the layer.
+
 Without a C compiler the FMU keeps pythonfmu's binary; :func:`install_layer` says so (a
 :class:`LayerUnavailableWarning`) and returns ``False``. :func:`unavailable_reason` tells
 beforehand, so that a build of several FMUs says it once.
@@ -64,6 +67,10 @@ _PLATFORM_FOLDERS = {2: "linux64", 3: "x86_64-linux"}
 #: (every Python function is looked up at run time), so hosts loading with RTLD_NOW succeed.
 COMPILE_FLAGS = ("-std=c11", "-Wall", "-Wextra", "-DNDEBUG", "-fvisibility=hidden",
                  "-Wl,-z,nodelete", "-Wl,-z,defs")
+
+#: Where pythonfmu and pythonfmu3 put the C++ sources of their binary in an FMU.
+_PYTHONFMU_SOURCES = ("sources/src/pythonfmu/", "sources/src/cppfmu/")
+
 
 class LayerUnavailableWarning(UserWarning):
     """The native layer could not be compiled; the FMU keeps pythonfmu's binary."""
@@ -164,6 +171,9 @@ def install_layer(fmu: Path, compiler: str | None = None, *, warn: bool = True) 
         if warn:
             warn_unavailable(str(exc), stacklevel=2)
         return False
+    if any(name.startswith(_PYTHONFMU_SOURCES) for name in members):
+        # pythonfmu's (pythonfmu3's) C++ sources would build their binary, not this layer
+        members = {name: data for name, data in members.items() if not name.startswith("sources/")}
     members[f"binaries/{_PLATFORM_FOLDERS[fmi_version]}/{identifier}.so"] = library.read_bytes()
     members[f"resources/{PYTHON_FILE}"] = python_record(_code_digest(members)).encode()
     tmp = fmu.with_suffix(".layer.tmp")

@@ -133,6 +133,19 @@ def _spiral_at(t: float) -> list[float]:
 
 
 @pytest.mark.parametrize("version", (2, 3))
+def test_the_fmus_ship_the_layer_and_no_sources_of_pythonfmus_binary(fmu_dir, fmi3_dir, version):
+    """The Linux binary of each FMU is the layer (pythonfmu3 puts the C++ sources of its own
+    binary into sources/, which an importer that builds from sources would compile instead)."""
+    for model in MODELS:
+        fmu = fmu_path(fmu_dir if version == 2 else fmi3_dir, model)
+        with zipfile.ZipFile(fmu) as archive:
+            names = archive.namelist()
+            library = archive.read(f"binaries/{'linux64' if version == 2 else 'x86_64-linux'}/{model}.so")
+        assert [n for n in names if n.startswith("sources/")] == [], fmu
+        assert library == native_layer.compile_layer(version).read_bytes()
+
+
+@pytest.mark.parametrize("version", (2, 3))
 @pytest.mark.parametrize("model", MODELS)
 def test_c_host_runs_each_fmu_twenty_times_and_exits_cleanly(c_hosts, unpacked, version, model):
     """load, instantiate, initialize, 200 steps, terminate, free, dlclose, exit: 20 runs, each
