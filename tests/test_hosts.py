@@ -341,6 +341,7 @@ def test_c_host_logger_receives_the_cause_of_a_refused_parameter(c_hosts, unpack
     causes = [line for line in proc.stderr.splitlines()
               if line.startswith("[error logStatusError]") and " failed: " in line and "Error: " in line]
     assert len(causes) == 1 and name in causes[0], proc.stderr
+    assert "the logger was called with the GIL held" not in proc.stderr  # sent after the GIL's release
 
 
 def test_c_host_logger_gets_a_message_with_printf_conversions_as_text(c_hosts, tmp_path):
@@ -353,6 +354,7 @@ def test_c_host_logger_gets_a_message_with_printf_conversions_as_text(c_hosts, t
     assert printed_values(proc.stdout) == [[3.0]]
     logged = [line for line in proc.stderr.splitlines() if line.startswith("[warning logStatusWarning]")]
     assert logged == [f"[warning logStatusWarning] instance: 100%s %n {k}% done" for k in (1, 2, 3)], proc.stderr
+    assert "the logger was called with the GIL held" not in proc.stderr
 
 
 # --------------------------------------------------------------- a missing module

@@ -19,9 +19,14 @@
  *    symbol, so a host that loads it with RTLD_NOW succeeds and gets a clear message if
  *    Python is missing. Every call takes the GIL with PyGILState_Ensure/Release.
  *  - Isolation: the FMU's own modules are imported by loader.py (compiled in as a string)
- *    into a table of the FMU's own; other FMUs and the host keep theirs.
+ *    into a table of the FMU's own; other FMUs and the host keep theirs. The loader and its
+ *    table are one per process (keyed by the FMU's code digest), whichever copy of this
+ *    library runs: an FMU reloaded from a fresh folder is not imported again.
+ *  - Threads: the copies of this library (one per FMU) start Python once, under a lock on
+ *    the libpython file; every import of an FMU's code runs under the loader's one lock.
  *  - Errors: a Python exception becomes fmi2Error/fmi3Error and one line naming the cause on
- *    the host's logger (the traceback too while debug logging is on); if Python or a module
+ *    the host's logger (the traceback too while debug logging is on), called once the GIL
+ *    is released, the slave's text never as the logger's format; if Python or a module
  *    cannot be found, the instantiation returns NULL and the logger names what is missing,
  *    the interpreter found and the fix.
  */
@@ -398,6 +403,8 @@ typedef struct {
     int logging_on;
     int visible;
     int stepping;           /* 0 before ExitInitializationMode, 1 after (doStep allowed), -1 after Terminate */
+    struct Pending *pending; /* messages logged while the GIL was held, sent after its release */
+    struct Pending **pending_tail;
 #if AUV_FMI_VERSION == 2
     fmi2CallbackFunctions callbacks;
 #else
@@ -422,25 +429,85 @@ typedef fmi3Status Status;
 #define S_FATAL fmi3Fatal
 #endif
 
-/* send one message to the host's logger (plain text, never a format) */
-static void emit(const Instance *inst, const char *instance_name, Status status, const char *category,
-                 const char *message) {
+/* A message logged while this thread held the GIL: the host's logger is called after the GIL
+ * is released (a logger that waits for another thread of the host, which waits for the GIL in
+ * an FMI call, would otherwise deadlock the process). */
+typedef struct Pending {
+    struct Pending *next;
+    Status status;
+    char *category;
+    char *message;
+} Pending;
+
+static _Thread_local int gil_held = 0; /* > 0 while this thread holds the GIL taken by this layer */
+
+/* call the host's logger (plain text, never a format) */
+static void deliver(const Instance *inst, Status status, const char *category, const char *message) {
 #if AUV_FMI_VERSION == 2
     if (inst && inst->callbacks.logger)
-        inst->callbacks.logger(inst->callbacks.componentEnvironment, instance_name, status, category, "%s", message);
+        inst->callbacks.logger(inst->callbacks.componentEnvironment, inst->name, status, category, "%s", message);
 #else
-    (void)instance_name;
     if (inst && inst->log_message) inst->log_message(inst->environment, status, category, message);
 #endif
 }
 
-static void emitf(const Instance *inst, Status status, const char *category, const char *format, ...) {
+static char *copy_text(const char *s) {
+    size_t n = strlen(s ? s : "") + 1;
+    char *out = malloc(n);
+    if (out) memcpy(out, s ? s : "", n);
+    return out;
+}
+
+/* send one message to the host's logger now, or queue it while the GIL is held */
+static void emit(Instance *inst, Status status, const char *category, const char *message) {
+    if (!inst) return;
+    if (gil_held > 0) {
+        Pending *m = malloc(sizeof *m);
+        if (m && (m->category = copy_text(category)) && (m->message = copy_text(message))) {
+            m->next = NULL;
+            m->status = status;
+            if (!inst->pending_tail) inst->pending_tail = &inst->pending;
+            *inst->pending_tail = m;
+            inst->pending_tail = &m->next;
+            return;
+        }
+        if (m) { free(m->category); free(m); }
+    }
+    deliver(inst, status, category, message);
+}
+
+/* send the queued messages (GIL released) */
+static void flush_log(Instance *inst) {
+    if (!inst) return;
+    while (inst->pending) {
+        Pending *m = inst->pending;
+        inst->pending = m->next;
+        deliver(inst, m->status, m->category, m->message);
+        free(m->category);
+        free(m->message);
+        free(m);
+    }
+    inst->pending_tail = &inst->pending;
+}
+
+static PyGILState_STATE take_gil(void) {
+    PyGILState_STATE state = py.GILState_Ensure();
+    gil_held++;
+    return state;
+}
+
+static void release_gil(PyGILState_STATE state) {
+    gil_held--;
+    py.GILState_Release(state);
+}
+
+static void emitf(Instance *inst, Status status, const char *category, const char *format, ...) {
     char message[4096];
     va_list args;
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    emit(inst, inst ? inst->name : "", status, category, message);
+    emit(inst, status, category, message);
 }
 
 static const char *category_of(Status status) {
@@ -484,10 +551,10 @@ static void drain_log(Instance *inst) {
                 }
                 *o = '\0';
             }
-            emit(inst, inst->name, (Status)code, category, plain ? plain : text);
+            emit(inst, (Status)code, category, plain ? plain : text);
             free(plain);
 #else
-            emit(inst, inst->name, (Status)code, category, text);
+            emit(inst, (Status)code, category, text);
 #endif
         }
         if (st) py.DecRef(st);
@@ -514,7 +581,7 @@ static Status report_exception(Instance *inst, const char *what) {
     if (inst->logging_on && value) {
         PyObject *text = py.Object_Vectorcall(loader_traceback, args, 1, NULL);
         const char *t = text ? py.Unicode_AsUTF8(text) : NULL;
-        if (t) emit(inst, inst->name, S_ERROR, "logStatusError", t);
+        if (t) emit(inst, S_ERROR, "logStatusError", t);
         else py.Err_Clear();
         if (text) py.DecRef(text);
     }
@@ -546,15 +613,10 @@ static Status call_status(Instance *inst, int method, const char *what, PyObject
 
 #define ENTER(inst)                                                                        \
     if (!(inst)) return S_ERROR;                                                           \
-    PyGILState_STATE gil_ = py.GILState_Ensure()
-#define LEAVE(value) do { Status r_ = (value); py.GILState_Release(gil_); return r_; } while (0)
+    Instance *inst_ = (inst);                                                              \
+    PyGILState_STATE gil_ = take_gil()
+#define LEAVE(value) do { Status r_ = (value); release_gil(gil_); flush_log(inst_); return r_; } while (0)
 
-static char *copy_string(const char *s) {
-    size_t n = strlen(s ? s : "") + 1;
-    char *out = malloc(n);
-    if (out) memcpy(out, s ? s : "", n);
-    return out;
-}
 
 /* the build digest of the FMU (resources/auv_cosim_python.txt), "" for FMUs without it */
 static void build_digest(const char *resources, char *out, size_t size) {
@@ -598,6 +660,7 @@ static void free_instance(Instance *inst) {
         for (int i = 0; i < 2; i++) if (inst->vr_list[i]) py.DecRef(inst->vr_list[i]);
         py.GILState_Release(gil);
     }
+    flush_log(inst);
     for (int i = 0; i < 2; i++) free(inst->vr_copy[i]);
     free(inst->name);
     free(inst->resources);
@@ -628,7 +691,7 @@ static Instance *instantiate(Instance *inst, const char *fmi_function) {
     }
     char digest[128];
     build_digest(inst->resources, digest, sizeof digest);
-    PyGILState_STATE gil = py.GILState_Ensure();
+    PyGILState_STATE gil = take_gil();
     PyObject *args[3] = {py.Unicode_FromString(inst->resources), py.Unicode_FromString(digest),
                          py.Long_FromLongLong(AUV_FMI_VERSION)};
     if (args[0] && args[1] && args[2]) inst->cls = py.Object_Vectorcall(loader_load, args, 3, NULL);
@@ -645,7 +708,8 @@ static Instance *instantiate(Instance *inst, const char *fmi_function) {
         set_slave(inst, slave);
         drain_log(inst);
     }
-    py.GILState_Release(gil);
+    release_gil(gil);
+    flush_log(inst);
     if (!slave) { free_instance(inst); return NULL; }
     return inst;
 }
@@ -927,7 +991,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     Instance *inst = calloc(1, sizeof *inst);
     if (!inst) return NULL;
     if (functions) inst->callbacks = *functions;
-    inst->name = copy_string(instanceName);
+    inst->name = copy_text(instanceName);
     inst->logging_on = loggingOn != fmi2False;
     inst->visible = visible != fmi2False;
     if (fmuType != fmi2CoSimulation) {
@@ -1130,7 +1194,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     if (!inst) return NULL;
     inst->environment = instanceEnvironment;
     inst->log_message = logMessage;
-    inst->name = copy_string(instanceName);
+    inst->name = copy_text(instanceName);
     inst->logging_on = loggingOn;
     inst->visible = visible;
     if (!resourcePath) {

@@ -8,7 +8,8 @@
  * "t=<time> vr<VR>=<value> ...", fmi2Terminate, fmi2FreeInstance, dlclose. Then exit(0).
  * CYCLES "order": one cycle that also calls fmi2DoStep right after fmi2Instantiate and after
  * fmi2Terminate, printing "DoStep before initialization: <status>" and "DoStep after Terminate: <status>".
- * Messages of the FMU's logger go to stderr as "[status category] message".
+ * Messages of the FMU's logger go to stderr as "[status category] message" (and a line "the logger
+ * was called with the GIL held" if it was).
  * Exit status: 0 on success, 2 for bad arguments or a library that does not load, 3 when
  * fmi2Instantiate returns NULL, 4 when an FMI function returns fmi2Error or worse.
  */
@@ -31,9 +32,17 @@ static const char *status_name(fmi2Status s) {
     }
 }
 
+/* 1 if the calling thread holds the GIL of a Python in the process (an FMU that calls the
+ * logger from inside Python can deadlock a host whose logger waits for another thread) */
+static int gil_held(void) {
+    int (*check)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
+    return check && check();
+}
+
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
     (void)env;
+    if (gil_held()) fprintf(stderr, "fmi2_host: the logger was called with the GIL held\n");
     va_list args;
     va_start(args, message);
     fprintf(stderr, "[%s %s] %s: ", status_name(status), category ? category : "", instance ? instance : "");

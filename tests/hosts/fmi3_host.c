@@ -5,7 +5,8 @@
  * Each cycle: dlopen LIBRARY, fmi3InstantiateCoSimulation (resource path RESOURCES_DIR/),
  * enter initialization, set the Reals VR=VALUE, exit initialization, STEPS x fmi3DoStep (h = 0.05 s), print the Float64 VR ... as
  * "t=<time> vr<VR>=<value> ...", fmi3Terminate, fmi3FreeInstance, dlclose. Then exit(0).
- * Messages of the FMU's logger go to stderr as "[status category] message".
+ * Messages of the FMU's logger go to stderr as "[status category] message" (and a line "the logger
+ * was called with the GIL held" if it was).
  * Exit status: 0 on success, 2 for bad arguments or a library that does not load, 3 when
  * the instantiation returns NULL, 4 when an FMI function returns fmi3Error or worse.
  */
@@ -26,8 +27,16 @@ static const char *status_name(fmi3Status s) {
     }
 }
 
+/* 1 if the calling thread holds the GIL of a Python in the process (an FMU that calls the
+ * logger from inside Python can deadlock a host whose logger waits for another thread) */
+static int gil_held(void) {
+    int (*check)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
+    return check && check();
+}
+
 static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
     (void)env;
+    if (gil_held()) fprintf(stderr, "fmi3_host: the logger was called with the GIL held\n");
     fprintf(stderr, "[%s %s] %s\n", status_name(status), category ? category : "", message ? message : "");
 }
 
