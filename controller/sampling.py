@@ -259,8 +259,8 @@ class DigitalController:
         law = self.law
         if not math.isfinite(sum(eta) + sum(nu) + sum(p_d) + sum(p_d_dot)):
             values = (*eta, *nu, *p_d, *p_d_dot)
-            bad = [n for n, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
-            raise NonFiniteError(f"controller input(s) {bad} are not finite")
+            bad = [f"{n} = {x!r}" for n, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
+            raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
         self.watch.check(t, eta, nu, p_d, self.h, self.sampled is not None)
         z = self.z if self.z is not None else law.initial_filter_state(eta, nu, p_d, p_d_dot)
         inputs = (eta, nu, p_d, p_d_dot, p_d_ddot)

@@ -128,10 +128,27 @@ def test_cli_names_the_bad_parameter_and_its_range(request, tmp_path, capsys, ve
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_cli_divergence_from_a_huge_gain_says_so_in_its_first_line(request, tmp_path, capsys, version):
-    """K.x = 1e12 is a valid gain that makes the loop diverge: the plant's step fails, and the
-    first line of the message says what happened in a few numbers (the traceback follows)."""
+    """K.x = 1e12 is a valid gain that makes the loop diverge: the controller's divergence watch
+    refuses the step, and the first line of the message says so once, with the step to blame."""
     ssp = folder(request, version) / "spiral.ssp"
     code = main(["run", "--system", str(ssp), "--stop-time", "1", "--param", "controller.K.x=1e12",
+                 "--out", str(tmp_path), "--no-plot"])
+    first = capsys.readouterr().err.splitlines()[0]
+    assert code != 0
+    assert (f"component 'controller' (BacksteppingController.fmu): fmi{version}DoStep returned "
+            f"fmi{version}Discard at t = 0.05 s") in first
+    assert first.count("the closed loop diverged: at t = 0.05 s the position error is ") == 1
+    assert "the step h = 0.05 s is likely too large for the controller's gains and filters" in first
+    assert len(first) < 700
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_cli_divergence_without_the_watch_is_named_by_the_plant(request, tmp_path, capsys, version):
+    """With the divergence watch off, the plant's step fails, and the first line says what
+    happened in a few numbers (the traceback follows)."""
+    ssp = folder(request, version) / "spiral.ssp"
+    code = main(["run", "--system", str(ssp), "--stop-time", "1", "--param", "controller.K.x=1e12",
+                 "--param", "controller.divergence_speed=0", "--param", "controller.compensate_sampling=false",
                  "--out", str(tmp_path), "--no-plot"])
     first = capsys.readouterr().err.splitlines()[0]
     assert code != 0

@@ -216,7 +216,7 @@ def test_non_finite_inputs_are_named():
     from controller.sampling import DigitalController
 
     ctrl = DigitalController(BacksteppingController())
-    with pytest.raises(ValueError, match=r"controller input\(s\) \['nu.v'\] are not finite"):
+    with pytest.raises(ValueError, match=r"controller input\(s\) nu.v = inf: each must be a finite number"):
         ctrl.output(0.0, ETA0, (0.0, math.inf, 0, 0, 0, 0), (0, 0, 0), (1.0, 0, 0), (0, 0, 0))
 
 

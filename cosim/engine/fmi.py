@@ -140,7 +140,11 @@ class _Instance:
         or else its last message; None if it logged nothing."""
         if not self.log:
             return None
-        serious = [text for status, text in self.log if status >= WARNING][-3:]
+        serious = [text for status, text in self.log if status >= WARNING]
+        # a cause reported again by a later call (a get that could not compute the outputs, then
+        # the step that fails for it) is given once, in its latest words
+        serious = [text for i, text in enumerate(serious)
+                   if not any(_cause(text) in later for later in serious[i + 1:])][-3:]
         return " | ".join(serious) if serious else self.log[-1][1]
 
     # -- errors ---------------------------------------------------------------------
@@ -431,3 +435,9 @@ def instance_for(component: str, fmu_path: Path, model_description: ModelDescrip
         raise FMUError(component, "instantiate", f"unsupported FMI version {md.fmiVersion} (supported: 2.0, 3.0)",
                        fmu=Path(fmu_path).name)
     return cls(component, fmu_path, md, **kwargs)
+
+
+def _cause(text: str) -> str:
+    """What a log message says after its "<model> '<instance>': <where>: " head."""
+    parts = text.split(": ", 2)
+    return parts[2] if len(parts) == 3 else text
