@@ -293,6 +293,26 @@ def test_c_host_gets_an_error_for_a_step_before_initialization_or_after_terminat
     assert len(printed_values(proc.stdout)) == 1
 
 
+@pytest.mark.parametrize(("allocator", "pymalloc"), [(None, True), ("malloc", False), ("malloc_debug", False)])
+def test_c_host_python_allocator_is_chosen_by_auv_cosim_pythonmalloc(c_hosts, tmp_path, allocator, pymalloc):
+    """The Python a C host gets uses its own allocator (pymalloc: blocks counted by
+    sys.getallocatedblocks) unless AUV_COSIM_PYTHONMALLOC selects malloc's (PYTHONMALLOC is
+    ignored, the configuration being isolated)."""
+    fmu = unpack(fmu_factory.build("cosim_test_allocator.py", tmp_path / "build"), tmp_path / "fmu")
+    env = host_env(PYTHONMALLOC="malloc", **({"AUV_COSIM_PYTHONMALLOC": allocator} if allocator else {}))
+    proc = run_host(c_hosts, fmu, ["blocks"], steps=1, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    [[blocks]] = printed_values(proc.stdout)
+    assert (blocks > 1000) if pymalloc else (blocks == 0)
+
+
+def test_c_host_is_told_that_auv_cosim_pythonmalloc_is_wrong(c_hosts, unpacked):
+    proc = run_host(c_hosts, unpacked[2, "SpiralReference"], OUTPUTS["SpiralReference"],
+                    env=host_env(AUV_COSIM_PYTHONMALLOC="pymalloc"))
+    assert proc.returncode == 3, proc.stderr[-3000:]
+    assert "AUV_COSIM_PYTHONMALLOC=pymalloc: expected 'malloc' or 'malloc_debug'" in proc.stderr
+
+
 @pytest.fixture(scope="session")
 def numpy_probe(tmp_path_factory) -> Path:
     """A test FMU whose Python code imports numpy and scipy (extension modules with their own
@@ -313,12 +333,16 @@ def test_c_host_runs_an_fmu_that_imports_numpy_and_scipy_twenty_times(c_hosts, n
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 @pytest.mark.parametrize("version", (2, 3))
 def test_valgrind_sees_no_invalid_access(c_hosts, unpacked, version):
-    """Two load/unload cycles of the plant under valgrind (Python's allocator off, so that
-    valgrind sees every block): no invalid read, write or free, exit status 0.
-    ``tests/hosts/valgrind.supp`` suppresses one report inside the dynamic loader (ld.so)."""
+    """Two load/unload cycles of the plant under valgrind, Python's allocator off through
+    AUV_COSIM_PYTHONMALLOC=malloc, so that valgrind sees every Python block: no invalid read,
+    write or free, exit status 0. ``tests/hosts/valgrind.supp`` suppresses one report inside
+    the dynamic loader (ld.so). Uses of uninitialised values are not checked: CPython 3.11's
+    ``int.from_bytes`` multiplies a digit it never wrote by a size of 0 (``medium_value``), which
+    memcheck reports as undefined wherever the resulting small int goes."""
     proc = run_host(c_hosts, unpacked[version, "AUVPlant"], OUTPUTS["AUVPlant"], cycles=2, steps=20,
-                    env=host_env(PYTHONMALLOC="malloc"),
-                    wrapper=("valgrind", "--error-exitcode=99", f"--suppressions={HOSTS / 'valgrind.supp'}"))
+                    env=host_env(AUV_COSIM_PYTHONMALLOC="malloc"),
+                    wrapper=("valgrind", "--error-exitcode=99", "--undef-value-errors=no",
+                             f"--suppressions={HOSTS / 'valgrind.supp'}"))
     invalid = re.findall(r"Invalid (?:read|write|free)[^\n]*", proc.stderr)
     assert invalid == [], proc.stderr[-6000:]
     assert "ERROR SUMMARY: 0 errors" in proc.stderr

@@ -59,6 +59,9 @@
 
 #define LIBPYTHON_ENV "AUV_COSIM_LIBPYTHON"
 #define PYTHON_FILE "auv_cosim_python.txt"
+/* "malloc" or "malloc_debug": the allocator of a Python this layer starts (the isolated
+ * configuration ignores PYTHONMALLOC; valgrind needs Python's blocks to be malloc's) */
+#define PYTHONMALLOC_ENV "AUV_COSIM_PYTHONMALLOC"
 
 /* ------------------------------------------------------------------ the Python C API */
 
@@ -104,6 +107,8 @@ static struct {
     int (*Exception_SetTraceback)(PyObject *, PyObject *);
     PyObject *(*Bytes_FromStringAndSize)(const char *, Py_ssize_t);
     int (*Bytes_AsStringAndSize)(PyObject *, char **, Py_ssize_t *);
+    void (*PreConfig_InitIsolatedConfig)(PyPreConfig *);
+    PyStatus (*PreInitialize)(const PyPreConfig *);
     void (*Config_InitIsolatedConfig)(PyConfig *);
     PyStatus (*Config_SetBytesString)(PyConfig *, wchar_t **, const char *);
     PyStatus (*InitializeFromConfig)(const PyConfig *);
@@ -201,6 +206,7 @@ static int resolve_api(void *h) {
     R(Err_NormalizeException, "PyErr_NormalizeException"); R(Err_Clear, "PyErr_Clear");
     R(Exception_SetTraceback, "PyException_SetTraceback");
     R(Bytes_FromStringAndSize, "PyBytes_FromStringAndSize"); R(Bytes_AsStringAndSize, "PyBytes_AsStringAndSize");
+    R(PreConfig_InitIsolatedConfig, "PyPreConfig_InitIsolatedConfig"); R(PreInitialize, "Py_PreInitialize");
     R(Config_InitIsolatedConfig, "PyConfig_InitIsolatedConfig"); R(Config_SetBytesString, "PyConfig_SetBytesString");
     R(InitializeFromConfig, "Py_InitializeFromConfig"); R(Config_Clear, "PyConfig_Clear");
     R(Status_Exception, "PyStatus_Exception"); R(None, "_Py_NoneStruct");
@@ -233,6 +239,24 @@ static void prefix_of_library(const char *library, char *out, size_t size) {
 }
 
 static int initialize_python(const char *library, const char *executable) {
+    const char *allocator = getenv(PYTHONMALLOC_ENV);
+    if (allocator && allocator[0]) {
+        PyPreConfig pre;
+        py.PreConfig_InitIsolatedConfig(&pre);
+        if (strcmp(allocator, "malloc") == 0) pre.allocator = PYMEM_ALLOCATOR_MALLOC;
+        else if (strcmp(allocator, "malloc_debug") == 0) pre.allocator = PYMEM_ALLOCATOR_MALLOC_DEBUG;
+        else {
+            snprintf(python_problem, sizeof python_problem, "%s=%.100s: expected 'malloc' or 'malloc_debug' (or unset "
+                     "for Python's own allocator)", PYTHONMALLOC_ENV, allocator);
+            return -1;
+        }
+        PyStatus pre_status = py.PreInitialize(&pre);
+        if (py.Status_Exception(pre_status)) {
+            snprintf(python_problem, sizeof python_problem, "Python (%s) could not be pre-initialized: %s",
+                     python_found, pre_status.err_msg ? pre_status.err_msg : "unknown error");
+            return -1;
+        }
+    }
     PyConfig config;
     py.Config_InitIsolatedConfig(&config);
     PyStatus status;
