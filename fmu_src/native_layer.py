@@ -13,6 +13,9 @@ FMU (the one a host without Python gets) and a digest of the FMU's Python code.
 The C++ sources of pythonfmu's binary that pythonfmu3 (and some pythonfmu versions) put
 into ``sources/`` are removed: built by an importer, they would replace the layer.
 
+A Python without a shared libpython (built without ``--enable-shared``) gets a
+:class:`NoLibpythonWarning`: its FMUs run in Python programs only.
+
 Without a C compiler the FMU keeps pythonfmu's binary; :func:`install_layer` says so (a
 :class:`LayerUnavailableWarning`) and returns ``False``. :func:`unavailable_reason` tells
 beforehand, so that a build of several FMUs says it once.
@@ -39,6 +42,7 @@ from . import compiler as compilers
 __all__ = [
     "LIBPYTHON_ENV",
     "LayerUnavailableWarning",
+    "NoLibpythonWarning",
     "PYTHON_FILE",
     "compile_layer",
     "install_layer",
@@ -74,6 +78,10 @@ _PYTHONFMU_SOURCES = ("sources/src/pythonfmu/", "sources/src/cppfmu/")
 
 class LayerUnavailableWarning(UserWarning):
     """The native layer could not be compiled; the FMU keeps pythonfmu's binary."""
+
+
+class NoLibpythonWarning(UserWarning):
+    """The Python building the FMU has no shared libpython: hosts without Python cannot start it."""
 
 
 def _loader_header(text: str) -> str:
@@ -175,6 +183,13 @@ def install_layer(fmu: Path, compiler: str | None = None, *, warn: bool = True) 
         # pythonfmu's (pythonfmu3's) C++ sources would build their binary, not this layer
         members = {name: data for name, data in members.items() if not name.startswith("sources/")}
     members[f"binaries/{_PLATFORM_FOLDERS[fmi_version]}/{identifier}.so"] = library.read_bytes()
+    if warn and not _libpython():
+        version = f"{sys.version_info.major}.{sys.version_info.minor}"
+        warnings.warn(f"{fmu.name}: the Python building it ({sys.executable}, Python {version}) has no shared "
+                      f"libpython (it was built without --enable-shared): the FMU runs in Python {version} programs, "
+                      f"but a host without Python cannot start Python for it (fix: build the FMU with a Python that "
+                      f"has libpython{version}.so.1.0, or set {LIBPYTHON_ENV} to one where the FMU runs)",
+                      NoLibpythonWarning, stacklevel=2)
     members[f"resources/{PYTHON_FILE}"] = python_record(_code_digest(members)).encode()
     tmp = fmu.with_suffix(".layer.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:

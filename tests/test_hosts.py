@@ -145,6 +145,19 @@ def test_the_fmus_ship_the_layer_and_no_sources_of_pythonfmus_binary(fmu_dir, fm
         assert library == native_layer.compile_layer(version).read_bytes()
 
 
+def test_building_with_a_python_without_shared_libpython_warns(fmu_dir, tmp_path, monkeypatch):
+    """A Python built without --enable-shared (no libpython to record; simulated here): the
+    layer is installed, with a warning naming the FMU, what hosts without Python lose and the fix."""
+    fmu = tmp_path / "AUVPlant.fmu"
+    shutil.copy(fmu_path(fmu_dir, "AUVPlant"), fmu)
+    monkeypatch.setattr(native_layer, "_libpython", lambda: "")
+    with pytest.warns(native_layer.NoLibpythonWarning, match=r"AUVPlant\.fmu: the Python building it .* has no "
+                      r"shared libpython .* a host without Python cannot start Python for it \(fix: "):
+        assert install_layer(fmu)
+    with zipfile.ZipFile(fmu) as archive:
+        assert archive.read("resources/auv_cosim_python.txt").decode().startswith("library=\n")
+
+
 @pytest.mark.parametrize("version", (2, 3))
 @pytest.mark.parametrize("model", MODELS)
 def test_c_host_runs_each_fmu_twenty_times_and_exits_cleanly(c_hosts, unpacked, version, model):
