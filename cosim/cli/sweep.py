@@ -18,9 +18,10 @@ from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, define_cases, kind_of
+from cosim.studies.report import parameter_units, summary_table, sweep_figures
 
-# deferred below, for start-up time: cosim.studies.sweep and .insensitivity (Dask, pyarrow),
-# cosim.studies.report (matplotlib)
+# deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
+# cosim.spiral.figures (matplotlib)
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
@@ -153,7 +154,6 @@ def _report_line(report) -> str:
 def _import_report() -> None:
     """Import what the figures need (matplotlib) while the cases run, not after them."""
     import cosim.spiral.figures  # noqa: F401
-    import cosim.studies.report  # noqa: F401
 
 
 def cmd_sweep(args) -> int:
@@ -174,8 +174,6 @@ def cmd_sweep(args) -> int:
                        workers=args.workers, scheduler=args.scheduler, keep_results=args.keep_results,
                        retry_failed=args.retry_failed, progress=not args.no_progress,
                        background=None if args.no_plot else _import_report)
-    from cosim.studies.report import parameter_units, summary_table, sweep_figures
-
     table = summary_table(report.rows, names)
     atomic_write(args.out / "summary.txt", table + "\n")
     if not args.no_plot:

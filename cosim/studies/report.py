@@ -141,6 +141,14 @@ def _has_value(row: Mapping[str, Any], metric: str) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def save_figure(figure, path: Path) -> Path:
+    """Write ``figure`` as PNG (:func:`cosim.spiral.figures.save_figure`, imported when a
+    figure is drawn)."""
+    from cosim.spiral.figures import save_figure as save
+
+    return save(figure, path)
+
+
 def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folder: Path,
                   units: Mapping[str, str] | None = None) -> list[Path]:
     """One figure per numeric varied parameter, ``figures/metrics_vs_<name>.png``: the
@@ -153,7 +161,7 @@ def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folde
     """
     import matplotlib
 
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
+    from cosim.spiral.figures import STYLE, new_figure
 
     units = {"step": "s", **(units or {})}
     ok = [r for r in rows if r.get("status") == "ok"]

@@ -62,8 +62,6 @@ What is kept
 from __future__ import annotations
 
 import fcntl
-import functools
-import hashlib
 import json
 import logging
 import math
@@ -75,33 +73,30 @@ import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
+from tqdm import tqdm
 
-from cosim.engine.results import from_arrays
-from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.summary import TRACKING_COLUMNS, summarize, write_summary
+from cosim.spiral.summary import write_summary
 from cosim.studies.cases import Case, SweepSettings, unique_cases
+from cosim.studies.shared import FAILED, OK, SYSTEM_FILE, SweepError, SystemPackage, flatten, metric_columns
 from cosim.studies.store import ID, CaseStore, rows_table, schema_for
 from cosim.version import package_version
 
-# deferred, for the start-up of a rerun with nothing to run: Dask, tqdm, the master and the
+# deferred, for the start-up of a rerun with nothing to run: Dask, the master and the
 # worker side (cosim.studies.worker), imported when a cluster is started
 
 # deferred below: cosim.spiral.reference (scipy), for the reference cases only
 
 #: Files of a sweep folder.
-SYSTEM_FILE = "system.ssp"
 MANIFEST = "sweep.json"
 RESULTS_DIR = "results"
 LOCK_FILE = ".sweep.lock"
 
-OK, FAILED = "ok", "failed"
 
 #: Communication steps a batch of cases aims at (about a quarter of a second of the spiral's
 #: loop): a 300-s case at h = 0.05 s is a batch of its own, 1-s cases go 250 to a batch.
@@ -123,65 +118,10 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
-class SweepError(CosimError, RuntimeError):
-    """A sweep that cannot start or go on (an unusable folder, no workers, ...)."""
-
-
 # ============================================================================ the system
 
 
-@dataclass(frozen=True)
-class SystemPackage:
-    """A system as the bytes of one ``.ssp`` archive, named by their sha256."""
-
-    data: bytes = field(repr=False)
-    digest: str = ""
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "digest", hashlib.sha256(self.data).hexdigest())
-
-    @classmethod
-    def from_path(cls, path: Path) -> SystemPackage:
-        """An ``.ssp`` as it is; an ``.ssd`` or a folder packed with its FMUs (reproducibly)."""
-        from cosim.ssp.archive import read_system, write_ssp
-
-        path = Path(path)
-        if path.is_file() and (path.suffix.lower() == ".ssp"):
-            read_system(path)  # fail here, not on every worker, if it is not a system
-            return cls(path.read_bytes())
-        with tempfile.TemporaryDirectory(prefix="auv_cosim_pack_") as tmp:
-            packed = write_ssp(read_system(path), Path(tmp) / SYSTEM_FILE)
-            return cls(packed.read_bytes())
-
-
 # ============================================================================ the table's columns
-
-
-def _metric_template() -> dict[str, Any]:
-    """The flattened summary of a run, every value None: the metric columns, in order."""
-    dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in TRACKING_COLUMNS})
-    flat = flatten(summarize(dummy, stop_time=0.0, step=1.0, algorithm="", wall_time_s=0.0, steps=0))
-    return dict.fromkeys(flat)
-
-
-def flatten(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"peak_abs_tau": {"X": 1.0}}`` -> ``{"peak_abs_tau.X": 1.0}``; non-finite floats -> None."""
-    out: dict[str, Any] = {}
-    for key, value in summary.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(flatten(value, f"{name}."))
-        elif isinstance(value, float) and not math.isfinite(value):
-            out[name] = None
-        else:
-            out[name] = value
-    return out
-
-
-@functools.cache
-def metric_columns() -> tuple[str, ...]:
-    """The flattened keys of ``summary.json`` (``final_error_m``, ``peak_abs_tau.X``, ...)."""
-    return tuple(_metric_template())
 
 
 # ============================================================================ the sweep (client side)
@@ -398,7 +338,6 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
     """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
     what was opened."""
     from distributed import as_completed
-    from tqdm import tqdm
 
     # imported before the local cluster forks its workers, so that they start with it loaded
     from cosim.studies.worker import BatchJob, BatchOutcome, CaseJob, SystemFiles, run_batch
@@ -410,7 +349,7 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
                        {**dict(case.labels), **dict(case.values)})
 
     client, cluster, tally.workers = _open_client(workers, scheduler, len(todo))
-    plugin = SystemFiles(package)
+    plugin = SystemFiles(package, os.getpid() if cluster is not None else None)
     bar = tqdm(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
     again = set(todo)

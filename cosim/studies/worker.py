@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import threading
 import time
 import zlib
 from collections.abc import Mapping
@@ -32,7 +33,7 @@ from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE
 from cosim.studies.pool import InstancePool
 from cosim.studies.store import ID, rows_table
-from cosim.studies.sweep import FAILED, OK, SweepError, SystemPackage, flatten, metric_columns
+from cosim.studies.shared import FAILED, OK, SweepError, SystemPackage, flatten, metric_columns
 
 #: Folder of the shipped systems inside a worker's local directory.
 SYSTEMS_DIR = "auv-cosim-systems"
@@ -52,12 +53,15 @@ _SYSTEM_FILES: dict[str, Path] = {}
 class SystemFiles(WorkerPlugin):
     """Ships a :class:`SystemPackage` to every worker, present and future."""
 
-    def __init__(self, package: SystemPackage) -> None:
+    def __init__(self, package: SystemPackage, command_pid: int | None = None) -> None:
         self.digest = package.digest
         self.data = package.data
         self.name = plugin_name(package.digest)
+        self.command_pid = command_pid  # the command whose local cluster this worker belongs to
 
     def setup(self, worker) -> None:
+        if self.command_pid is not None and os.getppid() == self.command_pid:
+            _end_with(self.command_pid)
         path = _store_package(Path(worker.local_directory) / SYSTEMS_DIR, self.digest, self.data)
         _SYSTEM_FILES[self.digest] = path
         _worker_system(self.digest)  # read it now, while the client is still submitting
@@ -68,6 +72,18 @@ class SystemFiles(WorkerPlugin):
         _SYSTEM_FILES.pop(self.digest, None)
         if context is not None and not context.pool.poisoned:
             context.pool.close()
+
+
+def _end_with(parent: int) -> None:
+    """End this worker process when ``parent`` (the command that forked it) is gone, even if
+    it was killed without a chance to close its cluster (SIGKILL)."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="auv-cosim-end-with-the-command", daemon=True).start()
 
 
 def plugin_name(digest: str) -> str:
