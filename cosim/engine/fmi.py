@@ -140,11 +140,15 @@ class _Instance:
         or else its last message; None if it logged nothing."""
         if not self.log:
             return None
-        serious = [text for status, text in self.log if status >= WARNING]
-        # a cause reported again by a later call (a get that could not compute the outputs, then
-        # the step that fails for it) is given once, in its latest words
-        serious = [text for i, text in enumerate(serious)
-                   if not any(_cause(text) in later for later in serious[i + 1:])][-3:]
+        # a cause reported again (a get that could not compute the outputs, then the step that
+        # fails for it; the FMU's own message, then its native layer's report of the exception)
+        # is given once, in its first words
+        serious, causes = [], set()
+        for status, text in self.log:
+            if status >= WARNING and _cause(text) not in causes:
+                causes.add(_cause(text))
+                serious.append(text)
+        serious = serious[-3:]
         return " | ".join(serious) if serious else self.log[-1][1]
 
     # -- errors ---------------------------------------------------------------------
@@ -438,6 +442,6 @@ def instance_for(component: str, fmu_path: Path, model_description: ModelDescrip
 
 
 def _cause(text: str) -> str:
-    """What a log message says after its "<model> '<instance>': <where>: " head."""
-    parts = text.split(": ", 2)
+    """What the first line of a log message says after its "<model> '<instance>': <where>: " head."""
+    parts = text.split("\n", 1)[0].split(": ", 2)
     return parts[2] if len(parts) == 3 else text
