@@ -374,6 +374,20 @@ def write_csv(result: np.ndarray, path: Path | str) -> Path:
     return path
 
 
+def _read_header(file, path: Path) -> tuple[str, ...]:
+    """The column names of a results CSV file open at its start: ``time`` first, no name twice."""
+    header_line = file.readline()
+    if not header_line.strip():
+        raise ResultsError(f"{path}: empty file, expected a header line starting with \"time\"")
+    names = tuple(next(csv.reader([header_line])))
+    if names[0] != TIME:
+        raise ResultsError(f"{path}: the first column is {names[0]!r}, expected 'time'")
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise ResultsError(f"{path}: duplicate column names {', '.join(duplicates)}")
+    return names
+
+
 def read_csv(path: Path | str, columns: Sequence[str] | None = None) -> np.ndarray:
     """Read a CSV file written by :func:`write_csv` (or any FMI cross-check CSV) as a result.
 
@@ -382,15 +396,7 @@ def read_csv(path: Path | str, columns: Sequence[str] | None = None) -> np.ndarr
     """
     path = Path(path)
     with open(path, encoding="utf-8", newline="") as file:
-        header_line = file.readline()
-        if not header_line.strip():
-            raise ResultsError(f"{path}: empty file, expected a header line starting with \"time\"")
-        names = tuple(next(csv.reader([header_line])))
-        if names[0] != TIME:
-            raise ResultsError(f"{path}: the first column is {names[0]!r}, expected 'time'")
-        duplicates = sorted({name for name in names if names.count(name) > 1})
-        if duplicates:
-            raise ResultsError(f"{path}: duplicate column names {', '.join(duplicates)}")
+        names = _read_header(file, path)
         selected = _selected_columns(names, columns, f"read_csv({path})")
         usecols = [names.index(name) for name in selected]
         with warnings.catch_warnings():
@@ -414,12 +420,7 @@ def read_csv_blocks(path: Path | str, columns: Sequence[str] | None = None,
     can be reduced block by block."""
     path = Path(path)
     with open(path, encoding="utf-8", newline="") as file:
-        header_line = file.readline()
-        if not header_line.strip():
-            raise ResultsError(f"{path}: empty file, expected a header line starting with \"time\"")
-        names = tuple(next(csv.reader([header_line])))
-        if names[0] != TIME:
-            raise ResultsError(f"{path}: the first column is {names[0]!r}, expected 'time'")
+        names = _read_header(file, path)
         selected = _selected_columns(names, columns, f"read_csv_blocks({path})")
         usecols = [names.index(name) for name in selected]
         dtype = np.dtype([(name, np.float64) for name in selected])
