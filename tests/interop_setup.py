@@ -8,10 +8,11 @@ The third-party masters need more than ``pip install -e ".[test]"`` gives:
 
 Bringing a machine there is an explicit step, run by ``.ci/run`` before the tests::
 
-    .ci/setup        # = python tests/interop_setup.py
+    .ci/setup        # Debian's packages (apt-get), then python tests/interop_setup.py
 
-It installs what is missing (``apt-get`` only as root on a Debian-like system), prints every
-action it took and every step it could not take with the command to take it by hand. The tests
+It installs what is missing (Debian's packages with ``apt-get``, in the shell script itself,
+only as root; the pinned wheels and ecospy's execute bits here), prints every action it took
+and every step it could not take with the command to take it by hand. The tests
 never install anything: their fixtures call :func:`ensure_libcosim_runtime` and
 :func:`ensure_ecos_runtime` with ``install=False`` and :func:`require` turns a missing piece
 (:class:`MissingSetup`) into a skip whose reason is the command to run; anything else that is
@@ -30,7 +31,6 @@ import importlib
 import importlib.metadata
 import importlib.util
 import os
-import shutil
 import stat
 import subprocess
 import sys
@@ -140,34 +140,23 @@ def _loads(library: str | os.PathLike[str]) -> OSError | None:
     return None
 
 
-def debian_install_command(package: str) -> str:
-    return f"apt-get update && apt-get install -y {package}"
+#: The Debian packages the third-party masters need, by the shared library each provides.
+DEBIAN_LIBRARIES = {TBB_LIBRARY: TBB_PACKAGE}
 
 
-def ensure_debian_library(library: str, package: str, install: bool = True) -> tuple[str, ...]:
-    """The shared ``library`` loads; with ``install`` (and root and apt-get), ``apt-get
-    install`` Debian's ``package`` if it does not. Raises :class:`MissingSetup` naming the
-    command when the library is missing and cannot be installed here."""
+def check_debian_library(library: str, package: str) -> tuple[str, ...]:
+    """The shared ``library`` loads; else :class:`MissingSetup` naming Debian's ``package``.
+    Nothing is installed here: :data:`SETUP_COMMAND` installs the packages (as root, with
+    apt-get) before it runs :func:`main`."""
     if _loads(library) is None:
         return ()
-    manual = debian_install_command(package)
-    if not install:
-        raise MissingSetup(f"{library} (Debian package {package}) is not installed", manual)
-    if shutil.which("apt-get") is None:
-        raise MissingSetup(f"{library} is missing and this system has no apt-get",
-                           f"install the package that provides {library} ({package} on Debian)")
-    if os.geteuid() != 0:
-        raise MissingSetup(f"{library} is missing and installing it needs root", f"sudo {manual}")
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    lock = ["-o", "DPkg::Lock::Timeout=300"]
-    _run(["apt-get", *lock, "update"], f"apt-get update (for {package})", env)
-    _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", package],
-         f"installing Debian's {package}", env)
-    error = _loads(library)
-    if error is not None:
-        raise RuntimeSetupError(f"{package} is installed but {library} still does not load: "
-                                f"{error}")
-    return (f"apt-get install -y {package}",)
+    raise MissingSetup(f"{library} (Debian package {package}) is not installed",
+                       f"install Debian's package {package} as root")
+
+
+def missing_debian_packages() -> list[str]:
+    """The packages of :data:`DEBIAN_LIBRARIES` whose library does not load."""
+    return [package for library, package in DEBIAN_LIBRARIES.items() if _loads(library) is not None]
 
 
 def ensure_executable(paths: Sequence[Path], install: bool = True) -> tuple[str, ...]:
@@ -207,7 +196,7 @@ def ensure_ecos_runtime(install: bool = True) -> EcosRuntime:
     if spec is None or not spec.submodule_search_locations:
         raise RuntimeSetupError("ecospy is installed but its package folder is not found")
     binaries = Path(next(iter(spec.submodule_search_locations))) / "binaries"
-    actions += ensure_debian_library(TBB_LIBRARY, TBB_PACKAGE, install)
+    actions += check_debian_library(TBB_LIBRARY, TBB_PACKAGE)
     error = _loads(binaries / "libecosc.so")
     if error is not None:
         raise RuntimeSetupError(f"ecos's native library does not load: {error}")
@@ -244,6 +233,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     (not merely missing) or, with ``--check``, if anything is missing.
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    if args == ["--missing-debian-packages"]:  # for SETUP_COMMAND, which installs them
+        print(" ".join(missing_debian_packages()))
+        return 0
     check_only = args == ["--check"]
     if args and not check_only:
         print(f"usage: {SETUP_COMMAND} [--check]", file=sys.stderr)

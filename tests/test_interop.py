@@ -113,7 +113,8 @@ def test_ecos_runtime_is_pinned_and_set_up(ecos_runtime):
     assert ecos_runtime.version == setup.ECOSPY_VERSION
     for program in (ecos_runtime.ecos, ecos_runtime.proxyfmu):
         assert os.access(program, os.X_OK), program
-    assert setup.ensure_debian_library(setup.TBB_LIBRARY, setup.TBB_PACKAGE, install=False) == ()
+    assert setup.check_debian_library(setup.TBB_LIBRARY, setup.TBB_PACKAGE) == ()
+    assert setup.missing_debian_packages() == []
 
 
 def test_ensure_executable_restores_the_bit_the_wheel_drops(ecos_runtime, tmp_path):
@@ -137,13 +138,13 @@ def test_setup_reports_what_cannot_be_done(tmp_path):
 def test_a_test_lacking_a_system_package_skips_with_the_command_to_run():
     """What a fixture does on a machine without libtbb12, shown on a library no machine has."""
     def runtime(install):
-        setup.ensure_debian_library("libauv-cosim-absent.so.7", "libauvcosimabsent7", install)
+        setup.check_debian_library("libauv-cosim-absent.so.7", "libauvcosimabsent7")
 
     with pytest.raises(pytest.skip.Exception) as skipped:
         setup.require(runtime)
     assert str(skipped.value) == (
         "libauv-cosim-absent.so.7 (Debian package libauvcosimabsent7) is not installed: run "
-        ".ci/setup (or by hand: apt-get update && apt-get install -y libauvcosimabsent7)")
+        ".ci/setup (or by hand: install Debian's package libauvcosimabsent7 as root)")
 
 
 def test_a_broken_runtime_fails_instead_of_skipping():
