@@ -56,7 +56,8 @@ def c_hosts() -> dict[int, Path]:
     return {
         v: compiler.compile_executable(
             f"fmi{v}_host", [HOSTS / f"fmi{v}_host.c"], flags=["-Wall", "-Wextra", "-Werror"],
-            include_dirs=[headers], libraries=["-ldl"], depends=sorted(headers.glob(f"fmi{v}*.h")))
+            include_dirs=[headers, HOSTS], libraries=["-ldl"],
+            depends=[*sorted(headers.glob(f"fmi{v}*.h")), HOSTS / "file_uri.h"])
         for v in (2, 3)
     }
 
@@ -197,7 +198,8 @@ def threads_host() -> Path:
     headers = compiler.fmi_headers()
     return compiler.compile_executable(
         "fmi2_threads_host", [HOSTS / "fmi2_threads_host.c"], flags=["-Wall", "-Wextra", "-Werror"],
-        include_dirs=[headers], libraries=["-ldl", "-lpthread"], depends=sorted(headers.glob("fmi2*.h")))
+        include_dirs=[headers, HOSTS], libraries=["-ldl", "-lpthread"],
+        depends=[*sorted(headers.glob("fmi2*.h")), HOSTS / "file_uri.h"])
 
 
 def run_threads_host(host: Path, first: Unpacked, second: Unpacked) -> subprocess.CompletedProcess:

@@ -18,6 +18,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "file_uri.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
@@ -28,18 +29,6 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     vfprintf(stderr, message, args);
     fputc('\n', stderr);
     va_end(args);
-}
-
-/* "file://" + the path with every byte outside [A-Za-z0-9/._~-] written %XX */
-static void file_uri(const char *path, char *out, size_t size) {
-    size_t n = (size_t)snprintf(out, size, "file://");
-    for (const unsigned char *p = (const unsigned char *)path; *p && n + 4 < size; p++) {
-        if ((*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || (*p >= '0' && *p <= '9') || strchr("/._~-", *p))
-            out[n++] = (char)*p;
-        else
-            n += (size_t)snprintf(out + n, size - n, "%%%02X", *p);
-    }
-    out[n] = '\0';
 }
 
 typedef struct {
