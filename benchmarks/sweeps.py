@@ -72,17 +72,21 @@ def reuse_section(ssp: Path, runs: int) -> dict:
 
 
 _CLIENT = """
-import resource, sys, time
+import atexit, resource, sys, time
 started = time.perf_counter()
-from cosim.cli import main
-try:
-    code = main(sys.argv[1:])
-finally:
+
+
+def report():
     own = resource.getrusage(resource.RUSAGE_SELF)
     workers = resource.getrusage(resource.RUSAGE_CHILDREN)
     print("CLIENT", own.ru_utime + own.ru_stime, own.ru_maxrss, workers.ru_maxrss, time.perf_counter() - started,
           file=sys.stderr)
-sys.exit(code)
+
+
+atexit.register(report)
+from cosim.cli import console
+sys.argv[0] = "auv-cosim"
+console()
 """
 
 

@@ -95,6 +95,7 @@ class AdapterCore:
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._values: list[Any] = []
+        self._start_values: list[Any] = []  # by value reference, as registered (for reset_instance)
         self._vr: dict[str, int] = {}
         self._names: list[str] = []  # by value reference
         self._kinds: list[str] = []  # REAL or BOOLEAN, by value reference
@@ -103,16 +104,28 @@ class AdapterCore:
         #: returns the value as stored, raises ParameterError naming the variable and its range
         self._checks: dict[int, Callable[[Any], Any]] = {}
         self._time_vr: int | None = None
+        self._start_overrides = self._read_start_overrides()
+        AdapterCore._clear(self)
+
+    def _clear(self) -> None:
+        """The state of a new instance besides its variables' values (adapters extend it)."""
         self._phase = INSTANTIATED
         self._dirty = True
         self.time = 0.0
         self.start_time = 0.0
-        self._start_overrides = self._read_start_overrides()
         # the last value references of a get and of a set, and the slice they form if consecutive
         self._get_key: list[int] | None = None
         self._get_slice: slice | None = None
         self._set_key: list[int] | None = None
         self._set_slice: slice | None = None
+
+    def reset_instance(self) -> None:
+        """FMI Reset: back to the state right after instantiation (every variable at its start
+        value, no model built), keeping the registered variables. The native FMI layer calls it
+        for fmi2Reset/fmi3Reset instead of creating a new slave, which costs a registration of
+        every variable."""
+        self._values[:] = self._start_values
+        self._clear()
 
     def _read_start_overrides(self) -> dict[str, Any]:
         """Parameter defaults this FMU was built with, where they differ from the tables
@@ -134,6 +147,7 @@ class AdapterCore:
             start = type(start)(self._start_overrides[name])
         vr = len(self._values)
         self._values.append(start)
+        self._start_values.append(start)
         self._vr[name] = vr
         self._names.append(name)
         self._kinds.append(BOOLEAN if isinstance(start, bool) else REAL)
@@ -402,6 +416,10 @@ class PlantAdapter(AdapterCore):
         for vr, name in zip(self._x0, ETA0 + NU0):
             self._checks[vr] = functools.partial(_finite_initial_state, name)
         self.register_table(settings_table(), PlantSettings.check_value)
+        self._clear()
+
+    def _clear(self) -> None:
+        super()._clear()
         self.model: AUVModel | None = None
         self.state = [0.0] * 12
 
@@ -480,6 +498,10 @@ class ControllerAdapter(AdapterCore):
         self._out = self.register_ports(CONTROLLER_OUTPUTS, OUTPUT)
         self.register_table(controller_table(), ControllerParameters.check_value)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
+        self._clear()
+
+    def _clear(self) -> None:
+        super()._clear()
         self.law: BacksteppingController | None = None
         self.digital: DigitalController | None = None
         self._last: tuple | None = None  # DigitalController.output for the current inputs
@@ -558,6 +580,10 @@ class ReferenceAdapter(AdapterCore):
         super().__init__(**kwargs)
         self._out = self.register_ports(REFERENCE_OUTPUTS, OUTPUT)
         self.register_table(reference_table(), Spiral.check_value)
+        self._clear()
+
+    def _clear(self) -> None:
+        super()._clear()
         self.spiral: Spiral | None = None
 
     def _initialize(self, keep_state: bool = False) -> None:

@@ -403,3 +403,47 @@ def test_an_importer_that_frees_after_a_failed_initialization_does_not_crash(fmu
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.count("fmi2SetReal: vehicle parameter m must be > 0, got -1") == 3
     assert out.stdout.count("initialization failed: the mass matrix M = M_RB + M_A must be positive definite") == 3
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("name, changed", [("AUVPlant", {"m": 300.0, "eta0.x": 4.0}),
+                                           ("BacksteppingController", {"K.x": 0.3, "compensate_sampling": False}),
+                                           ("SpiralReference", {"radius": 31.0})])
+def test_reset_returns_an_instance_to_its_start_values(request, version, name, changed):
+    """fmi2Reset/fmi3Reset: the parameters set before are back at their start values, the outputs
+    have no value until initialization, and the next run equals one of a new instance."""
+    folder = request.getfixturevalue("fmu_dir" if version == 2 else "fmi3_dir")
+    md = read_model_description(str(path(folder, name)))
+    starts = {v.name: v.start for v in md.modelVariables if v.name in changed}
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+
+    def run(fmu, values=None):
+        if values:
+            fmu.inst.set_start_values(values)
+        fmu.inst.setup_experiment(0.0)
+        fmu.initialize({n: 0.1 * (k + 1) for k, n in enumerate(inputs)})
+        trace = [fmu.get(outputs)]
+        for k in range(20):
+            fmu.set({n: 0.1 * (k + 1) * math.sin(k + j) for j, n in enumerate(inputs)})
+            fmu.step(k * 0.05, 0.05)
+            trace.append(fmu.get(outputs))
+        return np.array(trace)
+
+    used = Standalone(path(folder, name), "used")
+    changed_run = run(used, changed)
+    used.inst.reset()
+    reals = [n for n in changed if not isinstance(changed[n], bool)]
+    assert list(used.get(reals)) == [float(starts[n]) for n in reals]
+    with pytest.raises(FMUError, match="no value before initialization"):
+        used.get(outputs[:1])
+    after_reset = run(used)
+    used.inst.reset()
+    again = run(used, changed)
+    used.free()
+    fresh = Standalone(path(folder, name), "fresh")
+    fresh_run = run(fresh)
+    fresh.free()
+    assert np.array_equal(after_reset, fresh_run)  # nothing of the run before the reset is left
+    assert np.array_equal(again, changed_run)
+    assert not np.array_equal(changed_run, fresh_run)

@@ -1,5 +1,6 @@
-"""The ``auv-cosim`` command line (``main``); ``python -m cosim.cli`` runs it too."""
+"""The ``auv-cosim`` command line: ``main(argv)`` runs one command and returns its exit status;
+``console()`` is the installed program (``python -m cosim.cli`` runs it too)."""
 
-from cosim.cli.commands import main
+from cosim.cli.commands import console, main
 
-__all__ = ["main"]
+__all__ = ["console", "main"]

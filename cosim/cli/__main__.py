@@ -1,5 +1,3 @@
-import sys
+from cosim.cli.commands import console
 
-from cosim.cli.commands import main
-
-sys.exit(main())
+console()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import math
 import signal
 import sys
@@ -422,5 +423,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def console() -> None:
+    """The ``auv-cosim`` program: :func:`main` on ``sys.argv``, then the exit.
+
+    Before it exits, the objects the command made are frozen out of the garbage collector
+    (``gc.freeze``): the interpreter's last collection then skips them, which saves the 0.2 to
+    0.3 s that a collection over Dask's, pyarrow's and matplotlib's objects takes. Every output
+    is closed, synced and renamed into place by then; the exit handlers (``atexit``) still run.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -129,7 +129,7 @@ static PyObject *loader_load, *loader_describe, *loader_traceback;
 
 enum { M_SETUP, M_ENTER, M_EXIT, M_STEP, M_TERMINATE, M_GET_STATE, M_SET_STATE, M_TO_BYTES, M_FROM_BYTES,
        M_GET_REAL, M_SET_REAL, M_GET_INT, M_SET_INT, M_GET_INT64, M_SET_INT64, M_GET_UINT64, M_SET_UINT64,
-       M_GET_BOOL, M_SET_BOOL, M_GET_STRING, M_SET_STRING, M_COUNT };
+       M_GET_BOOL, M_SET_BOOL, M_GET_STRING, M_SET_STRING, M_RESET, M_COUNT };
 static const char *const METHOD_NAMES[M_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step", "terminate",
     "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes", "_fmu_state_from_bytes",
@@ -140,6 +140,7 @@ static const char *const METHOD_NAMES[M_COUNT] = {
 #endif
     "get_int64", "set_int64", "get_uint64", "set_uint64",
     "get_boolean", "set_boolean", "get_string", "set_string",
+    "reset_instance", /* optional: a slave that has it is reset in place (see reset()) */
 };
 static PyObject *method_name[M_COUNT];
 
@@ -979,7 +980,20 @@ static Status deserialize(Instance *inst, const char *data, size_t size, void **
     return S_OK;
 }
 
+/* Reset: a slave class with a reset_instance() method (the project's adapters) returns itself
+   to the state it had when it was created, keeping its registered variables; any other slave
+   (or one whose reset_instance() fails) is replaced by a new one, as pythonfmu does. */
 static Status reset(Instance *inst) {
+    if (inst->slave && py.Object_HasAttrString(inst->slave, METHOD_NAMES[M_RESET])) {
+        PyObject *done = py.Object_VectorcallMethod(method_name[M_RESET], &inst->slave, 1, NULL);
+        if (done) {
+            py.DecRef(done);
+            inst->stepping = 0;
+            drain_log(inst);
+            return S_OK;
+        }
+        py.Err_Clear();
+    }
     PyObject *slave = new_slave(inst);
     if (!slave) return report_exception(inst, "reset");
     set_slave(inst, slave);
