@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -447,3 +449,43 @@ def test_reset_returns_an_instance_to_its_start_values(request, version, name, c
     assert np.array_equal(after_reset, fresh_run)  # nothing of the run before the reset is left
     assert np.array_equal(again, changed_run)
     assert not np.array_equal(changed_run, fresh_run)
+
+
+def test_a_process_loading_the_fmus_compiles_none_of_their_modules(fmu_dir, fmi3_dir):
+    """Every module an FMU bundles comes with its hash-checked bytecode for this Python, and a
+    process that instantiates the FMUs (each unpacked into a fresh folder) uses it."""
+    import importlib.util
+    import zipfile
+
+    fmus = [path(folder, name) for folder in (fmu_dir, fmi3_dir) for name in FMUS]
+    for fmu in fmus:
+        with zipfile.ZipFile(fmu) as archive:
+            names = set(archive.namelist())
+            sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+            assert len(sources) > 20
+            for source in sources:
+                pyc = archive.read(importlib.util.cache_from_source(source))
+                assert pyc[:4] == importlib.util.MAGIC_NUMBER and pyc[4:8] == b"\x03\0\0\0", source
+                assert pyc[8:16] == importlib.util.source_hash(archive.read(source)), source
+    script = textwrap.dedent("""
+        import json, sys
+        import importlib.machinery as machinery
+        compiled = []
+        real = machinery.SourceFileLoader.source_to_code
+        def counting(self, data, path, *args, **kwargs):
+            compiled.append(str(path))
+            return real(self, data, path, *args, **kwargs)
+        machinery.SourceFileLoader.source_to_code = counting
+        sys.path.insert(0, sys.argv[1])
+        from fmi_helpers import Standalone
+        for fmu in sys.argv[2:]:
+            instance = Standalone(fmu)
+            instance.initialize()
+            instance.free()
+        print(json.dumps(compiled))
+    """)
+    done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent), *map(str, fmus)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    compiled = json.loads(done.stdout.strip().splitlines()[-1])
+    assert not [p for p in compiled if "/resources/" in p]  # (the test's own fmi_helpers may compile)
