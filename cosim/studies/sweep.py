@@ -106,15 +106,22 @@ BATCH_STEPS = 5000
 #: safe (Linux), fresh interpreters elsewhere.
 LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
-#: Dask settings of the local cluster: forked workers (above), and none of the periodic work a
-#: single-threaded worker would do between its cases' steps (the statistical profiler samples the
-#: task thread every 10 ms and takes the GIL from the loop; the system monitor and the nanny's
-#: memory check read /proc several times a second in the command's process).
+#: Dask settings of the local cluster: forked workers (above), and as little periodic work as
+#: a cluster of single-threaded workers allows, since on a machine whose cores all run cases each
+#: such callback takes its time from a case (measured on 2 cores, 48 cases of 300 s: Dask's own
+#: threads took 11 % of a core in the command's process and in each worker, 5 % with these):
+#: the statistical profiler samples the task thread every 10 ms and takes the GIL from the loop;
+#: the event loops' health check ("tick") runs every 20 ms in the scheduler, in each nanny and in
+#: each worker (it still warns of a loop blocked for 3 s); the system monitor and the memory
+#: checks read /proc several times a second; the active memory manager scans the cluster's data
+#: every 2 s, where a sweep keeps none (each batch's table is released once it is written).
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.multiprocessing-method": LOCAL_START_METHOD,
     "distributed.worker.profile.enabled": False,
-    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.active-memory-manager.start": False,
 }
 
 
