@@ -308,6 +308,22 @@ def test_c_host_gets_an_error_for_a_step_before_initialization_or_after_terminat
     assert len(printed_values(proc.stdout)) == 1
 
 
+@pytest.mark.parametrize(("model", "start"), [("AUVPlant", {"m": 300.0, "eta0.x": 4.0, "tau.X": 50.0}),
+                                            ("BacksteppingController", {"K.x": 0.3, "eta.x": 1.0, "p_d.y": 20.0}),
+                                            ("SpiralReference", {"radius": 31.0})])
+def test_c_host_reset_returns_an_instance_to_its_start_values(c_hosts, unpacked, model, start):
+    """fmi2Reset in a host without Python: a run after the reset without the sets equals a new
+    instance's run without them, and one with the sets again equals the first run."""
+    fmu = unpacked[2, model]
+    proc = run_host(c_hosts, fmu, OUTPUTS[model], cycles="reset", steps=20, start=start)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    first, without, again = printed_values(proc.stdout)
+    fresh = run_host(c_hosts, fmu, OUTPUTS[model], steps=20)
+    assert fresh.returncode == 0, fresh.stderr[-3000:]
+    assert without == printed_values(fresh.stdout)[0]
+    assert again == first and first != without
+
+
 @pytest.mark.parametrize(("allocator", "pymalloc"), [(None, True), ("malloc", False), ("malloc_debug", False)])
 def test_c_host_python_allocator_is_chosen_by_auv_cosim_pythonmalloc(c_hosts, tmp_path, allocator, pymalloc):
     """The Python a C host gets uses its own allocator (pymalloc: blocks counted by
