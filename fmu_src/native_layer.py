@@ -156,12 +156,16 @@ def bytecode(members: dict[str, bytes]) -> dict[str, bytes]:
         if not (name.startswith("resources/") and name.endswith(".py")):
             continue
         try:
-            code = compile(source, name, "exec", dont_inherit=True)
+            code = compile(source, name, "exec", dont_inherit=True, optimize=0)
         except (SyntaxError, ValueError):
             continue
+        folder, _, file = name.rpartition("/")
+        # where an importer's Python looks (not importlib.util.cache_from_source, which follows
+        # this Python's -O and PYTHONPYCACHEPREFIX)
+        pyc = f"{folder}/__pycache__/{file[:-3]}.{sys.implementation.cache_tag}.pyc"
         flags = 0b11  # hash-based, checked against the source on import (PEP 552)
-        out[importlib.util.cache_from_source(name)] = (importlib.util.MAGIC_NUMBER + flags.to_bytes(4, "little")
-                                                      + importlib.util.source_hash(source) + marshal.dumps(code))
+        out[pyc] = (importlib.util.MAGIC_NUMBER + flags.to_bytes(4, "little") + importlib.util.source_hash(source)
+                    + marshal.dumps(code))
     return out
 
 

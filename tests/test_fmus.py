@@ -464,7 +464,9 @@ def test_a_process_loading_the_fmus_compiles_none_of_their_modules(fmu_dir, fmi3
             sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
             assert len(sources) > 20
             for source in sources:
-                pyc = archive.read(importlib.util.cache_from_source(source))
+                folder, _, file = source.rpartition("/")
+                assert not [n for n in names if n.endswith(".pyc") and "/__pycache__/" not in n]
+                pyc = archive.read(f"{folder}/__pycache__/{file[:-3]}.{sys.implementation.cache_tag}.pyc")
                 assert pyc[:4] == importlib.util.MAGIC_NUMBER and pyc[4:8] == b"\x03\0\0\0", source
                 assert pyc[8:16] == importlib.util.source_hash(archive.read(source)), source
     script = textwrap.dedent("""
@@ -489,3 +491,64 @@ def test_a_process_loading_the_fmus_compiles_none_of_their_modules(fmu_dir, fmi3
     assert done.returncode == 0, done.stderr
     compiled = json.loads(done.stdout.strip().splitlines()[-1])
     assert not [p for p in compiled if "/resources/" in p]  # (the test's own fmi_helpers may compile)
+
+
+def _live_slaves(model_name, instance_name):
+    """The slave objects of the FMU class ``model_name`` for the instance ``instance_name``
+    alive in this process (the native layer's loader keeps the classes of the FMUs it imported)."""
+    import gc
+
+    classes = [entry[0] for entry in sys._auv_cosim_fmu_loader_1["fmus"].values() if entry[0].__name__ == model_name]
+    return [o for o in gc.get_objects() if isinstance(o, tuple(classes)) and o.instance_name == instance_name]
+
+
+def test_reset_keeps_the_slave_object_and_a_failing_reset_instance_is_reported(fmu_dir):
+    """fmi2Reset resets the Python slave in place (its registered variables are kept); if its
+    reset_instance() raises, the layer says so as a warning and creates the slave anew."""
+    md = read_model_description(str(path(fmu_dir, "SpiralReference")))
+    default = float(next(v.start for v in md.modelVariables if v.name == "radius"))
+    name = "reset-in-place"
+    fmu = Standalone(path(fmu_dir, "SpiralReference"), name, {"radius": default + 11.0})
+    fmu.initialize()
+    [slave] = _live_slaves("SpiralReference", name)
+    slave.marker = "the same object"
+    fmu.inst.reset()
+    [after] = _live_slaves("SpiralReference", name)
+    assert after is slave and fmu.get(["radius"])[0] == default
+
+    def broken():
+        raise RuntimeError("injected reset failure")
+
+    fmu.inst.set_start_values({"radius": default + 11.0})
+    slave.reset_instance = broken
+    fmu.inst.reset()
+    [new] = [o for o in _live_slaves("SpiralReference", name) if o is not slave]  # (the test still holds the old one)
+    assert not hasattr(new, "marker")
+    assert fmu.get(["radius"])[0] == default  # the new slave has the start value
+    warnings = [text for status, text in fmu.inst.log if status == 1]  # fmi2Warning
+    assert any("reset_instance()" in text and "injected reset failure" in text for text in warnings), fmu.inst.log
+    del slave, after, new
+    fmu.free()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_state_saved_while_stepping_steps_on_after_terminate_and_reset(request, version):
+    """GetFMUstate while stepping, Terminate, Reset, SetFMUstate: the instance steps on from
+    the saved state as it did the first time."""
+    folder = request.getfixturevalue("fmu_dir" if version == 2 else "fmi3_dir")
+    fmu = Standalone(path(folder, "AUVPlant"), "p", {"eta0.x": 2.0})
+    fmu.initialize({"tau.X": 40.0, "tau.N": 3.0})
+    for k in range(10):
+        fmu.step(k * 0.05, 0.05)
+    raw, kind = fmu.inst.fmu, "FMUstate" if version == 2 else "FMUState"
+    state = getattr(raw, f"get{kind}")()
+    fmu.step(0.5, 0.05)
+    first = fmu.get(["eta.x", "eta.y", "nu.u", "nu.r"])
+    fmu.inst.terminate()
+    fmu.inst.reset()
+    getattr(raw, f"set{kind}")(state)
+    fmu.step(0.5, 0.05)
+    again = fmu.get(["eta.x", "eta.y", "nu.u", "nu.r"])
+    getattr(raw, f"free{kind}")(state)
+    fmu.free()
+    assert np.array_equal(first, again)

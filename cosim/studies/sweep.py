@@ -108,11 +108,12 @@ LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 #: Dask settings of the local cluster: forked workers (above), and as little periodic work as
 #: a cluster of single-threaded workers allows, since on a machine whose cores all run cases each
-#: such callback takes its time from a case (measured on 2 cores, 48 cases of 300 s: Dask's own
-#: threads took 11 % of a core in the command's process and in each worker, 5 % with these):
-#: the statistical profiler samples the task thread every 10 ms and takes the GIL from the loop;
-#: the event loops' health check ("tick") runs every 20 ms in the scheduler, in each nanny and in
-#: each worker (it still warns of a loop blocked for 3 s); the system monitor and the memory
+#: such callback takes its time from a case (measured on 2 cores, 48 cases of 300 s, with the
+#: profiler off: Dask's own threads took 6.2 % of a core in the command's process and 2.6 % in
+#: each worker, 5.0 % and 1.3 % with these): the statistical profiler samples the task thread
+#: every 10 ms and takes the GIL from the loop; the event loops' health check ("tick", which
+#: only logs) runs every 20 ms in the scheduler, in each nanny and in each worker; the system
+#: monitor and the memory
 #: checks read /proc several times a second; the active memory manager scans the cluster's data
 #: every 2 s, where a sweep keeps none (each batch's table is released once it is written).
 LOCAL_CLUSTER_CONFIG = {

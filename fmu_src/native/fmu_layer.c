@@ -591,7 +591,10 @@ static void drain_log(Instance *inst) {
 
 /* Report the pending Python exception (GIL held): one line naming the cause, the traceback
  * while debug logging is on. `what` names the FMI function. Returns S_ERROR. */
-static Status report_exception(Instance *inst, const char *what) {
+/* Log the pending Python exception as "<what> failed: <cause>" with status ``level`` (the
+   traceback too while debug logging is on) and clear it; returns S_ERROR. */
+static Status report_exception_as(Instance *inst, const char *what, Status level) {
+    const char *category = level == S_WARNING ? "logStatusWarning" : "logStatusError";
     PyObject *type, *value, *tb;
     py.Err_Fetch(&type, &value, &tb);
     py.Err_NormalizeException(&type, &value, &tb);
@@ -602,11 +605,11 @@ static Status report_exception(Instance *inst, const char *what) {
     PyObject *described = value ? py.Object_Vectorcall(loader_describe, args, 1, NULL) : NULL;
     if (described) line = py.Unicode_AsUTF8(described);
     if (!line) { py.Err_Clear(); line = "an exception that could not be described"; }
-    emitf(inst, S_ERROR, "logStatusError", "%s failed: %s", what, line);
+    emitf(inst, level, category, "%s failed: %s", what, line);
     if (inst->logging_on && value) {
         PyObject *text = py.Object_Vectorcall(loader_traceback, args, 1, NULL);
         const char *t = text ? py.Unicode_AsUTF8(text) : NULL;
-        if (t) emit(inst, S_ERROR, "logStatusError", t);
+        if (t) emit(inst, level, category, t);
         else py.Err_Clear();
         if (text) py.DecRef(text);
     }
@@ -615,6 +618,10 @@ static Status report_exception(Instance *inst, const char *what) {
     if (value) py.DecRef(value);
     if (tb) py.DecRef(tb);
     return S_ERROR;
+}
+
+static Status report_exception(Instance *inst, const char *what) {
+    return report_exception_as(inst, what, S_ERROR);
 }
 
 /* Call slave.<method>(args...) (GIL held); NULL after reporting an exception. */
@@ -920,7 +927,17 @@ static Status set_state(Instance *inst, void *state) {
         return S_ERROR;
     }
     PyObject *arg = (PyObject *)state;
-    return call_status(inst, M_SET_STATE, "setting the FMU state", &arg, 1);
+    Status status = call_status(inst, M_SET_STATE, "setting the FMU state", &arg, 1);
+    /* a slave that says whether it is stepping (the adapters' "stepping") sets the phase in
+       which DoStep is allowed: a state saved while stepping, set after Terminate or Reset */
+    if (status == S_OK && py.Object_HasAttrString(inst->slave, "stepping")) {
+        PyObject *stepping = py.Object_GetAttrString(inst->slave, "stepping");
+        int truth = stepping ? py.Object_IsTrue(stepping) : -1;
+        if (stepping) py.DecRef(stepping);
+        if (truth < 0) py.Err_Clear();
+        else inst->stepping = truth;
+    }
+    return status;
 }
 
 static Status free_state(void **state) {
@@ -982,7 +999,8 @@ static Status deserialize(Instance *inst, const char *data, size_t size, void **
 
 /* Reset: a slave class with a reset_instance() method (the project's adapters) returns itself
    to the state it had when it was created, keeping its registered variables; any other slave
-   (or one whose reset_instance() fails) is replaced by a new one, as pythonfmu does. */
+   is replaced by a new one, as pythonfmu does. So is one whose reset_instance() fails, after
+   a warning that gives the cause (and what it logged before). */
 static Status reset(Instance *inst) {
     if (inst->slave && py.Object_HasAttrString(inst->slave, METHOD_NAMES[M_RESET])) {
         PyObject *done = py.Object_VectorcallMethod(method_name[M_RESET], &inst->slave, 1, NULL);
@@ -992,7 +1010,7 @@ static Status reset(Instance *inst) {
             drain_log(inst);
             return S_OK;
         }
-        py.Err_Clear();
+        report_exception_as(inst, "reset_instance() (the slave is created anew instead)", S_WARNING);
     }
     PyObject *slave = new_slave(inst);
     if (!slave) return report_exception(inst, "reset");
