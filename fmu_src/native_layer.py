@@ -15,7 +15,7 @@ into ``sources/`` are removed: built by an importer, they would replace the laye
 
 The FMU's Python modules are shipped with their bytecode (``__pycache__/*.pyc``, hash-checked
 against the source, PEP 552) for the Python recorded, so that a process loading the FMU
-compiles nothing: the first instantiation of an FMU takes about half the time (a third of it
+compiles nothing: the first instantiation of an FMU takes about half the time (the other half
 went into compiling its ~30 modules, which every process and every FMU did again, since an
 FMU is unpacked into a fresh folder). Another Python ignores the files and compiles the
 sources, as Python always does.

@@ -589,10 +589,9 @@ static void drain_log(Instance *inst) {
     py.List_SetSlice(q, 0, n, NULL);
 }
 
-/* Report the pending Python exception (GIL held): one line naming the cause, the traceback
- * while debug logging is on. `what` names the FMI function. Returns S_ERROR. */
-/* Log the pending Python exception as "<what> failed: <cause>" with status ``level`` (the
-   traceback too while debug logging is on) and clear it; returns S_ERROR. */
+/* Report the pending Python exception (GIL held) with status `level`: one line "<what> failed:
+ * <cause>", the traceback too while debug logging is on; the exception is cleared. `what` names
+ * the FMI function. Returns S_ERROR. */
 static Status report_exception_as(Instance *inst, const char *what, Status level) {
     const char *category = level == S_WARNING ? "logStatusWarning" : "logStatusError";
     PyObject *type, *value, *tb;
