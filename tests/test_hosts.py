@@ -624,3 +624,60 @@ def test_a_host_that_imported_the_project_gets_the_fmus_own_code(collision_fmus,
     for order in (("plant2", "controller", "plant3"), ("plant3", "foreign", "marked1000")):
         results = run_plan(Path(sys.executable), [collision_fmus[n] for n in order], tmp_path, code=code, env=env)
         assert dict(zip(order, results)) == {name: alone[name] for name in order}
+
+
+def _other_pythons() -> dict[str, Path]:
+    """Python 3 interpreters of other minor versions than this one on the machine (pyenv's, or
+    python3.X on PATH), by version."""
+    mine = f"{sys.version_info.major}.{sys.version_info.minor}"
+    roots = [Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"]
+    found = [shutil.which(f"python3.{m}") for m in range(8, 16)]
+    found += [str(p) for r in roots if r.is_dir() for p in sorted(r.glob("3.*/bin/python3"))]
+    out: dict[str, Path] = {}
+    for candidate in filter(None, found):
+        done = subprocess.run([candidate, "-c", "import sys; print(f'{sys.version_info[0]}.{sys.version_info[1]}')"],
+                              capture_output=True, text=True, timeout=60)
+        version = done.stdout.strip()
+        if done.returncode == 0 and version and version != mine:
+            out.setdefault(version, Path(candidate))
+    return out
+
+
+INSTANTIATE_IN_THIS_PYTHON = """
+import ctypes, pathlib, re, sys
+library, resources, token = sys.argv[1:4]
+LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                       ctypes.c_char_p)
+messages = []
+@LOG
+def logger(env, name, status, category, fmt, text):
+    messages.append(f"{status} {(text or b'').decode()}")
+class Callbacks(ctypes.Structure):
+    _fields_ = [("logger", LOG), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p), ("finished", ctypes.c_void_p),
+                ("env", ctypes.c_void_p)]
+callbacks = Callbacks(logger, None, None, None, None)
+lib = ctypes.CDLL(library)
+lib.fmi2Instantiate.restype = ctypes.c_void_p
+c = lib.fmi2Instantiate(b"x", 1, token.encode(), pathlib.Path(resources).as_uri().encode(), ctypes.byref(callbacks), 0, 0)
+print("instance" if c else "NULL")
+print("\\n".join(messages))
+"""
+
+
+def test_an_fmu_in_a_python_of_another_minor_version_is_refused_with_the_versions_named(unpacked):
+    """A process whose Python is not the FMU's (3.12 for a 3.11 build, or an older one that lacks
+    C-API functions the layer uses) gets NULL from fmi2Instantiate and one fatal message naming
+    both versions and the fix; it does not crash. Every other minor version on the machine."""
+    others = _other_pythons()
+    if not others:
+        pytest.skip("no Python of another minor version on this machine (pyenv or python3.X on PATH)")
+    fmu = unpacked[2, "SpiralReference"]
+    mine = f"{sys.version_info.major}.{sys.version_info.minor}"
+    for version, python in others.items():
+        done = subprocess.run([str(python), "-c", INSTANTIATE_IN_THIS_PYTHON, str(fmu.library), str(fmu.resources),
+                               fmu.token], capture_output=True, text=True, timeout=120, env=host_env())
+        assert done.returncode == 0, (version, done.stderr[-3000:])
+        lines = done.stdout.splitlines()
+        assert lines[0] == "NULL", version
+        assert any(line.startswith("4 ") and f"built for Python {mine}, but" in line and f"Python {version}." in line
+                   and "rebuild it" in line for line in lines[1:]), (version, done.stdout)

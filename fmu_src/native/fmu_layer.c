@@ -350,7 +350,15 @@ static int locate_python(const char *resources) {
                  PY_MAJOR_VERSION, PY_MINOR_VERSION, LIBPYTHON_ENV, PY_MAJOR_VERSION, PY_MINOR_VERSION);
         goto fail;
     }
-    if (resolve_api(handle) != 0) goto fail;
+    /* the version first (Py_GetVersion is in every Python): an older Python lacks C-API
+       functions this layer uses, and a missing one would hide the real cause */
+    *(void **)&py.GetVersion = dlsym(handle, "Py_GetVersion");
+    if (!py.GetVersion) {
+        snprintf(python_problem, sizeof python_problem, "the Python C-API function Py_GetVersion was not found (%s)",
+                 python_found);
+        goto fail;
+    }
+    if (compiled_version_matches() && resolve_api(handle) != 0) goto fail;
     if (!compiled_version_matches()) {
         snprintf(python_problem, sizeof python_problem,
                  "this FMU was built for Python %d.%d, but %s is Python %.20s (fix: run it in Python %d.%d, or "
