@@ -105,10 +105,11 @@ class AdapterCore:
         self._checks: dict[int, Callable[[Any], Any]] = {}
         self._time_vr: int | None = None
         self._start_overrides = self._read_start_overrides()
-        AdapterCore._clear(self)
+        self._clear()
 
     def _clear(self) -> None:
-        """The state of a new instance besides its variables' values (adapters extend it)."""
+        """The state of a new instance besides its variables' values, set at construction and by
+        :meth:`reset_instance` (adapters extend it with what their initialization builds)."""
         self._phase = INSTANTIATED
         self._dirty = True
         self.time = 0.0
@@ -422,7 +423,6 @@ class PlantAdapter(AdapterCore):
         for vr, name in zip(self._x0, ETA0 + NU0):
             self._checks[vr] = functools.partial(_finite_initial_state, name)
         self.register_table(settings_table(), PlantSettings.check_value)
-        self._clear()
 
     def _clear(self) -> None:
         super()._clear()
@@ -504,7 +504,6 @@ class ControllerAdapter(AdapterCore):
         self._out = self.register_ports(CONTROLLER_OUTPUTS, OUTPUT)
         self.register_table(controller_table(), ControllerParameters.check_value)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
-        self._clear()
 
     def _clear(self) -> None:
         super()._clear()
@@ -586,7 +585,6 @@ class ReferenceAdapter(AdapterCore):
         super().__init__(**kwargs)
         self._out = self.register_ports(REFERENCE_OUTPUTS, OUTPUT)
         self.register_table(reference_table(), Spiral.check_value)
-        self._clear()
 
     def _clear(self) -> None:
         super()._clear()
