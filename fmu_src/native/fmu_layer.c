@@ -352,13 +352,9 @@ static int locate_python(const char *resources) {
     }
     /* the version first (Py_GetVersion is in every Python): an older Python lacks C-API
        functions this layer uses, and a missing one would hide the real cause */
-    *(void **)&py.GetVersion = dlsym(handle, "Py_GetVersion");
-    if (!py.GetVersion) {
-        snprintf(python_problem, sizeof python_problem, "the Python C-API function Py_GetVersion was not found (%s)",
-                 python_found);
-        goto fail;
-    }
-    if (compiled_version_matches() && resolve_api(handle) != 0) goto fail;
+    int missing = 0;
+    *(void **)&py.GetVersion = symbol(handle, "Py_GetVersion", &missing);
+    if (missing) goto fail;
     if (!compiled_version_matches()) {
         snprintf(python_problem, sizeof python_problem,
                  "this FMU was built for Python %d.%d, but %s is Python %.20s (fix: run it in Python %d.%d, or "
@@ -366,6 +362,7 @@ static int locate_python(const char *resources) {
                  PY_MAJOR_VERSION, PY_MINOR_VERSION);
         goto fail;
     }
+    if (resolve_api(handle) != 0) goto fail;
     if (!py.IsInitialized()) {
         int fd = lock_python_file();
         int failed = !py.IsInitialized() && initialize_python(library, executable) != 0; /* checked again */
