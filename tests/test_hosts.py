@@ -57,7 +57,7 @@ def c_hosts() -> dict[int, Path]:
         v: compiler.compile_executable(
             f"fmi{v}_host", [HOSTS / f"fmi{v}_host.c"], flags=["-Wall", "-Wextra", "-Werror"],
             include_dirs=[headers, HOSTS], libraries=["-ldl"],
-            depends=[*sorted(headers.glob(f"fmi{v}*.h")), HOSTS / "file_uri.h"])
+            depends=[*sorted(headers.glob(f"fmi{v}*.h")), HOSTS / "file_uri.h", HOSTS / "host_args.h"])
         for v in (2, 3)
     }
 

@@ -23,6 +23,7 @@
 
 #include "fmi2Functions.h"
 #include "file_uri.h"
+#include "host_args.h"
 
 static const char *status_name(fmi2Status s) {
     switch (s) {
@@ -63,8 +64,8 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
          if (s_ > fmi2Warning) { fprintf(stderr, "fmi2_host: %s returned %s\n", #call, status_name(s_)); \
                                  return 4; } } while (0)
 
-static fmi2ValueReference set_vr[64];
-static double set_value[64];
+static fmi2ValueReference set_vr[HOST_ARGS_MAX];
+static double set_value[HOST_ARGS_MAX];
 static int n_set = 0;
 
 static int order_check = 0; /* CYCLES "order": also fmi2DoStep before initialization and after fmi2Terminate */
@@ -131,20 +132,8 @@ int main(int argc, char **argv) {
     order_check = strcmp(argv[4], "order") == 0;
     reset_check = strcmp(argv[4], "reset") == 0;
     int cycles = order_check || reset_check ? 1 : atoi(argv[4]), steps = atoi(argv[5]);
-    int n_vr = argc - 6;
-    fmi2ValueReference vr[64];
-    if (n_vr > 64) n_vr = 64;
-    int k = 0;
-    for (int i = 0; i < n_vr; i++) {
-        char *eq = strchr(argv[6 + i], '=');
-        if (eq && n_set < 64) {
-            set_vr[n_set] = (fmi2ValueReference)strtoul(argv[6 + i], NULL, 10);
-            set_value[n_set++] = strtod(eq + 1, NULL);
-        } else {
-            vr[k++] = (fmi2ValueReference)strtoul(argv[6 + i], NULL, 10);
-        }
-    }
-    n_vr = k;
+    fmi2ValueReference vr[HOST_ARGS_MAX];
+    int n_vr = host_args(argc - 6, argv + 6, set_vr, set_value, &n_set, vr);
     for (int i = 0; i < cycles; i++) {
         int rc = cycle(argv[1], uri, argv[3], steps, n_vr, vr);
         if (rc != 0) return rc;

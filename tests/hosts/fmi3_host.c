@@ -16,6 +16,7 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "host_args.h"
 
 static const char *status_name(fmi3Status s) {
     switch (s) {
@@ -49,8 +50,8 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
          if (s_ > fmi3Warning) { fprintf(stderr, "fmi3_host: %s returned %s\n", #call, status_name(s_)); \
                                  return 4; } } while (0)
 
-static fmi3ValueReference set_vr[64];
-static double set_value[64];
+static fmi3ValueReference set_vr[HOST_ARGS_MAX];
+static double set_value[HOST_ARGS_MAX];
 static int n_set = 0;
 
 static int cycle(const char *library, const char *resources, const char *token, int steps,
@@ -93,20 +94,8 @@ int main(int argc, char **argv) {
     char resources[4096];
     snprintf(resources, sizeof resources, "%s/", argv[2]);
     int cycles = atoi(argv[4]), steps = atoi(argv[5]);
-    int n_vr = argc - 6;
-    fmi3ValueReference vr[64];
-    if (n_vr > 64) n_vr = 64;
-    int k = 0;
-    for (int i = 0; i < n_vr; i++) {
-        char *eq = strchr(argv[6 + i], '=');
-        if (eq && n_set < 64) {
-            set_vr[n_set] = (fmi3ValueReference)strtoul(argv[6 + i], NULL, 10);
-            set_value[n_set++] = strtod(eq + 1, NULL);
-        } else {
-            vr[k++] = (fmi3ValueReference)strtoul(argv[6 + i], NULL, 10);
-        }
-    }
-    n_vr = k;
+    fmi3ValueReference vr[HOST_ARGS_MAX];
+    int n_vr = host_args(argc - 6, argv + 6, set_vr, set_value, &n_set, vr);
     for (int i = 0; i < cycles; i++) {
         int rc = cycle(argv[1], resources, argv[3], steps, n_vr, vr);
         if (rc != 0) return rc;
