@@ -463,9 +463,9 @@ def test_a_process_loading_the_fmus_compiles_none_of_their_modules(fmu_dir, fmi3
             names = set(archive.namelist())
             sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
             assert len(sources) > 20
+            assert not [n for n in names if n.endswith(".pyc") and "/__pycache__/" not in n]
             for source in sources:
                 folder, _, file = source.rpartition("/")
-                assert not [n for n in names if n.endswith(".pyc") and "/__pycache__/" not in n]
                 pyc = archive.read(f"{folder}/__pycache__/{file[:-3]}.{sys.implementation.cache_tag}.pyc")
                 assert pyc[:4] == importlib.util.MAGIC_NUMBER and pyc[4:8] == b"\x03\0\0\0", source
                 assert pyc[8:16] == importlib.util.source_hash(archive.read(source)), source

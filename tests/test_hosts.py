@@ -630,9 +630,9 @@ def _other_pythons() -> dict[str, Path]:
     """Python 3 interpreters of other minor versions than this one on the machine (pyenv's, or
     python3.X on PATH), by version."""
     mine = f"{sys.version_info.major}.{sys.version_info.minor}"
-    roots = [Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"]
+    pyenv = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
     found = [shutil.which(f"python3.{m}") for m in range(8, 16)]
-    found += [str(p) for r in roots if r.is_dir() for p in sorted(r.glob("3.*/bin/python3"))]
+    found += [str(p) for p in sorted(pyenv.glob("3.*/bin/python3"))]
     out: dict[str, Path] = {}
     for candidate in filter(None, found):
         done = subprocess.run([candidate, "-c", "import sys; print(f'{sys.version_info[0]}.{sys.version_info[1]}')"],
@@ -644,7 +644,7 @@ def _other_pythons() -> dict[str, Path]:
 
 
 INSTANTIATE_IN_THIS_PYTHON = """
-import ctypes, pathlib, re, sys
+import ctypes, pathlib, sys
 library, resources, token = sys.argv[1:4]
 LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
                        ctypes.c_char_p)

@@ -113,9 +113,9 @@ LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 #: each worker, 5.0 % and 1.3 % with these): the statistical profiler samples the task thread
 #: every 10 ms and takes the GIL from the loop; the event loops' health check ("tick", which
 #: only logs) runs every 20 ms in the scheduler, in each nanny and in each worker; the system
-#: monitor and the memory
-#: checks read /proc several times a second; the active memory manager scans the cluster's data
-#: every 2 s, where a sweep keeps none (each batch's table is released once it is written).
+#: monitor and the memory checks read /proc several times a second; the active memory manager
+#: scans the cluster's data every 2 s, where a sweep keeps none (each batch's table is released
+#: once it is written).
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.multiprocessing-method": LOCAL_START_METHOD,
     "distributed.worker.profile.enabled": False,
