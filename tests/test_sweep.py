@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import io
 import os
 import signal
@@ -19,6 +20,7 @@ import pytest
 from dask_cluster import LoopbackCluster
 
 from cosim.studies.cases import Case, SweepDefinitionError, SweepSettings, define_cases
+from cosim.studies.local import LOCAL_START_METHOD
 from cosim.cli.commands import main
 from cosim.spiral.summary import SUMMARY_KEYS
 from cosim.studies.report import log_fits
@@ -106,7 +108,7 @@ def test_the_command_checks_names_and_steps_against_the_system_before_running_an
     code, _, err = sweep(["sweep", "--system", spiral_ssp, "--vary", "step=0.05,0.07", "--stop-time", "1",
                             "--out", tmp_path / "b"])
     assert code == 1 and "step 0.07 s" in err and "not a whole number of steps" in err
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    assert not any((tmp_path / name).exists() for name in "abc")
 
 
 # ------------------------------------------------------------------------ a LocalCluster
@@ -114,10 +116,11 @@ def test_the_command_checks_names_and_steps_against_the_system_before_running_an
 
 @pytest.fixture(scope="module")
 def grid_2x2(spiral_ssp, tmp_path_factory):
-    """The 2 x 2 sweep of step and radius at 300 s on a LocalCluster of 2 worker processes."""
+    """The 2 x 2 sweep of step and radius at 300 s on a local Dask cluster of 2 worker processes."""
     folder = tmp_path_factory.mktemp("sweep") / "grid"
     args = ["sweep", "--system", spiral_ssp, "--vary", "step=0.05,0.1", "--vary", "reference.radius=20,30",
-            "--param", "controller.compensate_sampling=false", "--stop-time", "300", "--workers", "2", "--out", folder]
+            "--param", "controller.compensate_sampling=false", "--stop-time", "300", "--workers", "2", "--executor", "dask",
+            "--out", folder]
     code, out, err = sweep(args)
     assert code == 0, err
     return folder, args, out, err
@@ -158,7 +161,7 @@ def test_a_rerun_of_a_finished_sweep_recomputes_nothing(grid_2x2, monkeypatch):
     def no_cluster(*_, **__):
         raise AssertionError("a finished sweep must not start a cluster")
 
-    monkeypatch.setattr("cosim.studies.sweep._open_client", no_cluster)
+    monkeypatch.setattr("cosim.studies.sweep._start_workers", no_cluster)
     code, out, err = sweep([*args, "--no-plot"])
     assert code == 0, err
     assert "4 of 4 cases finished, 4 of them before this run; 0 failed" in out
@@ -184,7 +187,7 @@ def test_300_short_cases_run_in_batches_and_a_rerun_skips_them_without_a_cluster
     def no_cluster(*_, **__):
         raise AssertionError("a finished sweep must not start a cluster")
 
-    monkeypatch.setattr("cosim.studies.sweep._open_client", no_cluster)
+    monkeypatch.setattr("cosim.studies.sweep._start_workers", no_cluster)
     code, out, err = sweep([*args, "--no-plot"])
     assert code == 0, err
     assert "300 of 300 cases finished, 300 of them before this run; 0 failed" in out
@@ -295,6 +298,159 @@ def test_a_sweep_killed_with_sigkill_loses_no_finished_batch_and_the_rerun_runs_
     assert sorted(r["reference.radius"] for r in rows) == radii and len({r["case_id"] for r in rows}) == 12
     assert all(rows_by == kept[rows_by["case_id"]] for rows_by in rows if rows_by["case_id"] in kept)  # not run again
     assert not list(folder.rglob("*.tmp"))
+
+
+# ------------------------------------------------------------------------ the command's own worker processes
+
+forked = pytest.mark.skipif(LOCAL_START_METHOD != "fork",
+                            reason="the fault is injected into worker processes forked from this one")
+
+
+def _radii(n: int, first: float = 20.0, step: float = 1.0) -> str:
+    return "reference.radius=" + ",".join(f"{first + step * i:g}" for i in range(n))
+
+
+def test_local_workers_refuse_bad_settings_by_name(spiral_ssp, tmp_path):
+    base = ["sweep", "--system", spiral_ssp, "--vary", "reference.radius=20,30", "--stop-time", "1", "--no-plot",
+            "--no-progress"]
+    code, _, err = sweep([*base, "--workers", "0", "--out", tmp_path / "a"])
+    assert code == 1 and "--workers 0: expected 1 or more worker processes" in err
+    code, _, err = sweep([*base, "--executor", "local", "--scheduler", "tcp://127.0.0.1:1", "--out", tmp_path / "b"])
+    assert code == 1 and "--scheduler tcp://127.0.0.1:1 runs the sweep on Dask, not on 'local' workers" in err
+    code, _, err = sweep(["study", "montecarlo", "--samples", "2", "--workers", "-1", "--out", tmp_path / "c"])
+    assert code == 1 and "--workers -1: expected 1 or more" in err
+    assert not any((tmp_path / name).exists() for name in "abc")
+
+
+def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_elsewhere(spiral_ssp, tmp_path):
+    folder = tmp_path / "killed-local"
+    args = ["sweep", "--system", spiral_ssp, "--vary", _radii(8), "--stop-time", "300", "--workers", "2",
+            "--no-plot", "--no-progress", "--out", folder]
+    before = {p.pid for p in _children(os.getpid())}
+    killed: dict[str, int] = {}
+
+    def kill_a_worker():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            done = len(list((folder / "cases").glob("part-*.parquet"))) if (folder / "cases").is_dir() else 0
+            ours = [p for p in _children(os.getpid()) if p.pid not in before]
+            if done >= 1 and ours:
+                killed["pid"], killed["done"] = ours[0].pid, done
+                os.kill(ours[0].pid, signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_a_worker)
+    killer.start()
+    try:
+        code, _, err = sweep(args)
+    finally:
+        killer.join(timeout=150)
+    assert killed, "no worker was killed"
+    assert code == 0, err
+    assert f"(pid {killed['pid']}) died with signal SIGKILL; running its batch again" in err
+    rows = table(folder)
+    assert sorted(r["reference.radius"] for r in rows) == [20.0 + i for i in range(8)]
+    assert len({r["case_id"] for r in rows}) == 8 and all(r["status"] == "ok" and r["steps"] == 6000 for r in rows)
+    assert len(list((folder / "cases").glob("part-*.parquet"))) == 8  # each batch written once
+    # the killed one's batch ran on the worker started in its place
+    assert sum(f"(pid {killed['pid']})" in r["worker"] for r in rows) <= killed["done"]
+    assert any(r["worker"].startswith("local 3 (pid ") for r in rows)
+    assert not [p for p in _children(os.getpid()) if p.pid not in before]  # all ended with the sweep
+
+
+def _crash_on_radius(monkeypatch, radius: float) -> None:
+    """Worker processes forked from here crash (SIGSEGV) when they start the case of ``radius``."""
+    from cosim.studies import worker
+
+    real = worker.run_case
+
+    def run_case(job, name=""):
+        if job.columns.get("reference.radius") == radius:
+            faulthandler.disable()  # pytest's: no traceback of the injected crash on the terminal
+            os.kill(os.getpid(), signal.SIGSEGV)
+        return real(job, name)
+
+    monkeypatch.setattr(worker, "run_case", run_case)
+
+
+@forked
+def test_a_case_that_crashes_every_worker_is_isolated_and_recorded_as_failed(spiral_ssp, tmp_path, monkeypatch):
+    _crash_on_radius(monkeypatch, 25.0)
+    folder = tmp_path / "crash"
+    code, out, err = sweep(["sweep", "--system", spiral_ssp, "--vary", _radii(40, step=0.25), "--stop-time", "1",
+                            "--workers", "2", "--no-plot", "--no-progress", "--out", folder])
+    assert code == 0, err
+    rows = {r["reference.radius"]: r for r in table(folder)}
+    assert len(rows) == 40
+    bad = rows.pop(25.0)
+    assert bad["status"] == "failed" and bad["steps"] == 0
+    assert "3 worker processes died running it" in bad["error"] and "signal SIGSEGV" in bad["error"]
+    assert all(r["status"] == "ok" and r["steps"] == 20 for r in rows.values())
+    assert "40 cases: 39 ok, 1 failed" in out
+    # the batch holding it killed 3 workers, then the case alone 3 more: 6 deaths, each reported once
+    assert err.count("died with signal SIGSEGV; running its batch again") == 4
+
+
+@forked
+def test_a_worker_left_damaged_by_an_fmu_ends_and_the_rest_of_its_batch_runs_on_its_replacement(
+        spiral_ssp, tmp_path, monkeypatch):
+    """A worker reports a damaged interpreter after the case of radius 25 (as after a fatal FMU
+    error that leaves pythonfmu unable to instantiate): it runs nothing more, the cases after it
+    in its batch run on the other workers, and a new process takes its place."""
+    from cosim.studies import worker
+
+    real = worker.run_case
+    damaged = []
+
+    def run_case(job, name=""):
+        if job.columns.get("reference.radius") == 25.0:
+            damaged.append(True)  # in the worker process that runs it
+        return real(job, name)
+
+    monkeypatch.setattr(worker, "run_case", run_case)
+    monkeypatch.setattr(worker, "poisoned", lambda: bool(damaged))
+    folder = tmp_path / "damaged"
+    code, _, err = sweep(["sweep", "--system", spiral_ssp, "--vary", _radii(40, step=0.25), "--stop-time", "1",
+                          "--workers", "2", "--no-plot", "--no-progress", "--out", folder])
+    assert code == 0, err
+    rows = table(folder)
+    assert len(rows) == 40 and len({r["case_id"] for r in rows}) == 40 and all(r["status"] == "ok" for r in rows)
+    by_radius = {r["reference.radius"]: r for r in rows}
+    culprit = by_radius[25.0]["worker"]
+    later = sorted(r for r, row in by_radius.items() if row["worker"] == culprit)
+    assert later[-1] == 25.0  # nothing ran on it after the damage
+    assert len({r["worker"] for r in rows}) == 3
+
+
+def test_ctrl_c_in_the_terminal_stops_the_command_and_its_workers_cleanly(spiral_ssp, tmp_path):
+    """Ctrl-C reaches the whole foreground process group: the workers ignore it, the command
+    stops, keeps its finished cases, ends its workers and says what to do."""
+    folder = tmp_path / "ctrl-c"
+    args = ["sweep", "--system", spiral_ssp, "--vary", _radii(8), "--stop-time", "300", "--workers", "2",
+            "--no-plot", "--no-progress", "--out", folder]
+    process = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((folder / "cases").glob("part-*.parquet"))) < 2:
+            assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+            time.sleep(0.05)
+        workers = _children(process.pid)
+        assert len(workers) == 2
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    assert process.returncode == 130, err
+    assert "interrupted: rerun the same command to run the" in err and "Traceback" not in err
+    gone = psutil.wait_procs(workers, timeout=30)[1]
+    assert not gone, f"worker processes left running: {gone}"
+    done = read_cases(folder)
+    assert 2 <= len(done) < 8 and all(r["status"] == "ok" and r["steps"] == 6000 for r in done)
+
 
 
 # ------------------------------------------------------------------------ a scheduler and workers on 127.0.0.1
@@ -431,12 +587,12 @@ def test_a_sweep_goes_on_while_a_worker_joins_and_another_leaves(spiral_ssp, tmp
 def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
     from distributed import Client
 
-    from cosim.studies.sweep import _restart_worker
+    from cosim.studies.on_dask import restart_worker
 
     with Client(loopback_cluster.address, timeout="30s") as client:
         before = client.run(os.getpid)
         victim = sorted(before)[0]
-        _restart_worker(client, victim)
+        restart_worker(client, victim)
         client.wait_for_workers(2, timeout=60)
         after = client.run(os.getpid)
     assert len(after) == 2 and before[victim] not in after.values()

@@ -26,17 +26,29 @@ from cosim.studies.report import parameter_units, summary_table, sweep_figures
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the local Dask cluster (default: one per core)")
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--executor", choices=("local", "dask"), default=None,
+                   help="where local workers run: processes of this command (local, the default) or a local "
+                        "Dask cluster (dask, with its dashboard)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run on the existing Dask cluster at ADDRESS (tcp://host:port) instead of a local one")
+                   help="run on the existing Dask cluster at ADDRESS (tcp://host:port) instead of local workers")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not write the figures")
+
+
+def _check_cluster_options(args) -> None:
+    """Refuse --workers and --executor values that no sweep can use, before anything is made."""
+    if args.workers is not None and args.workers < 1:
+        raise CosimError(f"--workers {args.workers}: expected 1 or more worker processes")
+    if args.scheduler and args.executor == "local":
+        raise CosimError(f"--scheduler {args.scheduler} runs the sweep on Dask, not on 'local' workers: "
+                         f"leave out --executor local")
 
 
 def add_parsers(sub) -> None:
     """Add ``sweep`` and ``study`` to the subparsers ``sub`` of the ``auv-cosim`` parser."""
     s = sub.add_parser(
-        "sweep", help="run many co-simulations on Dask: a parameter grid and/or random samples",
+        "sweep", help="run many co-simulations in parallel: a parameter grid and/or random samples",
         description="Each case is one co-simulation as 'auv-cosim run' does it. --vary lists form a "
                     "full-factorial grid; --samples N draws N seeded random cases from the --uniform ranges "
                     "(with both, every grid point gets the same N draws). Finished cases are kept in "
@@ -168,10 +180,12 @@ def cmd_sweep(args) -> int:
     package = SystemPackage.from_path(path)
     settings = SweepSettings(package.digest, stop, args.step, args.algorithm, fixed)
     _check_steps(cases, settings, system.start_time)
+    _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
-                       workers=args.workers, scheduler=args.scheduler, keep_results=args.keep_results,
+                       workers=args.workers, scheduler=args.scheduler, executor=args.executor,
+                       keep_results=args.keep_results,
                        retry_failed=args.retry_failed, progress=not args.no_progress,
                        background=None if args.no_plot else _import_report)
     table = summary_table(report.rows, names)
@@ -204,7 +218,7 @@ def cmd_montecarlo(args) -> int:
     study = run_montecarlo(_system_path(args.system), args.out, samples=args.samples, seed=args.seed,
                            uncertainty=uncertainty, step=args.step, stop_time=args.stop_time,
                            algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
-                           progress=not args.no_progress, plot=not args.no_plot)
+                           executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 
@@ -217,11 +231,12 @@ def cmd_sampling(args) -> int:
         raise CosimError(f"--steps {args.steps!r}: expected comma-separated numbers") from None
     study = run_sampling(_system_path(args.system), args.out, steps=steps, stop_time=args.stop_time,
                          algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.no_progress, plot=not args.no_plot)
+                         executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 
 def cmd_study(args) -> int:
+    _check_cluster_options(args)
     check_output_dir(args.out)
     if args.study == "montecarlo":
         return cmd_montecarlo(args)
@@ -232,7 +247,7 @@ def cmd_study(args) -> int:
     scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})
     study = run_insensitivity(_system_path(args.system), args.out, scales=scales, step=args.step,
                               stop_time=args.stop_time, workers=args.workers, scheduler=args.scheduler,
-                              progress=not args.no_progress, plot=not args.no_plot)
+                              executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 

@@ -203,7 +203,8 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
 
 def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float] = (0, 0.5, 1, 1.5, 2, 2.5, 3),
                       step: float = 0.05, stop_time: float = 300.0, workers: int | None = None,
-                      scheduler: str | None = None, progress: bool = True, plot: bool = True) -> InsensitivityStudy:
+                      scheduler: str | None = None, executor: str | None = None, progress: bool = True,
+                      plot: bool = True) -> InsensitivityStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     scales = sorted({0.0, *(float(s) for s in scales)})
     if stop_time < TRANSIENT_END_S:
@@ -222,7 +223,7 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     cases = insensitivity_cases(scales)
     names = [SCALE, *coupling_bindings(1.0)]
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names[1:]},
-                       workers=workers, scheduler=scheduler, keep_results=True, progress=progress)
+                       workers=workers, scheduler=scheduler, executor=executor, keep_results=True, progress=progress)
     rows = insensitivity_table(report, scales)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step) if plot else None

@@ -259,7 +259,7 @@ class MonteCarloStudy:
 def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
                    uncertainty: Uncertainty = Uncertainty(), step: float = 0.05, stop_time: float = 300.0,
                    algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
-                   progress: bool = True, plot: bool = True) -> MonteCarloStudy:
+                   executor: str | None = None, progress: bool = True, plot: bool = True) -> MonteCarloStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     system = with_interfaces(read_system(system_path))
     step_count(system.start_time, stop_time, step)
@@ -273,7 +273,7 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     settings = SweepSettings(package.digest, stop_time, step, algorithm)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
-                       workers=workers, scheduler=scheduler, progress=progress,
+                       workers=workers, scheduler=scheduler, executor=executor, progress=progress,
                        background=_import_figures if plot else None)
     table = percentile_table(report.rows)
     failed = sum(r.get("status") != "ok" for r in report.rows)

@@ -153,7 +153,8 @@ def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) 
 
 def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
                  stop_time: float = 300.0, algorithm: str = "gauss-seidel", workers: int | None = None,
-                 scheduler: str | None = None, progress: bool = True, plot: bool = True) -> SamplingStudy:
+                 scheduler: str | None = None, executor: str | None = None, progress: bool = True,
+                 plot: bool = True) -> SamplingStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
@@ -178,7 +179,7 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
     report = run_sweep(package, sampling_cases(steps), settings, Path(folder),
                        kinds={STEP: "Real", COMPENSATE: kind_of(COMPENSATE, kinds)}, workers=workers,
-                       scheduler=scheduler, progress=progress)
+                       scheduler=scheduler, executor=executor, progress=progress)
     rows = sampling_table(report)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = sampling_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None

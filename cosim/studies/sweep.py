@@ -1,31 +1,26 @@
-"""Studies at scale: the cases of a sweep as Dask tasks, and the table of their results.
+"""Studies at scale: the cases of a sweep in batches on worker processes, and the table of their results.
 
 Each case is one co-simulation as ``auv-cosim run`` does it (or, for the algorithm
 ``reference``, one continuous-time reference run as ``auv-cosim reference`` does it).
 
 Where the cases run
-    By default on a :class:`distributed.LocalCluster` of worker *processes* with one thread
-    each (pythonfmu FMUs share one Python interpreter per process, so threads give nothing:
-    ``docs/fmi-notes.md``, "One interpreter per process").
-    On Linux the worker processes are forked from the client after it has imported what a
-    worker needs, which starts them in a fraction of the time fresh interpreters take. With a
-    scheduler address the cases run on that existing cluster, unchanged.
+    By default on worker *processes* of the command's own (:class:`~cosim.studies.local.LocalWorkers`,
+    ``--workers N``, one per core by default), each running one case at a time: pythonfmu FMUs
+    share one Python interpreter per process, so threads give nothing (``docs/fmi-notes.md``,
+    "One interpreter per process"). On Linux they are forked from the command after it has
+    imported what a worker runs, so they start in milliseconds. With a scheduler address the
+    cases run on that existing Dask cluster, unchanged (:class:`~cosim.studies.on_dask.DaskWorkers`);
+    ``executor="dask"`` runs them on a local Dask cluster instead of the command's own processes.
+    The driver below (:func:`_run_batches`) is the same for both.
 
 Tasks are batches of cases
-    One Dask task runs a batch of cases one after the other and returns their rows as one
-    Arrow table (the summary of each case is computed on the worker, in the flattened form
-    the table keeps), so the scheduler, the network and the client see one round trip per
-    batch, not per case. Batches hold about :data:`BATCH_STEPS` communication steps (one case
-    at least), and shrink towards the end of the sweep (guided scheduling: a batch is at most
-    the remaining cases over twice the number of workers), so that the workers finish together.
-    A worker that joins mid-sweep takes the next batches the scheduler holds.
-
-How the FMUs get to the workers
-    Never through a shared disk: the system is one ``.ssp`` archive (its FMUs inside), sent
-    to every worker by a worker plugin (:class:`SystemFiles`, registered under a name keyed
-    by the archive's sha256) that writes it into the worker's local directory and reads it
-    there. The scheduler keeps the plugin, so a worker that joins or is restarted mid-sweep
-    gets it too. Tasks carry only the digest and the cases' values.
+    A worker runs a batch of cases one after the other and returns their rows as one Arrow
+    table (the summary of each case is computed on the worker, in the flattened form the table
+    keeps), so the command sees one round trip per batch, not per case. Batches hold about
+    :data:`BATCH_STEPS` communication steps (one case at least), and shrink towards the end of
+    the sweep (guided scheduling: a batch is at most the remaining cases over twice the number
+    of workers), so that the workers finish together. On Dask, a worker that joins mid-sweep
+    takes the next batches the scheduler holds.
 
 How workers reuse what they can
     A worker process reads the archive and the model descriptions once per system and keeps
@@ -40,30 +35,30 @@ A worker whose FMU failed fatally
     instance by a fresh one at once. If that instantiation fails, the worker's interpreter is
     damaged (seen with pythonfmu 0.7.0 before the adapters balanced its reference counting:
     every later instantiation failed in findClass): the worker returns the rest of its batch
-    unrun and hands any further task back to the scheduler (``Reschedule``); the client runs
-    the rest elsewhere and restarts the worker through its nanny (a worker without a nanny is
-    retired instead).
+    unrun, the command runs it elsewhere and replaces the worker (a local process is started
+    anew, a Dask worker is restarted through its nanny or retired).
+
+A worker that dies
+    Its batch runs again on another worker; its rows are written once, by the command. A batch
+    that kills three workers (Dask's ``KilledWorker``, :class:`~cosim.studies.local.WorkerLost`)
+    is split into single cases, so that only the case at fault is recorded as failed.
 
 Where the code lives
-    This module is the command's side; :mod:`cosim.studies.worker` the workers' (the plugin,
-    the jobs, :func:`~cosim.studies.worker.run_batch`). The command imports the latter, and
-    Dask, only when it starts a cluster, so a rerun with nothing to run starts in the time it
-    takes to read the table.
+    This module is the command's side; :mod:`cosim.studies.worker` what a worker runs,
+    :mod:`cosim.studies.local` and :mod:`cosim.studies.on_dask` the two executors. The command
+    imports them only when there is something to run (and Dask only for a sweep on Dask), so a
+    rerun with nothing to run starts in the time it takes to read the table.
 
 What is kept
     See :mod:`cosim.studies.store`: each finished batch is one Parquet part file, durable
     before the next batch is looked at; ``DIR/cases.parquet`` is the consolidated table. Case
-    ids hash all that decides a result, so a rerun runs only the cases it lacks. A worker
-    killed mid-batch makes the scheduler run that batch again elsewhere; its rows are written
-    once, by the client. A batch that kills workers repeatedly is split into single cases, so
-    that only the case at fault is recorded as failed.
+    ids hash all that decides a result, so a rerun runs only the cases it lacks.
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
-import logging
 import math
 import os
 import shutil
@@ -87,8 +82,9 @@ from cosim.studies.shared import FAILED, OK, SYSTEM_FILE, SweepError, SystemPack
 from cosim.studies.store import ID, CaseStore, rows_table, schema_for
 from cosim.version import package_version
 
-# deferred, for the start-up of a rerun with nothing to run: Dask, the master and the
-# worker side (cosim.studies.worker), imported when a cluster is started
+# deferred, for the start-up of a rerun with nothing to run: the executors
+# (cosim.studies.local, cosim.studies.on_dask with Dask) and what a worker runs
+# (cosim.studies.worker, the master), imported when there is something to run
 
 # deferred below: cosim.spiral.reference (scipy), for the reference cases only
 
@@ -102,28 +98,9 @@ LOCK_FILE = ".sweep.lock"
 #: loop): a 300-s case at h = 0.05 s is a batch of its own, 1-s cases go 250 to a batch.
 BATCH_STEPS = 5000
 
-#: How worker processes of the local cluster are started: forked from the client where that is
-#: safe (Linux), fresh interpreters elsewhere.
-LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
-
-#: Dask settings of the local cluster: forked workers (above), and as little periodic work as
-#: a cluster of single-threaded workers allows, since on a machine whose cores all run cases each
-#: such callback takes its time from a case (measured on 2 cores, 48 cases of 300 s, with the
-#: profiler off: Dask's own threads took 6.2 % of a core in the command's process and 2.6 % in
-#: each worker, 5.0 % and 1.3 % with these): the statistical profiler samples the task thread
-#: every 10 ms and takes the GIL from the loop; the event loops' health check ("tick", which
-#: only logs) runs every 20 ms in the scheduler, in each nanny and in each worker; the system
-#: monitor and the memory checks read /proc several times a second; the active memory manager
-#: scans the cluster's data every 2 s, where a sweep keeps none (each batch's table is released
-#: once it is written).
-LOCAL_CLUSTER_CONFIG = {
-    "distributed.worker.multiprocessing-method": LOCAL_START_METHOD,
-    "distributed.worker.profile.enabled": False,
-    "distributed.admin.tick.interval": "1s",
-    "distributed.admin.system-monitor.interval": "5s",
-    "distributed.worker.memory.monitor-interval": "1s",
-    "distributed.scheduler.active-memory-manager.start": False,
-}
+#: Where the cases run by default (see the module doc): the command's own worker processes
+#: ("local") or a local Dask cluster ("dask"); with a scheduler address, on that cluster.
+EXECUTORS = ("local", "dask")
 
 
 # ============================================================================ the system
@@ -202,29 +179,17 @@ def table_columns(names: Sequence[str]) -> list[str]:
     return [ID, *names, "status", "error", *metric_columns(), "elapsed_s", "worker"]
 
 
-def _open_client(workers: int | None, scheduler: str | None, wanted: int):
-    """(client, cluster or None, worker count): a LocalCluster of processes, or the cluster
-    at ``scheduler``."""
-    import dask
-    from distributed import Client, LocalCluster
+def _start_workers(package: SystemPackage, executor: str, workers: int | None, scheduler: str | None, wanted: int,
+                   before_start: Callable[[], None]):
+    """The executor of a sweep (see the module doc), its workers up."""
+    n = max(1, min(workers or os.cpu_count() or 1, wanted))
+    if executor == "local":
+        from cosim.studies.local import LocalWorkers
 
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except (OSError, TimeoutError) as exc:
-            raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        try:
-            client.wait_for_workers(1, timeout=60)
-        except TimeoutError:
-            client.close()
-            raise SweepError(f"the Dask cluster at {scheduler} has no workers (waited 60 s)") from None
-        return client, None, sum(client.nthreads().values())
-    n = workers or os.cpu_count() or 1
-    n = max(1, min(n, wanted))
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
-    return Client(cluster), cluster, n
+        return LocalWorkers(package, n, before_start)
+    from cosim.studies.on_dask import DaskWorkers
+
+    return DaskWorkers(package, n, scheduler)
 
 
 def case_steps(case: Case, settings: SweepSettings) -> int:
@@ -269,24 +234,32 @@ class _FolderLock:
 
 def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSettings, folder: Path, *,
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
-              keep_results: bool = False, retry_failed: bool = False, progress: bool = True,
-              on_case: Callable[[dict[str, Any]], None] | None = None,
+              executor: str | None = None, keep_results: bool = False, retry_failed: bool = False,
+              progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
               batch_steps: int = BATCH_STEPS, background: Callable[[], None] | None = None) -> SweepReport:
     """Run the ``cases`` of a sweep into ``folder`` (see the module doc); returns what it did.
 
     ``kinds`` gives the FMI type of each varied name (for the table's column types);
-    ``workers`` the size of the local cluster (default: one per core), ``scheduler`` the
-    address of an existing cluster to use instead; ``keep_results`` keeps each case's
-    ``results.csv`` (a finished case that lacks it is run again); ``retry_failed`` runs failed
-    cases again; ``on_case`` is called with each new row; ``batch_steps`` sizes the batches;
-    ``background`` is work of the caller's for the time the cases run (importing what its report
-    needs, say): it runs in a thread started once the workers are up (never while the local
-    cluster forks them) and joined before a worker is restarted and before this returns. A
-    KeyboardInterrupt stops the sweep cleanly: finished cases are kept, and the report says
-    ``interrupted``.
+    ``workers`` the number of local worker processes (default: one per core), ``scheduler`` the
+    address of an existing Dask cluster to use instead; ``executor`` ("local" or "dask", see
+    :data:`EXECUTORS`) where local workers run (default "local"; "dask" with a scheduler);
+    ``keep_results`` keeps each case's ``results.csv`` (a finished case that lacks it is run
+    again); ``retry_failed`` runs failed cases again; ``on_case`` is called with each new row;
+    ``batch_steps`` sizes the batches; ``background`` is work of the caller's for the time the
+    cases run (importing what its report needs, say): it runs in a thread started once the
+    workers are up (so never while local workers are forked) and joined before a worker is
+    started anew and before this returns. A KeyboardInterrupt stops the sweep cleanly: finished
+    cases are kept, and the report says ``interrupted``.
     """
     if settings.system_digest != package.digest:
         raise SweepError("the settings name another system than the package given")
+    executor = executor or ("dask" if scheduler else "local")
+    if executor not in EXECUTORS:
+        raise SweepError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if workers is not None and workers < 1:
+        raise SweepError(f"workers {workers}: expected 1 or more worker processes")
+    if scheduler and executor != "dask":
+        raise SweepError(f"a scheduler address ({scheduler}) runs the sweep on Dask, not on {executor!r} workers")
     started = time.perf_counter()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -314,9 +287,9 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
             if todo:
                 sample = [dict(by_id[i].labels) | dict(by_id[i].values) for i in todo[:1000]]
                 schema = schema_for(table_columns(names), types, sample)
-                _run_on_dask(package, settings, by_id, todo, schema, folder, store, tally, order=order, names=names,
-                             workers=workers, scheduler=scheduler, keep_results=keep_results, progress=progress,
-                             on_case=on_case, batch_steps=batch_steps, background=background)
+                _run_batches(package, settings, by_id, todo, schema, folder, store, tally, order=order, names=names,
+                             executor=executor, workers=workers, scheduler=scheduler, keep_results=keep_results,
+                             progress=progress, on_case=on_case, batch_steps=batch_steps, background=background)
         except KeyboardInterrupt:
             tally.interrupted = True
         finally:
@@ -338,17 +311,15 @@ class _Tally:
     interrupted: bool = False
 
 
-def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping[str, Case], todo: Sequence[str],
+def _run_batches(package: SystemPackage, settings: SweepSettings, by_id: Mapping[str, Case], todo: Sequence[str],
                  schema: pa.Schema, folder: Path, store: CaseStore, tally: _Tally, *, order: Sequence[str],
-                 names: Sequence[str], workers: int | None, scheduler: str | None, keep_results: bool,
-                 progress: bool, on_case: Callable[[dict[str, Any]], None] | None, batch_steps: int,
-                 background: Callable[[], None] | None = None) -> None:
+                 names: Sequence[str], executor: str, workers: int | None, scheduler: str | None,
+                 keep_results: bool, progress: bool, on_case: Callable[[dict[str, Any]], None] | None,
+                 batch_steps: int, background: Callable[[], None] | None = None) -> None:
     """Submit the ``todo`` cases in batches, record each batch as it finishes, always close
     what was opened."""
-    from distributed import as_completed
-
-    # imported before the local cluster forks its workers, so that they start with it loaded
-    from cosim.studies.worker import BatchJob, BatchOutcome, CaseJob, SystemFiles, run_batch
+    # imported before local workers are forked, so that they start with it loaded
+    from cosim.studies.worker import BatchJob, BatchOutcome, CaseJob
 
     def job(case_id: str) -> CaseJob:
         case = by_id[case_id]
@@ -356,45 +327,43 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
                        settings.stop_time, case.algorithm_of(settings), keep_results,
                        {**dict(case.labels), **dict(case.values)})
 
-    client, cluster, tally.workers = _open_client(workers, scheduler, len(todo))
-    plugin = SystemFiles(package, os.getpid() if cluster is not None else None)
+    helper = threading.Thread(target=background, name="auv-cosim-sweep-background", daemon=True)
+
+    def quiet() -> None:  # no thread of ours may be mid-import while a worker is forked
+        if helper.is_alive():
+            helper.join()
+
+    pool = _start_workers(package, executor, workers, scheduler, len(todo), quiet)
+    tally.workers = pool.workers
     bar = tqdm(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
     again = set(todo)
     failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in again)
-    pending = as_completed()
-    helper = None
-    outstanding: dict[str, tuple[Any, tuple[str, ...]]] = {}  # task key -> (future, its case ids)
+    outstanding: dict[str, tuple[str, ...]] = {}  # batch key -> its case ids
     try:
-        client.register_plugin(plugin, name=plugin.name)
         steps = {i: case_steps(by_id[i], settings) for i in todo}
         serial = 0
 
         def submit(ids: Sequence[str]) -> None:
             nonlocal serial
             serial += 1
-            future = client.submit(run_batch, BatchJob(tuple(job(i) for i in ids), schema),
-                                   key=f"auv-cosim-batch-{serial}-{ids[0]}", pure=False)
-            outstanding[future.key] = (future, tuple(ids))
-            pending.add(future)
+            key = f"auv-cosim-batch-{serial}-{ids[0]}"
+            outstanding[key] = tuple(ids)
+            pool.submit(key, BatchJob(tuple(job(i) for i in ids), schema))
 
         for ids in batches(todo, steps, tally.workers, batch_steps):
             submit(ids)
-        helper = threading.Thread(target=background, name="auv-cosim-sweep-background", daemon=True)
         if background is not None:
             helper.start()
-        for future in pending:
-            _, ids = outstanding.pop(future.key)
-            try:
-                outcome = future.result()
-            except Exception as exc:  # the task was lost (e.g. KilledWorker after repeated crashes)
-                future.release()
+        while outstanding:
+            key, outcome = pool.next_result()
+            ids = outstanding.pop(key)
+            if isinstance(outcome, BaseException):  # the batch was lost (workers died running it)
                 if len(ids) > 1:  # find the case at fault: run them one by one
                     for case_id in ids:
                         submit([case_id])
                     continue
-                outcome = BatchOutcome(rows_table([_lost_row(ids[0], by_id[ids[0]], settings, exc)], schema), {})
-            future.release()
+                outcome = BatchOutcome(rows_table([_lost_row(ids[0], by_id[ids[0]], settings, outcome)], schema), {})
             for case_id, (csv, summary) in outcome.kept.items():
                 _write_case_results(folder, case_id, csv, summary)
             store.append(outcome.table, order=order, column_order=names)
@@ -408,41 +377,12 @@ def _run_on_dask(package: SystemPackage, settings: SweepSettings, by_id: Mapping
             if outcome.unrun:
                 submit(list(outcome.unrun))
             if outcome.poisoned:
-                if helper.is_alive():  # a restart forks the worker again: no thread may be mid-import
-                    helper.join()
-                _restart_worker(client, outcome.worker)
+                quiet()
+                pool.restart(outcome.worker)
     finally:
-        if helper is not None and helper.is_alive():
-            helper.join()
+        quiet()
         bar.close()
-        for future, _ in outstanding.values():
-            future.cancel()
-        try:
-            client.unregister_worker_plugin(plugin.name)
-        except (ValueError, KeyError, OSError, TimeoutError):  # never registered, or the cluster is gone
-            pass
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _restart_worker(client, address: str) -> None:
-    """Restart a worker whose FMU interpreter failed fatally (through its nanny); retire it
-    where that is impossible, unless it is the last one."""
-    try:
-        status = client.restart_workers([address], timeout=120, raise_for_error=False).get(address)
-    except Exception as exc:  # no nanny, or the worker is already gone
-        status = f"{type(exc).__name__}: {exc}"
-    if status == "OK":
-        return
-    workers = client.nthreads()
-    if address in workers and len(workers) > 1:
-        client.retire_workers([address], close_workers=True)
-        print(f"auv-cosim sweep: worker {address} had a fatal FMU error and could not be restarted "
-              f"({status}); retired it", file=sys.stderr)
-    elif address in workers:
-        raise SweepError(f"the only worker, {address}, had a fatal FMU error and could not be restarted "
-                         f"({status}); start the Dask workers with a nanny")
+        pool.close()
 
 
 def _lost_row(case_id: str, case: Case, settings: SweepSettings, exc: BaseException) -> dict[str, Any]:

@@ -1,15 +1,15 @@
-"""The worker side of a sweep: the system shipped to each worker, and the batches of cases it runs.
+"""The worker side of a sweep: the cases a worker process runs, in batches, and the system they run on.
 
-Imported by the command only when it starts a cluster (so that a rerun with nothing to run, or
-a reader of a sweep folder, does not import Dask); on a worker it is imported by the first task
-or by the plugin that ships the system. See :mod:`cosim.studies.sweep` for how the pieces fit.
+Nothing here depends on where the worker runs: :mod:`cosim.studies.local` starts worker
+processes of the command's own, :mod:`cosim.studies.on_dask` runs the same batches as Dask
+tasks. Either one hands this module the system's archive (:func:`install_system`) before the
+first batch. See :mod:`cosim.studies.sweep` for how the pieces fit.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
-import threading
 import time
 import zlib
 from collections.abc import Mapping
@@ -18,11 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-from distributed import Reschedule, get_worker
-from distributed.diagnostics.plugin import WorkerPlugin
 
-# What a worker runs: imported here, so that local worker processes forked from the command
-# start with it loaded.
+# What a worker runs: imported here, so that worker processes forked from the command start
+# with it loaded.
 from cosim.engine.master import Master, RunSettings, SimulationError
 from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import ResultsError, write_csv
@@ -35,62 +33,35 @@ from cosim.studies.pool import InstancePool
 from cosim.studies.store import ID, rows_table
 from cosim.studies.shared import FAILED, OK, SweepError, SystemPackage, flatten, metric_columns
 
-#: Folder of the shipped systems inside a worker's local directory.
-SYSTEMS_DIR = "auv-cosim-systems"
 
-
-def _store_package(folder: Path, digest: str, data: bytes) -> Path:
+def store_package(folder: Path, package: SystemPackage) -> Path:
     """``folder/<digest>.ssp``, written unless it is already there."""
-    path = Path(folder) / f"{digest}.ssp"
-    return path if path.is_file() else atomic_write(path, data, durable=False)
+    path = Path(folder) / f"{package.digest}.ssp"
+    return path if path.is_file() else atomic_write(path, package.data, durable=False)
 
 
-
-#: digest -> the archive's path in this process (set by :class:`SystemFiles` on a worker).
+#: digest -> the archive's path in this process (see :func:`install_system`).
 _SYSTEM_FILES: dict[str, Path] = {}
 
 
-class SystemFiles(WorkerPlugin):
-    """Ships a :class:`SystemPackage` to every worker, present and future."""
-
-    def __init__(self, package: SystemPackage, command_pid: int | None = None) -> None:
-        self.digest = package.digest
-        self.data = package.data
-        self.name = plugin_name(package.digest)
-        self.command_pid = command_pid  # the command whose local cluster this worker belongs to
-
-    def setup(self, worker) -> None:
-        if self.command_pid is not None and os.getppid() == self.command_pid:
-            _end_with(self.command_pid)
-        path = _store_package(Path(worker.local_directory) / SYSTEMS_DIR, self.digest, self.data)
-        _SYSTEM_FILES[self.digest] = path
-        _worker_system(self.digest)  # read it now, while the client is still submitting
-
-    def teardown(self, worker) -> None:
-        """Free the system's FMU instances in this worker (unless its interpreter is damaged)."""
-        context = _WORKER_SYSTEMS.pop(self.digest, None)
-        _SYSTEM_FILES.pop(self.digest, None)
-        if context is not None and not context.pool.poisoned:
-            context.pool.close()
+def install_system(digest: str, path: Path) -> None:
+    """Make the archive at ``path`` (the system of sha256 ``digest``) the one this process runs
+    the batches of ``digest`` on, and read it now."""
+    _SYSTEM_FILES[digest] = Path(path)
+    _worker_system(digest)
 
 
-def _end_with(parent: int) -> None:
-    """End this worker process when ``parent`` (the command that forked it) is gone, even if
-    it was killed without a chance to close its cluster (SIGKILL)."""
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.5)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="auv-cosim-end-with-the-command", daemon=True).start()
+def uninstall_system(digest: str) -> None:
+    """Free the FMU instances of the system ``digest`` in this process (unless its
+    interpreter is damaged) and forget it."""
+    context = _WORKER_SYSTEMS.pop(digest, None)
+    _SYSTEM_FILES.pop(digest, None)
+    if context is not None and not context.pool.poisoned:
+        context.pool.close()
 
 
-def plugin_name(digest: str) -> str:
-    return f"auv-cosim-system-{digest[:16]}"
-
-
-
+def installed(digest: str) -> bool:
+    return digest in _SYSTEM_FILES
 
 
 @dataclass(frozen=True)
@@ -149,15 +120,8 @@ def _worker_system(digest: str) -> _WorkerSystem:
     if digest in _WORKER_SYSTEMS:
         return _WORKER_SYSTEMS[digest]
     path = _SYSTEM_FILES.get(digest)
-    if path is None:
-        try:
-            candidate = Path(get_worker().local_directory) / SYSTEMS_DIR / f"{digest}.ssp"
-        except ValueError:  # not on a worker
-            candidate = None
-        if candidate is None or not candidate.is_file():
-            raise SweepError(f"system {digest[:16]} was not shipped to this process "
-                             f"(worker plugin {plugin_name(digest)} missing)")
-        path = candidate
+    if path is None or not path.is_file():
+        raise SweepError(f"system {digest[:16]} was not shipped to this worker process (pid {os.getpid()})")
     _WORKER_SYSTEMS[digest] = _WorkerSystem(with_interfaces(read_system(path)), InstancePool())
     return _WORKER_SYSTEMS[digest]
 
@@ -168,20 +132,10 @@ def _binding_key(parameters: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
     return tuple(sorted((name, type(value).__name__) for name, value in parameters.items()))
 
 
-def _worker_address() -> str | None:
-    """The address of the Dask worker running this code; None outside a worker."""
-    try:
-        return get_worker().address
-    except ValueError:
-        return None
-
-
-def _poisoned() -> bool:
+def poisoned() -> bool:
+    """Whether an FMU left this process's interpreter unable to run more cases
+    (:attr:`~cosim.studies.pool.InstancePool.poisoned`)."""
     return any(ws.pool.poisoned for ws in _WORKER_SYSTEMS.values())
-
-
-#: Pause of a damaged worker before it hands a task back (while the client restarts it).
-_RESCHEDULE_PAUSE_S = 0.5
 
 
 def _simulate(job: CaseJob):
@@ -206,8 +160,8 @@ def _simulate(job: CaseJob):
         context.pool.settle()
 
 
-def run_case(job: CaseJob) -> CaseOutcome:
-    """Run one case and summarise it. Every error of the case itself (a bad value, an FMU
+def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
+    """Run one case on the worker named ``worker`` and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
     started = time.perf_counter()
     result, error, steps, wall, loop = None, None, 0, 0.0, None
@@ -246,23 +200,19 @@ def run_case(job: CaseJob) -> CaseOutcome:
         finally:
             os.unlink(tmp)
     row["elapsed_s"] = time.perf_counter() - started
-    row["worker"] = _worker_address() or f"pid {os.getpid()}"
-    return CaseOutcome(row, csv, summary, _poisoned())
+    row["worker"] = worker or f"pid {os.getpid()}"
+    return CaseOutcome(row, csv, summary, poisoned())
 
 
-def run_batch(batch: BatchJob) -> BatchOutcome:
-    """Run the cases of ``batch`` in order; their rows as one table of ``batch.schema``.
-
-    A worker whose interpreter is damaged hands the task back to the scheduler before it
-    starts, and returns the cases it could not run after the damage as ``unrun``."""
-    worker = _worker_address()
-    if _poisoned() and worker is not None:
-        time.sleep(_RESCHEDULE_PAUSE_S)
-        raise Reschedule()  # to a sound worker; this one is being restarted
+def run_batch(batch: BatchJob, worker: str = "") -> BatchOutcome:
+    """Run the cases of ``batch`` in order on the worker named ``worker``; their rows as one
+    table of ``batch.schema``. A case that leaves the interpreter damaged ends the batch: the
+    cases after it are returned unrun, and the outcome says ``poisoned``."""
+    worker = worker or f"pid {os.getpid()}"
     rows, kept = [], {}
     poisoned = False
-    for k, job in enumerate(batch.cases):
-        outcome = run_case(job)
+    for job in batch.cases:
+        outcome = run_case(job, worker)
         rows.append(outcome.row)
         if job.keep_results and (outcome.results_csv is not None or outcome.summary is not None):
             kept[job.case_id] = (outcome.results_csv, outcome.summary)
@@ -270,7 +220,8 @@ def run_batch(batch: BatchJob) -> BatchOutcome:
             poisoned = True
             break
     unrun = tuple(job.case_id for job in batch.cases[len(rows):])
-    return BatchOutcome(rows_table(rows, batch.schema), kept, unrun, poisoned, worker or f"pid {os.getpid()}")
+    return BatchOutcome(rows_table(rows, batch.schema), kept, unrun, poisoned, worker)
 
 
-__all__ = ["BatchJob", "BatchOutcome", "CaseJob", "CaseOutcome", "SystemFiles", "plugin_name", "run_batch", "run_case"]
+__all__ = ["BatchJob", "BatchOutcome", "CaseJob", "CaseOutcome", "install_system", "installed", "poisoned",
+           "run_batch", "run_case", "store_package", "uninstall_system"]

@@ -1,0 +1,281 @@
+"""Worker processes of the command's own: where a sweep's cases run on one machine by default.
+
+:class:`LocalWorkers` starts ``N`` worker processes (on Linux forked from the command, after it
+has imported what a worker runs, so each is ready in milliseconds; elsewhere fresh
+interpreters) and drives them over one pipe each: it sends a worker one batch of cases
+(:class:`~cosim.studies.worker.BatchJob`) at a time and receives its
+:class:`~cosim.studies.worker.BatchOutcome`. Nothing else runs in the command or in the
+workers while the cases run: no scheduler, no event loop, no heartbeat, so on a machine whose
+cores all run cases the loops get the cores.
+
+It keeps the semantics of a sweep on Dask (:mod:`cosim.studies.on_dask`):
+
+* A worker process that dies mid-batch (killed, out of memory, a crash in an FMU) is replaced
+  by a new one, and its batch is run again; a batch that has been running in
+  :data:`ALLOWED_FAILURES` processes that died is handed back as lost
+  (:class:`WorkerLost`, which :func:`~cosim.studies.sweep.run_sweep` answers by splitting the
+  batch into single cases, as it does Dask's ``KilledWorker``). Each batch's outcome reaches
+  the command once.
+* A worker whose FMU left its interpreter damaged (the outcome says ``poisoned``) ends after
+  sending its outcome; :meth:`LocalWorkers.restart` starts its replacement.
+* The workers end with the command: they ignore SIGINT (Ctrl-C in a terminal reaches the whole
+  process group; the command decides what stops), :meth:`LocalWorkers.close` ends them, and on
+  Linux the kernel kills them if the command dies without closing them (``PR_SET_PDEATHSIG``),
+  even after SIGKILL. Elsewhere a worker notices at its next batch (its pipe is closed).
+
+Why not :class:`concurrent.futures.ProcessPoolExecutor`: when one of its processes dies, every
+pending future fails with ``BrokenProcessPool`` and the pool is unusable, without saying which
+task was running in the process that died; a sweep must rerun exactly that batch and count the
+deaths it caused.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import sys
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from cosim.files import scratch_dir
+from cosim.studies.shared import SystemPackage
+from cosim.studies.worker import BatchJob, BatchOutcome, install_system, run_batch, store_package
+
+#: How worker processes are started: forked from the command where that is safe (Linux), fresh
+#: interpreters elsewhere.
+LOCAL_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
+
+#: Worker processes that may die while running one batch before it is handed back as lost
+#: (Dask's ``distributed.scheduler.allowed-failures``).
+ALLOWED_FAILURES = 3
+
+#: Seconds a worker is given to end after it was asked to (or terminated) before it is killed.
+_END_TIMEOUT_S = 5.0
+
+
+class WorkerLost(RuntimeError):
+    """A batch was running in :data:`ALLOWED_FAILURES` worker processes that died."""
+
+
+@dataclass
+class _Worker:
+    process: multiprocessing.process.BaseProcess
+    conn: multiprocessing.connection.Connection
+    name: str
+    key: str | None = None  # the batch it runs
+    ending: bool = False  # it ends by itself (damaged interpreter); its replacement is started by restart()
+
+
+def _exit_description(code: int | None) -> str:
+    if code is None:
+        return "an unknown status"
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
+
+
+class LocalWorkers:
+    """``workers`` local worker processes for the batches of one system (see the module doc).
+
+    ``before_start`` is called before each worker process is started after the first ones (to
+    replace one that died or ended): the caller's threads must not be in the middle of anything
+    a forked child would inherit half-done.
+    """
+
+    def __init__(self, package: SystemPackage, workers: int,
+                 before_start: Callable[[], None] | None = None) -> None:
+        self.workers = max(1, int(workers))
+        self._package = package
+        self._context = multiprocessing.get_context(LOCAL_START_METHOD)
+        self._before_start = before_start
+        self._queue: deque[tuple[str, BatchJob]] = deque()
+        self._jobs: dict[str, BatchJob] = {}
+        self._deaths: Counter[str] = Counter()
+        self._lost: deque[tuple[str, BaseException]] = deque()
+        self._pool: list[_Worker] = []
+        self._serial = 0
+        scratch_dir()  # the workers make their scratch folders inside the command's
+        try:
+            for _ in range(self.workers):
+                self._pool.append(self._start())
+        except BaseException:
+            self.close()
+            raise
+
+    # ---------------------------------------------------------------- the processes
+
+    def _start(self) -> _Worker:
+        self._serial += 1
+        ours, theirs = self._context.Pipe(duplex=True)
+        process = self._context.Process(target=_serve, args=(theirs, self._package, os.getpid()),
+                                        name=f"auv-cosim-worker-{self._serial}", daemon=True)
+        process.start()
+        theirs.close()
+        return _Worker(process, ours, f"local {self._serial} (pid {process.pid})")
+
+    def _replace(self, worker: _Worker) -> None:
+        """End ``worker`` (already dead, or ending) and start another in its place."""
+        self._end(worker)
+        if self._before_start is not None:
+            self._before_start()
+        self._pool[self._pool.index(worker)] = self._start()
+
+    def _end(self, worker: _Worker, ask: bool = False) -> None:
+        """End ``worker``: asked to (an idle one), waited for (one that ends by itself), or
+        terminated; killed if it has not ended within :data:`_END_TIMEOUT_S`."""
+        process = worker.process
+        if process.is_alive() and (ask or worker.ending):
+            if ask:
+                try:
+                    worker.conn.send(None)
+                except OSError:
+                    pass
+            process.join(_END_TIMEOUT_S)
+        if process.is_alive():
+            process.terminate()
+            process.join(_END_TIMEOUT_S)
+        if process.is_alive():
+            process.kill()
+        process.join()
+        worker.conn.close()
+        process.close()
+
+    # ---------------------------------------------------------------- the batches
+
+    def submit(self, key: str, job: BatchJob) -> None:
+        self._jobs[key] = job
+        self._queue.append((key, job))
+        self._dispatch()
+
+    def _dispatch(self) -> None:
+        for worker in self._pool:
+            if not self._queue:
+                return
+            if worker.key is None and not worker.ending:
+                key, job = self._queue.popleft()
+                worker.key = key
+                try:
+                    worker.conn.send((key, job))
+                except OSError:  # it died idle: its death is seen by next_result
+                    pass
+
+    def next_result(self) -> tuple[str, BatchOutcome | BaseException]:
+        """The next batch to finish: its key and its outcome, or :class:`WorkerLost`."""
+        while True:
+            if self._lost:
+                return self._lost.popleft()
+            busy = [w for w in self._pool if w.key is not None]
+            if not busy:
+                raise RuntimeError("no batch is running or waiting")
+            ready = set(multiprocessing.connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            for worker in busy:
+                if worker.conn in ready or worker.process.sentinel in ready:
+                    result = self._receive(worker)
+                    if result is not None:
+                        return result
+
+    def _receive(self, worker: _Worker) -> tuple[str, BatchOutcome | BaseException] | None:
+        key = worker.key
+        try:
+            if worker.conn.poll():
+                sent_key, outcome = worker.conn.recv()
+                if sent_key == key:
+                    worker.key = None
+                    self._jobs.pop(key, None)
+                    if isinstance(outcome, BatchOutcome) and outcome.poisoned:
+                        worker.ending = True
+                    self._dispatch()
+                    return key, outcome
+        except (EOFError, OSError):
+            pass
+        if worker.process.is_alive():
+            return None
+        # the process died while running the batch ``key``
+        worker.key = None
+        self._deaths[key] += 1
+        cause = _exit_description(worker.process.exitcode)
+        if self._deaths[key] >= ALLOWED_FAILURES:
+            self._jobs.pop(key, None)
+            self._lost.append((key, WorkerLost(f"{self._deaths[key]} worker processes died running it, the last "
+                                               f"one ({worker.name}) with {cause}")))
+        else:
+            print(f"auv-cosim sweep: worker {worker.name} died with {cause}; running its batch again",
+                  file=sys.stderr)
+            self._queue.appendleft((key, self._jobs[key]))
+        self._replace(worker)
+        self._dispatch()
+        return None
+
+    def restart(self, worker: str) -> None:
+        """Replace the worker named ``worker`` (one whose outcome said ``poisoned``)."""
+        for w in self._pool:
+            if w.name == worker:
+                self._replace(w)
+                self._dispatch()
+                return
+
+    def close(self) -> None:
+        """End every worker: idle ones are asked to, busy ones are terminated."""
+        self._queue.clear()
+        for worker in self._pool:
+            self._end(worker, ask=worker.key is None)
+        self._pool.clear()
+
+
+# -------------------------------------------------------------------- in the worker process
+
+
+def _die_with(parent: int) -> None:
+    """Have the kernel kill this process when ``parent`` (the command) ends (Linux)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # it ended before that took effect
+        os._exit(1)
+
+
+def _serve(conn: multiprocessing.connection.Connection, package: SystemPackage, parent: int) -> None:
+    """A worker process: run the batches the command sends until it sends None or goes away."""
+    _die_with(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    gc.freeze()  # what the command made before the fork is never collected here (nor copied by it)
+    name = f"local {multiprocessing.current_process().name.rsplit('-', 1)[-1]} (pid {os.getpid()})"
+    try:
+        install_system(package.digest, store_package(scratch_dir() / "systems", package))
+        broken = None
+    except Exception as exc:  # answered to every batch: the command records it as each case's error
+        broken = RuntimeError(f"worker {name} could not read the system: {type(exc).__name__}: {exc}")
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        key, job = message
+        if broken is not None:
+            conn.send((key, broken))
+            continue
+        try:
+            outcome: BatchOutcome | BaseException = run_batch(job, name)
+        except Exception as exc:  # what a case does not catch itself (its rows could not be built)
+            outcome = RuntimeError(f"{type(exc).__name__}: {exc}")
+        conn.send((key, outcome))
+        if isinstance(outcome, BatchOutcome) and outcome.poisoned:
+            return
+
+
+__all__ = ["ALLOWED_FAILURES", "LOCAL_START_METHOD", "LocalWorkers", "WorkerLost"]
