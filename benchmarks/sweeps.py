@@ -6,9 +6,11 @@
    and peak resident memory, and whether the process survives.
 2. Sweep throughput against the loop bound, measured side by side in one run: each round runs
    the loop bound (two single spiral runs side by side, one per core: the bound is
-   2 x 60 / loop cases per minute), then the whole ``auv-cosim sweep`` command for 48 spiral
-   cases (300 s, h = 0.05 s, --workers 2; start-up, cluster, results and figures included),
-   then 400 cases of 1 s, then the loop bound again. Printed: cases per minute and the ratio to
+   2 x 60 / loop cases per minute), then, for each executor (the command's own worker
+   processes, ``--executor local``, the default; a local Dask cluster, ``--executor dask``), the
+   whole ``auv-cosim sweep`` command for 48 spiral cases (300 s, h = 0.05 s, --workers 2;
+   start-up, workers, results and figures included) and 400 cases of 1 s, then the loop bound
+   again. Printed: cases per minute and the ratio to
    the bound for the whole command and in steady state (the middle half of the cases, from the
    times their parts were written), and the fixed cost per case and worker besides the loop.
    Medians over the rounds.
@@ -137,41 +139,50 @@ def steady_rate(folder: Path) -> tuple[float, float]:
     return 0.5 * total / (t75 - t25), statistics.median(loops)
 
 
-def throughput_section(ssp: Path, work: Path, rounds: int, cases: int = 48, short: int = 400, number: int = 2) -> dict:
-    print(f"\n{number}. Sweep throughput against the loop bound, side by side, {rounds} rounds (--workers 2)")
-    print(f"   {'round':>5} {'bound/min':>9} {'48: wall s':>10} {'/min':>6} {'ratio':>6} {'steady':>7} "
+def throughput_section(ssp: Path, work: Path, rounds: int, cases: int = 48, short: int = 400, number: int = 2,
+                       executors: tuple[str, ...] = ("local", "dask")) -> dict:
+    print(f"\n{number}. Sweep throughput against the loop bound, side by side, {rounds} rounds (--workers 2; "
+          f"executors: {', '.join(executors)})")
+    print(f"   {'round':>5} {'executor':>8} {'bound/min':>9} {'48: wall s':>10} {'/min':>6} {'ratio':>6} {'steady':>7} "
           f"{'client CPU s':>12} {'400x1s: wall s':>14} {'cases/s':>8} {'fixed ms':>9}")
     out: dict = {"rounds": []}
     for r in range(rounds):
         before = loop_bound(ssp)
-        long_folder, short_folder = work / f"sweep48-{r}", work / f"sweep400-{r}"
-        whole = run_command(sweep_case_args(ssp, cases, 300.0, long_folder))
-        steady, loop = steady_rate(long_folder)
-        quick = run_command(sweep_case_args(ssp, short, 1.0, short_folder))
-        short_steady, short_loop = steady_rate(short_folder)
+        measured = []
+        for executor in executors:
+            long_folder, short_folder = work / f"sweep48-{executor}-{r}", work / f"sweep400-{executor}-{r}"
+            whole = run_command(sweep_case_args(ssp, cases, 300.0, long_folder, "--executor", executor))
+            steady, loop = steady_rate(long_folder)
+            quick = run_command(sweep_case_args(ssp, short, 1.0, short_folder, "--executor", executor))
+            short_steady, short_loop = steady_rate(short_folder)
+            measured.append((executor, whole, steady, loop, quick, short_steady, short_loop))
         after = loop_bound(ssp)
         bound_loop = 0.5 * (before + after)
         bound = 2 * 60 / bound_loop
-        row = {
-            "bound_loop_s": bound_loop, "bound_per_min": bound, "wall_s": whole["wall_s"],
-            "per_min": 60 * cases / whole["wall_s"], "ratio": 60 * cases / whole["wall_s"] / bound,
-            "steady_per_min": 60 * steady, "steady_ratio": 60 * steady / bound, "sweep_loop_s": loop,
-            "client_cpu_s": whole["client_cpu_s"], "short_wall_s": quick["wall_s"],
-            "short_per_s": short / quick["wall_s"], "short_steady_per_s": short_steady,
-            # per case and worker in steady state, less the case's own loop
-            "fixed_ms": 1e3 * (2 / short_steady - short_loop), "short_loop_ms": 1e3 * short_loop,
-        }
-        out["rounds"].append(row)
-        print(f"   {r + 1:>5} {bound:>9.0f} {row['wall_s']:>10.2f} {row['per_min']:>6.0f} {row['ratio']:>6.2f} "
-              f"{row['steady_ratio']:>7.2f} {row['client_cpu_s']:>12.2f} {row['short_wall_s']:>14.2f} "
-              f"{row['short_per_s']:>8.0f} {row['fixed_ms']:>9.2f}")
-    median = {k: statistics.median(x[k] for x in out["rounds"]) for k in out["rounds"][0]}
-    out["median"] = median
-    print(f"   median: loop bound {median['bound_loop_s']:.3f} s a run = {median['bound_per_min']:.0f} cases/min; "
-          f"{cases} cases of 300 s: {median['per_min']:.0f} cases/min for the whole command = "
-          f"{100 * median['ratio']:.0f} % of the bound, {100 * median['steady_ratio']:.0f} % in steady state; "
-          f"{short} cases of 1 s: {median['short_per_s']:.0f} cases/s, fixed cost {median['fixed_ms']:.2f} ms "
-          f"per case and worker besides a {median['short_loop_ms']:.2f} ms loop")
+        for executor, whole, steady, loop, quick, short_steady, short_loop in measured:
+            row = {
+                "executor": executor, "bound_loop_s": bound_loop, "bound_per_min": bound, "wall_s": whole["wall_s"],
+                "per_min": 60 * cases / whole["wall_s"], "ratio": 60 * cases / whole["wall_s"] / bound,
+                "steady_per_min": 60 * steady, "steady_ratio": 60 * steady / bound, "sweep_loop_s": loop,
+                "client_cpu_s": whole["client_cpu_s"], "short_wall_s": quick["wall_s"],
+                "short_per_s": short / quick["wall_s"], "short_steady_per_s": short_steady,
+                # per case and worker in steady state, less the case's own loop
+                "fixed_ms": 1e3 * (2 / short_steady - short_loop), "short_loop_ms": 1e3 * short_loop,
+            }
+            out["rounds"].append(row)
+            print(f"   {r + 1:>5} {executor:>8} {bound:>9.0f} {row['wall_s']:>10.2f} {row['per_min']:>6.0f} "
+                  f"{row['ratio']:>6.2f} {row['steady_ratio']:>7.2f} {row['client_cpu_s']:>12.2f} "
+                  f"{row['short_wall_s']:>14.2f} {row['short_per_s']:>8.0f} {row['fixed_ms']:>9.2f}")
+    out["median"] = {}
+    for executor in executors:
+        mine = [x for x in out["rounds"] if x["executor"] == executor]
+        median = {k: statistics.median(x[k] for x in mine) for k in mine[0] if k != "executor"}
+        out["median"][executor] = median
+        print(f"   median, {executor}: loop bound {median['bound_loop_s']:.3f} s a run = {median['bound_per_min']:.0f} "
+              f"cases/min; {cases} cases of 300 s: {median['per_min']:.0f} cases/min for the whole command = "
+              f"{100 * median['ratio']:.0f} % of the bound, {100 * median['steady_ratio']:.0f} % in steady state; "
+              f"{short} cases of 1 s: {median['short_per_s']:.0f} cases/s, fixed cost {median['fixed_ms']:.2f} ms "
+              f"per case and worker besides a {median['short_loop_ms']:.2f} ms loop")
     return out
 
 

@@ -322,6 +322,24 @@ def test_local_workers_refuse_bad_settings_by_name(spiral_ssp, tmp_path):
     assert not any((tmp_path / name).exists() for name in "abc")
 
 
+def test_local_workers_and_a_local_dask_cluster_give_the_same_rows(spiral_ssp, tmp_path):
+    base = ["sweep", "--system", spiral_ssp, "--vary", "reference.radius=20,30", "--vary", "step=0.05,0.1",
+            "--stop-time", "20", "--workers", "2", "--no-plot", "--no-progress"]
+    results = {}
+    for executor in ("local", "dask"):
+        code, out, err = sweep([*base, "--executor", executor, "--out", tmp_path / executor])
+        assert code == 0, err
+        assert "4 of 4 cases finished, 0 of them before this run (4 run in" in out and "on 2 workers" in out
+        results[executor] = {r["case_id"]: r for r in table(tmp_path / executor)}
+    assert results["local"].keys() == results["dask"].keys() and len(results["local"]) == 4
+    timing = {"worker", "elapsed_s", "wall_time_s"}
+    for case_id, row in results["local"].items():
+        other = results["dask"][case_id]
+        assert {k: v for k, v in row.items() if k not in timing} == {k: v for k, v in other.items() if k not in timing}
+        assert row["worker"].startswith("local ") and other["worker"].startswith("tcp://127.0.0.1:")
+        assert row["status"] == "ok" and row["final_error_m"] > 0
+
+
 def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_elsewhere(spiral_ssp, tmp_path):
     folder = tmp_path / "killed-local"
     args = ["sweep", "--system", spiral_ssp, "--vary", _radii(8), "--stop-time", "300", "--workers", "2",

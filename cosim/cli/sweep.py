@@ -29,7 +29,7 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default: one per core)")
     p.add_argument("--executor", choices=("local", "dask"), default=None,
                    help="where local workers run: processes of this command (local, the default) or a local "
-                        "Dask cluster (dask, with its dashboard)")
+                        "Dask cluster (dask)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on the existing Dask cluster at ADDRESS (tcp://host:port) instead of local workers")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
