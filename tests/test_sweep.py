@@ -1,5 +1,6 @@
-"""Sweeps on Dask: case definitions, a real LocalCluster, a real scheduler with workers on
-127.0.0.1, failed cases, a killed worker, interruption and rerun, the insensitivity study."""
+"""Sweeps: case definitions, the command's own worker processes (a killed worker, a crashing
+case, a damaged interpreter, Ctrl-C), a real local Dask cluster, a real scheduler with workers on
+127.0.0.1, failed cases, interruption and rerun, the insensitivity study."""
 
 from __future__ import annotations
 

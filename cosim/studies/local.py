@@ -32,7 +32,6 @@ deaths it caused.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import gc
 import multiprocessing
 import multiprocessing.connection
@@ -44,7 +43,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from cosim.files import scratch_dir
-from cosim.studies.shared import SystemPackage
+from cosim.studies.shared import SweepError, SystemPackage
 from cosim.studies.worker import BatchJob, BatchOutcome, install_system, run_batch, store_package
 
 #: How worker processes are started: forked from the command where that is safe (Linux), fresh
@@ -107,6 +106,10 @@ class LocalWorkers:
         try:
             for _ in range(self.workers):
                 self._pool.append(self._start())
+        except OSError as exc:  # fork or spawn refused (no memory, too many processes)
+            self.close()
+            raise SweepError(f"cannot start local worker process {len(self._pool) + 1} of {self.workers}: "
+                             f"{exc}") from None
         except BaseException:
             self.close()
             raise
@@ -123,11 +126,21 @@ class LocalWorkers:
         return _Worker(process, ours, f"local {self._serial} (pid {process.pid})")
 
     def _replace(self, worker: _Worker) -> None:
-        """End ``worker`` (already dead, or ending) and start another in its place."""
+        """End ``worker`` (already dead, or ending) and start another in its place; go on with
+        one worker fewer if that is refused, unless it was the last one."""
+        index = self._pool.index(worker)
+        self._pool.pop(index)
         self._end(worker)
         if self._before_start is not None:
             self._before_start()
-        self._pool[self._pool.index(worker)] = self._start()
+        try:
+            self._pool.insert(index, self._start())
+        except OSError as exc:
+            if not self._pool:
+                raise SweepError(f"cannot start a worker process in place of {worker.name}, the last one: "
+                                 f"{exc}") from None
+            print(f"auv-cosim sweep: cannot start a worker process in place of {worker.name} ({exc}); going on "
+                  f"with {len(self._pool)}", file=sys.stderr)
 
     def _end(self, worker: _Worker, ask: bool = False) -> None:
         """End ``worker``: asked to (an idle one), waited for (one that ends by itself), or
@@ -238,8 +251,7 @@ def _die_with(parent: int) -> None:
     """Have the kernel kill this process when ``parent`` (the command) ends (Linux)."""
     if sys.platform.startswith("linux"):
         try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+            ctypes.CDLL(None).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG (libc is loaded)
         except (OSError, AttributeError):
             pass
     if os.getppid() != parent:  # it ended before that took effect
