@@ -44,6 +44,16 @@ def sweep(args):
     return code, out.getvalue(), err.getvalue()
 
 
+def sweep_while(args, action, timeout: float = 150.0):
+    """:func:`sweep` while ``action`` runs in a thread, joined (for up to ``timeout`` s) after it."""
+    thread = threading.Thread(target=action)
+    thread.start()
+    try:
+        return sweep(args)
+    finally:
+        thread.join(timeout=timeout)
+
+
 def table(folder: Path) -> list[dict]:
     return pq.read_table(folder / "cases.parquet").to_pylist()
 
@@ -359,12 +369,7 @@ def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_els
                 return
             time.sleep(0.05)
 
-    killer = threading.Thread(target=kill_a_worker)
-    killer.start()
-    try:
-        code, _, err = sweep(args)
-    finally:
-        killer.join(timeout=150)
+    code, _, err = sweep_while(args, kill_a_worker)
     assert killed, "no worker was killed"
     assert code == 0, err
     assert f"(pid {killed['pid']}) died with signal SIGKILL; running its batch again" in err
@@ -534,12 +539,7 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loop
                     return
                 time.sleep(0.05)
 
-    killer = threading.Thread(target=kill_a_busy_worker)
-    killer.start()
-    try:
-        code, _, err = sweep(args)
-    finally:
-        killer.join(timeout=150)
+    code, _, err = sweep_while(args, kill_a_busy_worker)
     assert killed, "no worker was killed"
     assert code == 0, err
     rows = table(folder)

@@ -311,6 +311,13 @@ class _Tally:
     interrupted: bool = False
 
 
+class _Bar(tqdm):
+    """The progress bar, without tqdm's monitor thread: a worker process may be forked while
+    the bar runs (to replace one), and a fork must not happen while another thread runs."""
+
+    monitor_interval = 0
+
+
 def _run_batches(package: SystemPackage, settings: SweepSettings, by_id: Mapping[str, Case], todo: Sequence[str],
                  schema: pa.Schema, folder: Path, store: CaseStore, tally: _Tally, *, order: Sequence[str],
                  names: Sequence[str], executor: str, workers: int | None, scheduler: str | None,
@@ -335,7 +342,7 @@ def _run_batches(package: SystemPackage, settings: SweepSettings, by_id: Mapping
 
     pool = _start_workers(package, executor, workers, scheduler, len(todo), quiet)
     tally.workers = pool.workers
-    bar = tqdm(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
+    bar = _Bar(total=len(order), initial=tally.skipped, unit="case", desc="sweep", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
     again = set(todo)
     failed = sum(store.status.get(i) != OK for i in order if i in store.status and i not in again)
