@@ -447,6 +447,32 @@ def test_a_worker_left_damaged_by_an_fmu_ends_and_the_rest_of_its_batch_runs_on_
     assert len({r["worker"] for r in rows}) == 3
 
 
+@forked
+def test_workers_that_cannot_start_or_read_the_system_stop_the_sweep_with_the_reason(spiral_ssp, tmp_path,
+                                                                                        monkeypatch):
+    from cosim.studies import local
+
+    args = ["sweep", "--system", spiral_ssp, "--vary", _radii(6), "--stop-time", "1", "--workers", "2",
+            "--no-plot", "--no-progress"]
+
+    def unreadable(digest, path):
+        raise OSError(f"no space left on the device (reading {path.name})")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(local, "install_system", unreadable)
+        started = time.monotonic()
+        code, _, err = sweep([*args, "--out", tmp_path / "unreadable"])
+    assert code == 1 and "could not read the system" in err and "no space left on the device" in err, err
+    with monkeypatch.context() as patch:  # each worker process ends at once, before it is ready
+        patch.setattr(local, "_die_with", lambda parent: os._exit(3))
+        code, _, err = sweep([*args, "--out", tmp_path / "dead"])
+    assert code == 1 and "local worker processes do not start: 3 in a row ended with exit code 3" in err, err
+    assert time.monotonic() - started < 60  # no endless restarts
+    assert not read_cases(tmp_path / "unreadable") and not read_cases(tmp_path / "dead")
+    code, out, err = sweep([*args, "--out", tmp_path / "dead"])  # the same command, the workers sound again
+    assert code == 0 and "6 of 6 cases finished, 0 of them before this run" in out, err
+
+
 def test_ctrl_c_in_the_terminal_stops_the_command_and_its_workers_cleanly(spiral_ssp, tmp_path):
     """Ctrl-C reaches the whole foreground process group: the workers ignore it, the command
     stops, keeps its finished cases, ends its workers and says what to do."""

@@ -18,6 +18,9 @@ It keeps the semantics of a sweep on Dask (:mod:`cosim.studies.on_dask`):
   the command once.
 * A worker whose FMU left its interpreter damaged (the outcome says ``poisoned``) ends after
   sending its outcome; :meth:`LocalWorkers.restart` starts its replacement.
+* A worker first reads the system and says it is ready. One that cannot read it stops the sweep
+  with its message, and so do :data:`ALLOWED_FAILURES` in a row that end before they are ready
+  (a start that fails in every process is not a case's fault, and must not be retried for ever).
 * The workers end with the command: they ignore SIGINT (Ctrl-C in a terminal reaches the whole
   process group; the command decides what stops), :meth:`LocalWorkers.close` ends them, and on
   Linux the kernel kills them if the command dies without closing them (``PR_SET_PDEATHSIG``),
@@ -41,6 +44,7 @@ import sys
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from cosim.files import scratch_dir
 from cosim.studies.shared import SweepError, SystemPackage
@@ -57,6 +61,9 @@ ALLOWED_FAILURES = 3
 #: Seconds a worker is given to end after it was asked to (or terminated) before it is killed.
 _END_TIMEOUT_S = 5.0
 
+#: What a worker sends once it has read the system (or could not); batches sent before wait in its pipe.
+_READY, _UNREADY = "auv-cosim-worker-ready", "auv-cosim-worker-unready"
+
 
 class WorkerLost(RuntimeError):
     """A batch was running in :data:`ALLOWED_FAILURES` worker processes that died."""
@@ -68,6 +75,7 @@ class _Worker:
     conn: multiprocessing.connection.Connection
     name: str
     key: str | None = None  # the batch it runs
+    ready: bool = False  # it has read the system
     ending: bool = False  # it ends by itself (damaged interpreter); its replacement is started by restart()
 
 
@@ -102,7 +110,11 @@ class LocalWorkers:
         self._lost: deque[tuple[str, BaseException]] = deque()
         self._pool: list[_Worker] = []
         self._serial = 0
-        scratch_dir()  # the workers make their scratch folders inside the command's
+        self._unready = 0  # workers in a row that ended before they were ready
+        # the archive in the command's scratch folder, where the workers make theirs: a worker
+        # gets its path, not its bytes (a fresh interpreter that fails before it has read a
+        # large argument would leave multiprocessing's spawn writing it for ever)
+        self._archive = store_package(scratch_dir() / "systems", package)
         try:
             for _ in range(self.workers):
                 self._pool.append(self._start())
@@ -119,7 +131,8 @@ class LocalWorkers:
     def _start(self) -> _Worker:
         self._serial += 1
         ours, theirs = self._context.Pipe(duplex=True)
-        process = self._context.Process(target=_serve, args=(theirs, self._package, os.getpid()),
+        process = self._context.Process(target=_serve, args=(theirs, self._package.digest, str(self._archive),
+                                                             os.getpid()),
                                         name=f"auv-cosim-worker-{self._serial}", daemon=True)
         process.start()
         theirs.close()
@@ -199,9 +212,13 @@ class LocalWorkers:
     def _receive(self, worker: _Worker) -> tuple[str, BatchOutcome | BaseException] | None:
         key = worker.key
         try:
-            if worker.conn.poll():
+            while worker.conn.poll():
                 sent_key, outcome = worker.conn.recv()
-                if sent_key == key:
+                if sent_key == _READY:
+                    worker.ready, self._unready = True, 0
+                elif sent_key == _UNREADY:
+                    raise SweepError(outcome)
+                elif sent_key == key:
                     worker.key = None
                     self._jobs.pop(key, None)
                     if isinstance(outcome, BatchOutcome) and outcome.poisoned:
@@ -212,18 +229,25 @@ class LocalWorkers:
             pass
         if worker.process.is_alive():
             return None
-        # the process died while running the batch ``key``
+        # the process died while running the batch ``key``, or before it could start it
         worker.key = None
-        self._deaths[key] += 1
         cause = _exit_description(worker.process.exitcode)
-        if self._deaths[key] >= ALLOWED_FAILURES:
-            self._jobs.pop(key, None)
-            self._lost.append((key, WorkerLost(f"{self._deaths[key]} worker processes died running it, the last "
-                                               f"one ({worker.name}) with {cause}")))
-        else:
-            print(f"auv-cosim sweep: worker {worker.name} died with {cause}; running its batch again",
-                  file=sys.stderr)
+        if not worker.ready:  # not the batch's fault
+            self._unready += 1
+            if self._unready >= ALLOWED_FAILURES:
+                raise SweepError(f"local worker processes do not start: {self._unready} in a row ended with {cause} "
+                                 f"before they had read the system (their messages, if any, are above)")
             self._queue.appendleft((key, self._jobs[key]))
+        else:
+            self._deaths[key] += 1
+            if self._deaths[key] >= ALLOWED_FAILURES:
+                self._jobs.pop(key, None)
+                self._lost.append((key, WorkerLost(f"{self._deaths[key]} worker processes died running it, the "
+                                                   f"last one ({worker.name}) with {cause}")))
+            else:
+                print(f"auv-cosim sweep: worker {worker.name} died with {cause}; running its batch again",
+                      file=sys.stderr)
+                self._queue.appendleft((key, self._jobs[key]))
         self._replace(worker)
         self._dispatch()
         return None
@@ -258,18 +282,20 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
-def _serve(conn: multiprocessing.connection.Connection, package: SystemPackage, parent: int) -> None:
-    """A worker process: run the batches the command sends until it sends None or goes away."""
+def _serve(conn: multiprocessing.connection.Connection, digest: str, archive: str, parent: int) -> None:
+    """A worker process: read the system, say so, then run the batches the command sends until
+    it sends None or goes away."""
     _die_with(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     gc.freeze()  # what the command made before the fork is never collected here (nor copied by it)
     name = f"local {multiprocessing.current_process().name.rsplit('-', 1)[-1]} (pid {os.getpid()})"
     try:
-        install_system(package.digest, store_package(scratch_dir() / "systems", package))
-        broken = None
-    except Exception as exc:  # answered to every batch: the command records it as each case's error
-        broken = RuntimeError(f"worker {name} could not read the system: {type(exc).__name__}: {exc}")
+        install_system(digest, Path(archive))
+    except Exception as exc:
+        conn.send((_UNREADY, f"worker {name} could not read the system {archive}: {type(exc).__name__}: {exc}"))
+        return
+    conn.send((_READY, None))
     while True:
         try:
             message = conn.recv()
@@ -278,9 +304,6 @@ def _serve(conn: multiprocessing.connection.Connection, package: SystemPackage, 
         if message is None:
             return
         key, job = message
-        if broken is not None:
-            conn.send((key, broken))
-            continue
         try:
             outcome: BatchOutcome | BaseException = run_batch(job, name)
         except Exception as exc:  # what a case does not catch itself (its rows could not be built)
