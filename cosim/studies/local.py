@@ -113,7 +113,7 @@ class LocalWorkers:
         self._unready = 0  # workers in a row that ended before they were ready
         # the archive in the command's scratch folder, where the workers make theirs: a worker
         # gets its path, not its bytes. With "spawn", multiprocessing writes the arguments into a
-        # pipe whose reading end it still holds (CPython gh-118981, fixed in 3.13 and later), so
+        # pipe whose reading end it still holds (CPython gh-118981, fixed in later releases), so
         # a fresh interpreter that fails before it has read more than a pipe's buffer (64 kB)
         # leaves the command blocked in that write for ever.
         self._archive = store_package(scratch_dir() / "systems", package)
