@@ -473,6 +473,34 @@ def test_workers_that_cannot_start_or_read_the_system_stop_the_sweep_with_the_re
     assert code == 0 and "6 of 6 cases finished, 0 of them before this run" in out, err
 
 
+@forked
+def test_worker_processes_start_with_ctrl_c_and_sigterm_blocked_until_they_set_their_own_handlers(
+        spiral_ssp, tmp_path, monkeypatch):
+    """A forked worker inherits the command's handlers, which raise KeyboardInterrupt: a signal in
+    the instant after the fork (a worker terminated as soon as it is started) would otherwise run
+    the command's own code on in the child (seen: a child that wrote the sweep's table and
+    reported a test)."""
+    from cosim.studies import local
+
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    real = local._die_with
+
+    def die_with(parent):  # the first thing a worker does
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        (masks / str(os.getpid())).write_text(",".join(str(int(s)) for s in blocked))
+        real(parent)
+
+    monkeypatch.setattr(local, "_die_with", die_with)
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    code, out, err = sweep(["sweep", "--system", spiral_ssp, "--vary", _radii(4), "--stop-time", "1", "--workers", "2",
+                            "--no-plot", "--no-progress", "--out", tmp_path / "masked"])
+    assert code == 0 and "4 of 4 cases finished" in out, err
+    found = [{int(v) for v in f.read_text().split(",") if v} for f in masks.iterdir()]
+    assert len(found) == 2 and all({signal.SIGINT, signal.SIGTERM} <= blocked for blocked in found), found
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before  # the command's own mask is as it was
+
+
 def test_ctrl_c_in_the_terminal_stops_the_command_and_its_workers_cleanly(spiral_ssp, tmp_path):
     """Ctrl-C reaches the whole foreground process group: the workers ignore it, the command
     stops, keeps its finished cases, ends its workers and says what to do."""

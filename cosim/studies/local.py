@@ -61,6 +61,9 @@ ALLOWED_FAILURES = 3
 #: Seconds a worker is given to end after it was asked to (or terminated) before it is killed.
 _END_TIMEOUT_S = 5.0
 
+#: The signals a worker process starts with blocked, until it has set its own handlers (below).
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
 #: What a worker sends once it has read the system (or could not); batches sent before wait in its pipe.
 _READY, _UNREADY = "auv-cosim-worker-ready", "auv-cosim-worker-unready"
 
@@ -136,7 +139,17 @@ class LocalWorkers:
         process = self._context.Process(target=_serve, args=(theirs, self._package.digest, str(self._archive),
                                                              os.getpid()),
                                         name=f"auv-cosim-worker-{self._serial}", daemon=True)
-        process.start()
+        # A forked child inherits the command's handlers of SIGINT and SIGTERM, which raise
+        # KeyboardInterrupt: a signal in the instant after the fork, before multiprocessing's
+        # child code is inside its try block (a worker terminated as soon as it is started,
+        # Ctrl-C at that moment), would raise it into the command's own code, running in the
+        # child. So the child starts with both blocked, and unblocks them in _serve once its own
+        # handlers are set; here they are blocked for the instant of the fork only.
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        try:
+            process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         theirs.close()
         return _Worker(process, ours, f"local {self._serial} (pid {process.pid})")
 
@@ -290,6 +303,7 @@ def _serve(conn: multiprocessing.connection.Connection, digest: str, archive: st
     _die_with(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked by LocalWorkers._start
     gc.freeze()  # what the command made before the fork is never collected here (nor copied by it)
     name = f"local {multiprocessing.current_process().name.rsplit('-', 1)[-1]} (pid {os.getpid()})"
     try:
