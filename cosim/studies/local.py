@@ -4,9 +4,9 @@
 has imported what a worker runs, so each is ready in milliseconds; elsewhere fresh
 interpreters) and drives them over one pipe each: it sends a worker one batch of cases
 (:class:`~cosim.studies.worker.BatchJob`) at a time and receives its
-:class:`~cosim.studies.worker.BatchOutcome`. Nothing else runs in the command or in the
-workers while the cases run: no scheduler, no event loop, no heartbeat, so on a machine whose
-cores all run cases the loops get the cores.
+:class:`~cosim.studies.worker.BatchOutcome`. The executor itself does nothing while the cases
+run (no scheduler, no event loop, no heartbeat, no thread), so on a machine whose cores all run
+cases the loops get the cores.
 
 It keeps the semantics of a sweep on Dask (:mod:`cosim.studies.on_dask`):
 
