@@ -37,12 +37,11 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
 
 
 def _check_cluster_options(args) -> None:
-    """Refuse --workers and --executor values that no sweep can use, before anything is made."""
-    if args.workers is not None and args.workers < 1:
-        raise CosimError(f"--workers {args.workers}: expected 1 or more worker processes")
-    if args.scheduler and args.executor == "local":
-        raise CosimError(f"--scheduler {args.scheduler} runs the sweep on Dask, not on 'local' workers: "
-                         f"leave out --executor local")
+    """Refuse --workers, --scheduler and --executor values that no sweep can use, before anything
+    is made (:func:`cosim.studies.sweep.resolve_executor`, which the sweep applies again)."""
+    from cosim.studies.sweep import resolve_executor
+
+    resolve_executor(args.workers, args.scheduler, args.executor)
 
 
 def add_parsers(sub) -> None:

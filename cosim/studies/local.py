@@ -104,7 +104,7 @@ class LocalWorkers:
     def __init__(self, package: SystemPackage, workers: int,
                  before_start: Callable[[], None] | None = None) -> None:
         self.workers = max(1, int(workers))
-        self._package = package
+        self._digest = package.digest
         self._context = multiprocessing.get_context(LOCAL_START_METHOD)
         self._before_start = before_start
         self._queue: deque[tuple[str, BatchJob]] = deque()
@@ -136,8 +136,8 @@ class LocalWorkers:
     def _start(self) -> _Worker:
         self._serial += 1
         ours, theirs = self._context.Pipe(duplex=True)
-        process = self._context.Process(target=_serve, args=(theirs, self._package.digest, str(self._archive),
-                                                             os.getpid()),
+        process = self._context.Process(target=_serve,
+                                        args=(theirs, self._serial, self._digest, str(self._archive), os.getpid()),
                                         name=f"auv-cosim-worker-{self._serial}", daemon=True)
         # A forked child inherits the command's handlers of SIGINT and SIGTERM, which raise
         # KeyboardInterrupt: a signal in the instant after the fork, before multiprocessing's
@@ -151,7 +151,7 @@ class LocalWorkers:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         theirs.close()
-        return _Worker(process, ours, f"local {self._serial} (pid {process.pid})")
+        return _Worker(process, ours, _worker_name(self._serial, process.pid))
 
     def _replace(self, worker: _Worker) -> None:
         """End ``worker`` (already dead, or ending) and start another in its place; go on with
@@ -297,7 +297,12 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
-def _serve(conn: multiprocessing.connection.Connection, digest: str, archive: str, parent: int) -> None:
+def _worker_name(serial: int, pid: int) -> str:
+    """How a worker is named in the table's ``worker`` column and in messages."""
+    return f"local {serial} (pid {pid})"
+
+
+def _serve(conn: multiprocessing.connection.Connection, serial: int, digest: str, archive: str, parent: int) -> None:
     """A worker process: read the system, say so, then run the batches the command sends until
     it sends None or goes away."""
     _die_with(parent)
@@ -305,7 +310,7 @@ def _serve(conn: multiprocessing.connection.Connection, digest: str, archive: st
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked by LocalWorkers._start
     gc.freeze()  # what the command made before the fork is never collected here (nor copied by it)
-    name = f"local {multiprocessing.current_process().name.rsplit('-', 1)[-1]} (pid {os.getpid()})"
+    name = _worker_name(serial, os.getpid())
     try:
         install_system(digest, Path(archive))
     except Exception as exc:

@@ -179,6 +179,20 @@ def table_columns(names: Sequence[str]) -> list[str]:
     return [ID, *names, "status", "error", *metric_columns(), "elapsed_s", "worker"]
 
 
+def resolve_executor(workers: int | None, scheduler: str | None, executor: str | None) -> str:
+    """The executor (one of :data:`EXECUTORS`) that ``run_sweep`` uses with these arguments;
+    :class:`SweepError` naming the option (``--workers``, ``--scheduler``, ``--executor``) that no
+    sweep can use."""
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers {workers}: expected 1 or more worker processes")
+    if executor is not None and executor not in EXECUTORS:
+        raise SweepError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if scheduler and executor not in (None, "dask"):
+        raise SweepError(f"--scheduler {scheduler} runs the sweep on Dask, not on {executor!r} workers: "
+                         f"leave out --executor {executor}")
+    return executor or ("dask" if scheduler else "local")
+
+
 def _start_workers(package: SystemPackage, executor: str, workers: int | None, scheduler: str | None, wanted: int,
                    before_start: Callable[[], None]):
     """The executor of a sweep (see the module doc), its workers up."""
@@ -253,13 +267,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
     """
     if settings.system_digest != package.digest:
         raise SweepError("the settings name another system than the package given")
-    executor = executor or ("dask" if scheduler else "local")
-    if executor not in EXECUTORS:
-        raise SweepError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
-    if workers is not None and workers < 1:
-        raise SweepError(f"workers {workers}: expected 1 or more worker processes")
-    if scheduler and executor != "dask":
-        raise SweepError(f"a scheduler address ({scheduler}) runs the sweep on Dask, not on {executor!r} workers")
+    executor = resolve_executor(workers, scheduler, executor)
     started = time.perf_counter()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -410,6 +418,7 @@ __all__ = [
     "column_types",
     "flatten",
     "metric_columns",
+    "resolve_executor",
     "run_sweep",
     "table_columns",
 ]
