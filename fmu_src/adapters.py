@@ -1,13 +1,14 @@
-"""The adapter logic of the three FMUs, independent of the FMI version.
+"""The adapter logic of the project's FMUs, independent of the FMI version.
 
-Each adapter (:class:`PlantAdapter`, :class:`ControllerAdapter`, :class:`ReferenceAdapter`)
-registers its variables from the port tuples of :mod:`fmu_src.interface` and the parameter
-tables of the pure packages, builds the pure model from the parameters, gathers inputs,
-calls the pure code and scatters outputs, and saves and restores its complete state. What
-differs between FMI 2.0 and FMI 3.0 (the variable classes, the names of the get/set calls,
-the log status) is supplied by a *binding* base class: :class:`fmu_src.slave.Fmi2Slave`
-(pythonfmu) or :class:`fmu_src.slave3.Fmi3Slave` (pythonfmu3). An FMU's slave class is then
-one line in its script, an adapter combined with a binding::
+Each adapter (:class:`PlantAdapter`, :class:`ControllerAdapter`, :class:`ReferenceAdapter`,
+:class:`OceanCurrentAdapter`) registers its variables from the port tuples of
+:mod:`fmu_src.interface` and the parameter tables of the pure packages, builds the pure
+model from the parameters, gathers inputs, calls the pure code and scatters outputs, and
+saves and restores its complete state. What differs between FMI 2.0 and FMI 3.0 (the
+variable classes, the names of the get/set calls, the log status) is supplied by a *binding*
+base class: :class:`fmu_src.slave.Fmi2Slave` (pythonfmu) or :class:`fmu_src.slave3.Fmi3Slave`
+(pythonfmu3). An FMU's slave class is then one line in its script, an adapter combined with
+a binding::
 
     class AUVPlant(PlantAdapter, Fmi2Slave)     # fmu_src/auv_plant.py
     class AUVPlant(PlantAdapter, Fmi3Slave)     # fmu_src/auv_plant_fmi3.py
@@ -30,6 +31,7 @@ from typing import Any
 
 from auv_model import AUVModel, PlantSettings, VehicleParameters, relative_velocity, settings_table
 from auv_model import parameter_table as vehicle_table
+from auv_model.current import CurrentParameters, OceanCurrent, current_table
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.kinetics import ZERO3
 from auv_model.tables import from_values, names
@@ -38,8 +40,8 @@ from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_ALL_OUTPUTS, PLANT_INPUTS,
-                        REFERENCE_OUTPUTS, TAU, V_C, described)
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, CURRENT, ETA0, NU0, PLANT_ALL_OUTPUTS,
+                        PLANT_INPUTS, REFERENCE_OUTPUTS, TAU, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
 START_VALUES_FILE = "start_values.json"
@@ -667,3 +669,44 @@ class ReferenceAdapter(AdapterCore):
 
     def _step(self, t: float, h: float) -> None:
         pass
+
+
+# ========================================================================= ocean current
+
+CURRENT_NAMES = names(CurrentParameters)
+
+
+class OceanCurrentAdapter(AdapterCore):
+    """Ocean current of :mod:`auv_model.current`; no inputs, outputs at t are the water's NED
+    velocity v_c(t) and its rate v_c_dot(t) (analytic), a function of time alone."""
+
+    description = ("Ocean current (NED): constant, rotating, and a seeded Gauss-Markov part on speed and "
+                   "direction drawn exactly on a fixed knot grid and interpolated C1")
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._out = self.register_ports(CURRENT, OUTPUT)
+        self.register_table(current_table(), CurrentParameters.check_value)
+
+    def _clear(self) -> None:
+        super()._clear()
+        self.current: OceanCurrent | None = None
+
+    def _initialize(self, keep_state: bool = False) -> None:
+        self.current = OceanCurrent(from_values(CurrentParameters, self.parameter_values(CURRENT_NAMES)))
+
+    def _refresh(self) -> None:
+        if self.current is None:  # initialization mode: a provisional current from the parameters as set
+            self._initialize()
+        v_c, v_c_dot = self.current.evaluate(self.time)
+        self._values[self._out] = (*v_c, *v_c_dot)
+
+    def _step(self, t: float, h: float) -> None:
+        pass
+
+    def _internal_state(self):
+        return None if self.current is None else self.current.state()
+
+    def _restore_internal_state(self, state) -> None:
+        if self.current is not None:
+            self.current.restore(state)

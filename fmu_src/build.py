@@ -1,4 +1,4 @@
-"""Build the three FMUs, as FMI 2.0 (pythonfmu) or FMI 3.0 (pythonfmu3) co-simulation FMUs,
+"""Build the project's FMUs, as FMI 2.0 (pythonfmu) or FMI 3.0 (pythonfmu3) co-simulation FMUs,
 and complete their modelDescription.xml.
 
 Both flavours are built from the same adapters (:mod:`fmu_src.adapters`), bound to pythonfmu
@@ -31,6 +31,7 @@ from lxml import etree
 import auv_model
 import controller
 from auv_model import parameter_table, settings_table
+from auv_model.current import current_table
 from controller import parameter_table as controller_table
 from controller.reference import reference_table
 
@@ -77,6 +78,7 @@ def _start_values(*tables) -> dict[str, object]:
 
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
+_CURRENT_PARAMS = tuple(r[0] for r in current_table())
 
 ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
@@ -109,11 +111,22 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {name: _REFERENCE_PARAMS for name in interface.REFERENCE_OUTPUTS},
         HERE / "spiral_reference_fmi3.py",
     ),
+    "OceanCurrent": AdapterSpec(
+        "OceanCurrent",
+        HERE / "ocean_current.py",
+        {name: () for name in interface.CURRENT},
+        {name: _CURRENT_PARAMS for name in interface.CURRENT},
+        HERE / "ocean_current_fmi3.py",
+    ),
 }
 
-UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table()),
+#: The FMUs of the spiral system, which :func:`build_all` builds.
+SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
+
+UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table(),
+                                                current_table()),
          "time": "s"}
-STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table())
+STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(), current_table())
 
 def base_unit_exponents(unit: str) -> dict[str, int]:
     """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
@@ -233,8 +246,8 @@ FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "slav
 
 def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object] | None = None,
               *, fmi_version: int = 2, native_layer: bool = True) -> Path:
-    """Build one of the three FMUs (``AUVPlant``, ``BacksteppingController``,
-    ``SpiralReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
+    """Build one of the project's FMUs (``AUVPlant``, ``BacksteppingController``,
+    ``SpiralReference``, ``OceanCurrent``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
     (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
     FMU with pythonfmu3.
 
@@ -353,15 +366,16 @@ def _start_value(model_name: str, name: str, default: object, value: object) -> 
 
 def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | None = None,
               *, fmi_version: int = 2, native_layer: bool = True) -> dict[str, Path]:
-    """Build the plant, controller and reference FMUs of one FMI version; returns {model name: path}.
+    """Build the FMUs of the spiral system (:data:`SPIRAL_MODELS`: the plant, controller and
+    reference) of one FMI version; returns {model name: path}.
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
     start_values = start_values or {}
-    if native_layer:  # without a compiler, say so once for the three FMUs
+    if native_layer:  # without a compiler, say so once for all the FMUs
         reason = unavailable_reason(fmi_version)
         if reason is not None:
             warn_unavailable(reason)
             native_layer = False
     return {name: build_fmu(name, out_dir, start_values.get(name), fmi_version=fmi_version, native_layer=native_layer)
-            for name in ADAPTERS}
+            for name in SPIRAL_MODELS}

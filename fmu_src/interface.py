@@ -85,12 +85,14 @@ def initial_state_table() -> tuple[tuple[str, float, str, str], ...]:
 def _parameter_tables() -> dict[str, tuple[tuple[str, object, str, str], ...]]:
     from auv_model import parameter_table, settings_table
     from controller import parameter_table as controller_table
+    from auv_model.current import current_table
     from controller.reference import reference_table
 
     return {
         "AUVPlant": parameter_table() + initial_state_table() + settings_table(),
         "BacksteppingController": controller_table() + parameter_table(),
         "SpiralReference": reference_table(),
+        "OceanCurrent": current_table(),
     }
 
 
