@@ -35,7 +35,7 @@ z down). Euler angles zyx: R = R_z(psi) R_y(theta) R_x(phi). Indices are 0-based
 from .current import CurrentParameters, OceanCurrent, current_table
 from .errors import AUVError, InfeasibleReferenceError, NonFiniteError, ParameterError, SingularityError
 from .integrators import rk4_integrate, rk4_step, step_count, substep_count
-from .kinematics import attitude_transform, eta_dot, kinematics_matrix, ned_to_body, rotation_matrix
+from .kinematics import attitude_transform, body_to_ned, eta_dot, kinematics_matrix, ned_to_body, rotation_matrix
 from .kinetics import ACTUATED, AUVModel, coriolis_from_mass, relative_velocity, skew
 from .parameters import (
     CANONICAL,
@@ -52,7 +52,7 @@ from .parameters import (
 __all__ = [
     "ACTUATED", "AUVError", "AUVModel", "CANONICAL", "COUPLINGS", "CurrentParameters", "InfeasibleReferenceError",
     "LAMBDA", "NonFiniteError", "OceanCurrent", "ParameterError", "PlantSettings", "SingularityError",
-    "VehicleParameters", "attitude_transform", "coriolis_from_mass", "current_table", "eta_dot",
+    "VehicleParameters", "attitude_transform", "body_to_ned", "coriolis_from_mass", "current_table", "eta_dot",
     "kinematics_matrix", "ned_to_body", "parameter_names", "parameter_table", "relative_velocity",
     "rk4_integrate", "rk4_step", "rotation_matrix", "settings_table", "skew", "step_count", "substep_count",
     "vehicle_variant",

@@ -83,6 +83,17 @@ def ned_to_body(phi: float, theta: float, psi: float, x: float, y: float, z: flo
     return (x2, cphi * y1 + sphi * z2, cphi * z2 - sphi * y1)
 
 
+def body_to_ned(phi: float, theta: float, psi: float, u: float, v: float, w: float) -> tuple[float, float, float]:
+    """R(Theta) [u, v, w]: a body-frame vector in NED (the linear part of :func:`eta_dot`)."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    v1 = cphi * v - sphi * w
+    w1 = sphi * v + cphi * w
+    u2 = cth * u + sth * w1
+    return (cpsi * u2 - spsi * v1, spsi * u2 + cpsi * v1, -sth * u + cth * w1)
+
+
 def eta_dot(eta, nu) -> tuple[float, float, float, float, float, float]:
     """J(eta) nu as six floats, without building J (the form used in the hot path)."""
     phi, theta, psi = eta[3], eta[4], eta[5]

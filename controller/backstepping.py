@@ -12,10 +12,12 @@ from typing import NamedTuple
 
 from auv_model import ACTUATED, AUVModel, CANONICAL, VehicleParameters
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.kinematics import check_theta
+from auv_model.kinematics import check_theta, ned_to_body
 
 from .guidance import guidance, wrap
 from .parameters import NOMINAL, ControllerParameters
+
+ZERO3 = (0.0, 0.0, 0.0)
 
 #: Names of the five tracking-differentiator states, in state-vector order.
 FILTER_STATES = ("theta_f", "theta_f_dot", "psi_f", "psi_f_dot", "u_f")
@@ -36,6 +38,12 @@ class ControlOutput(NamedTuple):
     r_d: float
     e: tuple[float, float, float]
     filter_derivative: tuple[float, float, float, float, float]
+    #: the velocity errors (e_u, e_q, e_r) the integrals integrate (m/s, rad/s)
+    velocity_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: tau before the actuator limits (equal to tau without saturate_tau)
+    demand: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: the current estimate the guidance used (NED, m/s; zeros without current estimation)
+    v_c_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class BacksteppingController:
@@ -76,14 +84,26 @@ class BacksteppingController:
 
     # -- filters ------------------------------------------------------------------------
 
-    def initial_filter_state(self, eta, nu, p_d, p_d_dot) -> tuple[float, float, float, float, float]:
+    def initial_filter_state(self, eta, nu, p_d, p_d_dot, nu_r=None, v_c_hat=None) -> tuple[float, float, float, float, float]:
         """z(t0): the filters start at the raw commands with zero rates."""
-        cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=float(eta[5]))
+        cmd = self._guidance(eta, self.velocity(nu, nu_r), p_d, p_d_dot, float(eta[5]), v_c_hat)
         return (cmd.theta_d, 0.0, cmd.psi_d, 0.0, cmd.u_d)
 
-    def _guidance(self, eta, nu, p_d, p_d_dot, psi_hold: float):
+    def velocity(self, nu, nu_r=None):
+        """The body velocity the law works with: nu over ground, or with ``current_estimation``
+        the water-relative (u_r, v_r, w_r) of ``nu_r`` and the rates of nu (``nu_r`` None: still
+        water, nu_r = nu_1)."""
+        if not self.params.current_estimation or nu_r is None:
+            return nu
+        return (nu_r[0], nu_r[1], nu_r[2], nu[3], nu[4], nu[5])
+
+    def _guidance(self, eta, nu, p_d, p_d_dot, psi_hold: float, v_c_hat=None):
+        """The guidance command for the law velocity ``nu``; with a current estimate ``v_c_hat``
+        (NED) the demanded velocity through the water is xi - v_c_hat."""
         c = self.params
         phi = 0.0 if c.five_dof else eta[3]
+        if v_c_hat is not None:
+            p_d_dot = (p_d_dot[0] - v_c_hat[0], p_d_dot[1] - v_c_hat[1], p_d_dot[2] - v_c_hat[2])
         return guidance(
             eta[:3], p_d, p_d_dot, phi, nu[1], nu[2], K=c.K, u_min=c.u_min, h_min=c.h_min,
             theta_max=c.theta_max, e_sat=self._e_sat, psi_hold=psi_hold,
@@ -91,12 +111,20 @@ class BacksteppingController:
 
     # -- control law --------------------------------------------------------------------
 
-    def evaluate(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, command=None) -> ControlOutput:
+    def evaluate(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, command=None, *, nu_r=None, current=None,
+                 integral=None, lead: float = 0.0) -> ControlOutput:
         """tau_a, diagnostics and the filter-state derivative for the given inputs and filter state.
 
         ``p_d_ddot`` is part of the interface (the reference provides it); the filtered
         derivative estimates do not need it. ``command``: the guidance command for these inputs
         when the caller has computed it already (:mod:`controller.sampling`).
+
+        With ``current_estimation`` the law works with the water-relative velocity ``nu_r``
+        (u_r, v_r, w_r; None: nu's) and the current estimate ``current`` = (v_c_hat, a_c_hat)
+        (NED; None: still water): the guidance demands xi - v_c_hat through the water and the model's
+        forces include -m R^T a_c_hat. With ``integral_action``, ``integral`` holds the
+        integrals chi of the velocity errors (None: zero), taken ``lead`` seconds ahead
+        (chi + lead e) as the sampled law evaluates the middle of a step.
         """
         c = self.params
         values = (*eta, *nu, *p_d, *p_d_dot)
@@ -104,8 +132,16 @@ class BacksteppingController:
             bad = [f"{n} = {x!r}" for n, x in zip(_INPUT_NAMES, values) if not math.isfinite(x)]
             raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
+        v_c_hat = a_c_hat = None
+        if c.current_estimation:
+            nu = self.velocity(nu, nu_r)
+            if current is not None:
+                v_c_hat, a_c_hat = current
 
-        cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_hold=psi_f) if command is None else command
+        if command is None:
+            cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_f, v_c_hat)
+        else:
+            cmd = command
 
         z_dot = self.filter_derivative(z, cmd.theta_d, cmd.psi_d, cmd.u_d)
         _, th_f_ddot, _, psi_f_ddot, u_f_dot = z_dot
@@ -119,15 +155,7 @@ class BacksteppingController:
         phi, theta, psi = eta[3], eta[4], eta[5]
         if c.five_dof:
             phi, p = 0.0, 0.0
-        cth = check_theta(theta)
-        sth = math.sin(theta)
-        cphi, sphi = math.cos(phi), math.sin(phi)
-        e_th = theta - th_r
-        e_psi = wrap(psi - psi_r)
-        A = th_f_dot - c.k_theta * e_th
-        B = psi_f_dot - c.k_psi * e_psi
-        q_d = cphi * A + sphi * cth * B
-        r_d = -sphi * A + cphi * cth * B
+        cth, sth, cphi, sphi, e_th, e_psi, A, B, q_d, r_d = self._attitude(phi, theta, psi, z, th_r, psi_r)
         # measured Euler rates [phi_dot, theta_dot, psi_dot] = T_Theta nu2
         qr = sphi * q + cphi * r
         phi_dot = 0.0 if c.five_dof else p + qr * sth / cth
@@ -153,16 +181,64 @@ class BacksteppingController:
         if c.cross_term:  # - G^-T [e_theta, e_psi]
             alpha_q -= cphi * e_th + sphi / cth * e_psi
             alpha_r -= -sphi * e_th + cphi / cth * e_psi
+        if c.integral_action:  # - k_i chi, the integrals taken ``lead`` seconds ahead
+            ki_u, ki_q, ki_r = c.k_i
+            chi_u, chi_q, chi_r = ZERO3 if integral is None else integral
+            alpha_u -= ki_u * (chi_u + lead * e_u)
+            alpha_q -= ki_q * (chi_q + lead * e_q)
+            alpha_r -= ki_r * (chi_r + lead * e_r)
         f = self.model.hydrodynamic_forces((u, v, w, p, q, r))
+        if a_c_hat is not None and any(a_c_hat):  # the force of the water's acceleration, -m R^T a_c
+            m = self.model.params.m
+            au, av, aw = ned_to_body(phi, theta, psi, a_c_hat[0], a_c_hat[1], a_c_hat[2])
+            f = (f[0] - m * au, f[1] - m * av, f[2] - m * aw, f[3], f[4], f[5])
         tau = self._diagonal_law(alpha_u, alpha_q, alpha_r, f) if self.diagonal_form else self._general_law(
             alpha_u, alpha_q, alpha_r, f
         )
+        demand = tau
         if c.saturate_tau:
             tau = tuple(min(max(t, -lim), lim) for t, lim in zip(tau, c.tau_max))
         return ControlOutput(
             tau, cmd.u_d, cmd.theta_d, cmd.psi_d, q_d, r_d, cmd.e,
-            z_dot,
+            z_dot, (e_u, e_q, e_r), demand, ZERO3 if v_c_hat is None else tuple(v_c_hat),
         )
+
+    def _attitude(self, phi: float, theta: float, psi: float, z, th_r: float, psi_r: float):
+        """The attitude backstepping step: (cos theta, sin theta, cos phi, sin phi, e_theta, e_psi,
+        A, B, q_d, r_d) for the attitude, the filter state z and the references th_r, psi_r."""
+        c = self.params
+        cth = check_theta(theta)
+        sth = math.sin(theta)
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        e_th = theta - th_r
+        e_psi = wrap(psi - psi_r)
+        A = z[1] - c.k_theta * e_th
+        B = z[3] - c.k_psi * e_psi
+        return cth, sth, cphi, sphi, e_th, e_psi, A, B, cphi * A + sphi * cth * B, -sphi * A + cphi * cth * B
+
+    def velocity_errors(self, eta, nu, z, command) -> tuple[float, float, float]:
+        """(e_u, e_q, e_r) of the law velocity ``nu`` (:meth:`velocity`) against the demand of
+        the guidance command ``command`` and the filter state z, without the rest of the law
+        (what the integrals of a sampled law integrate at the samples)."""
+        c = self.params
+        if c.command_filtered:
+            th_r, psi_r, u_r = z[0], z[2], z[4]
+        else:
+            th_r, psi_r, u_r = command.theta_d, command.psi_d, command.u_d
+        phi = 0.0 if c.five_dof else eta[3]
+        q_d, r_d = self._attitude(phi, eta[4], eta[5], z, th_r, psi_r)[8:]
+        return (nu[0] - u_r, nu[4] - q_d, nu[5] - r_d)
+
+    def integral_rate(self, errors, demand) -> tuple[float, float, float]:
+        """chi_dot for the velocity errors ``errors`` (e_u, e_q, e_r) and the law's ``demand``
+        (tau before the limits): the errors, except that a channel whose demand is at or beyond
+        the vehicle's limit tau_max (whether or not saturate_tau clips it) stops integrating in
+        the direction that would drive the demand further out (anti-windup). Zeros without
+        integral action."""
+        if not self.params.integral_action:
+            return ZERO3
+        return tuple(0.0 if abs(d) >= lim and d * e < 0.0 else e
+                     for e, d, lim in zip(errors, demand, self.params.tau_max))
 
     def advance_filters(self, z, theta_d: float, psi_d: float, u_d: float, h: float) -> tuple[float, float, float, float, float]:
         """z after h seconds with the raw commands held: the exact solution of the linear

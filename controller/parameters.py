@@ -68,6 +68,17 @@ class ControllerParameters:
         "(0 for Gauss-Seidel, 1 for Jacobi, libcosim and ecos); -1: detect (1 when the outputs are read "
         "before the inputs are set after a step, else 0)"
     )
+    current_estimation: bool = _g(
+        True, "", "estimate the ocean current from position, attitude and the water-relative velocity nu_r and "
+        "steer through the water (false: the law on the velocity over ground nu, as in still water)"
+    )
+    omega_c: float = _g(0.5, "rad/s", "bandwidth of the current observer (a triple pole at -omega_c)")
+    integral_action: bool = _g(
+        True, "", "integral action on the surge, pitch-rate and yaw-rate errors (rejects model error)"
+    )
+    k_i_u: float = _g(1.0, "1/s2", "integral gain of the surge-velocity loop (0: none)", "k_i.u")
+    k_i_q: float = _g(1.0, "1/s2", "integral gain of the pitch-rate loop (0: none)", "k_i.q")
+    k_i_r: float = _g(1.0, "1/s2", "integral gain of the yaw-rate loop (0: none)", "k_i.r")
     divergence_speed: float = _g(
         10.0, "m/s", "the closed loop counts as diverged when a body speed (m/s) or rate (rad/s) exceeds this "
         "and twice the fastest of the start (the nominal vehicle cruises at 1 m/s); 0: no check"
@@ -99,6 +110,11 @@ class ControllerParameters:
     def tau_max(self) -> tuple[float, float, float]:
         return (self.tau_max_X, self.tau_max_M, self.tau_max_N)
 
+    @property
+    def k_i(self) -> tuple[float, float, float]:
+        """The integral gains (k_i.u, k_i.q, k_i.r), all 0 without integral action."""
+        return (self.k_i_u, self.k_i_q, self.k_i_r) if self.integral_action else (0.0, 0.0, 0.0)
+
     def replace(self, **changes: Any) -> "ControllerParameters":
         return dataclasses.replace(self, **changes)
 
@@ -124,6 +140,9 @@ def _checked(f: dataclasses.Field, value: Any) -> Any:
                 f"controller parameter input_delay_steps must be a whole number from 0 to {MAX_INPUT_DELAY}, "
                 f"or -1 (detect), got {value}"
             )
+    elif name.startswith("k_i."):
+        if value < 0.0:
+            raise ParameterError(f"controller parameter {name} must be >= 0 (0: no integral action in that loop), got {value}")
     elif name != "e_sat" and value <= 0.0:
         raise ParameterError(f"controller parameter {name} must be > 0, got {value}")
     if name == "theta_max" and not value < math.pi / 2:

@@ -36,13 +36,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from auv_model.integrators import rk4_step
-
 from auv_model.errors import NonFiniteError
+from auv_model.integrators import rk4_step
+from auv_model.kinematics import ned_to_body
+from auv_model.kinetics import relative_velocity
 
 from .backstepping import _INPUT_NAMES as INPUT_NAMES
 from .backstepping import BacksteppingController
 from .guidance import wrap
+from .observer import CurrentObserver, ObserverState, water_track
 
 Vector3 = tuple[float, float, float]
 
@@ -55,34 +57,83 @@ class Ramp(NamedTuple):
 
 
 class SampledLaw:
-    """Sampling compensation around a :class:`~controller.backstepping.BacksteppingController`."""
+    """Sampling compensation around a :class:`~controller.backstepping.BacksteppingController`.
+
+    With ``current_estimation`` the controller's model of the vehicle moves in the estimated
+    current (v_c_hat + a_c_hat s over the step, :meth:`auv_model.AUVModel.derivative_in_current`)
+    from the over-ground velocity that nu_r and the estimate imply; with ``integral_action``
+    the disturbance estimate k_i chi is added to its surge, pitch and yaw accelerations.
+    """
 
     def __init__(self, law: BacksteppingController) -> None:
         self.law = law
         c = law.params
         self._gains = (c.k_u, c.k_q, c.k_r)
+        self._k_i = c.k_i
+        self._estimating = c.current_estimation
         self._derivative = law.model.derivative_list
+        self._derivative_in_current = law.model.derivative_in_current
         self._transition = law.filter_transition
         self._lag = 2.0 * c.zeta_f / c.omega_f  # the second-order filters' lag behind a ramp, per unit rate
         self._inv_omega_u = 1.0 / c.omega_u
+        self.predicted: list[float] | None = None  # the state predicted for the middle of the last step
 
     # -- prediction ---------------------------------------------------------------------
 
-    def _predict(self, x: list[float], tau, h: float) -> list[float]:
+    def _dynamics(self, current, integral):
+        """The controller's model as x_dot = g(s, x, tau), s the time since the current
+        estimate ``current`` = (v_c_hat, a_c_hat) (None: still water), with the disturbance
+        estimate k_i chi of ``integral`` on the actuated accelerations (None: none); None when
+        it is the plain still-water model (the exact code path of the law without either)."""
+        k_i = self._k_i
+        disturbance = None if integral is None or not any(k_i) else tuple(k * x for k, x in zip(k_i, integral))
+        if current is None and disturbance is None:
+            return None
+        if current is None:
+            f = self._derivative
+            base = lambda s, x, tau: f(x, tau)  # noqa: E731
+        else:
+            (vx, vy, vz), a = current
+            ax, ay, az = a
+            fc = self._derivative_in_current
+            base = lambda s, x, tau: fc(x, tau, (vx + ax * s, vy + ay * s, vz + az * s), a)  # noqa: E731
+        if disturbance is None:
+            return base
+        du, dq, dr = disturbance
+
+        def disturbed(s, x, tau):
+            out = base(s, x, tau)
+            out[6] += du
+            out[10] += dq
+            out[11] += dr
+            return out
+
+        return disturbed
+
+    def _predict(self, x: list[float], tau, h: float, dynamics=None, s0: float = 0.0) -> list[float]:
         """x after h seconds with tau held, by the controller's model (the midpoint rule, a
         two-stage Runge-Kutta step; a cheaper Euler step for the velocities loses the large
-        transients at h = 0.5 s)."""
-        f = self._derivative
-        d = f(x, tau)
+        transients at h = 0.5 s); ``dynamics`` from :meth:`_dynamics` at the time ``s0`` after
+        its current estimate (None: the still-water model)."""
         q = 0.5 * h
-        d = f([a + q * b for a, b in zip(x, d)], tau)
+        if dynamics is None:
+            f = self._derivative
+            d = f(x, tau)
+            d = f([a + q * b for a, b in zip(x, d)], tau)
+        else:
+            d = dynamics(s0, x, tau)
+            d = dynamics(s0 + q, [a + q * b for a, b in zip(x, d)], tau)
         return [a + h * b for a, b in zip(x, d)]
 
-    def _replay(self, x: list[float], applied, h: float) -> list[float]:
+    def _replay(self, x: list[float], applied, h: float, dynamics=None) -> list[float]:
         """x carried over the steps whose outputs ``applied`` were held (one RK4 step each)."""
-        f = self._derivative
-        for tau in applied:
-            x = rk4_step(lambda _t, s, tau=tau: f(s, tau), 0.0, x, h)
+        if dynamics is None:
+            f = self._derivative
+            for tau in applied:
+                x = rk4_step(lambda _t, s, tau=tau: f(s, tau), 0.0, x, h)
+            return x
+        for j, tau in enumerate(applied):
+            x = rk4_step(lambda s, y, tau=tau: dynamics(s, y, tau), j * h, x, h)
         return x
 
     @staticmethod
@@ -99,53 +150,95 @@ class SampledLaw:
         return Ramp((c0.theta_d, c0.psi_d, c0.u_d),
                     ((c1.theta_d - c0.theta_d) / dt, wrap(c1.psi_d - c0.psi_d) / dt, (c1.u_d - c0.u_d) / dt))
 
+    def _state(self, eta, nu, nu_r, current) -> list[float]:
+        """The model's state [eta, nu]: with current estimation, the over-ground velocity that
+        the water-relative nu_r and the current estimate imply (nu_r1 + R^T v_c_hat)."""
+        if not self._estimating:
+            return [*eta, *nu]
+        cu, cv, cw = (0.0, 0.0, 0.0) if current is None else ned_to_body(eta[3], eta[4], eta[5], *current[0])
+        return [*eta, nu_r[0] + cu, nu_r[1] + cv, nu_r[2] + cw, nu[3], nu[4], nu[5]]
+
+    def _law_velocity(self, x, current):
+        """(nu of x, nu_r of x in the estimated current ``current``, the estimate v_c_hat)."""
+        if not self._estimating:
+            return x[6:], None, None
+        v_c = None if current is None else current[0]
+        return x[6:], relative_velocity(x, x[6:], v_c), v_c
+
+    @staticmethod
+    def _carried(current, s: float):
+        """The current estimate carried ``s`` seconds ahead with its rate."""
+        if current is None or s == 0.0:
+            return current
+        (vx, vy, vz), a = current
+        return (vx + a[0] * s, vy + a[1] * s, vz + a[2] * s), a
+
     # -- the output and the filters -----------------------------------------------------
 
-    def output(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, applied, delay: int = 0):
+    def output(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, applied, delay: int = 0, *,
+               nu_r=None, current=None, integral=None):
         """(output, ramp) for the step [t, t + h] that starts now.
 
-        ``eta`` ... ``p_d_ddot`` are the inputs, ``delay`` steps old (0: taken at t); ``z`` the
-        filter state at t; ``applied`` the outputs held over the last steps, oldest first: at
-        least ``delay`` of them, or none (then ``delay`` must be 0 and the uncompensated law at
-        the inputs is the first guess). The filters' ramp runs through the commands at the
-        inputs (carried to t) and at the predicted middle of the step. The diagnostics of the output are those of the law at the middle of the step, except
-        the position error e, which is the measured one.
+        ``eta`` ... ``p_d_ddot`` and ``nu_r`` are the inputs, ``delay`` steps old (0: taken at
+        t); ``z`` the filter state at t; ``applied`` the outputs held over the last steps,
+        oldest first: at least ``delay`` of them, or none (then ``delay`` must be 0 and the
+        uncompensated law at the inputs is the first guess). ``current`` is the current
+        estimate (v_c_hat, a_c_hat) at the inputs' time, ``integral`` the integrals chi at t.
+        The filters' ramp runs through the commands at the inputs (carried to t) and at the
+        predicted middle of the step. The diagnostics of the output are those of the law at
+        the middle of the step, except the position error e (the measured one) and v_c_hat
+        (the estimate at t) and the velocity errors (those at t, which the integrals integrate).
         """
         law = self.law
-        x = [*eta, *nu]
+        x = self._state(eta, nu, nu_r, current)
         e = (eta[0] - p_d[0], eta[1] - p_d[1], eta[2] - p_d[2])
+        dynamics = self._dynamics(current if self._estimating else None, integral)
         if delay:
-            x = self._replay(x, applied[-delay:], h)
+            x = self._replay(x, applied[-delay:], h, dynamics)
             p_d, p_d_dot = self._reference(p_d, p_d_dot, p_d_ddot, delay * h)
+        now = self._carried(current, delay * h)
+        nu0, nu_r0, v_c0 = self._law_velocity(x, now)
         if applied:
             guess = applied[-1]
         else:
-            guess = law.evaluate(x[:6], x[6:], p_d, p_d_dot, p_d_ddot, z).tau
+            guess = law.evaluate(x[:6], nu0, p_d, p_d_dot, p_d_ddot, z, nu_r=nu_r0, current=now, integral=integral).tau
         hh = 0.5 * h
-        xm = self._predict(x, guess, hh)
+        xm = self.predicted = self._predict(x, guess, hh, dynamics, delay * h)
         pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
-        eta_m, nu_m = xm[:6], xm[6:]
-        gm = law._guidance(eta_m, nu_m, pm, vm, psi_hold=z[2])
-        g0 = law._guidance(x[:6], x[6:], p_d, p_d_dot, psi_hold=z[2])
+        middle = self._carried(now, hh)
+        eta_m, (nu_m, nu_r_m, v_c_m) = xm[:6], self._law_velocity(xm, middle)
+        gm = law._guidance(eta_m, law.velocity(nu_m, nu_r_m), pm, vm, z[2], v_c_m)
+        g0 = law._guidance(x[:6], law.velocity(nu0, nu_r0), p_d, p_d_dot, z[2], v_c0)
         ramp = self._ramp(g0, gm, hh)
-        out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh), gm)
-        # the implicit correction (a convex combination: within the actuator limits when the law clips)
+        out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh), gm,
+                           nu_r=nu_r_m, current=middle, integral=integral, lead=hh)
+        # the implicit correction (a convex combination: within the actuator limits when the law
+        # clips); an integral adds k_i h/2 to the rate at which the middle's error follows tau
         X, M, N = out.tau
-        ku, kq, kr = self._gains
-        cu, cq, cr = hh * ku, hh * kq, hh * kr
+        (ku, kq, kr), (iu, iq, ir) = self._gains, self._k_i
+        cu, cq, cr = hh * (ku + iu * hh), hh * (kq + iq * hh), hh * (kr + ir * hh)
         tau = ((X + cu * guess[0]) / (1.0 + cu), (M + cq * guess[1]) / (1.0 + cq), (N + cr * guess[2]) / (1.0 + cr))
-        return out._replace(tau=tau, e=e), ramp
+        out = out._replace(tau=tau, e=e)
+        if v_c0 is not None:
+            out = out._replace(v_c_hat=tuple(v_c0))
+        if integral is not None:  # the integrals advance with the errors at the sample, not at the middle
+            out = out._replace(velocity_error=law.velocity_errors(x[:6], law.velocity(nu0, nu_r0), z, g0))
+        return out, ramp
 
-    def ramp(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, tau) -> Ramp:
+    def ramp(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, tau, *, nu_r=None, current=None,
+             integral=None) -> Ramp:
         """The command ramp over [t, t + h] for inputs taken at t with ``tau`` held (for the
         filters when the inputs changed after the output was given): through the commands at
         t and at the predicted middle of the step."""
         law = self.law
         hh = 0.5 * h
-        xm = self._predict([*eta, *nu], tau, hh)
+        x = self._state(eta, nu, nu_r, current)
+        xm = self._predict(x, tau, hh, self._dynamics(current if self._estimating else None, integral))
         pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
-        g0 = law._guidance(eta, nu, p_d, p_d_dot, psi_hold=z[2])
-        gm = law._guidance(xm[:6], xm[6:], pm, vm, psi_hold=z[2])
+        nu0, nu_r0, v_c0 = self._law_velocity(x, current)
+        nu_m, nu_r_m, v_c_m = self._law_velocity(xm, self._carried(current, hh))
+        g0 = law._guidance(x[:6], law.velocity(nu0, nu_r0), p_d, p_d_dot, z[2], v_c0)
+        gm = law._guidance(xm[:6], law.velocity(nu_m, nu_r_m), pm, vm, z[2], v_c_m)
         return self._ramp(g0, gm, hh)
 
     def advance_filters(self, z, ramp: Ramp, h: float) -> tuple[float, float, float, float, float]:
@@ -193,8 +286,9 @@ class DivergenceWatch:
         self.t_low = self.e_low = None
         self.limit: float | None = None  # the limit in force: also at least twice the start's speeds
 
-    def check(self, t: float, eta, nu, p_d, h: float | None, compensated: bool) -> None:
-        """Raise :class:`DivergedError` if a speed or rate exceeds the limit (the inputs are finite).
+    def check(self, t: float, eta, nu, p_d, h: float | None, compensated: bool, ahead: float = 0.0) -> None:
+        """Raise :class:`DivergedError` if a speed or rate exceeds the limit (the inputs are finite);
+        ``ahead`` > 0: the speeds are the controller's prediction for that much later.
 
         The limit is ``speed_limit``, or twice the largest speed or rate of the first inputs
         seen if that is more: a start the user chose fast is not a divergence."""
@@ -209,9 +303,10 @@ class DivergenceWatch:
             step = "the step" if h is None else f"the step h = {h:.6g} s"
             hint = ("" if compensated else
                     "; the sampling compensation (compensate_sampling = true) extends the stable range")
+            when = "" if not ahead else f" the controller predicts for t = {t + ahead:.6g} s with its last output"
             raise DivergedError(
                 f"the closed loop diverged: at t = {t:.6g} s the position error is {e:.3g} m and the largest speed "
-                f"or rate {fast:.3g} (m/s, rad/s) exceeds {limit:g} (divergence_speed){since}; {step} is likely too "
+                f"or rate{when} {fast:.3g} (m/s, rad/s) exceeds {limit:g} (divergence_speed){since}; {step} is likely too "
                 f"large for the controller's gains and filters (omega_f h = "
                 f"{'?' if h is None else format(h * self.omega_f, '.3g')}): use a smaller step{hint}"
             )
@@ -229,14 +324,45 @@ class DivergedError(ValueError):
     """The closed loop diverged (raised by :class:`DivergenceWatch`)."""
 
 
+class Given(NamedTuple):
+    """What :meth:`DigitalController.output` gives for a step, and :meth:`DigitalController.step`
+    holds over it."""
+
+    z: tuple  # the filter state at t
+    out: object  # the ControlOutput held over the step
+    ramp: Ramp | None  # the filters' command ramp (None: to be computed)
+    inputs: tuple  # (eta, nu, p_d, p_d_dot, p_d_ddot, nu_r) the output was computed from
+    t: float  # the time of the output
+    observer: ObserverState | None  # the current observer after the inputs' measurement
+
+
+NU_R_NAMES = ("nu_r.u", "nu_r.v", "nu_r.w")
+
+
+def _checked_inputs(eta, nu, p_d, p_d_dot, nu_r):
+    """``nu_r`` after checking that the controller's inputs are finite (NonFiniteError naming
+    those that are not); nu_1 for ``nu_r`` None (still water)."""
+    values = (*eta, *nu, *p_d, *p_d_dot, *(() if nu_r is None else nu_r))
+    if not math.isfinite(sum(values)):
+        bad = [f"{n} = {x!r}" for n, x in zip(INPUT_NAMES + NU_R_NAMES, values) if not math.isfinite(x)]
+        raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
+    return (nu[0], nu[1], nu[2]) if nu_r is None else nu_r
+
+
 class DigitalController:
     """The controller as a sampled-data component: what the controller FMU runs, and the pure
     sampled loop with it, so that both compute the same numbers.
 
     :meth:`output` gives the output for the step that starts at the current time (from the
-    current inputs); :meth:`step` advances the filters over the step with the output held.
-    With ``compensate_sampling`` false the output is the law at the inputs and the filters
-    are driven by its commands held (the continuous law evaluated at the sample instants).
+    current inputs); :meth:`step` advances the filters, the current observer and the
+    integrals over the step with the output held. With ``compensate_sampling`` false the
+    output is the law at the inputs, the filters are driven by its commands held and the
+    integrals advance by its velocity errors (the continuous law evaluated at the sample
+    instants). With it, the law at the middle of the step takes the integrals carried there
+    with the predicted errors, and the integrals advance by the errors measured at the sample:
+    those at the middle are predictions by the controller's model, which a plant unlike that
+    model does not follow (a bias of order h). The observer takes each measurement once, at the time it was made (inputs one step
+    old were taken at the previous step).
     """
 
     def __init__(self, law: BacksteppingController) -> None:
@@ -248,49 +374,85 @@ class DigitalController:
         self.applied: list = []  # outputs held over the last steps, oldest first (at most max(delay, 1))
         self.h = c.sample_time or None  # the step assumed for the next output
         self.watch = DivergenceWatch(c.omega_f, c.divergence_speed)
+        self.observer = CurrentObserver(c.omega_c) if c.current_estimation else None
+        self.chi: tuple | None = (0.0, 0.0, 0.0) if c.integral_action else None  # the velocity errors' integrals
 
-    def output(self, t: float, eta, nu, p_d, p_d_dot, p_d_ddot, *, stale: bool = False):
-        """(filter state, output, ramp or None, inputs) for the step from t; the inputs as they are now.
+    def _measured(self, t: float, eta, nu_r) -> ObserverState | None:
+        """The observer after the measurement (eta, nu_r) taken at t (None without estimation)."""
+        if self.observer is None:
+            return None
+        if self.law.params.five_dof:
+            eta = (eta[0], eta[1], eta[2], 0.0, eta[4], eta[5])
+        return self.observer.corrected(t, eta, water_track(eta, nu_r))
+
+    def output(self, t: float, eta, nu, p_d, p_d_dot, p_d_ddot, nu_r=None, *, stale: bool = False) -> Given:
+        """The output for the step from t, from the inputs as they are now (``nu_r``: the
+        water-relative velocity; None: still water, nu_r = nu_1).
 
         ``stale`` says that the inputs were not set since the last step (a Jacobi master reads
         the outputs before it sets the inputs): with ``input_delay_steps`` = -1 (detect) the
         inputs are then taken as one step old, else as current.
         """
         law = self.law
-        if not math.isfinite(sum(eta) + sum(nu) + sum(p_d) + sum(p_d_dot)):
-            values = (*eta, *nu, *p_d, *p_d_dot)
-            bad = [f"{n} = {x!r}" for n, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
-            raise NonFiniteError(f"controller input(s) {', '.join(bad)}: each must be a finite number")
+        nu_r = _checked_inputs(eta, nu, p_d, p_d_dot, nu_r)
         self.watch.check(t, eta, nu, p_d, self.h, self.sampled is not None)
-        z = self.z if self.z is not None else law.initial_filter_state(eta, nu, p_d, p_d_dot)
-        inputs = (eta, nu, p_d, p_d_dot, p_d_ddot)
+        delay = min(int(stale) if self.delay < 0 else self.delay, len(self.applied)) if self.h is not None else 0
+        measured = t - delay * self.h if delay else t
+        observer = self._measured(measured, eta, nu_r)
+        current = None if observer is None else observer.current(measured)
+        z = self.z if self.z is not None else law.initial_filter_state(
+            eta, nu, p_d, p_d_dot, nu_r, None if current is None else current[0])
+        inputs = (eta, nu, p_d, p_d_dot, p_d_ddot, nu_r)
         if self.sampled is None or self.h is None:
-            out, ramp = law.evaluate(eta, nu, p_d, p_d_dot, p_d_ddot, z), None
+            out, ramp = law.evaluate(eta, nu, p_d, p_d_dot, p_d_ddot, z, nu_r=nu_r, current=current,
+                                     integral=self.chi), None
         else:
-            delay = min(int(stale) if self.delay < 0 else self.delay, len(self.applied))
-            out, ramp = self.sampled.output(eta, nu, p_d, p_d_dot, p_d_ddot, z, self.h, self.applied, delay)
+            out, ramp = self.sampled.output(eta, nu, p_d, p_d_dot, p_d_ddot, z, self.h, self.applied, delay,
+                                            nu_r=nu_r, current=current, integral=self.chi)
+            # a loop can leave any physical range within one long step: the prediction tells first
+            xm = self.sampled.predicted
+            self.watch.check(t, xm[:6], xm[6:], p_d, self.h, True, ahead=(delay + 0.5) * self.h)
         self.watch.record(t, out.e)
-        return z, out, ramp, inputs
+        return Given(z, out, ramp, inputs, t, observer)
 
-    def step(self, h: float, given, inputs=None) -> None:
+    def step(self, h: float, given: Given, inputs=None) -> None:
         """Advance over [t, t + h] with the output ``given`` (as :meth:`output` returned it) held.
 
-        ``inputs`` (eta, nu, p_d, p_d_dot, p_d_ddot) are the inputs at t when they differ from
-        those the output was computed from (a master that sets them after reading the outputs):
-        the filters then follow the commands of the current inputs.
+        ``inputs`` (eta, nu, p_d, p_d_dot, p_d_ddot, nu_r) are the inputs at t when they differ
+        from those the output was computed from (a master that sets them after reading the
+        outputs): the filters then follow the commands of the current inputs, and the observer
+        takes their measurement.
         """
-        z, out, ramp, seen = given
+        z, out, ramp, seen, t, observer = given
         law = self.law
+        if inputs is not None:
+            eta, nu, p_d, p_d_dot, p_d_ddot, nu_r = inputs
+            inputs = (eta, nu, p_d, p_d_dot, p_d_ddot, _checked_inputs(eta, nu, p_d, p_d_dot, nu_r))
+            observer = self._measured(t, inputs[0], inputs[5])
+        current = None if observer is None else observer.current(t)
         if inputs is not None and self.z is None:  # the filters start at the commands of these inputs
-            z = law.initial_filter_state(*inputs[:4])
+            z = law.initial_filter_state(*inputs[:4], inputs[5], None if current is None else current[0])
         if self.sampled is None:
             if inputs is not None:
-                out = law.evaluate(*inputs, z)
+                out = law.evaluate(*inputs[:5], z, nu_r=inputs[5], current=current, integral=self.chi)
             self.z = law.advance_filters(z, out.theta_d, out.psi_d, out.u_d, h)
         else:
             if inputs is not None or ramp is None:  # (ramp None: the first output, before h was known)
-                ramp = self.sampled.ramp(*(seen if inputs is None else inputs), z, h, out.tau)
+                source = seen if inputs is None else inputs  # (taken at t: the first output has no delay)
+                ramp = self.sampled.ramp(*source[:5], z, h, out.tau, nu_r=source[5], current=current,
+                                         integral=self.chi)
             self.z = self.sampled.advance_filters(z, ramp, h)
+        if self.chi is not None:
+            errors = out.velocity_error
+            if inputs is not None and self.sampled is not None:  # the errors of the current inputs
+                eta, nu, p_d, p_d_dot, _, nu_r = inputs
+                velocity = law.velocity(nu, nu_r)
+                command = law._guidance(eta, velocity, p_d, p_d_dot, z[2], None if current is None else current[0])
+                errors = law.velocity_errors(eta, velocity, z, command)
+            rate = law.integral_rate(errors, out.demand)
+            self.chi = (self.chi[0] + h * rate[0], self.chi[1] + h * rate[1], self.chi[2] + h * rate[2])
+        if observer is not None:
+            self.observer.commit(observer)
         self.applied.append(out.tau)
         del self.applied[: -max(self.delay, 1)]
         self.h = h
@@ -299,11 +461,18 @@ class DigitalController:
 
     def state(self) -> dict:
         w = self.watch
+        observer = None if self.observer is None or self.observer.state is None else [
+            self.observer.state.t, *(list(x) for x in self.observer.state[1:])]
         return {"z": None if self.z is None else list(self.z), "applied": [list(t) for t in self.applied],
-                "h": self.h, "watch": [w.e_min, w.t_low, w.e_low, w.limit]}
+                "h": self.h, "watch": [w.e_min, w.t_low, w.e_low, w.limit], "observer": observer,
+                "chi": None if self.chi is None else list(self.chi)}
 
     def restore(self, state: dict) -> None:
         self.z = None if state["z"] is None else tuple(state["z"])
         self.applied = [tuple(t) for t in state["applied"]]
         self.h = state["h"]
         self.watch.e_min, self.watch.t_low, self.watch.e_low, self.watch.limit = state["watch"]
+        if self.observer is not None:
+            self.observer.restore(state.get("observer"))
+        if self.chi is not None and state.get("chi") is not None:
+            self.chi = tuple(float(x) for x in state["chi"])

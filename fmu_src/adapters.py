@@ -40,7 +40,7 @@ from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, CURRENT, ETA0, NU0, PLANT_ALL_OUTPUTS,
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, CURRENT, ETA0, NU0, PLANT_OUTPUTS,
                         PLANT_INPUTS, REFERENCE_OUTPUTS, TAU, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
@@ -471,7 +471,7 @@ class PlantAdapter(AdapterCore):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._in = self.register_ports(PLANT_INPUTS, INPUT)
-        self._out = self.register_ports(PLANT_ALL_OUTPUTS, OUTPUT)
+        self._out = self.register_ports(PLANT_OUTPUTS, OUTPUT)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
         self._x0 = [self._register(n, 0.0, PARAMETER, described(n)) for n in ETA0 + NU0]
         for vr, name in zip(self._x0, ETA0 + NU0):
@@ -594,8 +594,9 @@ class ControllerAdapter(AdapterCore):
         self._fresh = True
 
     def _inputs(self):
+        """(eta, nu, p_d, p_d_dot, p_d_ddot, nu_r), as :meth:`DigitalController.output` takes them."""
         x = self._values[self._in]
-        return x[0:6], x[6:12], x[12:15], x[15:18], x[18:21]
+        return x[0:6], x[6:12], x[15:18], x[18:21], x[21:24], x[12:15]
 
     def _evaluate(self):
         """DigitalController.output for the current inputs, computed once per input change."""
@@ -611,7 +612,7 @@ class ControllerAdapter(AdapterCore):
             self._initialize()
         out = self._evaluate()[1]
         values = self._values
-        values[self._out] = (*out.tau, out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e)
+        values[self._out] = (*out.tau, out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e, *out.v_c_hat)
 
     def _step(self, t: float, h: float) -> None:
         if self._stale is not None and self._fresh:

@@ -84,9 +84,9 @@ ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
         "AUVPlant",
         HERE / "auv_plant.py",
-        {name: () for name in interface.PLANT_ALL_OUTPUTS},
+        {name: () for name in interface.PLANT_OUTPUTS},
         {
-            **{name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
+            **{name: (name0,) for name, name0 in zip(interface.ETA + interface.NU, interface.ETA0 + interface.NU0)},
             # nu_r = nu_1 - R(phi, theta, psi)^T v_c; surge does not depend on the roll angle
             "nu_r.u": ("eta0.theta", "eta0.psi", "nu0.u", *interface.V_C),
             "nu_r.v": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *interface.V_C),
@@ -100,6 +100,8 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {
             **{name: interface.CONTROLLER_INPUTS for name in interface.CONTROLLER_OUTPUTS},
             **{f"e.{c}": (f"eta.{c}", f"p_d.{c}") for c in "xyz"},
+            # the current observer: position, attitude and the water-relative velocity
+            **{name: interface.ETA + interface.NU_R for name in interface.V_C_HAT},
         },
         {name: interface.CONTROLLER_INPUTS + _ALL_CONTROLLER_PARAMS for name in interface.CONTROLLER_OUTPUTS},
         HERE / "backstepping_controller_fmi3.py",

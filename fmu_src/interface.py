@@ -19,12 +19,11 @@ V_C_DOT = ("v_c_dot.x", "v_c_dot.y", "v_c_dot.z")
 CURRENT = V_C + V_C_DOT
 NU_R = ("nu_r.u", "nu_r.v", "nu_r.w")
 PLANT_INPUTS = TAU + CURRENT
-#: The plant's state outputs (the vehicle's motion over ground), read by the controller.
-PLANT_OUTPUTS = ETA + NU
-#: Every output of the plant: the state and the velocity through the water.
-PLANT_ALL_OUTPUTS = PLANT_OUTPUTS + NU_R
+#: The plant's outputs, all read by the controller: its motion over ground and through the water.
+PLANT_OUTPUTS = ETA + NU + NU_R
 CONTROLLER_INPUTS = PLANT_OUTPUTS + REFERENCE_OUTPUTS
-CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
+V_C_HAT = ("v_c_hat.x", "v_c_hat.y", "v_c_hat.z")
+CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z") + V_C_HAT
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
 
 ETA0 = ("eta0.x", "eta0.y", "eta0.z", "eta0.phi", "eta0.theta", "eta0.psi")
@@ -42,6 +41,7 @@ UNITS = {
     "p_d_ddot.x": "m/s2", "p_d_ddot.y": "m/s2", "p_d_ddot.z": "m/s2",
     "u_d": "m/s", "theta_d": "rad", "psi_d": "rad", "q_d": "rad/s", "r_d": "rad/s",
     "e.x": "m", "e.y": "m", "e.z": "m",
+    "v_c_hat.x": "m/s", "v_c_hat.y": "m/s", "v_c_hat.z": "m/s",
 }
 UNITS.update({n0: UNITS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -68,6 +68,8 @@ DESCRIPTIONS = {
     "psi_d": "desired yaw angle (guidance)", "q_d": "desired pitch rate (attitude backstepping)",
     "r_d": "desired yaw rate (attitude backstepping)",
     "e.x": "position error x - x_d", "e.y": "position error y - y_d", "e.z": "position error z - z_d",
+    "v_c_hat.x": "estimated ocean current, north (NED)", "v_c_hat.y": "estimated ocean current, east (NED)",
+    "v_c_hat.z": "estimated ocean current, down (NED)",
 }
 DESCRIPTIONS.update({n0: "initial " + DESCRIPTIONS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 

@@ -74,8 +74,8 @@ def faulty_plant(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("faulty")
     fmu = Path(FmuBuilder.build_FMU(script, dest=out, project_files=[pkg]))
     outputs = fmu_src.interface.PLANT_OUTPUTS
-    spec = AdapterSpec("FaultyPlant", src, {n: () for n in outputs},
-                       {n: (n0,) for n, n0 in zip(outputs, fmu_src.interface.ETA0 + fmu_src.interface.NU0)})
+    initial = fmu_src.interface.ETA0 + fmu_src.interface.NU0 + fmu_src.interface.NU0[:3]  # nu_r = nu_1
+    spec = AdapterSpec("FaultyPlant", src, {n: () for n in outputs}, {n: (n0,) for n, n0 in zip(outputs, initial)})
     complete_fmu(fmu, spec)
     install_layer(fmu)
     return fmu

@@ -46,3 +46,12 @@ class Standalone:
 
     def free(self):
         self.inst.terminate_and_free()
+
+
+def controller_inputs(eta, nu, p_d, p_d_dot, p_d_ddot, nu_r=None) -> dict:
+    """The controller FMU's inputs by name; ``nu_r`` None: still water (nu_r = nu_1)."""
+    from fmu_src import interface as io
+
+    nu_r = list(nu[:3]) if nu_r is None else list(nu_r)
+    values = [*eta, *nu, *nu_r, *p_d, *p_d_dot, *p_d_ddot]
+    return dict(zip(io.ETA + io.NU + io.NU_R + io.P_D + io.P_D_DOT + io.P_D_DDOT, (float(x) for x in values)))

@@ -31,18 +31,27 @@ ACCESSORS = {2: ("get_real", "set_real"), 3: ("get_float64", "set_float64")}
 COUPLINGS = {"Y_rdot": -20.0, "N_vdot": -20.0, "Z_qdot": 20.0, "M_wdot": 20.0,
              "Y_r": 30.0, "N_v": -40.0, "Z_q": -30.0, "M_w": 40.0}
 
-#: The cases: name -> (plant parameters, controller parameters, reference parameters). The
-#: first two were recorded before the controller's sampling compensation existed and run with
-#: it off; "compensated" runs the default controller (recorded when the compensation came).
+#: The paper's law: the controller without current estimation and integral action.
+PAPER = {"current_estimation": False, "integral_action": False}
+
+#: The cases: name -> (plant parameters and constant inputs, controller parameters, reference
+#: parameters). The first two were recorded before the controller's sampling compensation
+#: existed and run with it off; "compensated" was recorded when the compensation came; all
+#: three run the paper's law, and their numbers have not changed since. "estimating" runs the
+#: default controller (current estimation and integral action) in still water, "current" in a
+#: constant current the plant is given as inputs (recorded when those came).
 CASES = {
-    "canonical": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0}, {"compensate_sampling": False}, {}),
+    "canonical": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0}, {"compensate_sampling": False, **PAPER}, {}),
     "coupled": (
         {**COUPLINGS, "eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3, "nu0.u": 0.5},
         {**COUPLINGS, "saturate_error": True, "command_filtered": True, "saturate_tau": True,
-         "compensate_sampling": False},
+         "compensate_sampling": False, **PAPER},
         {"radius": 15.0, "omega": 0.07},
     ),
-    "compensated": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3}, {}, {"omega": 0.07}),
+    "compensated": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3}, PAPER, {"omega": 0.07}),
+    "estimating": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "eta0.psi": 0.3}, {}, {"omega": 0.07}),
+    "current": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0, "v_c.x": 0.3, "v_c.y": -0.2, "v_c.z": 0.02,
+                 "v_c_dot.y": 0.001}, {"saturate_tau": True}, {}),
 }
 
 STEP, STEPS = 0.05, 100

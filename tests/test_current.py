@@ -36,7 +36,7 @@ def test_a_plant_at_rest_in_the_water_drifts_with_the_current(request, version):
     h = 0.05
     for k in range(400):
         plant.step(k * h, h)
-    out = plant.get(io.PLANT_ALL_OUTPUTS)
+    out = plant.get(io.PLANT_OUTPUTS)
     plant.free()
     assert np.allclose(out[:3], np.array(eta0[:3]) + 20.0 * np.array(v_c), rtol=0, atol=1e-11)
     assert np.abs(out[12:15]).max() < 1e-14
@@ -62,7 +62,7 @@ def test_the_plant_in_a_varying_current_is_the_pure_model(request, version):
         plant.set(dict(zip(io.PLANT_INPUTS, (*tau, *v_c, *a_c))))
         plant.step(t, h)
         x = model.advance(x, tau, h, 0.05, t, v_c, a_c)
-        out = plant.get(io.PLANT_ALL_OUTPUTS)
+        out = plant.get(io.PLANT_OUTPUTS)
         assert out[:12].tolist() == x
         end = [c + a * h for c, a in zip(v_c, a_c)]
         assert out[12:].tolist() == list(relative_velocity(x, x[6:], end))

@@ -26,7 +26,7 @@ from cosim.spiral.scenario import spiral_system
 from cosim.ssp.archive import read_system
 from fmu_src import interface as io
 
-from fmi_helpers import Standalone
+from fmi_helpers import Standalone, controller_inputs
 
 FMUS = ("AUVPlant", "BacksteppingController", "SpiralReference")
 COMPONENT = {"AUVPlant": "plant", "BacksteppingController": "controller", "SpiralReference": "reference"}
@@ -123,7 +123,7 @@ def test_fmi3_controller_state_round_trip(fmi3_dir):
     serialization, give identical outputs; the filter states are part of the state."""
     ctrl = Standalone(path(fmi3_dir, "BacksteppingController"), "controller")
     p, v, a = Spiral().evaluate(0.0)
-    feed = dict(zip(io.CONTROLLER_INPUTS, [-3, 17, 2, 0, 0.1, 0] + [0.5] + [0] * 5 + [*p, *v, *a]))
+    feed = controller_inputs([-3, 17, 2, 0, 0.1, 0], [0.5] + [0] * 5, p, v, a)
     ctrl.initialize(feed)
     h = 0.05
     for k in range(20):

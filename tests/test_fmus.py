@@ -21,7 +21,7 @@ from cosim.errors import FMUError
 from cosim.spiral.reference import PARAMETER_TABLES, run_reference
 from fmu_src import interface as io
 
-from fmi_helpers import Standalone
+from fmi_helpers import Standalone, controller_inputs
 
 FMUS = ("AUVPlant", "BacksteppingController", "SpiralReference")
 COMPONENT = {"AUVPlant": "plant", "BacksteppingController": "controller", "SpiralReference": "reference"}
@@ -61,7 +61,7 @@ def test_model_structure_declares_feedthrough(request, version):
     plant = read_model_description(str(path(fmu_dir, "AUVPlant")))
     assert len(plant.outputs) == 15 and all(u.dependencies == [] for u in plant.outputs)
     initial = {u.variable.name: {d.name for d in u.dependencies} for u in plant.initialUnknowns}
-    assert set(initial) == set(io.PLANT_ALL_OUTPUTS)
+    assert set(initial) == set(io.PLANT_OUTPUTS)
     assert initial["eta.x"] == {"eta0.x"} and initial["nu.w"] == {"nu0.w"}
     # nu_r = nu_1 - R^T v_c: the attitude, the body velocity and the current inputs
     assert initial["nu_r.v"] == {"eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *io.V_C}
@@ -98,12 +98,12 @@ def _replay(fmu_dir, record, h, stride):
     plant.initialize()
     model = AUVModel()
     x = np.concatenate((record.eta[0], record.nu[0]))
-    fmu_states, pure_states = [plant.get(io.PLANT_OUTPUTS)], [x]
+    fmu_states, pure_states = [plant.get(io.ETA + io.NU)], [x]
     for k, i in enumerate(range(0, len(record.time) - 1, stride)):
         tau = record.tau[i + stride // 2]
         plant.set(dict(zip(io.TAU, tau)))
         plant.step(k * h, h)
-        fmu_states.append(plant.get(io.PLANT_OUTPUTS))
+        fmu_states.append(plant.get(io.ETA + io.NU))
         x = rk4_integrate(lambda t, s: model.derivative(s, tau), k * h, x, h, h)
         pure_states.append(x)
     plant.free()
@@ -134,17 +134,18 @@ def test_controller_matches_the_pure_controller(fmu_dir, reference_run, compensa
     filters advanced over each step with its commands held; with it, the pure
     controller.sampling.DigitalController."""
     result, record = reference_run
-    ctrl = Standalone(path(fmu_dir, "BacksteppingController"), "controller",
-                      start_values={"compensate_sampling": compensate})
+    # with the compensation the default controller; without it the paper's law at the samples
+    changes = {} if compensate else {"compensate_sampling": False, "current_estimation": False,
+                                     "integral_action": False}
+    ctrl = Standalone(path(fmu_dir, "BacksteppingController"), "controller", start_values=changes)
     ctrl.initialize()
-    law = BacksteppingController(NOMINAL.replace(compensate_sampling=compensate), CANONICAL)
+    law = BacksteppingController(NOMINAL.replace(**changes), CANONICAL)
     digital = DigitalController(law)
     h = 0.05
     z = None
     worst = 0.0
     for k in range(0, 2000):
-        inputs = np.concatenate((record.eta[k], record.nu[k], record.p_d[k], record.p_d_dot[k], record.p_d_ddot[k]))
-        ctrl.set(dict(zip(io.CONTROLLER_INPUTS, inputs)))
+        ctrl.set(controller_inputs(record.eta[k], record.nu[k], record.p_d[k], record.p_d_dot[k], record.p_d_ddot[k]))
         tau_fmu = ctrl.get(io.TAU)
         eta, nu = record.eta[k], record.nu[k]
         if compensate:
@@ -171,10 +172,10 @@ def test_controller_output_follows_its_inputs_without_a_step(fmu_dir):
     ctrl = Standalone(path(fmu_dir, "BacksteppingController"), "controller")
     s = Spiral()
     p, v, a = s.evaluate(0.0)
-    base = dict(zip(io.CONTROLLER_INPUTS, [-3, 17, 2, 0, 0, 0] + [0] * 6 + [*p, *v, *a]))
+    base = controller_inputs([-3, 17, 2, 0, 0, 0], [0] * 6, p, v, a)
     ctrl.initialize(base)
     x1 = ctrl.get(io.TAU)
-    ctrl.set({"nu.u": 1.0})
+    ctrl.set({"nu.u": 1.0, "nu_r.u": 1.0})  # (the velocity over ground and through the water)
     x2 = ctrl.get(io.TAU)
     ctrl.free()
     assert x1[0] == pytest.approx(680.09, abs=0.1)
@@ -238,7 +239,7 @@ def test_state_round_trip_restores_internal_state(fmu_dir, name):
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     s = Spiral()
-    feed = dict(zip(io.CONTROLLER_INPUTS, [-3, 17, 2, 0, 0.1, 0] + [0.5] + [0] * 5 + list(np.concatenate(s.evaluate(0)))))
+    feed = controller_inputs([-3, 17, 2, 0, 0.1, 0], [0.5] + [0] * 5, *s.evaluate(0))
     fmu.initialize({k: v for k, v in feed.items() if k in inputs} or {n: 10.0 for n in inputs})
     h = 0.05
     for k in range(20):
@@ -324,7 +325,7 @@ def test_non_finite_input_gives_an_error_status_never_nan_outputs(request, versi
 
     ctrl = Standalone(path(built, "BacksteppingController"), "controller")
     p, v, a = Spiral().evaluate(0.0)
-    feed = dict(zip(io.CONTROLLER_INPUTS, [-3, 17, 2, 0, 0, 0] + [0] * 6 + [*p, *v, *a]))
+    feed = controller_inputs([-3, 17, 2, 0, 0, 0], [0] * 6, p, v, a)
     ctrl.initialize(feed)
     good = ctrl.get(io.CONTROLLER_OUTPUTS)
     ctrl.set({"nu.v": float("inf")})
@@ -342,7 +343,7 @@ SUBPROCESS = textwrap.dedent(
     import numpy as np
     import scipy.integrate  # scipy loaded makes the pythonfmu exit crash most likely
     sys.path.insert(0, {tests!r})
-    from fmi_helpers import Standalone
+    from fmi_helpers import Standalone, controller_inputs
     fmus = [Standalone({d!r} + '/' + n + '.fmu', n) for n in ('AUVPlant', 'BacksteppingController', 'SpiralReference')]
     for f in fmus:
         f.initialize()
@@ -483,7 +484,7 @@ def test_a_process_loading_the_fmus_compiles_none_of_their_modules(fmu_dir, fmi3
             return real(self, data, path, *args, **kwargs)
         machinery.SourceFileLoader.source_to_code = counting
         sys.path.insert(0, sys.argv[1])
-        from fmi_helpers import Standalone
+        from fmi_helpers import Standalone, controller_inputs
         for fmu in sys.argv[2:]:
             instance = Standalone(fmu)
             instance.initialize()

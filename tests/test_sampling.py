@@ -21,7 +21,7 @@ from controller.sampling import DivergedError, DivergenceWatch
 
 ETA0 = (-3.0, 17.0, 2.0, 0.0, 0.0, 0.0)
 NU0 = (0.0,) * 6
-OFF = NOMINAL.replace(compensate_sampling=False)
+OFF = NOMINAL.replace(compensate_sampling=False, current_estimation=False, integral_action=False)  # the paper's law, at the samples
 SUBSTEP = PlantSettings().max_substep  # the plant FMU's RK4 substep (0.05 s)
 
 #: name -> (spiral, eta0, plant, controller parameters); spirals of other radii, rates and
@@ -124,9 +124,18 @@ def test_targets_on_several_spirals_and_start_poses(name):
 
 
 def test_nominal_figures():
-    assert errors(sampled("nominal", 0.05)) == pytest.approx((4.0e-6, 4.0e-6), rel=0.05)
-    assert errors(sampled("nominal", 0.2)) == pytest.approx((6.9e-5, 6.9e-5), rel=0.05)
-    assert errors(sampled("nominal", 0.05, compensate=False)) == pytest.approx((0.0335, 0.0335), rel=0.01)
+    """The default controller (current estimation and integral action on): 2.7e-6 m at
+    h = 0.05 s (within 1e-5 m of the 4.0e-6 m of the law without them) and 4.1e-5 m at 0.2 s."""
+    assert errors(sampled("nominal", 0.05)) == pytest.approx((2.54e-6, 2.69e-6), rel=0.05)
+    assert errors(sampled("nominal", 0.2)) == pytest.approx((4.05e-5, 4.06e-5), rel=0.05)
+    paper = CASES["nominal"][3].replace(current_estimation=False, integral_action=False)
+    run = simulate_sampled(loop_of("nominal", paper), ETA0, NU0, stop_time=300.0, step=0.05, plant_substep=SUBSTEP)
+    assert errors(run) == pytest.approx((4.0e-6, 4.0e-6), rel=0.05)
+    assert abs(errors(sampled("nominal", 0.05))[1] - errors(run)[1]) < 1e-5
+    # the law at the sample instants: 0.67 h m of lag, which integral action takes as a disturbance
+    run = simulate_sampled(loop_of("nominal", OFF), ETA0, NU0, stop_time=300.0, step=0.05, plant_substep=SUBSTEP)
+    assert errors(run) == pytest.approx((0.0335, 0.0335), rel=0.01)
+    assert errors(sampled("nominal", 0.05, compensate=False)) == pytest.approx((0.96e-3, 0.96e-3), rel=0.05)
 
 
 def test_error_falls_as_h_squared():
@@ -179,8 +188,19 @@ def test_stable_at_half_a_second(name):
 
 
 def test_nominal_is_stable_at_three_quarters_of_a_second():
+    """The compensated loop converges at h = 0.75 s: 3.0 mm with integral action (which takes
+    phase the long step does not have: with k_i.q = k_i.r = 0.5, 0.6 mm), 0.6 mm without it.
+    The large transients diverge at 0.75 s."""
+    def nominal(**changes):
+        params = CASES["nominal"][3].replace(**changes)
+        return simulate_sampled(loop_of("nominal", params), ETA0, NU0, stop_time=300.0, step=0.75,
+                                plant_substep=SUBSTEP)
+
     r = sampled("nominal", 0.75)
-    assert r.completed and max(errors(r)) <= 2e-3  # measured 1.2 mm
+    assert r.completed and max(errors(r)) <= 5e-3  # measured 3.0 mm
+    for changes in ({"integral_action": False}, {"k_i_q": 0.5, "k_i_r": 0.5}):
+        r = nominal(**changes)
+        assert r.completed and max(errors(r)) <= 1e-3, changes  # measured 0.58 mm
     assert not sampled("offset", 0.75).completed  # where it ends: the large transients diverge
 
 
@@ -232,9 +252,13 @@ def test_jacobi_delay_is_detected_and_compensated():
     given = simulate_sampled(loop_of("nominal", NOMINAL.replace(input_delay_steps=1)), ETA0, NU0, stop_time=300.0,
                              step=0.2, algorithm="jacobi", plant_substep=SUBSTEP)
     assert np.array_equal(given.tau, sampled("nominal", 0.2, algorithm="jacobi").tau)
-    ignored = simulate_sampled(loop_of("nominal", NOMINAL.replace(input_delay_steps=0)), ETA0, NU0, stop_time=300.0,
-                               step=0.05, algorithm="jacobi")
-    assert errors(ignored)[0] > errors(sampled("nominal", 0.05, compensate=False, algorithm="jacobi"))[0]
+    # (without integral action, which takes the error of either as a disturbance and rejects it)
+    proportional = NOMINAL.replace(integral_action=False)
+    ignored = simulate_sampled(loop_of("nominal", proportional.replace(input_delay_steps=0)), ETA0, NU0,
+                               stop_time=300.0, step=0.05, algorithm="jacobi")
+    none = simulate_sampled(loop_of("nominal", proportional.replace(compensate_sampling=False)), ETA0, NU0,
+                            stop_time=300.0, step=0.05, algorithm="jacobi")
+    assert errors(ignored)[0] > errors(none)[0]
     # a delay given where there is none costs accuracy but stays well inside the target
     wrong = simulate_sampled(loop_of("nominal", NOMINAL.replace(input_delay_steps=1)), ETA0, NU0, stop_time=300.0,
                              step=0.05)

@@ -17,7 +17,8 @@ class FaultyPlant(Fmi2Slave):
         self._fail = self._register("fail_at", 1.0, Fmi2Causality.parameter, "time of the injected fault [s]")
 
     def _initialize(self, keep_state=False):
-        self._values[self._out] = [self._values[vr] for vr in self._x0]
+        x0 = [self._values[vr] for vr in self._x0]
+        self._values[self._out] = x0 + x0[6:9]  # at rest in still water: nu_r = nu_1
 
     def _refresh(self):
         self._initialize()
