@@ -53,7 +53,9 @@ def test_run_writes_results_summary_and_figures(spiral_ssp, tmp_path, capsys):
 def test_run_without_sampling_compensation_has_the_sampled_data_bias(spiral_ssp, tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", out, "--no-plot",
-                                 "--param", "controller.compensate_sampling=false"], capsys)
+                                 "--param", "controller.compensate_sampling=false",
+                                 "--param", "controller.current_estimation=false",
+                                 "--param", "controller.integral_action=false"], capsys)
     assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["final_error_m"] == pytest.approx(0.0335, rel=0.05)

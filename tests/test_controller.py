@@ -9,7 +9,7 @@ from auv_model import CANONICAL, AUVModel, InfeasibleReferenceError, NonFiniteEr
 from auv_model.kinematics import rotation_matrix
 from controller import (
     NOMINAL, BacksteppingController, ClosedLoop, ControllerParameters, Spiral, StraightLine, check_feasible,
-    guidance, simulate_sampled, wrap,
+    guidance, simulate_continuous, simulate_sampled, wrap,
 )
 
 rng = np.random.default_rng(7)
@@ -196,3 +196,99 @@ def test_filters_advance_exactly(psi_d):
         assert np.abs(np.subtract(exact, fine)).max() < 1e-10
     with pytest.raises(ParameterError, match="filter step"):
         law.advance_filters(z0, *cmd, 0.0)
+
+
+# -- the current observer and integral action ------------------------------------------------
+
+@pytest.mark.parametrize("h", [0.01, 0.05, 0.5])
+def test_the_discrete_observer_has_its_triple_pole_at_exp_minus_omega_h(h):
+    """The alpha-beta-gamma error matrix (I - K C) F has the characteristic polynomial
+    (z - lambda)^3, lambda = exp(-omega_c h); the continuous observer's error matrix has
+    (s + omega_c)^3."""
+    from controller.observer import observer_gains
+
+    omega = 0.5
+    alpha, beta, gamma = observer_gains(omega, h)
+    F = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    A = (np.eye(3) - np.outer([alpha, beta / h, gamma / h**2], [1.0, 0.0, 0.0])) @ F
+    lam = math.exp(-omega * h)
+    assert np.allclose(np.poly(A), np.poly([lam] * 3), rtol=0, atol=1e-12)
+    l1, l2, l3 = 3 * omega, 3 * omega**2, omega**3
+    continuous = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
+    assert np.allclose(np.poly(continuous), np.poly([-omega] * 3), rtol=0, atol=1e-12)
+
+
+def test_the_discrete_observer_estimates_a_uniformly_accelerating_current_exactly():
+    """A vehicle at a constant water velocity in a current v_c(t) = v0 + a t: after the
+    transient (about 20 / omega_c) the estimate is the current to round-off, whatever the
+    water velocity; at the start it is zero."""
+    from controller.observer import CurrentObserver
+
+    h, v0, a, w = 0.05, np.array([0.3, -0.2, 0.05]), np.array([1e-3, 5e-4, 0.0]), np.array([1.0, 0.4, -0.1])
+    observer = CurrentObserver(0.5)
+    for k in range(2001):  # 100 s
+        t = k * h
+        p = np.array([1.0, 2.0, 3.0]) + (w + v0) * t + 0.5 * a * t * t
+        state = observer.corrected(t, p, w)
+        observer.commit(state)
+        if k == 0:
+            assert state.v == (0.0, 0.0, 0.0)
+    v_hat, a_hat = state.current(t)
+    assert np.allclose(v_hat, v0 + a * t, rtol=0, atol=1e-9) and np.allclose(a_hat, a, rtol=0, atol=1e-9)
+    assert observer.corrected(t, p + 1.0, w) == state  # a measurement taken already changes nothing
+
+
+def test_the_continuous_loop_estimates_a_constant_current():
+    from auv_model import CurrentParameters, OceanCurrent
+
+    current = OceanCurrent(CurrentParameters(speed=0.5, direction=1.0, vertical=0.02))
+    loop = ClosedLoop(AUVModel(), BacksteppingController(), Spiral(), current)
+    r = simulate_continuous(loop, [-3.0, 17.0, 2.0, 0, 0, 0], [0.0] * 6, stop_time=60.0, output_step=0.05)
+    assert r.completed and loop.size == 29
+    assert np.allclose(r.diagnostics[-1, 8:11], current.evaluate(60.0)[0], rtol=0, atol=1e-7)
+    assert np.allclose(r.diagnostics[0, 8:11], 0.0)
+
+
+def test_anti_windup_stops_the_integral_that_would_push_the_demand_further_out():
+    law = BacksteppingController()
+    lim = NOMINAL.tau_max  # (300, 100, 100)
+    errors, demand = (0.1, -0.1, 0.1), (350.0, -150.0, 50.0)
+    assert law.integral_rate(errors, demand) == (0.1, -0.1, 0.1)  # beyond the limit, errors pull back in
+    assert law.integral_rate((-0.1, 0.1, 0.1), demand) == (0.0, 0.0, 0.1)  # they would push out: stopped
+    assert law.integral_rate((-0.1, 0.1, -0.1), (lim[0], -lim[1], 99.0)) == (0.0, 0.0, -0.1)  # at the limit
+    off = BacksteppingController(NOMINAL.replace(integral_action=False))
+    assert off.integral_rate(errors, demand) == (0.0, 0.0, 0.0)
+
+
+def test_integral_action_rejects_a_wrong_surge_damping():
+    """X_u = -63.45 kg/s in the plant, -49 in the controller's model: the paper's law keeps
+    0.18 m, integral action 2.6 um (h = 0.05 s, max after 100 s); the integral then holds the
+    model's error of the surge acceleration, -(63.45 - 49) u / m11."""
+    plant = CANONICAL.replace(X_u=-63.45)
+    runs = {}
+    for name, params in (("paper", NOMINAL.replace(current_estimation=False, integral_action=False)),
+                         ("integral", NOMINAL)):
+        loop = ClosedLoop(AUVModel(plant), BacksteppingController(params), Spiral())
+        r = simulate_sampled(loop, [-3.0, 17.0, 2.0, 0, 0, 0], [0.0] * 6, stop_time=300.0, step=0.05)
+        runs[name] = r
+    e = {k: r.position_error[r.time >= 100].max() for k, r in runs.items()}
+    assert e["paper"] == pytest.approx(0.18, rel=0.05) and e["integral"] < 1e-5
+    r = runs["integral"]
+    u = r.nu[-1, 0]
+    assert NOMINAL.k_i_u * r.integrals[-1, 0] == pytest.approx(-(63.45 - 49.0) * u / 196.0, rel=0.02)
+
+
+def test_both_off_is_the_papers_law_bit_for_bit_and_still_water_changes_little():
+    """Without current estimation and integral action the default law's numbers are today's;
+    with them, in still water, the nominal spiral stays within 1e-5 m of the 4.0e-6 m."""
+    paper = NOMINAL.replace(current_estimation=False, integral_action=False)
+    loop = ClosedLoop(AUVModel(), BacksteppingController(paper), Spiral())
+    r = simulate_sampled(loop, [-3.0, 17.0, 2.0, 0, 0, 0], [0.0] * 6, stop_time=60.0, step=0.05)
+    assert np.all(r.integrals == 0.0) and np.all(r.diagnostics[:, 8:11] == 0.0)
+    law = BacksteppingController(paper)
+    x = rng.normal(size=12)
+    p_d, v, a = Spiral().evaluate(3.0)
+    z = law.initial_filter_state(x[:6], x[6:], p_d, v)
+    plain = law.evaluate(x[:6], x[6:], p_d, v, a, z)
+    assert law.evaluate(x[:6], x[6:], p_d, v, a, z, nu_r=x[6:9] + 0.3, current=((0.5, 0.1, 0.0), (1e-3, 0, 0)),
+                        integral=(1.0, 2.0, 3.0)) == plain  # it reads none of them

@@ -33,6 +33,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 CODE_TABLES = {
     "auv_model.parameter_table": auv_model.parameter_table,
     "auv_model.settings_table": auv_model.settings_table,
+    "auv_model.current_table": auv_model.current_table,
     "controller.parameter_table": controller.parameter_table,
     "controller.reference_table": reference_table,
 }

@@ -16,11 +16,12 @@ from fmu_src.build import build_fmu
 
 ETA0, NU0 = [-3.0, 17.0, 2.0, 0.0, 0.0, 0.0], [0.0] * 6
 
-# the sampled-data bias of the law without sampling compensation (controller.compensate_sampling
-# = false): h -> (|e|(300 s), max |e| for t >= 100 s)
+# the sampled-data bias of the paper's law (no current estimation, no integral action) without
+# sampling compensation (controller.compensate_sampling = false): h -> (|e|(300 s), max |e| for t >= 100 s)
 SAMPLED_DATA_BIAS = {0.2: (0.153, 0.156), 0.1: (0.0698, 0.0698), 0.05: (0.0335, 0.0335), 0.02: (0.0131, 0.0131),
              0.01: (0.0065, 0.0065)}
-UNCOMPENSATED = {"controller.compensate_sampling": False}
+PAPER = {"controller.current_estimation": False, "controller.integral_action": False}
+UNCOMPENSATED = {"controller.compensate_sampling": False, **PAPER}
 
 _runs: dict = {}
 
@@ -45,7 +46,7 @@ def errors(result):
 
 @pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
 def test_sampled_data_bias_gauss_seidel(fmu_dir, h):
-    """Without sampling compensation the held output costs about 0.67 h m."""
+    """Without sampling compensation the paper's law's held output costs about 0.67 h m."""
     run = cosim(fmu_dir, h, compensate=False)
     assert run.completed and run.steps == round(300 / h)
     final, max_after = errors(run.result)
@@ -78,7 +79,9 @@ def jacobi_loop(h, stop_time=300.0):
     so the controller's tau at t_k comes from its inputs of t_{k-1} and its filters at t_k."""
     from auv_model import rk4_integrate
 
-    plant, law, spiral = AUVModel(), BacksteppingController(NOMINAL.replace(compensate_sampling=False)), Spiral()
+    law = BacksteppingController(NOMINAL.replace(compensate_sampling=False, current_estimation=False,
+                                                 integral_action=False))
+    plant, spiral = AUVModel(), Spiral()
     n = round(stop_time / h)
     x = np.array(ETA0 + NU0)
     held = (x[:6], x[6:], *spiral.evaluate(0.0))  # the initialization exchange
@@ -110,10 +113,13 @@ def test_jacobi_equals_the_jacobi_exchange_of_the_pure_objects(fmu_dir):
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_master_equals_the_direct_sampled_loop(fmu_dir, algorithm, compensate):
     """Both algorithms of the master are exactly the sampled-data loop of the pure objects
-    (controller.closed_loop.simulate_sampled), with and without sampling compensation."""
+    (controller.closed_loop.simulate_sampled), with sampling compensation (the default
+    controller) and without (the paper's law)."""
     h = 0.05 if algorithm == "gauss-seidel" else 0.1
     run = cosim(fmu_dir, h, algorithm, compensate=compensate)
-    loop = ClosedLoop(AUVModel(), BacksteppingController(NOMINAL.replace(compensate_sampling=compensate)), Spiral())
+    params = NOMINAL if compensate else NOMINAL.replace(compensate_sampling=False, current_estimation=False,
+                                                        integral_action=False)
+    loop = ClosedLoop(AUVModel(), BacksteppingController(params), Spiral())
     direct = simulate_sampled(loop, ETA0, NU0, stop_time=300.0, step=h, algorithm=algorithm,
                               plant_substep=PlantSettings().max_substep)
     r = run.result
@@ -176,7 +182,8 @@ def coupled_plant(tmp_path_factory, fmu_dir):
 
 def test_replace_plant_with_another_vehicle_changes_the_result_as_the_physics_says(fmu_dir, coupled_plant):
     """A plant FMU built with the test couplings, under the diagonal controller: the result is
-    the pure sampled-data loop of that plant, and the couplings cost a few millimetres."""
+    the pure sampled-data loop of that plant; the couplings cost a few millimetres under the
+    paper's law, and integral action (the default) takes all but about 0.1 mm of them away."""
     system = spiral_system(fmu_dir).replace_component("plant", coupled_plant)
     run = cosim(fmu_dir, 0.05, system=system)
     loop = ClosedLoop(AUVModel(CANONICAL.with_couplings()), BacksteppingController(), Spiral())
@@ -186,7 +193,9 @@ def test_replace_plant_with_another_vehicle_changes_the_result_as_the_physics_sa
     assert np.abs(pos - direct.eta[:, :3]).max() < 1e-9
     nominal_final, _ = errors(cosim(fmu_dir, 0.05).result)
     coupled_final, _ = errors(r)
-    assert 1e-3 < abs(coupled_final - nominal_final) < 6e-3
+    assert abs(coupled_final - nominal_final) < 3e-4
+    paper = errors(cosim(fmu_dir, 0.05, system=system.with_parameters(PAPER)).result)[0]
+    assert 1e-3 < abs(paper - nominal_final) < 6e-3
 
 
 def test_replacement_with_another_interface_is_refused_before_the_run(fmu_dir):

@@ -126,8 +126,8 @@ def test_targets_on_several_spirals_and_start_poses(name):
 def test_nominal_figures():
     """The default controller (current estimation and integral action on): 2.7e-6 m at
     h = 0.05 s (within 1e-5 m of the 4.0e-6 m of the law without them) and 4.1e-5 m at 0.2 s."""
-    assert errors(sampled("nominal", 0.05)) == pytest.approx((2.54e-6, 2.69e-6), rel=0.05)
-    assert errors(sampled("nominal", 0.2)) == pytest.approx((4.05e-5, 4.06e-5), rel=0.05)
+    assert errors(sampled("nominal", 0.05)) == pytest.approx((2.59e-6, 2.74e-6), rel=0.05)
+    assert errors(sampled("nominal", 0.2)) == pytest.approx((4.13e-5, 4.14e-5), rel=0.05)
     paper = CASES["nominal"][3].replace(current_estimation=False, integral_action=False)
     run = simulate_sampled(loop_of("nominal", paper), ETA0, NU0, stop_time=300.0, step=0.05, plant_substep=SUBSTEP)
     assert errors(run) == pytest.approx((4.0e-6, 4.0e-6), rel=0.05)

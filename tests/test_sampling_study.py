@@ -19,9 +19,17 @@ def study(args):
 
 
 @pytest.fixture(scope="module")
-def sampling_study(spiral_ssp, tmp_path_factory):
+def sampling_study(fmu_dir, tmp_path_factory):
+    """The study of the paper's law (no current estimation, no integral action: integral action
+    would take the sampled-data bias of the uncompensated law for a disturbance and reject it)."""
+    from cosim.spiral.scenario import spiral_system
+    from cosim.ssp.archive import write_ssp
+
     folder = tmp_path_factory.mktemp("study") / "sampling"
-    args = ["study", "sampling", "--system", spiral_ssp, "--steps", "0.1,0.5", "--stop-time", "120",
+    paper = spiral_system(fmu_dir).with_parameters({"controller.current_estimation": False,
+                                                    "controller.integral_action": False})
+    system = write_ssp(paper, folder.parent / "paper.ssp")
+    args = ["study", "sampling", "--system", system, "--steps", "0.1,0.5", "--stop-time", "120",
             "--workers", "2", "--no-progress", "--out", folder]
     code, out, err = study(args)
     assert code == 0, err

@@ -13,6 +13,9 @@ ETA0 = (-3.0, 17.0, 2.0, 0.0, 0.0, 0.0)
 NU0 = (0.0,) * 6
 E0 = math.sqrt(3**2 + 3**2 + 2**2)
 
+#: The paper's law: no current estimation, no integral action.
+PAPER = NOMINAL.replace(current_estimation=False, integral_action=False)
+
 SCENARIOS = {
     "A": dict(),
     "A5": dict(plant_five_dof=True, ctrl=NOMINAL.replace(five_dof=True)),
@@ -26,6 +29,10 @@ SCENARIOS = {
     "psi180": dict(eta0=(-3.0, 17.0, 2.0, 0.0, 0.0, math.pi)),
     "offset": dict(eta0=(-10.0, 10.0, 5.0, 0.0, 0.0, 0.0)),
     "offset_esat": dict(eta0=(-10.0, 10.0, 5.0, 0.0, 0.0, 0.0), ctrl=NOMINAL.replace(saturate_error=True, e_sat=5.0)),
+    "A_paper": dict(ctrl=PAPER),
+    "B_paper": dict(plant=LAMBDA, ctrl=PAPER),
+    "D_paper": dict(plant=CANONICAL.with_couplings(), ctrl=PAPER),
+    "D3_paper": dict(plant=CANONICAL.with_couplings(3.0), ctrl=PAPER),
 }
 
 
@@ -63,7 +70,7 @@ def test_A_nominal():
     r = run("A")
     m = metrics(r)
     assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # independent solve_ivp: 4.4e-7, 7.4e-7
-    assert m["settle10"] == pytest.approx(20.6, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
+    assert m["settle10"] == pytest.approx(20.4, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
     assert np.allclose(m["peak"], [680, 94, 195], rtol=0.02)
     assert m["mean"][0] == pytest.approx(66.2, abs=1.5)
     after = r.time >= 100
@@ -74,10 +81,14 @@ def test_A_nominal():
     # steady state
     assert np.abs(r.nu[after, 0] - 1.004).max() < 0.01
     assert np.abs(np.degrees(r.eta[after, 4]) + 5.7).max() < 0.2
-    # transients: |X| < 100 N after 2 s; rate and attitude peaks
-    assert np.abs(r.tau[r.time >= 2.0, 0]).max() < 100
+    # transients: |X| <= 101 N after 2 s (96 N without integral action); rate and attitude peaks
+    assert np.abs(r.tau[r.time >= 2.0, 0]).max() < 102
     assert np.abs(r.nu[:, 4]).max() == pytest.approx(0.13, abs=0.02)
     assert np.abs(r.nu[:, 5]).max() == pytest.approx(0.25, abs=0.03)
+    # the paper's law: the same error, settled 0.15 s and 0.1 s later
+    paper = metrics(run("A_paper"))
+    assert paper["max_after"] < 1e-6 and abs(paper["max_after"] - m["max_after"]) < 1e-8
+    assert paper["settle10"] == pytest.approx(20.55, abs=0.1) and paper["settle1"] == pytest.approx(32.25, abs=0.1)
     assert np.degrees(np.abs(r.eta[:, 4]).max()) == pytest.approx(10, abs=1.5)
     # roll: p stays at round-off, phi drifts by the helix geometry (Euler kinematics)
     assert np.abs(r.nu[:, 3]).max() < 1e-12
@@ -88,7 +99,7 @@ def test_A5_five_dof():
     r = run("A5")
     m = metrics(r)
     assert m["final"] < 1e-9 and m["max_after"] < 1e-7  # independent solve_ivp: 1.1e-11, 1.6e-8
-    assert m["settle10"] == pytest.approx(20.6, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
+    assert m["settle10"] == pytest.approx(20.4, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
     assert np.allclose(m["peak"], [680, 94, 195], rtol=0.02)
     assert m["mean"][0] == pytest.approx(66.2, abs=1.5)
     assert abs(m["mean"][1]) < 0.05 and m["mean"][2] == pytest.approx(1.0, abs=0.3)
@@ -97,9 +108,14 @@ def test_A5_five_dof():
 
 
 def test_B_lambda_added_masses_in_the_plant():
-    m = metrics(run("B"))
+    """The paper's law keeps a bias of 0.71 mm from the added masses it does not know; integral
+    action takes it down to 11 um by 300 s."""
+    m = metrics(run("B_paper"))
     assert m["final"] == pytest.approx(7.1e-4, rel=0.15) and m["max_after"] == pytest.approx(7.1e-4, rel=0.15)
     assert m["settle10"] == pytest.approx(20.5, abs=0.5) and m["settle1"] == pytest.approx(32.0, abs=0.5)
+    m = metrics(run("B"))
+    assert m["max_after"] < 2e-5  # measured 1.1e-5 m
+    assert m["settle10"] == pytest.approx(20.4, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
 
 
 def test_C_couplings_known_to_the_controller():
@@ -111,14 +127,20 @@ def test_C_couplings_known_to_the_controller():
 
 
 def test_D_couplings_ignored_by_the_controller():
-    """The insensitivity claim: a diagonal controller model on a coupled plant keeps a few-mm bias."""
-    m = metrics(run("D"))
+    """The insensitivity claim: the paper's law with a diagonal controller model on a coupled
+    plant keeps a few-mm bias (3.3 mm at scale 1, 4.4 mm at scale 3); integral action leaves
+    51 um and 66 um."""
+    m = metrics(run("D_paper"))
     assert m["final"] == pytest.approx(3.3e-3, rel=0.15) and m["max_after"] == pytest.approx(3.3e-3, rel=0.15)
     assert m["max_after"] < 5e-3
     assert m["settle1"] == pytest.approx(33.7, abs=0.7)
     assert m["mean"][0] == pytest.approx(66.0, abs=1.5)
-    m3 = metrics(run("D3"))
+    m3 = metrics(run("D3_paper"))
     assert m3["max_after"] == pytest.approx(4.4e-3, rel=0.15)
+    for name, measured in (("D", 5.1e-5), ("D3", 6.6e-5)):
+        m = metrics(run(name))
+        assert m["max_after"] == pytest.approx(measured, rel=0.15)
+        assert m["settle1"] == pytest.approx(32.2, abs=0.5)
 
 
 def test_F_command_filtered_lag():

@@ -127,10 +127,12 @@ def test_the_command_checks_names_and_steps_against_the_system_before_running_an
 
 @pytest.fixture(scope="module")
 def grid_2x2(spiral_ssp, tmp_path_factory):
-    """The 2 x 2 sweep of step and radius at 300 s on a local Dask cluster of 2 worker processes."""
+    """The 2 x 2 sweep of step and radius at 300 s on a local Dask cluster of 2 worker processes
+    (the paper's law at the samples)."""
     folder = tmp_path_factory.mktemp("sweep") / "grid"
     args = ["sweep", "--system", spiral_ssp, "--vary", "step=0.05,0.1", "--vary", "reference.radius=20,30",
-            "--param", "controller.compensate_sampling=false", "--stop-time", "300", "--workers", "2", "--executor", "dask",
+            "--param", "controller.compensate_sampling=false", "--param", "controller.current_estimation=false",
+            "--param", "controller.integral_action=false", "--stop-time", "300", "--workers", "2", "--executor", "dask",
             "--out", folder]
     code, out, err = sweep(args)
     assert code == 0, err
@@ -694,10 +696,11 @@ def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
 
 def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(fmu_dir, tmp_path):
     """Without sampling compensation (an SSP binding controller.compensate_sampling = false) the
-    sampled-data bias and the coupling bias add as vectors."""
+    paper's law's sampled-data bias and coupling bias add as vectors."""
     folder = tmp_path / "study"
-    uncompensated = write_ssp(spiral_system(fmu_dir).with_parameters({"controller.compensate_sampling": False}),
-                              tmp_path / "uncompensated.ssp")
+    paper = {"controller.compensate_sampling": False, "controller.current_estimation": False,
+             "controller.integral_action": False}
+    uncompensated = write_ssp(spiral_system(fmu_dir).with_parameters(paper), tmp_path / "uncompensated.ssp")
     code, out, err = sweep(["study", "insensitivity", "--system", uncompensated, "--scales", "1", "--stop-time", "300",
                             "--workers", "2", "--no-progress", "--out", folder])
     assert code == 0, err
