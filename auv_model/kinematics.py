@@ -94,8 +94,10 @@ def body_to_ned(phi: float, theta: float, psi: float, u: float, v: float, w: flo
     return (cpsi * u2 - spsi * v1, spsi * u2 + cpsi * v1, -sth * u + cth * w1)
 
 
-def eta_dot(eta, nu) -> tuple[float, float, float, float, float, float]:
-    """J(eta) nu as six floats, without building J (the form used in the hot path)."""
+def eta_dot(eta, nu, to_body=None) -> tuple[float, ...]:
+    """J(eta) nu as six floats, without building J (the form used in the hot path); with
+    ``to_body`` = (a, b), two NED vectors, also R(Theta)^T a and R(Theta)^T b (the operations of
+    :func:`ned_to_body`), 12 floats in all, with the trigonometric functions taken once."""
     phi, theta, psi = eta[3], eta[4], eta[5]
     u, v, w, p, q, r = nu
     cth = check_theta(theta)
@@ -108,7 +110,7 @@ def eta_dot(eta, nu) -> tuple[float, float, float, float, float, float]:
     u2 = cth * u + sth * w1
     w2 = -sth * u + cth * w1
     qr = sphi * q + cphi * r
-    return (
+    out = (
         cpsi * u2 - spsi * v1,
         spsi * u2 + cpsi * v1,
         w2,
@@ -116,3 +118,11 @@ def eta_dot(eta, nu) -> tuple[float, float, float, float, float, float]:
         cphi * q - sphi * r,
         qr / cth,
     )
+    if to_body is None:
+        return out
+    (x, y, z), (xa, ya, za) = to_body
+    x1, y1 = cpsi * x + spsi * y, cpsi * y - spsi * x
+    x2, z2 = cth * x1 - sth * z, sth * x1 + cth * z
+    xa1, ya1 = cpsi * xa + spsi * ya, cpsi * ya - spsi * xa
+    xa2, za2 = cth * xa1 - sth * za, sth * xa1 + cth * za
+    return out + (x2, cphi * y1 + sphi * z2, cphi * z2 - sphi * y1, xa2, cphi * ya1 + sphi * za2, cphi * za2 - sphi * ya1)

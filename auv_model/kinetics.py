@@ -205,14 +205,10 @@ class AUVModel:
         if self.five_dof:
             eta = (eta[0], eta[1], eta[2], 0.0, eta[4], eta[5])
             nu = (nu[0], nu[1], nu[2], 0.0, nu[4], nu[5])
-        phi, theta, psi = eta[3], eta[4], eta[5]
-        cu, cv, cw = ned_to_body(phi, theta, psi, v_c[0], v_c[1], v_c[2])
-        au, av, aw = ned_to_body(phi, theta, psi, a_c[0], a_c[1], a_c[2])
+        d0, d1, d2, d3, d4, d5, cu, cv, cw, au, av, aw = eta_dot(eta, nu, (v_c, a_c))
         u, v, w, p, q, r = nu
         m = self._m
-        deta = eta_dot(eta, nu)
-        if self.five_dof:
-            deta = (deta[0], deta[1], deta[2], 0.0, deta[4], deta[5])
+        deta = (d0, d1, d2, 0.0, d4, d5) if self.five_dof else (d0, d1, d2, d3, d4, d5)
         du, dv, dw, dp, dq, dr = self.acceleration((u - cu, v - cv, w - cw, p, q, r), tau_a, (-m * au, -m * av, -m * aw))
         out = [*deta, du + (au - (q * cw - r * cv)), dv + (av - (r * cu - p * cw)), dw + (aw - (p * cv - q * cu)),
                dp, dq, dr]

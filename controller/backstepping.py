@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from auv_model import ACTUATED, AUVModel, CANONICAL, VehicleParameters
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.kinematics import check_theta, ned_to_body
+from auv_model.kinematics import check_theta
 
 from .guidance import guidance, wrap
 from .parameters import NOMINAL, ControllerParameters
@@ -190,8 +190,11 @@ class BacksteppingController:
         f = self.model.hydrodynamic_forces((u, v, w, p, q, r))
         if a_c_hat is not None and any(a_c_hat):  # the force of the water's acceleration, -m R^T a_c
             m = self.model.params.m
-            au, av, aw = ned_to_body(phi, theta, psi, a_c_hat[0], a_c_hat[1], a_c_hat[2])
-            f = (f[0] - m * au, f[1] - m * av, f[2] - m * aw, f[3], f[4], f[5])
+            x, y, z = a_c_hat
+            cpsi, spsi = math.cos(psi), math.sin(psi)
+            x1, y1 = cpsi * x + spsi * y, cpsi * y - spsi * x  # R^T as in auv_model.ned_to_body
+            x2, z2 = cth * x1 - sth * z, sth * x1 + cth * z
+            f = (f[0] - m * x2, f[1] - m * (cphi * y1 + sphi * z2), f[2] - m * (cphi * z2 - sphi * y1), f[3], f[4], f[5])
         tau = self._diagonal_law(alpha_u, alpha_q, alpha_r, f) if self.diagonal_form else self._general_law(
             alpha_u, alpha_q, alpha_r, f
         )
@@ -235,10 +238,13 @@ class BacksteppingController:
         the vehicle's limit tau_max (whether or not saturate_tau clips it) stops integrating in
         the direction that would drive the demand further out (anti-windup). Zeros without
         integral action."""
-        if not self.params.integral_action:
+        c = self.params
+        if not c.integral_action:
             return ZERO3
-        return tuple(0.0 if abs(d) >= lim and d * e < 0.0 else e
-                     for e, d, lim in zip(errors, demand, self.params.tau_max))
+        (eu, eq, er), (X, M, N) = errors, demand
+        return (0.0 if X * eu < 0.0 and abs(X) >= c.tau_max_X else eu,
+                0.0 if M * eq < 0.0 and abs(M) >= c.tau_max_M else eq,
+                0.0 if N * er < 0.0 and abs(N) >= c.tau_max_N else er)
 
     def advance_filters(self, z, theta_d: float, psi_d: float, u_d: float, h: float) -> tuple[float, float, float, float, float]:
         """z after h seconds with the raw commands held: the exact solution of the linear

@@ -100,16 +100,19 @@ class CurrentObserver:
             if len(self._gains) < 64:  # a few step sizes per run; bounded all the same
                 self._gains[dt] = (alpha, beta, gamma)
         half, b, g, q = 0.5 * dt, beta / dt, gamma / (dt * dt), 0.5 * dt * dt
-        s, v, a, d = [], [], [], []
-        for i in range(3):
-            di = x.d[i] + half * (x.w[i] + w[i])
-            si = x.s[i] + dt * x.v[i] + q * x.a[i]
-            r = p[i] - di - si
-            s.append(si + alpha * r)
-            v.append(x.v[i] + dt * x.a[i] + b * r)
-            a.append(x.a[i] + g * r)
-            d.append(di)
-        return ObserverState(t, tuple(s), tuple(v), tuple(a), tuple(d), (w[0], w[1], w[2]))
+        (s0, s1, s2), (v0, v1, v2), (a0, a1, a2), (d0, d1, d2), (w0, w1, w2) = x.s, x.v, x.a, x.d, x.w
+        # per axis: d += dt/2 (w_prev + w), the prior s^- = s + dt v + dt^2/2 a, the residual r = p - d - s^-
+        d0 += half * (w0 + w[0])
+        d1 += half * (w1 + w[1])
+        d2 += half * (w2 + w[2])
+        s0 += dt * v0 + q * a0
+        s1 += dt * v1 + q * a1
+        s2 += dt * v2 + q * a2
+        r0, r1, r2 = p[0] - d0 - s0, p[1] - d1 - s1, p[2] - d2 - s2
+        return ObserverState(
+            t, (s0 + alpha * r0, s1 + alpha * r1, s2 + alpha * r2),
+            (v0 + dt * a0 + b * r0, v1 + dt * a1 + b * r1, v2 + dt * a2 + b * r2),
+            (a0 + g * r0, a1 + g * r1, a2 + g * r2), (d0, d1, d2), (w[0], w[1], w[2]))
 
     def commit(self, state: ObserverState) -> None:
         self.state = state

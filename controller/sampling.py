@@ -38,8 +38,6 @@ from typing import NamedTuple
 
 from auv_model.errors import NonFiniteError
 from auv_model.integrators import rk4_step
-from auv_model.kinematics import ned_to_body
-from auv_model.kinetics import relative_velocity
 
 from .backstepping import _INPUT_NAMES as INPUT_NAMES
 from .backstepping import BacksteppingController
@@ -59,10 +57,10 @@ class Ramp(NamedTuple):
 class SampledLaw:
     """Sampling compensation around a :class:`~controller.backstepping.BacksteppingController`.
 
-    With ``current_estimation`` the controller's model of the vehicle moves in the estimated
-    current (v_c_hat + a_c_hat s over the step, :meth:`auv_model.AUVModel.derivative_in_current`)
-    from the over-ground velocity that nu_r and the estimate imply; with ``integral_action``
-    the disturbance estimate k_i chi is added to its surge, pitch and yaw accelerations.
+    With ``current_estimation`` the controller's model of the vehicle moves through the water
+    in the estimated current (v_c_hat + a_c_hat s over the step, :meth:`_dynamics`); with
+    ``integral_action`` the disturbance estimate k_i chi is added to its surge, pitch and yaw
+    accelerations.
     """
 
     def __init__(self, law: BacksteppingController) -> None:
@@ -70,9 +68,9 @@ class SampledLaw:
         c = law.params
         self._gains = (c.k_u, c.k_q, c.k_r)
         self._k_i = c.k_i
+        self._integrating = any(c.k_i)
         self._estimating = c.current_estimation
         self._derivative = law.model.derivative_list
-        self._derivative_in_current = law.model.derivative_in_current
         self._transition = law.filter_transition
         self._lag = 2.0 * c.zeta_f / c.omega_f  # the second-order filters' lag behind a ramp, per unit rate
         self._inv_omega_u = 1.0 / c.omega_u
@@ -81,34 +79,38 @@ class SampledLaw:
     # -- prediction ---------------------------------------------------------------------
 
     def _dynamics(self, current, integral):
-        """The controller's model as x_dot = g(s, x, tau), s the time since the current
-        estimate ``current`` = (v_c_hat, a_c_hat) (None: still water), with the disturbance
-        estimate k_i chi of ``integral`` on the actuated accelerations (None: none); None when
-        it is the plain still-water model (the exact code path of the law without either)."""
-        k_i = self._k_i
-        disturbance = None if integral is None or not any(k_i) else tuple(k * x for k, x in zip(k_i, integral))
-        if current is None and disturbance is None:
-            return None
-        if current is None:
-            f = self._derivative
-            base = lambda s, x, tau: f(x, tau)  # noqa: E731
-        else:
-            (vx, vy, vz), a = current
-            ax, ay, az = a
-            fc = self._derivative_in_current
-            base = lambda s, x, tau: fc(x, tau, (vx + ax * s, vy + ay * s, vz + az * s), a)  # noqa: E731
-        if disturbance is None:
-            return base
-        du, dq, dr = disturbance
+        """The controller's model as x_dot = g(s, x, tau), None when it is the plain still-water
+        model (the exact code path of the law without current estimation or integrals).
 
-        def disturbed(s, x, tau):
-            out = base(s, x, tau)
+        With current estimation the state is x = [eta, nu_r1, omega] (the velocity through the
+        water), in which the plant's equations in a current are the still-water ones with the
+        current v_c_hat + a_c_hat s (s the time since the estimate ``current`` = (v_c_hat,
+        a_c_hat)) added to the position's rate (the force -m R^T a_c of the water's
+        acceleration is left to the integrals, as in the law); with ``integral`` the
+        disturbance estimate k_i chi is added to the surge, pitch and yaw accelerations.
+        """
+        integrating = integral is not None and self._integrating
+        if current is None and not integrating:
+            return None
+        f = self._derivative
+        vx = vy = vz = ax = ay = az = du = dq = dr = 0.0
+        if current is not None:
+            (vx, vy, vz), (ax, ay, az) = current
+        if integrating:
+            (ku, kq, kr), (xu, xq, xr) = self._k_i, integral
+            du, dq, dr = ku * xu, kq * xq, kr * xr
+
+        def dynamics(s, x, tau):
+            out = f(x, tau)
+            out[0] += vx + ax * s
+            out[1] += vy + ay * s
+            out[2] += vz + az * s
             out[6] += du
             out[10] += dq
             out[11] += dr
             return out
 
-        return disturbed
+        return dynamics
 
     def _predict(self, x: list[float], tau, h: float, dynamics=None, s0: float = 0.0) -> list[float]:
         """x after h seconds with tau held, by the controller's model (the midpoint rule, a
@@ -150,20 +152,18 @@ class SampledLaw:
         return Ramp((c0.theta_d, c0.psi_d, c0.u_d),
                     ((c1.theta_d - c0.theta_d) / dt, wrap(c1.psi_d - c0.psi_d) / dt, (c1.u_d - c0.u_d) / dt))
 
-    def _state(self, eta, nu, nu_r, current) -> list[float]:
-        """The model's state [eta, nu]: with current estimation, the over-ground velocity that
-        the water-relative nu_r and the current estimate imply (nu_r1 + R^T v_c_hat)."""
+    def _state(self, eta, nu, nu_r) -> list[float]:
+        """The model's state: [eta, nu], with current estimation [eta, nu_r1, omega]."""
         if not self._estimating:
             return [*eta, *nu]
-        cu, cv, cw = (0.0, 0.0, 0.0) if current is None else ned_to_body(eta[3], eta[4], eta[5], *current[0])
-        return [*eta, nu_r[0] + cu, nu_r[1] + cv, nu_r[2] + cw, nu[3], nu[4], nu[5]]
+        return [*eta, nu_r[0], nu_r[1], nu_r[2], nu[3], nu[4], nu[5]]
 
     def _law_velocity(self, x, current):
-        """(nu of x, nu_r of x in the estimated current ``current``, the estimate v_c_hat)."""
-        if not self._estimating:
-            return x[6:], None, None
-        v_c = None if current is None else current[0]
-        return x[6:], relative_velocity(x, x[6:], v_c), v_c
+        """(the velocity of the state x, which is the law's velocity: nu, or with current
+        estimation nu_r and omega; the current estimate v_c_hat or None)."""
+        if not self._estimating or current is None:
+            return x[6:], None
+        return x[6:], current[0]
 
     @staticmethod
     def _carried(current, s: float):
@@ -190,39 +190,40 @@ class SampledLaw:
         (the estimate at t) and the velocity errors (those at t, which the integrals integrate).
         """
         law = self.law
-        x = self._state(eta, nu, nu_r, current)
+        x = self._state(eta, nu, nu_r)
         e = (eta[0] - p_d[0], eta[1] - p_d[1], eta[2] - p_d[2])
         dynamics = self._dynamics(current if self._estimating else None, integral)
         if delay:
             x = self._replay(x, applied[-delay:], h, dynamics)
             p_d, p_d_dot = self._reference(p_d, p_d_dot, p_d_ddot, delay * h)
         now = self._carried(current, delay * h)
-        nu0, nu_r0, v_c0 = self._law_velocity(x, now)
+        nu0, v_c0 = self._law_velocity(x, now)
         if applied:
             guess = applied[-1]
         else:
-            guess = law.evaluate(x[:6], nu0, p_d, p_d_dot, p_d_ddot, z, nu_r=nu_r0, current=now, integral=integral).tau
+            guess = law.evaluate(x[:6], nu0, p_d, p_d_dot, p_d_ddot, z, current=now, integral=integral).tau
         hh = 0.5 * h
         xm = self.predicted = self._predict(x, guess, hh, dynamics, delay * h)
         pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
         middle = self._carried(now, hh)
-        eta_m, (nu_m, nu_r_m, v_c_m) = xm[:6], self._law_velocity(xm, middle)
-        gm = law._guidance(eta_m, law.velocity(nu_m, nu_r_m), pm, vm, z[2], v_c_m)
-        g0 = law._guidance(x[:6], law.velocity(nu0, nu_r0), p_d, p_d_dot, z[2], v_c0)
+        eta_m, (nu_m, v_c_m) = xm[:6], self._law_velocity(xm, middle)
+        gm = law._guidance(eta_m, nu_m, pm, vm, z[2], v_c_m)
+        g0 = law._guidance(x[:6], nu0, p_d, p_d_dot, z[2], v_c0)
         ramp = self._ramp(g0, gm, hh)
         out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh), gm,
-                           nu_r=nu_r_m, current=middle, integral=integral, lead=hh)
+                           current=middle, integral=integral, lead=hh)
         # the implicit correction (a convex combination: within the actuator limits when the law
         # clips); an integral adds k_i h/2 to the rate at which the middle's error follows tau
         X, M, N = out.tau
         (ku, kq, kr), (iu, iq, ir) = self._gains, self._k_i
         cu, cq, cr = hh * (ku + iu * hh), hh * (kq + iq * hh), hh * (kr + ir * hh)
         tau = ((X + cu * guess[0]) / (1.0 + cu), (M + cq * guess[1]) / (1.0 + cq), (N + cr * guess[2]) / (1.0 + cr))
-        out = out._replace(tau=tau, e=e)
+        changes = {"tau": tau, "e": e}
         if v_c0 is not None:
-            out = out._replace(v_c_hat=tuple(v_c0))
+            changes["v_c_hat"] = tuple(v_c0)
         if integral is not None:  # the integrals advance with the errors at the sample, not at the middle
-            out = out._replace(velocity_error=law.velocity_errors(x[:6], law.velocity(nu0, nu_r0), z, g0))
+            changes["velocity_error"] = law.velocity_errors(x[:6], nu0, z, g0)
+        out = out._replace(**changes)
         return out, ramp
 
     def ramp(self, eta, nu, p_d, p_d_dot, p_d_ddot, z, h: float, tau, *, nu_r=None, current=None,
@@ -232,13 +233,13 @@ class SampledLaw:
         t and at the predicted middle of the step."""
         law = self.law
         hh = 0.5 * h
-        x = self._state(eta, nu, nu_r, current)
+        x = self._state(eta, nu, nu_r)
         xm = self._predict(x, tau, hh, self._dynamics(current if self._estimating else None, integral))
         pm, vm = self._reference(p_d, p_d_dot, p_d_ddot, hh)
-        nu0, nu_r0, v_c0 = self._law_velocity(x, current)
-        nu_m, nu_r_m, v_c_m = self._law_velocity(xm, self._carried(current, hh))
-        g0 = law._guidance(x[:6], law.velocity(nu0, nu_r0), p_d, p_d_dot, z[2], v_c0)
-        gm = law._guidance(xm[:6], law.velocity(nu_m, nu_r_m), pm, vm, z[2], v_c_m)
+        nu0, v_c0 = self._law_velocity(x, current)
+        nu_m, v_c_m = self._law_velocity(xm, self._carried(current, hh))
+        g0 = law._guidance(x[:6], nu0, p_d, p_d_dot, z[2], v_c0)
+        gm = law._guidance(xm[:6], nu_m, pm, vm, z[2], v_c_m)
         return self._ramp(g0, gm, hh)
 
     def advance_filters(self, z, ramp: Ramp, h: float) -> tuple[float, float, float, float, float]:
