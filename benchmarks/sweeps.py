@@ -37,10 +37,9 @@ sys.path.insert(0, str(HERE.parent))
 _CYCLES = """
 import json, resource, sys, time
 from cosim.engine.master import Master, RunSettings
-from cosim.engine.preflight import with_interfaces
 from cosim.studies.pool import InstancePool
 from cosim.ssp.archive import read_system
-system = with_interfaces(read_system(sys.argv[1]))  # each model description read once
+system = read_system(sys.argv[1]).with_interfaces()  # each model description read once
 pool = InstancePool() if sys.argv[2] == "pooled" else None
 runs = int(sys.argv[3])
 settings = RunSettings(step=0.05, stop_time=0.05)

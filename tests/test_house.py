@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.engine import preflight
+from cosim.engine import interfaces
 from cosim.engine.fmi import State
 from cosim.engine.master import Master, RunSettings
 from cosim.errors import CosimError, SSPError
@@ -86,14 +86,14 @@ def test_the_cross_check_replay_refuses_a_stop_time_off_the_grid(fmu_dir):
 
 def test_a_run_reads_each_model_description_once(spiral_ssp, monkeypatch):
     reads = []
-    real = preflight.read_model_description
+    real = interfaces.read_model_description
 
     def counting(path, *args, **kwargs):
         reads.append(Path(path).name)
         return real(path, *args, **kwargs)
 
-    monkeypatch.setattr(preflight, "read_model_description", counting)
-    system = preflight.with_interfaces(read_system(spiral_ssp))
+    monkeypatch.setattr(interfaces, "read_model_description", counting)
+    system = read_system(spiral_ssp).with_interfaces()
     run = Master(system.with_parameters({"plant.m": 200.0}), RunSettings(step=0.05, stop_time=1.0)).run()
     assert run.completed and sorted(reads) == sorted(c.fmu_name for c in system.components)
 

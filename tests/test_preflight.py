@@ -8,8 +8,8 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.errors import FMUError, SystemCheckError
-from cosim.engine.preflight import (assert_valid, check_system, execution_order, output_dependencies,
-                             si_unit, units_compatible)
+from cosim.engine.interfaces import output_dependencies
+from cosim.engine.preflight import assert_valid, check_system, execution_order, si_unit, units_compatible
 from cosim.engine.system import Component, Connection, System
 
 import fmu_factory  # tests/fmus, on the path through conftest.py

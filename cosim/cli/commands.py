@@ -21,7 +21,7 @@ from cosim.cli import sweep as sweep_cli
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import Master, RunInterrupted, RunSettings, SimulationError
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system, with_interfaces
+from cosim.engine.preflight import check_system
 from cosim.engine.provenance import now, provenance
 from cosim.engine.results import plan_recording, write_csv
 from cosim.errors import CosimError
@@ -213,7 +213,7 @@ def cmd_run(args) -> int:
         system = system.replace_component(comp, path)
         replaced[comp] = path
     # every component's interface is read once here; --param, pre-flight and the master use it
-    system = with_interfaces(system)
+    system = system.with_interfaces()
     parameters: dict[str, object] = {}
     changed: dict[str, object] = {}
     if args.param:

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
@@ -171,7 +170,7 @@ def cmd_sweep(args) -> int:
     from cosim.studies.sweep import SystemPackage, run_sweep
 
     path = _system_path(args.system)
-    system = with_interfaces(read_system(path))
+    system = read_system(path).with_interfaces()
     kinds = settable_parameter_kinds(system)
     fixed = typed_parameters(split_assignments(args.param), kinds)
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)

@@ -19,7 +19,7 @@ import itertools
 import threading
 import weakref
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -430,15 +430,28 @@ INSTANCE_CLASSES: dict[str, type[_Instance]] = {"2": Fmi2Instance, "3": Fmi3Inst
 FmiInstance = Fmi2Instance | Fmi3Instance
 
 
+def unsupported_version(model_description: ModelDescription) -> str | None:
+    """Why an FMU of this model description cannot run here (its FMI version), or None."""
+    if model_description.fmiVersion.split(".")[0] in INSTANCE_CLASSES:
+        return None
+    return f"FMI {model_description.fmiVersion} FMUs are not supported (FMI 2.0 and 3.0 are)"
+
+
+def instance_class(component: str, fmu_path: Path, model_description: ModelDescription,
+                   classes: Mapping[str, type] = INSTANCE_CLASSES) -> type:
+    """The class among ``classes`` (by major FMI version) of a component's instances; an
+    :class:`~cosim.errors.FMUError` for a version that is not supported."""
+    reason = unsupported_version(model_description)
+    if reason is not None:
+        raise FMUError(component, "instantiate", reason, fmu=Path(fmu_path).name)
+    return classes[model_description.fmiVersion.split(".")[0]]
+
+
 def instance_for(component: str, fmu_path: Path, model_description: ModelDescription | None = None,
                  **kwargs) -> FmiInstance:
     """The :class:`Fmi2Instance` or :class:`Fmi3Instance` for an FMU, by its ``fmiVersion``."""
     md = model_description or read_model_description(str(fmu_path))
-    cls = INSTANCE_CLASSES.get(md.fmiVersion.split(".")[0])
-    if cls is None:
-        raise FMUError(component, "instantiate", f"unsupported FMI version {md.fmiVersion} (supported: 2.0, 3.0)",
-                       fmu=Path(fmu_path).name)
-    return cls(component, fmu_path, md, **kwargs)
+    return instance_class(component, fmu_path, md)(component, fmu_path, md, **kwargs)
 
 
 def _cause(text: str) -> str:

@@ -37,9 +37,10 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
 from cosim.engine.interrupts import StopRequest, signal_name
-from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
+from cosim.engine import preflight
+from cosim.engine.fmi import FmiInstance, RealBuffer, instance_for, unsupported_version
+from cosim.engine.interfaces import REAL_TYPES
 from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
-from cosim.engine.preflight import check_system, execution_order, with_interfaces
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
@@ -48,9 +49,6 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 #: Communication points between two looks at the progress (and, in the compiled loop, between
 #: two returns to Python, where signal handlers run).
 PROGRESS_POINTS = 4096
-
-#: The variable types the master exchanges (float64 in both FMI versions).
-REAL_TYPES = ("Real", "Float64")
 
 #: The stepping loops a run may use (:attr:`RunResult.loop`).
 COMPILED_LOOP, PYTHON_LOOP = "compiled", "python"
@@ -190,43 +188,41 @@ class Master:
         self.settings = settings
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
         self.n = step_count(self.t0, settings.stop_time, settings.step)
-        for c in system.components:
-            path = system.source_path(c.name)
-            if c.name not in system.interfaces and c.name not in (model_descriptions or {}) and not path.is_file():
-                raise SystemCheckError([f"component '{c.name}': FMU file {path} not found"], system.name)
         # each component's interface is loaded once (or taken from the system) and handed down
-        system = self.system = with_interfaces(system, model_descriptions)
-        unreadable = [f"component '{c.name}': cannot read the model description of {system.source_path(c.name)}"
-                      for c in system.components if c.name not in system.interfaces]
-        if unreadable and not check:
-            raise SystemCheckError(unreadable, system.name)
-        mds = {name: interface.model_description for name, interface in system.interfaces.items()}
-        self.model_descriptions = mds
-        if check:
-            problems = check_system(system, validate_fmus=validate_fmus)
-            problems += self._unsupported(mds)
+        system = self.system = system.with_interfaces(model_descriptions)
+        if check or order is None:
+            # the execution order depends on the connections and the interfaces only: a caller
+            # running many parameter sets of one system (a sweep's worker) passes the first order
+            found = preflight.check(system, validate_fmus=validate_fmus, wiring=check)
+            problems = found.problems + (self._unsupported() if check else [])
             if problems:
                 raise SystemCheckError(problems, system.name)
-        # the execution order depends on the connections and the model descriptions only: a caller
-        # running many parameter sets of one system (a sweep's worker) passes the first run's order
-        self.order = list(order) if order is not None else execution_order(system)
+            order = found.order
+        elif len(system.interfaces) < len(system.components):
+            raise SystemCheckError(system.load_interfaces()[1], system.name)
+        self.order = list(order)
+        self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
+        #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
+        self.columns = tuple(f"{name}.{v.name}" for name in self.order for v in system.interfaces[name].real_outputs)
 
-    def _unsupported(self, mds) -> list[str]:
+    def _unsupported(self) -> list[str]:
+        """What this master cannot run although the system is valid."""
+        interfaces = self.system.interfaces
         problems = []
-        if self.t0 != 0.0:
-            for name, md in mds.items():
-                if (md.generationTool or "").startswith("PythonFMU3"):
-                    problems.append(
-                        f"component '{name}': start time {self.t0!r} s, but {md.generationTool} FMUs do not "
-                        "receive the start time (their outputs before the first step are those of t = 0); "
-                        "start at 0 s"
-                    )
-        for name, md in mds.items():
-            if md.fmiVersion.split(".")[0] not in INSTANCE_CLASSES:
-                problems.append(f"component '{name}': FMI {md.fmiVersion} FMUs are not supported (FMI 2.0 and 3.0 are)")
+        for name, interface in interfaces.items():
+            tool = interface.model_description.generationTool or ""
+            if self.t0 != 0.0 and tool.startswith("PythonFMU3"):
+                problems.append(
+                    f"component '{name}': start time {self.t0!r} s, but {tool} FMUs do not "
+                    "receive the start time (their outputs before the first step are those of t = 0); "
+                    "start at 0 s"
+                )
+            reason = unsupported_version(interface.model_description)
+            if reason is not None:
+                problems.append(f"component '{name}': {reason}")
         for c in self.system.connections:
-            md = mds.get(c.start_component)
-            v = next((v for v in md.modelVariables if v.name == c.start_variable), None) if md else None
+            interface = interfaces.get(c.start_component)
+            v = interface.variables.get(c.start_variable) if interface is not None else None
             if v is not None and v.type not in REAL_TYPES:
                 problems.append(f"connection {c}: only Real/Float64 connections are supported, "
                                 f"{c.start_variable} is {v.type}")
@@ -236,10 +232,7 @@ class Master:
 
     def _build_nodes(self) -> list[_Node]:
         index = {name: i for i, name in enumerate(self.order)}
-        outputs = {}
-        for name in self.order:
-            md = self.model_descriptions[name]
-            outputs[name] = [v for v in md.modelVariables if v.causality == "output" and v.type in REAL_TYPES]
+        outputs = {name: self.system.interfaces[name].real_outputs for name in self.order}
         output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
         nodes: list[_Node] = []
         for name in self.order:
@@ -248,7 +241,7 @@ class Master:
             outs = outputs[name]
             into = [c for c in self.system.connections if c.end_component == name]
             deps = self.system.interfaces[name].dependencies
-            variables = {v.name: v for v in md.modelVariables}
+            variables = self.system.interfaces[name].variables
             nodes.append(_Node(
                 name, inst,
                 outputs=RealBuffer([v.valueReference for v in outs]), output_names=tuple(v.name for v in outs),
@@ -296,7 +289,7 @@ class Master:
         wall = 0.0
         try:
             nodes = self._build_nodes()
-            columns = tuple(f"{n.name}.{v}" for n in nodes for v in n.output_names)
+            columns = self.columns
             recorder = Recorder(columns, self.n + 1, stream_to=s.stream_to, chunk_rows=s.chunk_rows)
             for node in nodes:
                 node.inst.instantiate(logging_on=s.logging_on)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
-from cosim.engine.preflight import with_interfaces
 from cosim.engine.system import ParameterValue, System
 from cosim.errors import CosimError
 
@@ -89,7 +88,7 @@ def parameter_kinds_of_tables(tables: Mapping[str, Sequence[tuple[str, object, s
 def settable_parameter_kinds(system: System) -> dict[str, dict[str, str]]:
     """{component: {variable: FMI type}} of what ``--param`` may set in ``system``: parameters
     and unconnected inputs, from the interfaces the system carries (loaded if it does not)."""
-    system = with_interfaces(system)
+    system = system.with_interfaces()
     connected = {(c.end_component, c.end_variable) for c in system.connections}
     return {
         name: {v.name: v.type for v in interface.model_description.modelVariables

@@ -1,134 +1,40 @@
-"""Pre-flight check of a :class:`~cosim.engine.system.System` against its FMUs, and execution order.
+"""Pre-flight check of a :class:`~cosim.engine.system.System` against its FMUs, and its execution order.
 
-:func:`check_system` collects every problem instead of stopping at the first: unknown
-components and variables, causality, type and unit mismatches, inputs driven twice or left
-without a value, algebraic loops, FMU validation problems and pythonfmu module collisions.
-:func:`assert_valid` raises them all in one :class:`~cosim.errors.SystemCheckError`.
-
-:func:`execution_order` gives the order in which a Gauss-Seidel master propagates outputs to
-inputs within a communication point. It reads the declared output dependencies
-(``<ModelStructure><Outputs>`` in FMI 2.0, ``<ModelStructure><Output>`` in FMI 3.0). fmpy
-represents them as ``Unknown.dependencies``: ``[]`` for ``dependencies=""`` (depends on no
-input), ``None`` for a missing attribute, which FMI defines as "depends on every input".
-An output missing from the model structure is treated the same way.
-
-Ordering rule: component A must be processed before component B when an output of A that
-depends on an input of A drives an input of B (that output is only final once A has its
-inputs). An output that depends on no input (the plant's state) is final from the start and
-imposes no order. Among components free to go next, the one with the fewest unprocessed
-upstream components goes first, then declaration order, which gives
-reference -> controller -> plant for the AUV loop.
+:func:`check` collects every problem instead of stopping at the first (unknown components and
+variables, causality, type and unit mismatches, inputs driven twice or left without a value,
+algebraic loops, FMU validation problems, pythonfmu module collisions) and gives the order in
+which a Gauss-Seidel master propagates outputs to inputs within a communication point:
+component A goes before component B when an output of A that depends on an input of A drives
+an input of B. An output that depends on no input (the plant's state) imposes no order. Among
+the components free to go next, the one with the fewest unprocessed upstream components goes
+first, then declaration order (reference -> controller -> plant for the AUV loop).
 """
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import math
 import zipfile
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
-from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
 from fmu_src.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
-from cosim.errors import SystemCheckError
+from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
 from cosim.engine.system import Component, Connection, ParameterValue, System
+from cosim.errors import SystemCheckError
 
-__all__ = [
-    "FMUInterface", "SIUnit", "assert_valid", "check_system", "execution_order",
-    "load_interfaces", "output_dependencies", "pythonfmu_modules", "si_unit",
-    "units_compatible", "value_kind",
-    "strongly_connected", "variable_unit", "with_interfaces",
-]
-
-# ----------------------------------------------------------------------------- FMU interface
-
-#: FMI 2.0 and 3.0 variable types -> the kind that decides whether two ports can be connected.
-_VALUE_KINDS = {
-    "Real": "Real", "Float32": "Real", "Float64": "Real",
-    "Integer": "Integer", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
-    "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer",
-    "UInt64": "Integer",
-    "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration",
-    "Binary": "Binary", "Clock": "Clock",
-}
+__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "execution_order",
+           "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).
 _BINDABLE_CAUSALITIES = ("parameter", "structuralParameter", "input")
-
-
-def value_kind(variable: ModelVariable) -> str:
-    """``Real``, ``Integer``, ``Boolean``, ``String``, ``Enumeration``, ``Binary`` or ``Clock``."""
-    return _VALUE_KINDS.get(variable.type, variable.type)
-
-
-def variable_unit(variable: ModelVariable) -> str | None:
-    """The variable's unit, from its own ``unit`` or its declared type's; ``None`` if none."""
-    if variable.unit:
-        return variable.unit
-    declared = variable.declaredType
-    return declared.unit if declared is not None and declared.unit else None
-
-
-def _key(variable: ModelVariable) -> tuple[str, int]:
-    # Aliases share a value reference (per type in FMI 2.0, globally in FMI 3.0).
-    return variable.type, variable.valueReference
-
-
-def output_dependencies(model_description: ModelDescription) -> dict[str, frozenset[str]]:
-    """Output name -> names of the inputs it depends on directly (feedthrough).
-
-    A missing ``dependencies`` attribute, or an output absent from the model structure, means
-    the output depends on every input; non-input dependencies (states) are dropped.
-    """
-    variables = model_description.modelVariables
-    inputs = [v for v in variables if v.causality == "input"]
-    declared = {_key(u.variable): u.dependencies for u in model_description.outputs}
-    result = {}
-    for output in (v for v in variables if v.causality == "output"):
-        dependencies = declared.get(_key(output))
-        if dependencies is None:
-            result[output.name] = frozenset(v.name for v in inputs)
-        else:
-            keys = {_key(d) for d in dependencies}
-            result[output.name] = frozenset(v.name for v in inputs if _key(v) in keys)
-    return result
-
-
-@dataclass(frozen=True)
-class FMUInterface:
-    """What a system sees of one FMU: its variables by name and its output dependencies."""
-
-    label: str
-    model_description: ModelDescription
-    variables: Mapping[str, ModelVariable]
-    dependencies: Mapping[str, frozenset[str]]
-    undeclared: frozenset[str]
-    """Outputs whose dependencies are not declared (assumed to depend on every input)."""
-
-    @classmethod
-    def of(cls, model_description: ModelDescription, label: str) -> FMUInterface:
-        declared = {_key(u.variable) for u in model_description.outputs
-                    if u.dependencies is not None}
-        variables = {v.name: v for v in model_description.modelVariables}
-        undeclared = frozenset(v.name for v in variables.values()
-                               if v.causality == "output" and _key(v) not in declared)
-        return cls(label, model_description, variables,
-                   output_dependencies(model_description), undeclared)
-
-    def names(self, causality: str) -> list[str]:
-        return [n for n, v in self.variables.items() if v.causality == causality]
-
-    def suggest(self, name: str) -> str:
-        close = difflib.get_close_matches(name, list(self.variables), n=3)
-        return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
 
 
 # ----------------------------------------------------------------------------- units
@@ -141,68 +47,6 @@ def units_compatible(a: str, b: str) -> bool:
     si_a, si_b = si_unit(a), si_unit(b)
     return (si_a is not None and si_b is not None and si_a.exponents == si_b.exponents
             and math.isclose(si_a.factor, si_b.factor, rel_tol=1e-12))
-
-
-# ----------------------------------------------------------------------------- loading
-
-
-def _read_model_description(path: Path) -> tuple[ModelDescription | None, str | None]:
-    # Schema and rule validation is validate_fmu's job; this only needs the structure, after
-    # the archive and its XML are found safe to read.
-    try:
-        check_fmu(path)
-    except ArchiveError as error:
-        return None, str(error).removeprefix(f"{path}: ")
-    try:
-        return read_model_description(str(path), validate=False), None
-    except Exception as error:  # fmpy raises bare Exception, zipfile and lxml errors alike
-        return None, f"cannot read modelDescription.xml: {error}"
-
-
-def load_interfaces(system: System,
-                    model_descriptions: Mapping[str, ModelDescription] | None = None,
-                    ) -> tuple[dict[str, FMUInterface], list[str]]:
-    """The interface of every component whose model description can be had, and the problems.
-
-    ``model_descriptions`` (component name -> model description) takes precedence over the
-    interfaces the system carries (:attr:`System.interfaces`), and both over the component's
-    FMU file, which is read only for the components neither covers.
-    """
-    given = model_descriptions or {}
-    interfaces: dict[str, FMUInterface] = {}
-    problems: list[str] = []
-    cache: dict[Path, tuple[ModelDescription | None, str | None]] = {}
-    for component in system.components:
-        label = component.fmu_name
-        if component.name in given:
-            interfaces[component.name] = FMUInterface.of(given[component.name], label)
-            continue
-        if component.name in system.interfaces:
-            interfaces[component.name] = system.interfaces[component.name]
-            continue
-        path = system.source_path(component.name)
-        if not path.is_file():
-            problems.append(f"component '{component.name}': FMU not found: {path}")
-            continue
-        if path not in cache:
-            cache[path] = _read_model_description(path)
-        model_description, problem = cache[path]
-        if model_description is None:
-            problems.append(f"component '{component.name}' ({label}): {problem}")
-        else:
-            interfaces[component.name] = FMUInterface.of(model_description, label)
-    return interfaces, problems
-
-
-def with_interfaces(system: System,
-                    model_descriptions: Mapping[str, ModelDescription] | None = None) -> System:
-    """``system`` carrying the interface of every component whose model description can be
-    had (see :func:`load_interfaces`; the FMU files are read only for components whose
-    interface it does not carry yet). What cannot be loaded :func:`check_system` reports."""
-    interfaces, _ = load_interfaces(system, model_descriptions)
-    if interfaces == dict(system.interfaces):
-        return system
-    return replace(system, interfaces=interfaces)
 
 
 # ----------------------------------------------------------------------------- wiring checks
@@ -603,32 +447,51 @@ def _check_fmu_files(system: System, covered: Iterable[str], validate: bool) -> 
 # ----------------------------------------------------------------------------- public API
 
 
+@dataclass(frozen=True)
+class SystemCheck:
+    """What :func:`check` found: every problem, and the execution order (empty when a problem
+    leaves none)."""
+
+    problems: list[str]
+    order: list[str]
+
+
+def check(system: System, model_descriptions: Mapping[str, ModelDescription] | None = None, *,
+          validate_fmus: bool = True, wiring: bool = True) -> SystemCheck:
+    """Every problem that would make ``system`` fail or silently misbehave, and its execution order.
+
+    ``model_descriptions`` maps component names to model descriptions to use instead of the
+    interfaces the system carries or its FMU files; ``validate_fmus`` runs
+    ``fmpy.validation.validate_fmu`` on every FMU file. With ``wiring=False`` only what the
+    order needs is looked at: the interfaces, algebraic loops and the ordering itself.
+    """
+    interfaces, problems = system.load_interfaces(model_descriptions)
+    if wiring:
+        problems += _check_fmu_files(system, (model_descriptions or {}).keys(), validate_fmus)
+        problems += _check_connections(system, interfaces)
+        problems += _check_drivers(system)
+        problems += _check_bindings(system, interfaces)
+        problems += _check_unset_inputs(system, interfaces)
+    elif problems:
+        return SystemCheck(problems, [])
+    loops = _algebraic_loops(system, interfaces)
+    if loops:
+        return SystemCheck(problems + loops, [])
+    order, unordered = _order(system, interfaces)
+    return SystemCheck(problems + unordered, [] if unordered else order)
+
+
 def check_system(system: System,
                  model_descriptions: Mapping[str, ModelDescription] | None = None,
                  validate_fmus: bool = True) -> list[str]:
-    """Every problem that would make ``system`` fail or silently misbehave; ``[]`` if none.
-
-    ``model_descriptions`` maps component names to model descriptions to use instead of
-    reading the FMU files; ``validate_fmus`` runs ``fmpy.validation.validate_fmu`` on every
-    FMU file.
-    """
-    interfaces, problems = load_interfaces(system, model_descriptions)
-    problems += _check_fmu_files(system, (model_descriptions or {}).keys(), validate_fmus)
-    problems += _check_connections(system, interfaces)
-    problems += _check_drivers(system)
-    problems += _check_bindings(system, interfaces)
-    problems += _check_unset_inputs(system, interfaces)
-    loops = _algebraic_loops(system, interfaces)
-    problems += loops
-    if not loops:
-        problems += _order(system, interfaces)[1]
-    return problems
+    """Every problem :func:`check` finds; ``[]`` if none."""
+    return check(system, model_descriptions, validate_fmus=validate_fmus).problems
 
 
 def assert_valid(system: System,
                  model_descriptions: Mapping[str, ModelDescription] | None = None,
                  validate_fmus: bool = True) -> None:
-    """Raise :class:`SystemCheckError` listing every problem :func:`check_system` finds."""
+    """Raise :class:`SystemCheckError` listing every problem :func:`check` finds."""
     problems = check_system(system, model_descriptions, validate_fmus)
     if problems:
         raise SystemCheckError(problems, system.name)
@@ -637,17 +500,13 @@ def assert_valid(system: System,
 def execution_order(system: System,
                     model_descriptions: Mapping[str, ModelDescription] | None = None,
                     ) -> list[str]:
-    """Component names in the order a Gauss-Seidel master propagates them (see module doc).
+    """Component names in the order a Gauss-Seidel master propagates them (see the module doc).
 
-    Connections to unknown components or variables are ignored (:func:`check_system` reports
-    them). Raises :class:`SystemCheckError` for a model description that cannot be read, an
-    algebraic loop (naming its variables) or components that cannot be ordered.
+    Connections to unknown components or variables are ignored (:func:`check` reports them).
+    Raises :class:`SystemCheckError` for a model description that cannot be read, an algebraic
+    loop (naming its variables) or components that cannot be ordered.
     """
-    interfaces, problems = load_interfaces(system, model_descriptions)
-    if not problems:
-        problems = _algebraic_loops(system, interfaces)
-    if not problems:
-        order, problems = _order(system, interfaces)
-    if problems:
-        raise SystemCheckError(problems, system.name)
-    return order
+    found = check(system, model_descriptions, wiring=False)
+    if found.problems:
+        raise SystemCheckError(found.problems, system.name)
+    return found.order

@@ -1,6 +1,7 @@
 """The typed system model: components (FMU instances), connections and parameter bindings.
 
-A :class:`System` says *what* is wired to what; the FMUs' own model descriptions say what each
+A :class:`System` says *what* is wired to what; the FMUs' interfaces
+(:mod:`cosim.engine.interfaces`, loaded once by :meth:`System.with_interfaces`) say what each
 port is (type, causality, unit). :mod:`cosim.ssp.archive` reads and writes it as SSP,
 :mod:`cosim.engine.preflight` checks it against the FMUs.
 
@@ -22,12 +23,11 @@ from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING
 
+from fmpy.model_description import ModelDescription
+
+from cosim.engine.interfaces import FMUInterface, read_interface
 from cosim.errors import SystemCheckError
-
-if TYPE_CHECKING:
-    from cosim.engine.preflight import FMUInterface
 
 ParameterValue = float | int | bool | str
 
@@ -131,9 +131,9 @@ class System:
     start_time: float = 0.0
     stop_time: float | None = None
     base_dir: Path | None = field(default=None, compare=False)
-    #: The components' interfaces (their model descriptions) once loaded, by component name
-    #: (:func:`cosim.engine.preflight.with_interfaces`): pre-flight, the master and the
-    #: ``--param`` check take them from here, so no model description is read twice.
+    #: The components' interfaces once loaded, by component name (:meth:`with_interfaces`):
+    #: pre-flight, the master and the ``--param`` check take them from here, so no model
+    #: description is read twice.
     interfaces: Mapping[str, FMUInterface] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -203,6 +203,44 @@ class System:
         components = tuple(c.with_parameters(by_component[c.name]) if c.name in by_component else c
                            for c in self.components)
         return replace(self, components=components)
+
+    def load_interfaces(self, model_descriptions: Mapping[str, ModelDescription] | None = None,
+                        ) -> tuple[dict[str, FMUInterface], list[str]]:
+        """The interface of every component whose model description can be had, and the problems.
+
+        ``model_descriptions`` (component name -> model description) takes precedence over the
+        interfaces the system carries, and both over the component's FMU file, which is read
+        only for the components neither covers (once per file).
+        """
+        given = model_descriptions or {}
+        interfaces: dict[str, FMUInterface] = {}
+        problems: list[str] = []
+        read: dict[Path, tuple[FMUInterface | None, str | None]] = {}
+        for component in self.components:
+            label = component.fmu_name
+            if component.name in given:
+                interfaces[component.name] = FMUInterface.of(given[component.name], label)
+            elif component.name in self.interfaces:
+                interfaces[component.name] = self.interfaces[component.name]
+            elif not (path := self.source_path(component.name)).is_file():
+                problems.append(f"component '{component.name}': FMU not found: {path}")
+            else:
+                if path not in read:
+                    read[path] = read_interface(path, label)
+                interface, problem = read[path]
+                if interface is None:
+                    problems.append(f"component '{component.name}' ({label}): {problem}")
+                else:
+                    interfaces[component.name] = interface
+        return interfaces, problems
+
+    def with_interfaces(self, model_descriptions: Mapping[str, ModelDescription] | None = None) -> System:
+        """This system carrying the interface of every component whose model description can be
+        had (:meth:`load_interfaces`); what cannot be loaded the pre-flight check reports."""
+        interfaces, _ = self.load_interfaces(model_descriptions)
+        if interfaces == dict(self.interfaces):
+            return self
+        return replace(self, interfaces=interfaces)
 
     def parameters(self) -> dict[str, ParameterValue]:
         """Every binding as ``{"component.variable": value}``."""

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from auv_model.integrators import step_count
 
-from cosim.engine.preflight import value_kind, with_interfaces
+from cosim.engine.interfaces import value_kind
 from cosim.errors import CosimError, SSPError
 from cosim.ssp.archive import read_model
 
@@ -99,7 +99,7 @@ def make_plan(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
         model = read_model(path)
     except SSPError as exc:
         raise InteropError(f"{path}: {exc}") from None
-    system = with_interfaces(model.system)
+    system = model.system.with_interfaces()
     if system.start_time != 0.0:
         raise InteropError(f"{path}: DefaultExperiment startTime must be 0, got {system.start_time:g}")
     unreadable = [c.name for c in system.components if c.name not in system.interfaces]

@@ -49,8 +49,8 @@ from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, sa
 from cosim.errors import SSPError, SystemCheckError
 from cosim.files import atomic_write, scratch_dir
 from cosim.version import package_version
-from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, value_kind,
-                        variable_unit)
+from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
+from cosim.engine.preflight import check_system
 from cosim.engine.system import Component, Connection, ParameterValue, System
 
 __all__ = [
@@ -234,7 +234,7 @@ def _serialize(root: etree._Element) -> bytes:
 def _interfaces_for_writing(system: System,
                             model_descriptions: Mapping[str, ModelDescription] | None,
                             check: bool) -> dict[str, FMUInterface]:
-    interfaces, problems = load_interfaces(system, model_descriptions)
+    interfaces, problems = system.load_interfaces(model_descriptions)
     if problems:
         raise SystemCheckError(problems, system.name)
     if check:

@@ -36,7 +36,6 @@ from auv_model.parameters import COUPLINGS
 
 from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import read_csv
 from cosim.errors import CosimError
 from cosim.files import AtomicFile, atomic_write
@@ -210,7 +209,7 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     if stop_time < TRANSIENT_END_S:
         raise CosimError(f"the study measures the bias after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
-    system = with_interfaces(read_system(system_path))
+    system = read_system(system_path).with_interfaces()
     step_count(system.start_time, stop_time, step)
     kinds = settable_parameter_kinds(system)
     fixed = coupling_bindings(0.0, "controller")  # the controller's model stays diagonal

@@ -38,7 +38,6 @@ import numpy as np
 
 from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
 from cosim.files import atomic_path, atomic_write
 from cosim.ssp.archive import read_system
@@ -92,7 +91,7 @@ class Uncertainty:
 def nominal_values(system, names: Sequence[str]) -> dict[str, float]:
     """The nominal value of each ``component.variable`` of ``names``: the system's binding, else
     the FMU's start value. A name the system lacks is an error listing the missing ones."""
-    system = with_interfaces(system)
+    system = system.with_interfaces()
     bound = system.parameters()
     out, missing = {}, []
     for name in names:
@@ -261,7 +260,7 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
                    algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
                    executor: str | None = None, progress: bool = True, plot: bool = True) -> MonteCarloStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    system = with_interfaces(read_system(system_path))
+    system = read_system(system_path).with_interfaces()
     step_count(system.start_time, stop_time, step)
     kinds = settable_parameter_kinds(system)
     wanted = [name for name, _ in POSE] + [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]

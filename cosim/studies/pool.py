@@ -30,7 +30,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import FMUError
-from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, State
+from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, State, instance_class
 
 
 @dataclass
@@ -130,11 +130,7 @@ class InstancePool:
                 self._in_use.add(id(inst))
                 return inst
         md = model_description or read_model_description(str(fmu_path))
-        cls = POOLED_CLASSES.get(md.fmiVersion.split(".")[0])
-        if cls is None:
-            raise FMUError(component, "instantiate", f"unsupported FMI version {md.fmiVersion} (supported: 2.0, 3.0)",
-                           fmu=Path(fmu_path).name)
-        inst = cls(self, key, component, fmu_path, md)
+        inst = instance_class(component, fmu_path, md, POOLED_CLASSES)(self, key, component, fmu_path, md)
         with self._lock:
             self._all[id(inst)] = inst
             self._in_use.add(id(inst))

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cosim.engine.preflight import load_interfaces, variable_unit
+from cosim.engine.interfaces import variable_unit
 from cosim.engine.system import split_name
 
 # deferred, for the start-up of a sweep that draws no figure: matplotlib (and cosim.spiral.figures)
@@ -116,7 +116,7 @@ def _file_name(name: str) -> str:
 def parameter_units(system, names: Sequence[str]) -> dict[str, str]:
     """{name: unit} of the varied ``names`` that are ``component.variable`` parameters of
     ``system`` with a declared unit (from the FMUs' model descriptions); ``step`` is in s."""
-    interfaces, _ = load_interfaces(system)
+    interfaces, _ = system.load_interfaces()
     units = {"step": "s"}
     for name in names:
         try:

@@ -20,7 +20,6 @@ import numpy as np
 
 from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
 from cosim.files import atomic_path
 from cosim.spiral.summary import TRANSIENT_END_S
@@ -162,7 +161,7 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
     if stop_time < TRANSIENT_END_S:
         raise CosimError(f"the study measures the error after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
-    system = with_interfaces(read_system(system_path))
+    system = read_system(system_path).with_interfaces()
     problems = []
     for h in steps:
         try:

@@ -22,7 +22,6 @@ import pyarrow as pa
 # What a worker runs: imported here, so that worker processes forked from the command start
 # with it loaded.
 from cosim.engine.master import Master, RunSettings, SimulationError
-from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import ResultsError, write_csv
 from cosim.engine.system import System
 from cosim.files import atomic_write
@@ -122,7 +121,7 @@ def _worker_system(digest: str) -> _WorkerSystem:
     path = _SYSTEM_FILES.get(digest)
     if path is None or not path.is_file():
         raise SweepError(f"system {digest[:16]} was not shipped to this worker process (pid {os.getpid()})")
-    _WORKER_SYSTEMS[digest] = _WorkerSystem(with_interfaces(read_system(path)), InstancePool())
+    _WORKER_SYSTEMS[digest] = _WorkerSystem(read_system(path).with_interfaces(), InstancePool())
     return _WORKER_SYSTEMS[digest]
 
 
