@@ -31,9 +31,9 @@ from pathlib import Path
 from lxml import etree
 from pythonfmu.builder import FmuBuilder
 
-from fmu_src.build import build_fmu
-from fmu_src.compiler import compile_executable, compile_shared, fmi_headers
-from fmu_src.native_layer import install_layer
+from cosim.build.python_fmus import build_fmu
+from cosim.build.compiler import compile_executable, compile_shared, fmi_headers
+from cosim.build.native_layer import install_layer
 
 HERE = Path(__file__).parent
 

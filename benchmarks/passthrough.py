@@ -6,7 +6,7 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
-from fmu_src.compiler import compile_shared, fmi_headers, fmi_platform
+from cosim.build.compiler import compile_shared, fmi_headers, fmi_platform
 
 from cosim.engine.system import Component, Connection, System
 from cosim.ssp.archive import write_ssp

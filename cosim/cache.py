@@ -8,7 +8,7 @@ master's loop, the native plant).
 
 from pathlib import Path
 
-from fmu_src.compiler import cache_root
+from cosim.build.compiler import cache_root
 
 __all__ = ["cache_dir", "cache_root"]
 

@@ -59,8 +59,8 @@ def faulty_plant(tmp_path_factory) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     import fmu_src.interface
-    from fmu_src.build import FMU_SRC_RUNTIME, AdapterSpec, complete_fmu
-    from fmu_src.native_layer import install_layer
+    from cosim.build.python_fmus import FMU_SRC_RUNTIME, AdapterSpec, complete_fmu
+    from cosim.build.native_layer import install_layer
 
     src = Path(__file__).parent / "fmus" / "faulty_plant.py"
     work = tmp_path_factory.mktemp("faulty_src")

@@ -369,7 +369,7 @@ def build_test_fmus(directory: Path) -> dict[str, Path]:
     returns paths by model identifier."""
     from pythonfmu.builder import FmuBuilder
 
-    from fmu_src.native_layer import install_layer
+    from cosim.build.native_layer import install_layer
 
     directory.mkdir(parents=True, exist_ok=True)
     scripts = directory / "scripts"

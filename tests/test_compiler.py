@@ -1,4 +1,4 @@
-"""The project's C-compiler helper (fmu_src.compiler): CC with arguments, the digest cache,
+"""The project's C-compiler helper (cosim.build.compiler): CC with arguments, the digest cache,
 clear errors."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import ctypes
 
 import pytest
 
-from fmu_src import compiler
+from cosim.build import compiler
 
 pytestmark = pytest.mark.skipif(not compiler.compiler_available(), reason="no C compiler (gcc) on the PATH")
 

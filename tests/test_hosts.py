@@ -34,8 +34,8 @@ from lxml import etree
 
 import fmu_factory
 from controller.reference import Spiral, reference_table
-from fmu_src import compiler, native_layer
-from fmu_src.native_layer import install_layer
+from cosim.build import compiler, native_layer
+from cosim.build.native_layer import install_layer
 
 HOSTS = Path(__file__).parent / "hosts"
 FOREIGN = Path(__file__).parent / "fmus" / "foreign"

@@ -18,7 +18,7 @@ import cosim
 from cosim.engine.preflight import strongly_connected
 
 #: Third-party packages slow enough to import that a module may defer them.
-HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy")
+HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy", "pythonfmu", "pythonfmu3")
 
 #: Packages the engine must not import, directly or through other modules.
 NOT_FROM_THE_ENGINE = ("cosim.spiral", "cosim.studies", "cosim.cli", "cosim.interop")
@@ -153,3 +153,46 @@ def test_imports_inside_functions_defer_heavy_dependencies_only():
 
 def test_the_command_line_starts_without_the_heavy_dependencies():
     assert _heavy_loaded("cosim.cli") == []
+
+
+#: The layers below cosim, each with the packages it may import of the project: what runs in
+#: an FMU never imports the tools that build it.
+LOWER_LAYERS = {"auv_model": ("auv_model",), "controller": ("controller", "auv_model"),
+                "fmu_src": ("fmu_src", "auv_model", "controller")}
+
+
+def _project_imports_below_cosim() -> list[tuple[str, int, str]]:
+    """(file, line, imported top-level project package) of every import in the lower layers,
+    at module level, inside functions and under TYPE_CHECKING alike."""
+    root = Path(cosim.__file__).parent.parent
+    found = []
+    for package in LOWER_LAYERS:
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Import):
+                    targets = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level:
+                    targets = [node.module or ""]
+                else:
+                    continue
+                for target in targets:
+                    top = target.partition(".")[0]
+                    if top in (*LOWER_LAYERS, "cosim"):
+                        found.append((str(path.relative_to(root)), node.lineno, top))
+    return found
+
+
+def test_the_fmu_layers_import_downwards_only():
+    found = _project_imports_below_cosim()
+    assert {("fmu_src/adapters.py", "auv_model"), ("fmu_src/adapters.py", "controller")} <= {
+        (f, top) for f, _, top in found}  # the scan sees the layers' imports
+    upward = [(f, line, top) for f, line, top in found if top not in LOWER_LAYERS[f.partition("/")[0]]]
+    assert upward == [], f"imports against the layers auv_model, controller <- fmu_src <- cosim: {upward}"
+
+
+def test_the_build_tools_live_outside_the_fmu_runtime():
+    from cosim.build import python_fmus
+
+    shipped = {p.name for p in Path(python_fmus.HERE).glob("*.py")}
+    assert {"compiler.py", "units.py", "build.py", "native_layer.py", "native_plant.py"}.isdisjoint(shipped)
+    assert python_fmus.FMU_SRC_RUNTIME <= shipped

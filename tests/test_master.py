@@ -12,7 +12,7 @@ from cosim.engine.master import Master, RunSettings, SimulationError
 from cosim.spiral.reference import run_reference
 from cosim.spiral.scenario import spiral_system
 from cosim.spiral.summary import error_norm
-from fmu_src.build import build_fmu
+from cosim.build.python_fmus import build_fmu
 
 ETA0, NU0 = [-3.0, 17.0, 2.0, 0.0, 0.0, 0.0], [0.0] * 6
 

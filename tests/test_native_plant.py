@@ -27,7 +27,7 @@ from fmpy.validation import validate_fmu
 
 from auv_model import CANONICAL, AUVModel, parameter_table, rk4_integrate, settings_table
 from fmu_src.interface import ETA, ETA0, NU, NU0, TAU
-from fmu_src.native_plant import (
+from cosim.build.native_plant import (
     MODEL_IDENTIFIER,
     NativeBuildError,
     build_native_plant,
@@ -196,7 +196,7 @@ def test_interface_matches_the_python_tables(fmu_path):
 def test_interface_is_that_of_the_python_plant_fmu(fmu_path, tmp_path):
     """Drop-in replacement: the same names, causalities, variabilities, types, initial, units and starts."""
     pytest.importorskip("pythonfmu")
-    from fmu_src.build import build_fmu
+    from cosim.build.python_fmus import build_fmu
 
     def start(text):
         if text in (None, "true", "false"):
@@ -511,8 +511,8 @@ def test_replaces_the_python_plant_in_the_spiral_system(tmp_path):
         import numpy as np
         from cosim.engine.master import RunSettings, run_system
         from cosim.spiral.scenario import spiral_system
-        from fmu_src.build import build_all
-        from fmu_src.native_plant import build_native_plant
+        from cosim.build.python_fmus import build_all
+        from cosim.build.native_plant import build_native_plant
         folder = Path({str(tmp_path)!r})
         build_all(folder)
         native = build_native_plant(folder)

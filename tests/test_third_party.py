@@ -46,7 +46,7 @@ from cosim.engine.results import read_csv
 from cosim.spiral.scenario import spiral_system
 from cosim.ssp.archive import write_ssp
 from fmu_src.interface import ETA, NU, TAU
-from fmu_src.native_plant import build_native_plant, native_compiler_available
+from cosim.build.native_plant import build_native_plant, native_compiler_available
 
 STEP = 0.05
 STOP = 300.0

@@ -3,7 +3,7 @@
 The Python master sets up a run (instances, value references, connections, order,
 initialization); :class:`NativeLoop` then runs the communication points in C: exchange,
 record, step, with no Python between FMI calls. The library is compiled on first use with
-:func:`fmu_src.compiler.compile_shared` (``CC`` may carry arguments) into the ``native`` cache;
+:func:`cosim.build.compiler.compile_shared` (``CC`` may carry arguments) into the ``native`` cache;
 where it cannot be built, :func:`native_loop_library` returns None, :func:`unavailable_reason`
 says why, and the master keeps its Python loop (same semantics, slower).
 """
@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from fmu_src.compiler import CompilerError, compile_shared
+from cosim.build.compiler import CompilerError, compile_shared
 
 from cosim.cache import cache_dir
 

@@ -35,7 +35,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
-from fmu_src.units import SIUnit, si_unit
+from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.errors import SystemCheckError

@@ -26,8 +26,9 @@ from pathlib import Path
 import auv_model
 import controller
 import fmu_src
-from fmu_src.build import FMI_VERSIONS, BuildError, build_all
-from fmu_src.native_plant import NativeBuildError, build_native_plant
+import cosim.build
+from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all
+from cosim.build.native_plant import NativeBuildError, build_native_plant
 
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
@@ -146,7 +147,7 @@ def build_project(out_dir: Path, *, native: bool = True,
 def source_digest() -> str:
     """A digest of every source file the FMUs are built from, so a changed checkout rebuilds."""
     h = hashlib.sha256()
-    for pkg in (auv_model, controller, fmu_src):
+    for pkg in (auv_model, controller, fmu_src, cosim.build):
         root = Path(pkg.__file__).parent
         for f in sorted(root.rglob("*")):
             if f.is_file() and f.suffix in (".py", ".c", ".h"):

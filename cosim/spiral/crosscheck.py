@@ -49,7 +49,7 @@ from fmpy.cross_check import validate_result as validate_submitted_result
 from fmpy.cross_check.validate_vendor_repo import read_csv as read_cross_check_csv
 from fmpy.model_description import ModelDescription
 from fmpy.util import read_ref_opt_file, validate_result
-from fmu_src.build import BuildError, build_fmu, built_start_values
+from cosim.build.python_fmus import BuildError, build_fmu, built_start_values
 
 from cosim.files import atomic_path, atomic_write, staged_files
 from cosim.engine.fmi import RealBuffer, extracted, instance_for

@@ -41,7 +41,7 @@ from urllib.request import url2pathname
 
 import fmpy
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
-from fmu_src.units import BASE_UNITS, si_unit
+from cosim.build.units import BASE_UNITS, si_unit
 from lxml import etree
 
 from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, safe_parser,

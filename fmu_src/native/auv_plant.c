@@ -29,7 +29,7 @@
  * FMU and the Python plant agree to round-off.
  *
  * Value references, names and start values come from the generated header
- * auv_plant_variables.h (written by fmu_src/native_plant.py from the Python parameter tables).
+ * auv_plant_variables.h (written by cosim/build/native_plant.py from the Python parameter tables).
  */
 
 #include <math.h>

@@ -1,7 +1,7 @@
 /* fmu_layer.c: the native FMI layer of the project's Python FMUs (FMI 2.0 and FMI 3.0
  * co-simulation), in place of pythonfmu's and pythonfmu3's binaries.
  *
- * Compiled by fmu_src/native_layer.py with -DAUV_FMI_VERSION=2 or 3 against the FMI headers
+ * Compiled by cosim/build/native_layer.py with -DAUV_FMI_VERSION=2 or 3 against the FMI headers
  * and the headers of the Python the FMU is built with, it serves any FMU whose slave class
  * derives from pythonfmu's Fmi2Slave or pythonfmu3's Fmi3SlaveBase. What it guarantees to
  * the host, whatever the host is:

@@ -14,7 +14,7 @@ from pathlib import Path
 from lxml import etree
 from pythonfmu.builder import FmuBuilder
 
-from fmu_src.native_layer import install_layer
+from cosim.build.native_layer import install_layer
 
 SOURCES = Path(__file__).parent
 

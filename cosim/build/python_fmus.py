@@ -30,16 +30,19 @@ from lxml import etree
 
 import auv_model
 import controller
+import fmu_src
 from auv_model import parameter_table, settings_table
 from controller import parameter_table as controller_table
 from controller.reference import reference_table
 
-from . import interface
-from .adapters import START_VALUES_FILE
+from fmu_src import interface
+from fmu_src.adapters import START_VALUES_FILE
+
 from .native_layer import install_layer, unavailable_reason, warn_unavailable
 from .units import si_unit, unit_name
 
-HERE = Path(__file__).parent
+#: The folder of the slave scripts and of the runtime the FMUs bundle.
+HERE = Path(fmu_src.__file__).parent
 
 
 class BuildError(RuntimeError):
@@ -111,7 +114,7 @@ STARTS = _start_values(parameter_table(), settings_table(), controller_table(), 
 
 def base_unit_exponents(unit: str) -> dict[str, int]:
     """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
-    (parsed by :func:`fmu_src.units.si_unit`); a unit that is not a plain product of SI base
+    (parsed by :func:`cosim.build.units.si_unit`); a unit that is not a plain product of SI base
     units is a :class:`BuildError`."""
     parsed = si_unit(unit)
     if parsed is None or parsed.factor != 1.0:
@@ -221,7 +224,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
     and become the start values of its model description.
 
     ``native_layer`` (the default) replaces pythonfmu's binary by the project's native FMI
-    layer (:mod:`fmu_src.native_layer`), which runs the FMU in any host; ``False`` keeps
+    layer (:mod:`cosim.build.native_layer`), which runs the FMU in any host; ``False`` keeps
     pythonfmu's binary.
     """
     try:
@@ -242,7 +245,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
             dst = Path(tmp) / pkg.name
             shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
             staged.append(dst)
-        # of fmu_src, the FMU needs only the adapter runtime (not the build tooling)
+        # of fmu_src, the FMU needs only the adapter runtime (the script goes top level; no C sources)
         for extra in (Path(tmp) / "fmu_src").iterdir():
             if extra.name not in FMU_SRC_RUNTIME:
                 shutil.rmtree(extra) if extra.is_dir() else extra.unlink()

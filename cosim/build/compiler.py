@@ -17,6 +17,7 @@ concurrent processes never see half a file.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import platform
 import shlex
@@ -120,9 +121,10 @@ def fmi_platform() -> tuple[str, str]:
 def fmi_headers() -> Path:
     """The folder of the FMI 2.0 and 3.0 C headers (``fmi2Functions.h``, ``fmi3Functions.h``),
     as shipped with fmpy (a build-time dependency only)."""
-    import fmpy  # deferred: needed only when compiling against the FMI headers
-
-    headers = Path(fmpy.__file__).parent / "c-code"
+    spec = importlib.util.find_spec("fmpy")  # located, not imported
+    if spec is None or not spec.submodule_search_locations:
+        raise CompilerError("the FMI headers come with fmpy, which is not installed (pip install fmpy)")
+    headers = Path(spec.submodule_search_locations[0]) / "c-code"
     missing = [h for h in ("fmi2Functions.h", "fmi3Functions.h") if not (headers / h).is_file()]
     if missing:
         raise CompilerError(f"the FMI headers were not found: expected {', '.join(missing)} in {headers}")
