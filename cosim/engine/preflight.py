@@ -23,7 +23,7 @@ from pathlib import Path
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
-from fmu_src.units import SIUnit, si_unit
+from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
