@@ -29,7 +29,7 @@ z down). Euler angles zyx: R = R_z(psi) R_y(theta) R_x(phi). Indices are 0-based
 """
 
 from .errors import AUVError, InfeasibleReferenceError, NonFiniteError, ParameterError, SingularityError
-from .integrators import rk4_integrate, rk4_step, step_count, substep_count
+from .integrators import rk4_integrate, rk4_step, substep_count
 from .kinematics import attitude_transform, eta_dot, kinematics_matrix, rotation_matrix
 from .kinetics import ACTUATED, AUVModel, coriolis_from_mass, skew
 from .parameters import (
@@ -49,5 +49,5 @@ __all__ = [
     "NonFiniteError", "ParameterError", "PlantSettings", "SingularityError", "VehicleParameters",
     "attitude_transform", "coriolis_from_mass", "eta_dot", "kinematics_matrix", "parameter_names",
     "parameter_table", "rk4_integrate", "rk4_step", "rotation_matrix", "settings_table", "skew",
-    "step_count", "substep_count", "vehicle_variant",
+    "substep_count", "vehicle_variant",
 ]

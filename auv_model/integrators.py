@@ -31,36 +31,6 @@ def rk4_step(f: Derivative, t: float, x: Sequence[float], h: float) -> list[floa
     return [xi + h6 * (a + 2.0 * (b + c) + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
 
 
-def step_count(start_time: float, stop_time: float, step: float,
-               error: type[Exception] = ParameterError) -> int:
-    """The number of steps n with start_time + n * step = stop_time (to 1e-9 relative): the one
-    check, for every fixed-step run of the project, that a stop time is a whole number of steps.
-
-    Raises ``error`` (the caller's exception class, :class:`ParameterError` by default) naming
-    the values and, for a stop time off the grid, the two nearest stop times on it (only the one
-    above when the step is longer than the run, and a step that fits).
-    """
-    if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
-        raise error(f"step must be a finite number > 0 s, got {step!r}")
-    if not (isinstance(stop_time, (int, float)) and math.isfinite(stop_time)):
-        raise error(f"stop time must be a finite number of seconds, got {stop_time!r}")
-    span = stop_time - start_time
-    if span <= 0:
-        raise error(f"stop time {stop_time!r} s must be after the start time {start_time!r} s")
-    n = round(span / step)
-    if n < 1 or abs(n * step - span) > 1e-9 * max(1.0, abs(span)):
-        below, above = math.floor(span / step), math.ceil(span / step)
-        if below >= 1:
-            choice = f"choose a stop time of {start_time + below * step:.9g} or {start_time + above * step:.9g} s"
-        else:  # the step is longer than the run: one step, or a step that fits
-            choice = f"choose a stop time of {start_time + above * step:.9g} s or a step of at most {span:.9g} s"
-        raise error(
-            f"stop time {stop_time!r} s is not a whole number of steps of {step!r} s from {start_time!r} s "
-            f"({span / step:.6g} steps); {choice}"
-        )
-    return n
-
-
 def substep_count(h: float, max_substep: float) -> int:
     """The number n of equal RK4 substeps so that h / n <= max_substep (to 1e-9 relative)."""
     if not (h > 0.0 and math.isfinite(h)):

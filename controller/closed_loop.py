@@ -18,7 +18,8 @@ from scipy.integrate import solve_ivp
 
 from auv_model import AUVModel
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.integrators import rk4_steps, step_count
+from auv_model.integrators import rk4_steps
+from timegrid import step_count
 
 from .backstepping import BacksteppingController
 from .reference import Trajectory
@@ -126,7 +127,7 @@ def simulate_continuous(
     rtol: float = 1e-8, atol: float = 1e-9, max_step: float = 0.05,
 ) -> LoopRecord:
     """The continuous-time closed loop in ``solve_ivp`` (RK45), sampled every ``output_step``."""
-    n = step_count(t0, stop_time, output_step)
+    n = step_count(t0, stop_time, output_step, ParameterError)
     t_eval = t0 + output_step * np.arange(n + 1)
     x0 = loop.initial_state(eta0, nu0, t0)
     try:
@@ -161,7 +162,7 @@ def simulate_sampled(
     if algorithm not in ("gauss-seidel", "jacobi"):
         raise ParameterError(f"algorithm must be 'gauss-seidel' or 'jacobi', got {algorithm!r}")
     jacobi = algorithm == "jacobi"
-    n = step_count(t0, stop_time, step)
+    n = step_count(t0, stop_time, step, ParameterError)
     x = loop.initial_state(eta0, nu0, t0).tolist()
     plant, trajectory = loop.plant, loop.trajectory
     ctrl = DigitalController(loop.controller)

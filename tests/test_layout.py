@@ -157,7 +157,7 @@ def test_the_command_line_starts_without_the_heavy_dependencies():
 
 #: The layers below cosim, each with the packages it may import of the project: what runs in
 #: an FMU never imports the tools that build it.
-LOWER_LAYERS = {"auv_model": ("auv_model",), "controller": ("controller", "auv_model"),
+LOWER_LAYERS = {"timegrid": (), "auv_model": ("auv_model",), "controller": ("controller", "auv_model", "timegrid"),
                 "fmu_src": ("fmu_src", "auv_model", "controller")}
 
 

@@ -24,7 +24,6 @@ status, time and the FMU's last log message. Instances are always terminated and
 
 from __future__ import annotations
 
-import math
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -32,7 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from auv_model.integrators import step_count as whole_steps
+import timegrid
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
@@ -102,8 +101,10 @@ class _Stopped(CosimError):
 
 @dataclass(frozen=True)
 class RunSettings:
-    step: float = 0.05
-    stop_time: float = 300.0
+    """How to run a system; ``step`` and ``stop_time`` default to the system's default experiment."""
+
+    step: float | None = None  # the communication step h (s); None: the system's
+    stop_time: float | None = None  # s; None: the system's
     algorithm: str = "gauss-seidel"
     start_time: float | None = None  # default: the system's start time
     stream_to: Path | None = None  # stream results to this CSV instead of keeping them in memory
@@ -113,16 +114,27 @@ class RunSettings:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise CosimError(f"unknown algorithm {self.algorithm!r}; valid: {', '.join(ALGORITHMS)}")
-        if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
-            raise CosimError(f"step must be a finite number > 0 s, got {self.step!r}")
-        if not (isinstance(self.stop_time, (int, float)) and math.isfinite(self.stop_time)):
-            raise CosimError(f"stop time must be a finite number of seconds, got {self.stop_time!r}")
+        if self.step is not None:
+            timegrid.seconds(self.step, "step", CosimError)
+
+    def resolved(self, system: System) -> RunSettings:
+        """These settings with the system's step, start and stop time where they leave them open;
+        a :class:`CosimError` if neither says."""
+        missing = [f"{name} (RunSettings({name}=...); the system's default experiment names none)"
+                   for name, mine, its in (("step", self.step, system.step), ("stop_time", self.stop_time,
+                                                                               system.stop_time))
+                   if mine is None and its is None]
+        if missing:
+            raise CosimError(f"system '{system.name}': no {' and no '.join(missing)}")
+        return replace(self, step=system.step if self.step is None else self.step,
+                       stop_time=system.stop_time if self.stop_time is None else self.stop_time,
+                       start_time=system.start_time if self.start_time is None else self.start_time)
 
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
-    """The number of steps n with t0 + n h = stop time; raises :class:`CosimError` if that is
-    not a whole number (:func:`auv_model.integrators.step_count`, the project's one check)."""
-    return whole_steps(start_time, stop_time, step, error=CosimError)
+    """The number of steps n with t0 + n h = stop time; a :class:`CosimError` if that is not a
+    whole number (:func:`timegrid.step_count`)."""
+    return timegrid.step_count(start_time, stop_time, step, CosimError)
 
 
 @dataclass
@@ -185,8 +197,8 @@ class Master:
         self.use_native_loop = native_loop
         # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
         self.instance_factory = instance_factory or instance_for
-        self.settings = settings
-        self.t0 = system.start_time if settings.start_time is None else settings.start_time
+        self.settings = settings = settings.resolved(system)
+        self.t0 = settings.start_time
         self.n = step_count(self.t0, settings.stop_time, settings.step)
         # each component's interface is loaded once (or taken from the system) and handed down
         system = self.system = system.with_interfaces(model_descriptions)

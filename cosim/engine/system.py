@@ -24,6 +24,7 @@ from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
 
+import timegrid
 from fmpy.model_description import ModelDescription
 
 from cosim.engine.interfaces import FMUInterface, read_interface
@@ -131,6 +132,9 @@ class System:
     start_time: float = 0.0
     stop_time: float | None = None
     base_dir: Path | None = field(default=None, compare=False)
+    #: The communication step (s) the system proposes for running it (None: none). Like
+    #: ``base_dir`` it says how to run the system, not what it is, and equality ignores it.
+    step: float | None = field(default=None, compare=False)
     #: The components' interfaces once loaded, by component name (:meth:`with_interfaces`):
     #: pre-flight, the master and the ``--param`` check take them from here, so no model
     #: description is read twice.
@@ -148,6 +152,11 @@ class System:
         problems = _duplicate_names(c.name for c in self.components)
         if self.stop_time is not None and self.stop_time < self.start_time:
             problems.append(f"stop time {self.stop_time} is before start time {self.start_time}")
+        if self.step is not None:
+            try:
+                object.__setattr__(self, "step", timegrid.seconds(self.step, "the default step"))
+            except ValueError as error:
+                problems.append(str(error))
         if problems:
             raise SystemCheckError(problems, self.name)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from auv_model.integrators import step_count
+import timegrid
 
 from cosim.engine.interfaces import value_kind
 from cosim.errors import CosimError, SSPError
@@ -83,7 +83,7 @@ class Plan:
 
 def _grid(step: float, stop_time: float) -> int:
     """The number of steps from 0 to ``stop_time``; libcosim counts time in whole nanoseconds."""
-    steps = step_count(0.0, float(stop_time), float(step), error=InteropError)
+    steps = timegrid.step_count(0.0, float(stop_time), float(step), InteropError)
     if abs(round(step * NANOSECONDS) - step * NANOSECONDS) > 1e-6 * step * NANOSECONDS:
         raise InteropError(f"step must be a whole number of nanoseconds, got {step!r}")
     return steps

@@ -23,6 +23,8 @@ NOMINAL_BINDINGS: dict[str, float] = {
     "plant.eta0.x": -3.0, "plant.eta0.y": 17.0, "plant.eta0.z": 2.0,
 }
 
+#: The scenario's run: its stop time and communication step (s). The one home of both: the
+#: spiral system proposes them, and the command line, the studies and the cross-check default to them.
 STOP_TIME = 300.0
 STEP = 0.05
 
@@ -42,5 +44,5 @@ def spiral_system(fmu_dir: Path, *, relative: bool = False) -> System:
         Component(name, Path(f"{fmu}.fmu") if relative else fmu_dir / f"{fmu}.fmu", {})
         for name, fmu in FMU_NAMES.items()
     )
-    system = System("spiral", components, spiral_connections(), 0.0, STOP_TIME, base_dir=fmu_dir)
+    system = System("spiral", components, spiral_connections(), 0.0, STOP_TIME, base_dir=fmu_dir, step=STEP)
     return system.with_parameters(NOMINAL_BINDINGS)

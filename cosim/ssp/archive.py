@@ -32,7 +32,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import BinaryIO
@@ -62,6 +62,12 @@ SSD_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 _NSMAP = {"ssd": SSD_NAMESPACE, "ssc": SSC_NAMESPACE, "ssv": SSV_NAMESPACE}
+
+#: The annotation of the default experiment that carries the system's communication step
+#: (:attr:`System.step`; SSP 1.0 has no attribute for it, and other tools ignore it):
+#: ``<ssc:Annotation type="...">`` holding ``<auv:FixedStep stepSize="0.05"/>``.
+STEP_ANNOTATION = "org.auv-cosim.experiment"
+STEP_NAMESPACE = "urn:auv-cosim:ssp:experiment"
 _PREFIXES = {uri: prefix for prefix, uri in _NSMAP.items()}
 
 SSD_FILE_NAME = "SystemStructure.ssd"
@@ -223,6 +229,11 @@ def _ssd_tree(system: System, interfaces: Mapping[str, FMUInterface],
                                   startTime=_format_real(system.start_time))
     if system.stop_time is not None:
         experiment.set("stopTime", _format_real(system.stop_time))
+    if system.step is not None:
+        annotation = etree.SubElement(etree.SubElement(experiment, _ssd("Annotations")), _ssc("Annotation"),
+                                      type=STEP_ANNOTATION)
+        etree.SubElement(annotation, f"{{{STEP_NAMESPACE}}}FixedStep", nsmap={"auv": STEP_NAMESPACE},
+                         stepSize=_format_real(system.step))
     return root
 
 
@@ -331,8 +342,7 @@ def write_ssp(system: System, path: str | PathLike[str],
     paths = {c.name: Path(given[c.name]).resolve() if c.name in given
              else system.source_path(c.name) for c in system.components}
     components = tuple(Component(c.name, paths[c.name], c.parameters) for c in system.components)
-    packed = System(system.name, components, system.connections, system.start_time,
-                    system.stop_time, system.base_dir)
+    packed = replace(system, components=components, interfaces={})
     interfaces = _interfaces_for_writing(packed, None, check)
     members = _archive_members(paths)
     data = _serialize(_ssd_tree(packed, interfaces, members))
@@ -615,13 +625,17 @@ def _connections(doc: _Document, system: etree._Element,
     return connections
 
 
-def _default_experiment(doc: _Document, root: etree._Element) -> tuple[float, float | None]:
+def _default_experiment(doc: _Document, root: etree._Element) -> tuple[float, float | None, float | None]:
+    """Start time, stop time and the communication step of the project's annotation (if any)."""
     element = root.find(_ssd("DefaultExperiment"))
     if element is None:
-        return 0.0, None
+        return 0.0, None, None
     start, stop = element.get("startTime"), element.get("stopTime")
+    fixed = element.find(f"{_ssd('Annotations')}/{_ssc('Annotation')}[@type='{STEP_ANNOTATION}']/"
+                         f"{{{STEP_NAMESPACE}}}FixedStep")
+    step = None if fixed is None else _float(doc, fixed, "stepSize", doc.attribute(fixed, "stepSize"))
     return (0.0 if start is None else _float(doc, element, "startTime", start),
-            None if stop is None else _float(doc, element, "stopTime", stop))
+            None if stop is None else _float(doc, element, "stopTime", stop), step)
 
 
 def _check_fmus_exist(doc: _Document, components: list[Component]) -> None:
@@ -676,11 +690,11 @@ def _read_document(doc: _Document) -> SspModel:
     connections = _connections(doc, system, {c.name: names for c, names, _ in elements})
     components = [component for component, _, _ in elements]
     _check_fmus_exist(doc, components)
-    start, stop = _default_experiment(doc, root)
+    start, stop, step = _default_experiment(doc, root)
     # the project's own checks first (their messages name the element); then the schema
     _validate(doc, root, _SSD_SCHEMA)
     try:
-        model = System(name, tuple(components), tuple(connections), start, stop, base_dir=doc.directory)
+        model = System(name, tuple(components), tuple(connections), start, stop, base_dir=doc.directory, step=step)
     except SystemCheckError as error:
         raise doc.error("; ".join(error.problems), system) from None
     proxied = frozenset(doc.attribute(e, "name") for e in system.iterfind(f"{_ssd('Elements')}/{_ssd('Component')}")
