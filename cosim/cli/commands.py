@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import math
 import signal
@@ -14,23 +13,24 @@ import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import timegrid
 from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
-from cosim.engine.master import Master, RunInterrupted, RunSettings, SimulationError
+from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.engine.preflight import check_system
 from cosim.engine.provenance import now, provenance
-from cosim.engine.results import plan_recording, write_csv
+from cosim.engine.results import write_csv
 from cosim.errors import CosimError
 from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, build_project, cached_build
-from cosim.spiral.scenario import NOMINAL_BINDINGS
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.spiral.summary import (TRACKING_COLUMNS, TRANSIENT_END_S, summarize, summarize_csv, summary_record,
-                                  write_summary)
+from cosim.runs import COMPLETED, FAILED, INTERRUPTED, PreparedRun
+from cosim.spiral.summary import TRANSIENT_END_S, summarize, summary_record, write_summary
 from cosim.ssp.archive import read_system
 from cosim.version import package_version
 
@@ -70,16 +70,18 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
     r.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
-    r.add_argument("--step", type=float, default=0.05, help="communication step h in s (default 0.05)")
-    r.add_argument("--stop-time", type=float, default=None, help="stop time in s (default: the system's, or 300)")
+    r.add_argument("--step", type=float, default=None,
+                   help=f"communication step h in s (default: the system's, or {DEFAULT_STEP:g})")
+    r.add_argument("--stop-time", type=float, default=None,
+                   help=f"stop time in s (default: the system's, or {DEFAULT_STOP_TIME:g})")
     r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     _common(r)
     r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
                    help="use another FMU with the same interface for a component")
 
     f = sub.add_parser("reference", help="the spiral scenario as a continuous-time closed loop (no FMUs)")
-    f.add_argument("--step", type=float, default=0.05, help="output interval in s (default 0.05)")
-    f.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    sweep_cli.add_step(f, "output interval in s")
+    sweep_cli.add_stop_time(f)
     _common(f)
 
     v = sub.add_parser("validate", help="check FMUs, SSP files and cross-check folders and print every problem")
@@ -90,12 +92,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check_seconds(args) -> None:
-    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0."""
-    for option, name in (("--step", "step"), ("--stop-time", "stop_time")):
+    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0 (:func:`timegrid.seconds`)."""
+    for option, name, what in (("--step", "step", "the step"), ("--stop-time", "stop_time", "the stop time")):
         value = getattr(args, name, None)
-        if value is not None and not (math.isfinite(value) and value > 0):
-            what = "the step" if name == "step" else "the stop time"
-            raise CosimError(f"{option} {value!r}: {what} must be a finite number > 0 s")
+        if value is not None:
+            try:
+                timegrid.seconds(value, what)
+            except ValueError as exc:
+                raise CosimError(f"{option} {value!r}: {exc}") from None
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -188,21 +192,20 @@ def cmd_build(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    _check_seconds(args)
-    started = now()
-    out = check_output_dir(args.out)
-    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    note = None
-    if args.system is None:
-        if not (build_cache_dir() / SPIRAL_SSP).is_file():
-            print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
-        system_path, note = cached_build() / SPIRAL_SSP, "the spiral system built by this version"
-    else:
-        system_path = args.system
-    system = read_system(system_path)
+def _system_file(path: Path | None) -> tuple[Path, str | None]:
+    """The system file to run, and where it came from when the command line named none (the
+    spiral system of the build cache, built on first use)."""
+    if path is not None:
+        return path, None
+    if not (build_cache_dir() / SPIRAL_SSP).is_file():
+        print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
+    return cached_build() / SPIRAL_SSP, "the spiral system built by this version"
+
+
+def _replace(system, replacements: Sequence[str]):
+    """``system`` with every ``--replace COMP=FILE.fmu`` applied, and {component: file}."""
     replaced: dict[str, str] = {}
-    for item in args.replace:
+    for item in replacements:
         comp, path = next(iter(split_assignments([item], "--replace").items()))
         if not Path(path).is_file():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
@@ -212,6 +215,16 @@ def cmd_run(args) -> int:
             raise CosimError(f"--replace {comp}: {exc}") from None
         system = system.replace_component(comp, path)
         replaced[comp] = path
+    return system, replaced
+
+
+def cmd_run(args) -> int:
+    _check_seconds(args)
+    started = now()
+    out = check_output_dir(args.out)
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
+    system_path, note = _system_file(args.system)
+    system, replaced = _replace(read_system(system_path), args.replace)
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = system.with_interfaces()
     parameters: dict[str, object] = {}
@@ -220,89 +233,49 @@ def cmd_run(args) -> int:
         parameters = typed_parameters(split_assignments(args.param), settable_parameter_kinds(system))
         changed = _changed(parameters, {**_start_values(system), **system.parameters()})
         system = system.with_parameters(parameters)
-    stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)
-    settings = RunSettings(step=args.step, stop_time=stop, algorithm=args.algorithm)
+    step, stop = run_defaults(system, args.step, args.stop_time)
     progress = _Progress(system.start_time, stop)
-    master = Master(system, settings, progress=progress, stop=STOP)
-    columns = sum(1 for md in master.model_descriptions.values() for v in md.modelVariables
-                  if v.causality == "output" and v.type in ("Real", "Float64"))
-    plan = plan_recording(master.n + 1, columns, out, what=f"--step {args.step:g} s to {stop:g} s")
-    results_path = out / "results.csv"
-    if plan.stream:
-        print(f"streaming the results to {results_path} as the run goes: {plan.describe()}", file=sys.stderr)
-        settings = dataclasses.replace(settings, stream_to=results_path)
-        master = Master(system, settings, master.model_descriptions, check=False, progress=progress, stop=STOP)
-    status, error, signum = "completed", None, None
+    prepared = PreparedRun(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
+                           stop=STOP, progress=progress)
+    if prepared.plan.stream:
+        print(f"streaming the results to {prepared.results_path} as the run goes: {prepared.plan.describe()}",
+              file=sys.stderr)
     try:
-        run = master.run()
-    except RunInterrupted as exc:
-        run, status, error, signum = exc.partial, "interrupted", str(exc), exc.signum
-    except SimulationError as exc:
-        run, status, error = exc.partial, "failed", str(exc)
-        if STOP.requested:  # a second Ctrl-C broke into an FMU call
-            status, signum = "interrupted", STOP.signum
-            error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
+        outcome = prepared.run()
     finally:
         progress.close()
-    tracking = all(c in run.columns for c in TRACKING_COLUMNS)  # a spiral-like system
-    if not plan.stream:
-        write_csv(run.result, results_path)
-    metrics = None
-    if tracking:
-        measure = dict(stop_time=stop, step=args.step, algorithm=args.algorithm, wall_time_s=run.wall_time_s,
-                       steps=run.steps, completed=status == "completed", loop=run.loop)
-        metrics = summarize_csv(results_path, **measure) if plan.stream else summarize(run.result, **measure)
+    run, results_path = outcome.run, outcome.results_path
     record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
-                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=args.step,
+                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
                         stop_time=stop)
-    summary = summary_record(metrics, status=status, error=error, provenance=record)
-    if metrics is None:
-        summary["time_reached_s"] = _last_recorded_time(run, results_path)
-        summary["steps"], summary["wall_time_s"], summary["loop"] = run.steps, run.wall_time_s, run.loop
-    write_summary(summary, out / "summary.json")
-    if not args.no_plot and status == "completed" and tracking and not plan.stream and len(run.result) > 1:
+    write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
+                  out / "summary.json")
+    figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
+    if not args.no_plot and figures:
         from cosim.spiral.figures import plot_all
 
-        plot_all(run.result, out, title=_title(f"co-simulation, h = {args.step:g} s, {args.algorithm}",
-                                               changed, replaced))
-    if status == "interrupted":
-        raise Interrupted(f"{error}; results up to there in {results_path}, summary.json says "
-                          f"\"status\": \"interrupted\"", signum)
-    if status == "failed":
-        first, *more = error.splitlines()  # an FMU's log may hold a whole traceback
+        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced))
+    if outcome.status == INTERRUPTED:
+        raise Interrupted(f"{outcome.error}; results up to there in {results_path}, summary.json says "
+                          f"\"status\": \"interrupted\"", outcome.signum)
+    if outcome.status == FAILED:
+        first, *more = outcome.error.splitlines()  # an FMU's log may hold a whole traceback
         detail = "; the full message in summary.json" if more else ""
         raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
-    print(f"co-simulated {system.name}: {run.steps} steps of {args.step:g} s ({args.algorithm}); results in {out}")
-    if metrics is None:
-        missing = [c for c in TRACKING_COLUMNS if c not in run.columns]
-        print(f"  no metrics or figures: the system has no {', '.join(missing)}")
+    print(f"co-simulated {system.name}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
+    if not outcome.tracking:
+        print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
     else:
-        if plan.stream and not args.no_plot:
-            print(f"  no figures: the {plan.rows} rows were streamed to disk, not kept in memory")
-        _print_summary(metrics)
+        if outcome.streamed and not args.no_plot:
+            print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
+        _print_summary(outcome.summary)
     return 0
-
-
-def _last_recorded_time(run, results_path: Path) -> float | None:
-    """The time of the last row of a run's results (kept in memory, or streamed to the file)."""
-    if len(run.result):
-        return float(run.result["time"][-1])
-    if run.results_path is None:
-        return None
-    with open(results_path, "rb") as file:
-        file.seek(0, 2)
-        file.seek(max(0, file.tell() - 65536))
-        lines = file.read().splitlines()
-    try:
-        return float(lines[-1].split(b",")[0]) if len(lines) > 1 else None
-    except ValueError:  # only the header
-        return None
 
 
 def _start_values(system) -> dict[str, object]:
     """{"component.variable": start value in the FMU} of every variable with one."""
-    return {f"{name}.{v.name}": v.start for name, interface in system.interfaces.items()
-            for v in interface.model_description.modelVariables if v.start is not None}
+    return {f"{name}.{variable}": value for name, interface in system.interfaces.items()
+            for variable, value in interface.start_values.items()}
 
 
 def cmd_reference(args) -> int:

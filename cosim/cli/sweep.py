@@ -15,6 +15,7 @@ from cosim.engine.params import settable_parameter_kinds, split_assignments, typ
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, define_cases, kind_of
 from cosim.studies.report import parameter_units, summary_table, sweep_figures
@@ -43,6 +44,17 @@ def _check_cluster_options(args) -> None:
     resolve_executor(args.workers, args.scheduler, args.executor)
 
 
+def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") -> None:
+    """``--step``, defaulting to the scenario's step."""
+    p.add_argument("--step", type=float, default=DEFAULT_STEP, help=f"{what} (default {DEFAULT_STEP:g})")
+
+
+def add_stop_time(p: argparse.ArgumentParser) -> None:
+    """``--stop-time``, defaulting to the scenario's stop time."""
+    p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME,
+                   help=f"stop time in s (default {DEFAULT_STOP_TIME:g})")
+
+
 def add_parsers(sub) -> None:
     """Add ``sweep`` and ``study`` to the subparsers ``sub`` of the ``auv-cosim`` parser."""
     s = sub.add_parser(
@@ -61,8 +73,10 @@ def add_parsers(sub) -> None:
     s.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
     s.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="a parameter fixed for every case (repeatable)")
-    s.add_argument("--step", type=float, default=0.05, help="communication step in s when not varied (default 0.05)")
-    s.add_argument("--stop-time", type=float, default=None, help="stop time in s (default: the system's, or 300)")
+    s.add_argument("--step", type=float, default=None,
+                   help=f"communication step in s when not varied (default: the system's, or {DEFAULT_STEP:g})")
+    s.add_argument("--stop-time", type=float, default=None,
+                   help=f"stop time in s (default: the system's, or {DEFAULT_STOP_TIME:g})")
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     s.add_argument("--keep-results", action="store_true", help="keep each case's results.csv in OUT/results/<case id>/")
     s.add_argument("--retry-failed", action="store_true", help="run the failed cases of an earlier run again")
@@ -80,8 +94,8 @@ def add_parsers(sub) -> None:
     )
     i.add_argument("--scales", default="0,0.5,1,1.5,2,2.5,3", metavar="S1,S2,...",
                    help="coupling scales (default 0,0.5,1,1.5,2,2.5,3; 0 is always added)")
-    i.add_argument("--step", type=float, default=0.05, help="communication step in s (default 0.05)")
-    i.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    add_step(i)
+    add_stop_time(i)
     i.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
     _cluster_options(i)
     i.add_argument("--out", type=Path, required=True, help="the study folder")
@@ -99,7 +113,7 @@ def _add_sampling(studies) -> None:
     )
     sa.add_argument("--steps", default="0.01,0.02,0.05,0.1,0.2,0.3,0.5", metavar="H1,H2,...",
                     help="communication steps in s (default 0.01,0.02,0.05,0.1,0.2,0.3,0.5)")
-    sa.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    add_stop_time(sa)
     sa.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     sa.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
     _cluster_options(sa)
@@ -125,8 +139,8 @@ def _add_montecarlo(studies) -> None:
                    help="start heading uniform within +- this of the nominal, in degrees (default 10)")
     m.add_argument("--parameter-spread", type=float, default=0.1, metavar="FRACTION",
                    help="relative half-width of each plant parameter's uniform factor (default 0.1: +-10 %%)")
-    m.add_argument("--step", type=float, default=0.05, help="communication step in s (default 0.05)")
-    m.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
+    add_step(m)
+    add_stop_time(m)
     m.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     m.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
     _cluster_options(m)
@@ -174,9 +188,9 @@ def cmd_sweep(args) -> int:
     kinds = settable_parameter_kinds(system)
     fixed = typed_parameters(split_assignments(args.param), kinds)
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)
-    stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)
+    step, stop = run_defaults(system, args.step, args.stop_time)
     package = SystemPackage.from_path(path)
-    settings = SweepSettings(package.digest, stop, args.step, args.algorithm, fixed)
+    settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
     _check_steps(cases, settings, system.start_time)
     _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind

@@ -148,6 +148,7 @@ class RunResult:
     columns: tuple[str, ...] = field(default=())
     results_path: Path | None = None  # the streamed CSV, when RunSettings.stream_to was given
     loop: str | None = None  # the stepping loop that ran: COMPILED_LOOP or PYTHON_LOOP (None: none ran)
+    time_reached: float | None = None  # the time of the last row recorded, in memory or streamed (None: no row)
 
 
 @dataclass(frozen=True)
@@ -441,7 +442,8 @@ class Master:
         else:
             result = recorder.result()
         return RunResult(result, self.settings, steps, wall, error is None, error, columns,
-                         results_path=self.settings.stream_to, loop=self.loop)
+                         results_path=self.settings.stream_to, loop=self.loop,
+                         time_reached=recorder.last_time if recorder is not None else None)
 
 
 def _index(positions: list[int]) -> slice | np.ndarray:

@@ -205,6 +205,7 @@ class Recorder:
         self._buffer = np.empty((rows, self._width + 1), dtype=np.float64)
         self._count = 0  # rows held in the buffer
         self._flushed = 0  # rows already written to the stream
+        self._flushed_time: float | None = None  # the time of the last row written to the stream
         self._finished = False
         self._file: AtomicFile | None = None
         if self.path is not None:
@@ -271,6 +272,7 @@ class Recorder:
         if self._count:
             _write_rows(self._file, self._buffer[: self._count], self._row_format)
             self._flushed += self._count
+            self._flushed_time = float(self._buffer[self._count - 1, 0])
             self._count = 0
         self._file.flush()
 
@@ -310,6 +312,11 @@ class Recorder:
     def __len__(self) -> int:
         """Rows recorded so far, streamed or buffered."""
         return self._flushed + self._count
+
+    @property
+    def last_time(self) -> float | None:
+        """The time of the last row recorded (None before the first), streamed or buffered."""
+        return float(self._buffer[self._count - 1, 0]) if self._count else self._flushed_time
 
     @property
     def capacity(self) -> int:

@@ -57,7 +57,7 @@ from cosim.engine.master import Master, RunSettings, step_count
 from cosim.engine.results import from_arrays, write_csv
 from cosim.engine.system import System
 from cosim.errors import CosimError
-from cosim.spiral.scenario import spiral_system
+from cosim.spiral.scenario import DEFAULT_STEP, spiral_system
 
 CROSS_CHECK_DIR = "cross-check"
 
@@ -87,7 +87,7 @@ class CrossCheckSettings:
 
     start_time: float = 0.0
     stop_time: float = 60.0
-    step: float = 0.05
+    step: float = DEFAULT_STEP
     rel_tol: float = 1e-6
 
 

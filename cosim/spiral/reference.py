@@ -23,7 +23,7 @@ from fmu_src import interface
 
 from cosim.engine.params import ParameterValue, parameter_kinds_of_tables
 from cosim.engine.results import from_arrays
-from cosim.spiral.scenario import FMU_NAMES, NOMINAL_BINDINGS
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, FMU_NAMES, NOMINAL_BINDINGS
 
 
 #: The parameters of each component, as its FMU exposes them (name, default, unit, description).
@@ -70,8 +70,8 @@ def record_to_result(record: LoopRecord) -> np.ndarray:
     return from_arrays(record.time, columns)
 
 
-def run_reference(bindings: Mapping[str, ParameterValue] | None = None, *, stop_time: float = 300.0,
-                  output_step: float = 0.05) -> tuple[np.ndarray, LoopRecord, float]:
+def run_reference(bindings: Mapping[str, ParameterValue] | None = None, *,
+                  stop_time: float = DEFAULT_STOP_TIME, output_step: float = DEFAULT_STEP) -> tuple[np.ndarray, LoopRecord, float]:
     """(result, record, wall time of the integration) of the continuous-time spiral scenario."""
     loop, eta0, nu0 = build_loop({**NOMINAL_BINDINGS, **(bindings or {})})
     c = loop.controller.params

@@ -25,8 +25,15 @@ NOMINAL_BINDINGS: dict[str, float] = {
 
 #: The scenario's run: its stop time and communication step (s). The one home of both: the
 #: spiral system proposes them, and the command line, the studies and the cross-check default to them.
-STOP_TIME = 300.0
-STEP = 0.05
+DEFAULT_STOP_TIME = 300.0
+DEFAULT_STEP = 0.05
+
+
+def run_defaults(system: System, step: float | None = None, stop_time: float | None = None) -> tuple[float, float]:
+    """The step and stop time of a run of ``system``: those given, else the system's, else the scenario's."""
+    step = step if step is not None else system.step if system.step is not None else DEFAULT_STEP
+    stop_time = stop_time if stop_time is not None else system.stop_time if system.stop_time is not None else DEFAULT_STOP_TIME
+    return step, stop_time
 
 
 def spiral_connections() -> tuple[Connection, ...]:
@@ -44,5 +51,5 @@ def spiral_system(fmu_dir: Path, *, relative: bool = False) -> System:
         Component(name, Path(f"{fmu}.fmu") if relative else fmu_dir / f"{fmu}.fmu", {})
         for name, fmu in FMU_NAMES.items()
     )
-    system = System("spiral", components, spiral_connections(), 0.0, STOP_TIME, base_dir=fmu_dir, step=STEP)
+    system = System("spiral", components, spiral_connections(), 0.0, DEFAULT_STOP_TIME, base_dir=fmu_dir, step=DEFAULT_STEP)
     return system.with_parameters(NOMINAL_BINDINGS)

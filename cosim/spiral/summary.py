@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -71,10 +71,11 @@ RECORD_KEYS = ("status", "error", *SUMMARY_KEYS, "provenance")
 TRACKING_COLUMNS = POSITION_COLUMNS + REFERENCE_COLUMNS + TAU_COLUMNS
 
 
-def missing_columns(result: np.ndarray, names) -> list[str]:
-    """The names among ``names`` that ``result`` has no column for."""
-    present = set(result.dtype.names or ())
-    return [n for n in names if n not in present]
+def missing_tracking_columns(columns: Iterable[str]) -> list[str]:
+    """The :data:`TRACKING_COLUMNS` that a run with these columns lacks: the one rule of "a
+    tracking system" (none lacking), which decides whether a run gets metrics and figures."""
+    present = set(columns)
+    return [n for n in TRACKING_COLUMNS if n not in present]
 
 
 def position_error(result: np.ndarray) -> np.ndarray:
@@ -225,6 +226,24 @@ def summarize(
                            steps=steps, completed=completed, loop=loop)
 
 
+def run_summary(columns: Iterable[str], rows: Callable[[Sequence[str]], Iterable[np.ndarray]], *, stop_time: float,
+                step: float, algorithm: str, wall_time_s: float, steps: int, completed: bool = True,
+                loop: str | None = None, time_reached: float | None = None) -> dict[str, Any]:
+    """The summary of one run with these result columns, keys :data:`SUMMARY_KEYS`: the metrics of
+    :func:`summarize` for a tracking system (``rows(TRACKING_COLUMNS)`` gives its rows, in blocks),
+    else the run's description with null metrics. Every kind of run is summarised here."""
+    if not missing_tracking_columns(columns):
+        metrics = _Metrics()
+        for block in rows(TRACKING_COLUMNS):
+            _add_rows(metrics, block)
+        return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
+                               steps=steps, completed=completed, loop=loop)
+    summary = _Metrics().summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
+                                 steps=steps, completed=False, loop=loop)
+    summary["time_reached_s"] = time_reached
+    return summary
+
+
 def summarize_csv(path: Path | str, *, block_rows: int = 1 << 20, **settings: Any) -> dict[str, Any]:
     """:func:`summarize` of a results CSV, read a block of rows at a time, so that memory stays
     bounded however long the run (``settings`` as for :func:`summarize`)."""
@@ -283,6 +302,7 @@ def _json_safe(value: Any) -> Any:
 __all__ = [
     "CONTROLLER", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
     "RECORD_KEYS", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
-    "position_error", "read_summary", "settle_time", "summarize", "summarize_csv", "summary_record",
+    "missing_tracking_columns", "position_error", "read_summary", "run_summary", "settle_time", "summarize",
+    "summarize_csv", "summary_record",
     "write_summary",
 ]

@@ -19,6 +19,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from cosim.spiral.scenario import DEFAULT_STEP
 from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
@@ -43,7 +44,7 @@ class SweepSettings:
 
     system_digest: str  # sha256 of the .ssp the cases run (the FMUs and their bindings)
     stop_time: float
-    step: float = 0.05  # when ``step`` is not varied
+    step: float = DEFAULT_STEP  # when ``step`` is not varied
     algorithm: str = "gauss-seidel"  # when a case does not say
     fixed: Mapping[str, ParameterValue] = field(default_factory=dict)  # --param bindings
 

@@ -42,6 +42,7 @@ from cosim.files import AtomicFile, atomic_write
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.sweep import SystemPackage, run_sweep
 
 STUDY_TABLE = "insensitivity.csv"
@@ -201,7 +202,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
 
 
 def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float] = (0, 0.5, 1, 1.5, 2, 2.5, 3),
-                      step: float = 0.05, stop_time: float = 300.0, workers: int | None = None,
+                      step: float = DEFAULT_STEP, stop_time: float = DEFAULT_STOP_TIME, workers: int | None = None,
                       scheduler: str | None = None, executor: str | None = None, progress: bool = True,
                       plot: bool = True) -> InsensitivityStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""

@@ -42,6 +42,7 @@ from cosim.errors import CosimError
 from cosim.files import atomic_path, atomic_write
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import Case, SweepSettings, kind_of
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.sweep import SystemPackage, run_sweep
 
 SAMPLE = "sample"
@@ -256,8 +257,8 @@ class MonteCarloStudy:
 
 
 def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
-                   uncertainty: Uncertainty = Uncertainty(), step: float = 0.05, stop_time: float = 300.0,
-                   algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
+                   uncertainty: Uncertainty = Uncertainty(), step: float = DEFAULT_STEP,
+                   stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
                    executor: str | None = None, progress: bool = True, plot: bool = True) -> MonteCarloStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     system = read_system(system_path).with_interfaces()

@@ -25,6 +25,7 @@ from cosim.files import atomic_path
 from cosim.spiral.summary import TRANSIENT_END_S
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings, kind_of
+from cosim.spiral.scenario import DEFAULT_STOP_TIME
 from cosim.studies.sweep import SystemPackage, run_sweep
 
 STUDY_TABLE = "sampling.parquet"
@@ -151,7 +152,7 @@ def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) 
 
 
 def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
-                 stop_time: float = 300.0, algorithm: str = "gauss-seidel", workers: int | None = None,
+                 stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, executor: str | None = None, progress: bool = True,
                  plot: bool = True) -> SamplingStudy:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""

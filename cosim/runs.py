@@ -1,0 +1,128 @@
+"""One run of a system, as ``auv-cosim run``, a sweep's case and the Python API make it.
+
+:func:`simulate` plans the recording from the system's interfaces (in memory, or streamed to
+``results.csv`` when the rows would not fit: :func:`cosim.engine.results.plan_recording`),
+builds the master once, runs it, says how the run ended and summarises it
+(:func:`cosim.spiral.summary.run_summary`, which decides what every summary holds).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.engine.interrupts import StopRequest, signal_name
+from cosim.engine.master import InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError, \
+    step_count
+from cosim.engine.results import RecordingPlan, plan_recording, read_csv_blocks, write_csv
+from cosim.engine.system import System
+from cosim.spiral.summary import missing_tracking_columns, run_summary
+
+__all__ = ["COMPLETED", "FAILED", "INTERRUPTED", "Outcome", "PreparedRun", "RESULTS_FILE", "simulate"]
+
+#: How a run ended (``summary.json``'s ``status``).
+COMPLETED, INTERRUPTED, FAILED = "completed", "interrupted", "failed"
+
+#: The results file of a run written into a folder.
+RESULTS_FILE = "results.csv"
+
+
+@dataclass
+class Outcome:
+    """A run and how it ended: ``status`` is :data:`COMPLETED`, :data:`INTERRUPTED` or
+    :data:`FAILED` (``error`` says why, ``signum`` is the signal of an interrupted run)."""
+
+    run: RunResult
+    status: str
+    error: str | None
+    signum: int | None
+    summary: dict[str, Any]  # cosim.spiral.summary.run_summary
+    missing: tuple[str, ...]  # the tracking columns the system lacks (none: a tracking system)
+    order: list[str]  # the execution order the master used
+    plan: RecordingPlan | None = None  # how the rows were recorded, for a run written into a folder
+    results_path: Path | None = None  # the results CSV, for a run written into a folder
+
+    @property
+    def tracking(self) -> bool:
+        return not self.missing
+
+    @property
+    def streamed(self) -> bool:
+        return self.plan is not None and self.plan.stream
+
+
+def _rows(run: RunResult) -> Callable[[Sequence[str]], Iterator[np.ndarray]]:
+    """The rows of a run in blocks: the result in memory, else the streamed file a block at a time."""
+    def rows(columns: Sequence[str]) -> Iterator[np.ndarray]:
+        if run.results_path is None:
+            yield run.result
+        else:
+            yield from read_csv_blocks(run.results_path, columns)
+    return rows
+
+
+class PreparedRun:
+    """A run checked and set up, not started: its master, and how its rows will be recorded.
+
+    ``out``, ``stop``, ``progress``, ``instance_factory``, ``check`` and ``order`` as for
+    :func:`simulate`; a problem found here (a bad system, a stop time off the grid, a run whose
+    results would not fit on the disk) raises.
+    """
+
+    def __init__(self, system: System, settings: RunSettings, *, out: Path | None = None,
+                 stop: StopRequest | None = None, progress: Callable[[float], None] | None = None,
+                 instance_factory: InstanceFactory | None = None, check: bool = True,
+                 order: Sequence[str] | None = None) -> None:
+        system = system.with_interfaces()
+        self.stop = stop
+        self.plan: RecordingPlan | None = None
+        self.results_path = None if out is None else Path(out) / RESULTS_FILE
+        if out is not None:
+            resolved = settings.resolved(system)
+            rows = step_count(resolved.start_time, resolved.stop_time, resolved.step) + 1
+            self.plan = plan_recording(rows, sum(len(i.real_outputs) for i in system.interfaces.values()), out,
+                                       what=f"--step {resolved.step:g} s to {resolved.stop_time:g} s")
+            if self.plan.stream:
+                settings = dataclasses.replace(settings, stream_to=self.results_path)
+        self.master = Master(system, settings, check=check, order=order, instance_factory=instance_factory,
+                             stop=stop, progress=progress)
+
+    def run(self) -> Outcome:
+        """Run it; an error while it runs is the outcome's (``status``, ``error``), not raised."""
+        stop = self.stop
+        status, error, signum = COMPLETED, None, None
+        try:
+            run = self.master.run()
+        except RunInterrupted as exc:
+            run, status, error, signum = exc.partial, INTERRUPTED, str(exc), exc.signum
+        except SimulationError as exc:
+            run, status, error = exc.partial, FAILED, str(exc)
+            if stop is not None and stop.requested:  # a second Ctrl-C broke into an FMU call
+                status, signum = INTERRUPTED, stop.signum
+                error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
+        if self.results_path is not None and run.results_path is None:
+            write_csv(run.result, self.results_path)
+        s = self.master.settings
+        summary = run_summary(run.columns, _rows(run), stop_time=s.stop_time, step=s.step, algorithm=s.algorithm,
+                              wall_time_s=run.wall_time_s, steps=run.steps, completed=status == COMPLETED,
+                              loop=run.loop, time_reached=run.time_reached)
+        return Outcome(run, status, error, signum, summary, tuple(missing_tracking_columns(run.columns)),
+                       self.master.order, self.plan, self.results_path)
+
+
+def simulate(system: System, settings: RunSettings, *, out: Path | None = None, stop: StopRequest | None = None,
+             progress: Callable[[float], None] | None = None, instance_factory: InstanceFactory | None = None,
+             check: bool = True, order: Sequence[str] | None = None) -> Outcome:
+    """Run ``system`` and summarise it: :class:`PreparedRun`, then its :meth:`~PreparedRun.run`.
+
+    With ``out`` the results go to ``out/results.csv``, streamed there as the run goes when they
+    would not fit in memory. ``stop``, ``progress``, ``instance_factory``, ``check`` and
+    ``order`` are the :class:`~cosim.engine.master.Master`'s.
+    """
+    return PreparedRun(system, settings, out=out, stop=stop, progress=progress, instance_factory=instance_factory,
+                       check=check, order=order).run()
