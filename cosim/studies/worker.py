@@ -17,15 +17,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 # What a worker runs: imported here, so that worker processes forked from the command start
 # with it loaded.
-from cosim.engine.master import Master, RunSettings, SimulationError
-from cosim.engine.results import ResultsError, write_csv
+from cosim.engine.master import RunSettings
+from cosim.engine.results import write_csv
 from cosim.engine.system import System
 from cosim.files import atomic_write
-from cosim.spiral.summary import summarize, summary_record
+from cosim.runs import Outcome, simulate
+from cosim.spiral.summary import run_summary, summary_record
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE
 from cosim.studies.pool import InstancePool
@@ -137,58 +139,56 @@ def poisoned() -> bool:
     return any(ws.pool.poisoned for ws in _WORKER_SYSTEMS.values())
 
 
-def _simulate(job: CaseJob):
-    """(result, error, steps, loop wall time, stepping loop) of one co-simulation case on this worker."""
+def _simulate(job: CaseJob) -> Outcome:
+    """One co-simulation case on this worker (:func:`cosim.runs.simulate`), its instances from the pool."""
     context = _worker_system(job.system_digest)
     try:
-        system = context.system.with_parameters(job.parameters)
-        settings = RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm)
         key = _binding_key(job.parameters)
         check = key not in context.checked
-        master = Master(system, settings, instance_factory=context.pool, check=check, order=context.order)
-        if check:
-            context.checked.add(key)
-        context.order = master.order
-        try:
-            run = master.run()
-            error = None
-        except SimulationError as exc:
-            run, error = exc.partial, str(exc)
-        return run.result, error, run.steps, run.wall_time_s, run.loop
+        outcome = simulate(context.system.with_parameters(job.parameters),
+                           RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm),
+                           instance_factory=context.pool, check=check, order=context.order)
+        context.checked.add(key)
+        context.order = outcome.order
+        return outcome
     finally:
         context.pool.settle()
+
+
+def _continuous(job: CaseJob) -> tuple[np.ndarray, str | None, dict[str, Any]]:
+    """One case of the continuous-time run: its result, error and summary."""
+    from cosim.spiral.reference import run_reference  # scipy
+
+    result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
+    error = None if record.completed else f"reference run failed: {record.error}"
+    summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=job.stop_time, step=job.step,
+                          algorithm=job.algorithm, wall_time_s=wall, steps=len(result) - 1,
+                          completed=record.completed)
+    return result, error, summary
 
 
 def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
     """Run one case on the worker named ``worker`` and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
     started = time.perf_counter()
-    result, error, steps, wall, loop = None, None, 0, 0.0, None
+    result, error, summary, missing = None, None, None, ()
     try:
         if job.algorithm == REFERENCE:
-            from cosim.spiral.reference import run_reference  # scipy
-
-            result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
-            steps = len(result) - 1
-            if not record.completed:
-                error = f"reference run failed: {record.error}"
+            result, error, summary = _continuous(job)
         else:
-            result, error, steps, wall, loop = _simulate(job)
+            outcome = _simulate(job)
+            result, error, summary, missing = outcome.run.result, outcome.error, outcome.summary, outcome.missing
     except Exception as exc:  # the task boundary: whatever stopped the case is its recorded error
         error = str(exc).strip() or type(exc).__name__
     row = {ID: job.case_id, **job.columns, "status": OK if error is None else FAILED, "error": error}
     row.update(dict.fromkeys(metric_columns()))
-    row.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=steps,
-               wall_time_s=float(wall), loop=loop)
-    summary = None
-    if result is not None and len(result):
-        try:
-            summary = summarize(result, stop_time=job.stop_time, step=job.step, algorithm=job.algorithm,
-                                wall_time_s=wall, steps=steps, loop=loop, completed=error is None)
-            row.update(flatten(summary))
-            summary = summary_record(summary, status="completed" if error is None else "failed", error=error)
-        except ResultsError as exc:  # a system without the spiral's columns: no tracking metrics
-            row["error"] = error or f"no metrics: {exc}"
+    row.update(stop_time_s=float(job.stop_time), step_s=float(job.step), algorithm=job.algorithm, steps=0,
+               wall_time_s=0.0, loop=None)
+    if summary is not None:
+        row.update(flatten(summary))
+        if missing and error is None:
+            row["error"] = f"no metrics: the system has no {', '.join(missing)}"
+        summary = summary_record(summary, status="completed" if error is None else "failed", error=error)
     csv = None
     if job.keep_results and result is not None:
         fd, tmp = tempfile.mkstemp(prefix="auv_cosim_case_", suffix=".csv")
