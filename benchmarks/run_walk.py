@@ -29,10 +29,17 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("cosim", "fmu_src", "auv_model", "controller")
+_root = ROOT  # the source tree walked (--root)
+PACKAGES = ("cosim", "fmu_src", "auv_model", "controller", "timegrid")
+#: Modules of those packages that run inside an FMU, not in the run's walk.
+FMU_RUNTIME = ("fmu_src.native",)
 #: Where the walk ends: (module, qualified function name) of the first step.
-FIRST_STEP = {("cosim.engine.loop", "NativeLoop.run"), ("cosim.engine.fmi", "Fmi2Instance.do_step"),
+FIRST_STEP = {("cosim.engine.loop", "CompiledLoop.run"), ("cosim.engine.fmi", "Fmi2Instance.do_step"),
               ("cosim.engine.fmi", "Fmi3Instance.do_step")}
+
+
+#: Frames that are part of the function around them (comprehensions, lambdas), or of an import.
+INLINE = ("<module>", "<genexpr>", "<listcomp>", "<dictcomp>", "<setcomp>", "<lambda>")
 
 
 class _Reached(Exception):
@@ -43,13 +50,13 @@ def _module(frame) -> str | None:
     """The project module a frame runs in (None for the standard library, fmpy, the FMUs, ...)."""
     path = Path(frame.f_code.co_filename)
     try:
-        relative = path.resolve().relative_to(ROOT)
+        relative = path.resolve().relative_to(_root)
     except ValueError:
         return None
     if relative.parts[0] not in PACKAGES:
         return None
-    name = ".".join(relative.with_suffix("").parts)
-    return name.removesuffix(".__init__")
+    name = ".".join(relative.with_suffix("").parts).removesuffix(".__init__")
+    return None if name.startswith(FMU_RUNTIME) else name
 
 
 class Walk:
@@ -59,10 +66,9 @@ class Walk:
         self.base = base  # the frame that starts the walk: its callers are not looked at
         self.stops: list[tuple[str, str]] = []  # (module, qualified function name), in the order first entered
         self._seen: set[tuple[str, str]] = set()
-        self.edges: set[tuple[str, str]] = set()  # (calling module, called module)
 
     def trace(self, frame, event, arg):
-        if event != "call" or frame.f_code.co_name == "<module>":
+        if event != "call" or frame.f_code.co_name in INLINE:
             return None
         module = _module(frame)
         if module is None:
@@ -70,15 +76,11 @@ class Walk:
         key = (module, frame.f_code.co_qualname)
         if key in FIRST_STEP:
             raise _Reached
-        outer, caller = frame.f_back, None
+        outer = frame.f_back
         while outer is not None and outer is not self.base:
             if outer.f_code.co_name == "<module>":
                 return None  # an import running module code
-            if caller is None:
-                caller = _module(outer)
             outer = outer.f_back
-        if caller is not None and caller != module:
-            self.edges.add((caller, module))
         if key not in self._seen:
             self._seen.add(key)
             self.stops.append(key)
@@ -106,8 +108,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--system", help="the system file to run (default: the spiral system of the build cache)")
     parser.add_argument("--show", action="store_true", help="list every stop")
+    parser.add_argument("--root", type=Path, default=ROOT,
+                        help="the source tree to walk, e.g. an unpacked 'git archive main' (default: this one)")
     options, extra = parser.parse_known_args(argv)
+    global _root
+    _root = options.root.resolve()
+    sys.path.insert(0, str(_root))
     from cosim.cli.commands import main as auv_cosim
+
+    if not Path(auv_cosim.__code__.co_filename).resolve().is_relative_to(_root):
+        print(f"cosim is imported from {auv_cosim.__code__.co_filename}, not from {_root}", file=sys.stderr)
+        return 1
 
     system = _system(options.system)
     with tempfile.TemporaryDirectory(prefix="run_walk_") as out:
@@ -138,13 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"auv-cosim {' '.join(args[:1] + args[3 if options.system else 1:])}")
     print(f"{len(walk.stops)} functions in {len(visits)} modules; {len(runs)} visits, "
           f"{len(runs) - len(visits)} of them back to a module already left")
-    climbs = sorted((a, b) for a, b in walk.edges if (b, a) in walk.edges and a > b)
-    print(f"{len(walk.edges)} module-to-module calls, {len(climbs)} pairs of modules that call each other"
-          + (": " + ", ".join(f"{a} <-> {b}" for a, b in climbs) if climbs else ""))
     print("visits: " + ", ".join(f"{m} {n}" for m, n in visits.most_common()))
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
     raise SystemExit(main())

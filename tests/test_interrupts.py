@@ -219,10 +219,10 @@ def test_the_master_stops_at_the_next_communication_point(system, native):
 
     spiral = read_system(system)
     settings = RunSettings(step=0.05, stop_time=300.0)
-    full = Master(spiral, settings, native_loop=native).run().result
+    full = Master(spiral, settings, compiled_loop=native).run().result
     stop = StopRequest()
     with pytest.raises(RunInterrupted) as info:
-        Master(spiral, settings, native_loop=native, stop=stop,
+        Master(spiral, settings, compiled_loop=native, stop=stop,
                progress=lambda t: stop.request(signal.SIGINT)).run()
     # Python loop: asked at the first point, stops at the second; compiled loop: asked after the
     # first block, stops at the first point of the next one

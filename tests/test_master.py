@@ -230,28 +230,28 @@ def test_an_fmu_error_stops_the_run_keeps_the_results_and_names_fmu_and_time(fmu
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_compiled_loop_and_python_loop_agree_exactly(fmu_dir, algorithm):
-    from cosim.engine.loop import native_loop_library, unavailable_reason
+    from cosim.engine.loop import compiled_loop_library, unavailable_reason
 
-    assert native_loop_library() is not None, unavailable_reason()
+    assert compiled_loop_library() is not None, unavailable_reason()
     system = spiral_system(fmu_dir)
     settings = RunSettings(step=0.1, stop_time=60.0, algorithm=algorithm)
     compiled = Master(system, settings).run()
-    python = Master(system, settings, native_loop=False).run()
+    python = Master(system, settings, compiled_loop=False).run()
     assert compiled.result.dtype == python.result.dtype
     for name in compiled.result.dtype.names:
         assert np.array_equal(compiled.result[name], python.result[name]), name
     assert compiled.steps == python.steps == 600
 
 
-@pytest.mark.parametrize("native_loop", [True, False])
-def test_streamed_results_equal_the_in_memory_ones(fmu_dir, tmp_path, native_loop):
+@pytest.mark.parametrize("compiled_loop", [True, False])
+def test_streamed_results_equal_the_in_memory_ones(fmu_dir, tmp_path, compiled_loop):
     from cosim.engine.results import read_csv
 
     system = spiral_system(fmu_dir)
-    kept = Master(system, RunSettings(step=0.1, stop_time=30.0), native_loop=native_loop).run()
+    kept = Master(system, RunSettings(step=0.1, stop_time=30.0), compiled_loop=compiled_loop).run()
     path = tmp_path / "stream.csv"
     streamed = Master(system, RunSettings(step=0.1, stop_time=30.0, stream_to=path, chunk_rows=64),
-                      native_loop=native_loop).run()
+                      compiled_loop=compiled_loop).run()
     back = read_csv(path)
     assert len(back) == 301 and streamed.steps == 300
     assert streamed.results_path == path and len(streamed.result) == 0
@@ -262,9 +262,9 @@ def test_streamed_results_equal_the_in_memory_ones(fmu_dir, tmp_path, native_loo
 def test_fmu_error_is_reported_the_same_by_both_loops(fmu_dir, faulty_plant):
     system = spiral_system(fmu_dir).replace_component("plant", faulty_plant)
     messages = []
-    for native_loop in (True, False):
+    for compiled_loop in (True, False):
         with pytest.raises(SimulationError) as info:
-            Master(system, RunSettings(step=0.05, stop_time=10.0), native_loop=native_loop).run()
+            Master(system, RunSettings(step=0.05, stop_time=10.0), compiled_loop=compiled_loop).run()
         assert info.value.partial.steps == 20 and len(info.value.partial.result) == 21
         messages.append(str(info.value))
     assert messages[0] == messages[1]
@@ -285,9 +285,9 @@ def mixed_system(tmp_path_factory):
                   (Connection("a", "c", "b", "r"), Connection("b", "y", "a", "u")))
 
 
-@pytest.mark.parametrize("native_loop", [True, False])
-def test_gauss_seidel_reads_independent_outputs_of_mixed_components_first(mixed_system, native_loop):
-    r = Master(mixed_system, RunSettings(step=0.5, stop_time=3.0), native_loop=native_loop).run().result
+@pytest.mark.parametrize("compiled_loop", [True, False])
+def test_gauss_seidel_reads_independent_outputs_of_mixed_components_first(mixed_system, compiled_loop):
+    r = Master(mixed_system, RunSettings(step=0.5, stop_time=3.0), compiled_loop=compiled_loop).run().result
     assert np.array_equal(r["a.c"], 7.0 + r["time"])
     assert np.array_equal(r["b.y"], 2.0 * r["a.c"])  # k (r - u) with k = 2, u = 0, r = a.c at the same t
     assert np.array_equal(r["a.y"], r["b.y"])

@@ -328,7 +328,7 @@ class Fmi2Instance(_Instance):
         if status > WARNING:
             self._check("fmi2DoStep", status)
 
-    def native_handles(self) -> tuple[int, int, int, int, int]:
+    def loop_handles(self) -> tuple[int, int, int, int, int]:
         """(FMI major version, instance, fmi2GetReal, fmi2SetReal, fmi2DoStep) as addresses,
         for the compiled stepping loop of :mod:`cosim.engine.loop`."""
         return (2, self._c, *(ctypes.cast(f, ctypes.c_void_p).value for f in (self._get_real, self._set_real, self._do_step)))
@@ -417,7 +417,7 @@ class Fmi3Instance(_Instance):
             raise FMUError(self.component, "fmi3DoStep", "fmi3OK with terminateSimulation = true", t,
                            self.last_log, fmu=self.fmu_path.name)
 
-    def native_handles(self) -> tuple[int, int, int, int, int]:
+    def loop_handles(self) -> tuple[int, int, int, int, int]:
         """(FMI major version, instance, fmi3GetFloat64, fmi3SetFloat64, fmi3DoStep) as
         addresses, for the compiled stepping loop of :mod:`cosim.engine.loop`."""
         return (3, self._c, *(ctypes.cast(f, ctypes.c_void_p).value

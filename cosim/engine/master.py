@@ -39,7 +39,7 @@ from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine import preflight
 from cosim.engine.fmi import FmiInstance, RealBuffer, instance_for, unsupported_version
 from cosim.engine.interfaces import REAL_TYPES
-from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
+from cosim.engine.loop import STEP, TERMINATED, CompiledLoop, compiled_loop_library, unavailable_reason
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
@@ -186,7 +186,7 @@ class Master:
     def __init__(self, system: System, settings: RunSettings = RunSettings(),
                  model_descriptions: Mapping[str, ModelDescription] | None = None, *, check: bool = True,
                  validate_fmus: bool = False, instance_factory: InstanceFactory | None = None,
-                 native_loop: bool = True, order: Sequence[str] | None = None,
+                 compiled_loop: bool = True, order: Sequence[str] | None = None,
                  stop: StopRequest | None = None, progress: Callable[[float], None] | None = None) -> None:
         self.system = system
         # checked at every communication point: a set request ends the run there (RunInterrupted);
@@ -195,7 +195,7 @@ class Master:
         # called with the time reached every PROGRESS_POINTS communication points or so
         self.progress = progress
         # run the communication points in the compiled loop of cosim.engine.loop where it builds
-        self.use_native_loop = native_loop
+        self.use_compiled_loop = compiled_loop
         # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
         self.instance_factory = instance_factory or instance_for
         self.settings = settings = settings.resolved(system)
@@ -315,14 +315,14 @@ class Master:
             for node in nodes:
                 node.inst.exit_initialization_mode()
 
-            loop = self._compiled_loop(nodes)
+            loop = self._compiled_library(nodes)
             self.loop = PYTHON_LOOP if loop is None else COMPILED_LOOP
             started = _time.perf_counter()
             try:
                 if loop is not None:
-                    self._native_loop(loop, nodes, recorder)
+                    self._run_compiled(loop, nodes, recorder)
                 else:
-                    self._python_loop(nodes, recorder)
+                    self._run_python(nodes, recorder)
             finally:
                 wall = _time.perf_counter() - started
         except _Stopped as stopped:
@@ -344,22 +344,22 @@ class Master:
                 recorder.finish()
         return self._result(recorder, columns, self.steps_done, wall)
 
-    def _compiled_loop(self, nodes: Sequence[_Node]):
+    def _compiled_library(self, nodes: Sequence[_Node]):
         """The compiled loop library for this run, or None (saying why once, unless the caller
         asked for the Python loop)."""
-        if not self.use_native_loop:
+        if not self.use_compiled_loop:
             return None
-        lib = native_loop_library()
+        lib = compiled_loop_library()
         if lib is None:
             _warn_once(unavailable_reason() or "the compiled loop is unavailable")
             return None
-        lacking = [node.name for node in nodes if not hasattr(node.inst, "native_handles")]
+        lacking = [node.name for node in nodes if not hasattr(node.inst, "loop_handles")]
         if lacking:
-            _warn_once(f"the instances of {', '.join(lacking)} offer no native handles")
+            _warn_once(f"the instances of {', '.join(lacking)} offer no loop handles")
             return None
         return lib
 
-    def _python_loop(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
+    def _run_python(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
         """The communication points in Python, keeping ``self.steps_done`` current (also when an
         FMU error ends the run)."""
         s = self.settings
@@ -400,12 +400,12 @@ class Master:
                 inst.do_step(t, h)
             self.steps_done = k + 1
 
-    def _native_loop(self, lib, nodes: Sequence[_Node], recorder: Recorder) -> None:
+    def _run_compiled(self, lib, nodes: Sequence[_Node], recorder: Recorder) -> None:
         """The communication points in the compiled loop of :mod:`cosim.engine.loop`, writing the rows
         straight into the recorder's buffer, a block at a time; same semantics as
-        :meth:`_python_loop`."""
+        :meth:`_run_python`."""
         s = self.settings
-        loop = NativeLoop(lib, nodes, jacobi=s.algorithm == "jacobi")
+        loop = CompiledLoop(lib, nodes, jacobi=s.algorithm == "jacobi")
         stop = self.stop.flag if self.stop is not None else None
         k, last = 0, self.n
         while k <= last:
