@@ -12,10 +12,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from . import tables
+from .tables import parameter_field as _p
 from .errors import ParameterError
 
 if TYPE_CHECKING:
@@ -27,10 +28,6 @@ BLOCK_ENTRIES = ((0, 0), (1, 1), (1, 5), (2, 2), (2, 4), (3, 3), (4, 2), (4, 4),
 
 #: The 2 x 2 blocks, as (row/column of the first DOF, of the second).
 PAIRS = ((1, 5), (2, 4))
-
-
-def _p(default: float, unit: str, description: str) -> Any:
-    return field(default=default, metadata={"unit": unit, "description": description})
 
 
 @dataclass(frozen=True)
@@ -269,13 +266,8 @@ def vehicle_variant(name: str) -> VehicleParameters:
 class PlantSettings:
     """How the plant is simulated: the 5-DOF switch (phi = p = 0) and the internal RK4 substep."""
 
-    five_dof: bool = field(
-        default=False, metadata={"unit": "", "description": "5-DOF reduction: impose phi = p = 0"}
-    )
-    max_substep: float = field(
-        default=0.05,
-        metadata={"unit": "s", "description": "longest internal RK4 substep; a step h uses ceil(h/max_substep) equal substeps"},
-    )
+    five_dof: bool = _p(False, "", "5-DOF reduction: impose phi = p = 0")
+    max_substep: float = _p(0.05, "s", "longest internal RK4 substep; a step h uses ceil(h/max_substep) equal substeps")
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -16,6 +16,15 @@ from .errors import ParameterError
 T = TypeVar("T")
 
 
+def parameter_field(default: Any, unit: str, description: str, name: str | None = None) -> Any:
+    """A dataclass field of a parameter table: its default, unit, description and, when it differs
+    from the field name, its FMU variable name (``K.x``)."""
+    metadata = {"unit": unit, "description": description}
+    if name:
+        metadata["name"] = name
+    return dataclasses.field(default=default, metadata=metadata)
+
+
 def fmu_name(f: dataclasses.Field) -> str:
     return f.metadata.get("name", f.name)
 

@@ -8,18 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from auv_model import tables
+from auv_model.tables import parameter_field as _g
 from auv_model.errors import ParameterError
-
-
-def _g(default: Any, unit: str, description: str, name: str | None = None) -> Any:
-    meta = {"unit": unit, "description": description}
-    if name:
-        meta["name"] = name
-    return field(default=default, metadata=meta)
 
 
 #: The largest input delay (in communication steps) the sampling compensation accounts for.

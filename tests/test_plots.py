@@ -206,10 +206,11 @@ def sweep_rows(stop_time: float) -> list[dict]:
 
 
 def test_sweep_figures_label_both_axes_with_units(tmp_path, monkeypatch):
+    from cosim.spiral import figures as figure_module
     from cosim.studies import report as sweep_report
 
     figures = []
-    monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    monkeypatch.setattr(figure_module, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
     paths = sweep_report.sweep_figures(sweep_rows(300.0), ["step", "reference.radius"], tmp_path,
                                        {"reference.radius": "m"})
     assert [p.name for p in paths] == ["metrics_vs_step.png", "metrics_vs_reference.radius.png"]
@@ -226,10 +227,11 @@ def test_sweep_figures_label_both_axes_with_units(tmp_path, monkeypatch):
 
 
 def test_sweep_figures_of_a_short_run_have_no_empty_panel(tmp_path, monkeypatch):
+    from cosim.spiral import figures as figure_module
     from cosim.studies import report as sweep_report
 
     figures = []
-    monkeypatch.setattr(sweep_report, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    monkeypatch.setattr(figure_module, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
     sweep_report.sweep_figures(sweep_rows(60.0), ["step"], tmp_path)
     (figure,) = figures
     assert len(figure.axes) == 3  # no "max |e| for t >= 100 s" panel: no case ran that long

@@ -18,7 +18,7 @@ from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, define_cases, kind_of
-from cosim.studies.report import parameter_units, summary_table, sweep_figures
+from cosim.studies.report import parameter_units, preload_figures, summary_table, sweep_figures
 
 # deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
 # cosim.spiral.figures (matplotlib)
@@ -175,11 +175,6 @@ def _report_line(report) -> str:
             f"{report.skipped} of them before this run{rate}; {report.failed} failed")
 
 
-def _import_report() -> None:
-    """Import what the figures need (matplotlib) while the cases run, not after them."""
-    import cosim.spiral.figures  # noqa: F401
-
-
 def cmd_sweep(args) -> int:
     from cosim.studies.sweep import SystemPackage, run_sweep
 
@@ -199,7 +194,7 @@ def cmd_sweep(args) -> int:
                        workers=args.workers, scheduler=args.scheduler, executor=args.executor,
                        keep_results=args.keep_results,
                        retry_failed=args.retry_failed, progress=not args.no_progress,
-                       background=None if args.no_plot else _import_report)
+                       background=None if args.no_plot else preload_figures)
     table = summary_table(report.rows, names)
     atomic_write(args.out / "summary.txt", table + "\n")
     if not args.no_plot:

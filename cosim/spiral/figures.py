@@ -10,7 +10,8 @@ the page with z increasing downwards, so the picture is not mirrored and a desce
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -76,6 +77,13 @@ def new_figure(width_in: float, height_in: float) -> Figure:
     figure = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
     FigureCanvasAgg(figure)
     return figure
+
+
+@contextmanager
+def styled_figure(width_in: float, height_in: float) -> Iterator[Figure]:
+    """:func:`new_figure`, with the project's :data:`STYLE` in force while it is drawn."""
+    with matplotlib.rc_context(STYLE):
+        yield new_figure(width_in, height_in)
 
 
 def _check_rows(result: np.ndarray, what: str) -> None:

@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -38,12 +36,12 @@ from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
 from cosim.engine.results import read_csv
 from cosim.errors import CosimError
-from cosim.files import AtomicFile, atomic_write
+from cosim.files import AtomicFile
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
 STUDY_TABLE = "insensitivity.csv"
 STUDY_FIGURE = "insensitivity.png"
@@ -76,15 +74,6 @@ def insensitivity_cases(scales: Sequence[float]) -> list[Case]:
         cases.append(Case(values, algorithm=REFERENCE, labels={SCALE: float(s)}))
         cases.append(Case(values, labels={SCALE: float(s)}))
     return cases
-
-
-@dataclass
-class InsensitivityStudy:
-    report: Any  # the SweepReport of the cases
-    rows: list[dict[str, float | None]]  # the study table, one row per scale
-    text: str
-    table_path: Path
-    figure_path: Path | None
 
 
 def _error_vectors(folder: Path, case_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -170,13 +159,10 @@ def _mm(value: float | None) -> float:
 
 
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
-
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     s = [r[SCALE] for r in rows]
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(10.5, 4.2)
+    with styled_figure(10.5, 4.2) as figure:
         left, right = figure.subplots(1, 2)
         left.plot(s, [_mm(r["reference_max_error_m"]) for r in rows], marker="o",
                   label="continuous-time reference")
@@ -204,7 +190,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
 def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float] = (0, 0.5, 1, 1.5, 2, 2.5, 3),
                       step: float = DEFAULT_STEP, stop_time: float = DEFAULT_STOP_TIME, workers: int | None = None,
                       scheduler: str | None = None, executor: str | None = None, progress: bool = True,
-                      plot: bool = True) -> InsensitivityStudy:
+                      plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     scales = sorted({0.0, *(float(s) for s in scales)})
     if stop_time < TRANSIENT_END_S:
@@ -227,6 +213,4 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     rows = insensitivity_table(report, scales)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step) if plot else None
-    text = format_table(rows)
-    atomic_write(Path(folder) / "summary.txt", text + "\n")
-    return InsensitivityStudy(report, rows, text, table_path, figure)
+    return Study.written(report, rows, format_table(rows), table_path, figure)

@@ -39,11 +39,12 @@ import numpy as np
 from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
 from cosim.errors import CosimError
-from cosim.files import atomic_path, atomic_write
+from cosim.files import atomic_write
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import Case, SweepSettings, kind_of
+from cosim.studies.report import preload_figures
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
 SAMPLE = "sample"
 STUDY_TABLE = "montecarlo.csv"
@@ -214,13 +215,10 @@ def _ecdf(axis, values: np.ndarray, label: str, total: int, unit: str) -> None:
 
 def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str) -> Path:
     """Two panels: the distribution functions of the errors [mm] and of the settle times [s]."""
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
-
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     ok = [r for r in rows if r.get("status") == "ok"]
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(10.5, 4.2)
+    with styled_figure(10.5, 4.2) as figure:
         left, right = figure.subplots(1, 2)
         for metric, label in (("final_error_m", "|e| at the stop time"), ("max_error_after_100s_m", "max |e|, t >= 100 s")):
             _ecdf(left, _values(ok, metric) * 1e3, label, len(ok), "mm")
@@ -237,29 +235,13 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
         for axis in (left, right):
             axis.set_ylim(0.0, 1.02)
         figure.suptitle(title, fontsize=11)
-        with atomic_path(path) as temporary:
-            save_figure(figure, temporary)
-    return path
-
-
-def _import_figures() -> None:
-    """Import matplotlib while the cases run, not after them."""
-    import cosim.spiral.figures  # noqa: F401
-
-
-@dataclass
-class MonteCarloStudy:
-    report: Any  # the SweepReport of the cases
-    table: list[dict[str, Any]]  # the percentile table
-    text: str
-    table_path: Path
-    figure_path: Path | None
+        return save_figure(figure, path)
 
 
 def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
                    uncertainty: Uncertainty = Uncertainty(), step: float = DEFAULT_STEP,
                    stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
-                   executor: str | None = None, progress: bool = True, plot: bool = True) -> MonteCarloStudy:
+                   executor: str | None = None, progress: bool = True, plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     system = read_system(system_path).with_interfaces()
     step_count(system.start_time, stop_time, step)
@@ -274,7 +256,7 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
                        workers=workers, scheduler=scheduler, executor=executor, progress=progress,
-                       background=_import_figures if plot else None)
+                       background=preload_figures if plot else None)
     table = percentile_table(report.rows)
     failed = sum(r.get("status") != "ok" for r in report.rows)
     heading = (f"Monte Carlo: {sum(r.get('status') == 'ok' for r in report.rows)} cases (seed {seed}), start "
@@ -283,5 +265,4 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     text = heading + "\n" + format_table(table, failed)
     table_path = write_table(table, Path(folder) / STUDY_TABLE)
     figure = montecarlo_figure(report.rows, Path(folder) / STUDY_FIGURE, title=heading) if plot else None
-    atomic_write(Path(folder) / "summary.txt", text + "\n")
-    return MonteCarloStudy(report, table, text, table_path, figure)
+    return Study.written(report, table, text, table_path, figure)

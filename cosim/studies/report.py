@@ -19,6 +19,11 @@ from cosim.engine.system import split_name
 
 # deferred, for the start-up of a sweep that draws no figure: matplotlib (and cosim.spiral.figures)
 
+
+def preload_figures() -> None:
+    """Import what the figures need (matplotlib) while the cases run, not after them."""
+    import cosim.spiral.figures  # noqa: F401
+
 #: Metrics drawn against each varied parameter: (column, axis label).
 PLOTTED_METRICS = (
     ("final_error_m", "|e| at the stop time [m]"),
@@ -141,14 +146,6 @@ def _has_value(row: Mapping[str, Any], metric: str) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def save_figure(figure, path: Path) -> Path:
-    """Write ``figure`` as PNG (:func:`cosim.spiral.figures.save_figure`, imported when a
-    figure is drawn)."""
-    from cosim.spiral.figures import save_figure as save
-
-    return save(figure, path)
-
-
 def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folder: Path,
                   units: Mapping[str, str] | None = None) -> list[Path]:
     """One figure per numeric varied parameter, ``figures/metrics_vs_<name>.png``: the
@@ -159,9 +156,7 @@ def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folde
     shorter than 100 s, a settle time never reached) gets no panel; a parameter with no
     metric to draw gets no figure.
     """
-    import matplotlib
-
-    from cosim.spiral.figures import STYLE, new_figure
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     units = {"step": "s", **(units or {})}
     ok = [r for r in rows if r.get("status") == "ok"]
@@ -180,8 +175,7 @@ def sweep_figures(rows: Sequence[Mapping[str, Any]], names: Sequence[str], folde
         as_lines = len(groups) <= MAX_LINES and all(len(g) >= 2 for g in groups.values())
         labelled = len(groups) <= MAX_LINES
         n_rows, n_cols = (2, 2) if len(metrics) == 4 else (1, len(metrics))
-        with matplotlib.rc_context(STYLE):
-            figure = new_figure(10.0 if n_cols > 1 else 6.0, 7.0 if n_rows == 2 else 4.0)
+        with styled_figure(10.0 if n_cols > 1 else 6.0, 7.0 if n_rows == 2 else 4.0) as figure:
             axes = [figure.add_subplot(n_rows, n_cols, i + 1) for i in range(len(metrics))]
             for ax, (metric, label) in zip(axes, metrics):
                 drawn = []

@@ -12,7 +12,6 @@ which is an ordinary sweep folder (rerunning the command recomputes nothing).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +25,7 @@ from cosim.spiral.summary import TRANSIENT_END_S
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STOP_TIME
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
 STUDY_TABLE = "sampling.parquet"
 STUDY_FIGURE = "sampling.png"
@@ -45,15 +44,6 @@ def sampling_cases(steps: Sequence[float]) -> list[Case]:
         for on in (False, True):
             cases.append(Case({STEP: float(h), COMPENSATE: on}))
     return cases
-
-
-@dataclass
-class SamplingStudy:
-    report: Any  # the SweepReport of the cases
-    rows: list[dict[str, Any]]  # the study table
-    text: str
-    table_path: Path
-    figure_path: Path | None
 
 
 def sampling_table(report) -> list[dict[str, Any]]:
@@ -120,12 +110,9 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
-
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(6.8, 4.6)
+    with styled_figure(6.8, 4.6) as figure:
         ax = figure.subplots()
         for on, label, marker in ((False, "compensation off (law at the sample instants)", "s"),
                                   (True, "compensation on (controller.compensate_sampling)", "o")):
@@ -154,7 +141,7 @@ def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) 
 def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
                  stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, executor: str | None = None, progress: bool = True,
-                 plot: bool = True) -> SamplingStudy:
+                 plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
@@ -183,6 +170,4 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
     rows = sampling_table(report)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = sampling_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
-    text = format_table(rows)
-    (Path(folder) / "summary.txt").write_text(text + "\n", encoding="utf-8")
-    return SamplingStudy(report, rows, text, table_path, figure)
+    return Study.written(report, rows, format_table(rows), table_path, figure)

@@ -129,6 +129,24 @@ class SweepReport:
         return len(self.rows) == self.total
 
 
+@dataclass
+class Study:
+    """What a built-in study made of its sweep: the study's table (rows and text) and its files."""
+
+    report: SweepReport
+    rows: list[dict[str, Any]]
+    text: str
+    table_path: Path
+    figure_path: Path | None
+
+    @classmethod
+    def written(cls, report: SweepReport, rows: list[dict[str, Any]], text: str, table_path: Path,
+                figure_path: Path | None) -> Study:
+        """The study, after writing its text into ``summary.txt`` beside its table."""
+        atomic_write(table_path.parent / "summary.txt", text + "\n")
+        return cls(report, rows, text, table_path, figure_path)
+
+
 def _check_manifest(folder: Path, settings: SweepSettings, names: Sequence[str]) -> None:
     path = folder / MANIFEST
     identity = settings.identity()
