@@ -14,6 +14,7 @@ why runs are isolated: ``docs/third-party-masters.md``.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -24,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.interop import ecos, libcosim
+from cosim.interop import ecos, libcosim, toolbox
 from cosim.interop.plan import InteropError, Plan, make_plan
 
 __all__ = [
     "InteropError",
     "run_ecos",
     "run_libcosim",
+    "run_toolbox",
 ]
 
 
@@ -72,6 +74,23 @@ def run_ecos(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
     return ecos.run_here(plan)
 
 
+def run_toolbox(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
+                record: Sequence[str] = (), *, sequential: bool = False, order: Sequence[str] | None = None,
+                isolated: bool = True) -> np.ndarray:
+    """Co-simulate an SSP system as fmu-manipulation-toolbox's container FMU, run by FMPy.
+
+    The container is built from the system's components, connections and parameter bindings
+    (:mod:`cosim.interop.toolbox`); ``sequential`` selects its sequential mode, stepping the
+    components in ``order`` (default: the system's). Returns ``steps + 1`` rows, ``time`` as
+    FMPy reports it. Raises :class:`InteropError` as :func:`run_libcosim` does.
+    """
+    plan = make_plan(ssp_path, step, stop_time, record)
+    options = {"sequential": bool(sequential), "order": None if order is None else list(order)}
+    if isolated:
+        return _run_isolated("toolbox", plan, options)
+    return toolbox.run_here(plan, **options)
+
+
 # --------------------------------------------------------------------------------------
 # Isolated runs: a fresh Python worker per run
 
@@ -80,7 +99,7 @@ def run_ecos(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
 WORKER_TIMEOUT_S = 1800.0
 
 
-def _run_isolated(tool: str, plan: Plan) -> np.ndarray:
+def _run_isolated(tool: str, plan: Plan, options: dict | None = None) -> np.ndarray:
     root = Path(__file__).resolve().parents[2]  # the folder holding the cosim package
     env = dict(os.environ)
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
@@ -89,6 +108,7 @@ def _run_isolated(tool: str, plan: Plan) -> np.ndarray:
         plan_file = Path(tmp) / "plan.json"
         out_file = Path(tmp) / "result.npy"
         plan_file.write_text(plan.to_json())
+        (Path(tmp) / "options.json").write_text(json.dumps(options or {}))
         # a session of its own, so that processes the tool leaves behind (proxyfmu) can be
         # ended with the worker
         proc = subprocess.Popen(
@@ -121,9 +141,10 @@ def _end_process_group(proc: subprocess.Popen) -> None:
 def _worker_main(argv: Sequence[str]) -> int:
     tool, plan_file, out_file = argv
     plan = Plan.from_json(Path(plan_file).read_text())
+    options = json.loads((Path(plan_file).parent / "options.json").read_text())
     try:
-        run = {"libcosim": libcosim.run_here, "ecos": ecos.run_here}[tool]
-        result = run(plan)
+        run = {"libcosim": libcosim.run_here, "ecos": ecos.run_here, "toolbox": toolbox.run_here}[tool]
+        result = run(plan, **options)
     except InteropError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
