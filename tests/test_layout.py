@@ -18,7 +18,8 @@ import cosim
 from cosim.engine.preflight import strongly_connected
 
 #: Third-party packages slow enough to import that a module may defer them.
-HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy", "pythonfmu", "pythonfmu3")
+HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy", "pythonfmu", "pythonfmu3",
+         "fmu_manipulation_toolbox")
 
 #: Packages the engine must not import, directly or through other modules.
 NOT_FROM_THE_ENGINE = ("cosim.spiral", "cosim.studies", "cosim.cli", "cosim.interop")

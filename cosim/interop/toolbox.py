@@ -21,8 +21,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from fmpy import simulate_fmu
 
 from cosim.interop.plan import InteropError, Plan, result_of
+from cosim.ssp.archive import read_system
 
 #: File names inside the folder the container is built in.
 DESCRIPTION = "container.json"
@@ -74,10 +76,8 @@ def build_container(system, step: float, folder: Path, *, sequential: bool = Fal
     except ImportError as exc:
         raise InteropError("fmu-manipulation-toolbox is not installed (pip install "
                            "fmu-manipulation-toolbox==2.0)") from exc
-    from cosim.engine.preflight import with_interfaces
-
     folder = Path(folder)
-    interfaces = with_interfaces(system).interfaces
+    interfaces = system.with_interfaces().interfaces
     missing = [c for c in system.component_names if c not in interfaces]
     if missing:
         raise InteropError(f"cannot read the model description of {', '.join(missing)}")
@@ -97,10 +97,6 @@ def build_container(system, step: float, folder: Path, *, sequential: bool = Fal
 
 def run_here(plan: Plan, sequential: bool = False, order: Sequence[str] | None = None) -> np.ndarray:
     """The plan's system as a toolbox container, simulated by FMPy, in the project's layout."""
-    from fmpy import simulate_fmu
-
-    from cosim.ssp.archive import read_system
-
     system = read_system(plan.ssp)
     with tempfile.TemporaryDirectory(prefix="cosim-toolbox-") as tmp:
         fmu = build_container(system, plan.step, Path(tmp), sequential=sequential, order=order)
