@@ -21,7 +21,7 @@ from cosim.errors import FMUError
 from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, instance_for
 from cosim.engine.master import Master, RunSettings, SimulationError
 from cosim.engine.preflight import check_system
-from cosim.spiral.reference import PARAMETER_TABLES
+from cosim.spiral.continuous import PARAMETER_TABLES
 from cosim.spiral.scenario import spiral_system
 from cosim.ssp.archive import read_system
 from fmu_src import interface as io

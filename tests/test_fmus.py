@@ -18,7 +18,7 @@ from auv_model import CANONICAL, AUVModel, rk4_integrate
 from controller import NOMINAL, BacksteppingController, Spiral
 from controller.sampling import DigitalController
 from cosim.errors import FMUError
-from cosim.spiral.reference import PARAMETER_TABLES, run_reference
+from cosim.spiral.continuous import PARAMETER_TABLES, run_continuous
 from fmu_src import interface as io
 
 from fmi_helpers import Standalone
@@ -84,7 +84,7 @@ def test_plant_constant_thrust_reaches_analytic_surge_speed(fmu_dir):
 
 @pytest.fixture(scope="module")
 def reference_run():
-    result, record, _ = run_reference(stop_time=300.0, output_step=0.05)
+    result, record, _ = run_continuous(stop_time=300.0, output_step=0.05)
     return result, record
 
 
@@ -115,7 +115,7 @@ def test_plant_reproduces_the_reference_trajectory_under_recorded_tau(fmu_dir):
     (The uncontrolled vehicle is unstable through the Munk moments, so any open-loop replay
     drifts away after some tens of seconds; the horizon is chosen before that.) The FMU equals
     the pure model stepped with the same held inputs to round-off."""
-    _, record, _ = run_reference(stop_time=10.0, output_step=0.0125)
+    _, record, _ = run_continuous(stop_time=10.0, output_step=0.0125)
     same_05, d_05 = _replay(fmu_dir, record, 0.05, 4)
     same_025, d_025 = _replay(fmu_dir, record, 0.025, 2)
     assert same_05 < 1e-12 and same_025 < 1e-12

@@ -9,7 +9,7 @@ from auv_model import CANONICAL, AUVModel, PlantSettings
 from controller import NOMINAL, BacksteppingController, ClosedLoop, Spiral, simulate_sampled
 from cosim.errors import SystemCheckError
 from cosim.engine.master import Master, RunSettings, SimulationError
-from cosim.spiral.reference import run_reference
+from cosim.spiral.continuous import run_continuous
 from cosim.spiral.scenario import spiral_system
 from cosim.spiral.summary import error_norm
 from cosim.build.python_fmus import build_fmu
@@ -125,7 +125,7 @@ def test_master_equals_the_direct_sampled_loop(fmu_dir, algorithm, compensate):
 
 
 def distances_to_the_reference(fmu_dir, steps, compensate):
-    ref, record, _ = run_reference(stop_time=300.0, output_step=0.05)
+    ref, record, _ = run_continuous(stop_time=300.0, output_step=0.05)
     p_ref = record.eta[:, :3]
     t_ref = record.time
     dist = {}

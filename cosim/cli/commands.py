@@ -35,7 +35,7 @@ from cosim.ssp.archive import read_system
 from cosim.version import package_version
 
 # deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
-# cosim.spiral.reference (scipy)
+# cosim.spiral.continuous (scipy)
 
 SUMMARY_LINES = (
     ("final error", "final_error_m", "m"),
@@ -179,7 +179,7 @@ class _Progress:
 
 
 def cmd_build(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS  # scipy
+    from cosim.spiral.continuous import PARAMETER_KINDS  # scipy
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
@@ -278,8 +278,9 @@ def _start_values(system) -> dict[str, object]:
             for variable, value in interface.start_values.items()}
 
 
-def cmd_reference(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS, PARAMETER_TABLES, run_reference  # scipy
+def cmd_continuous(args) -> int:
+    """``auv-cosim reference``: the continuous-time run."""
+    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES, run_continuous  # scipy
 
     _check_seconds(args)
     started = now()
@@ -288,7 +289,7 @@ def cmd_reference(args) -> int:
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
     changed = _changed(bindings, {**defaults, **NOMINAL_BINDINGS})
-    result, loop_record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
+    result, loop_record, wall = run_continuous(bindings, stop_time=args.stop_time, output_step=args.step)
     status = "completed" if loop_record.completed else "failed"
     error = None if loop_record.completed else f"reference run failed: {loop_record.error}"
     metrics = summarize(result, stop_time=args.stop_time, step=args.step, algorithm="reference",
@@ -336,7 +337,7 @@ def cmd_validate(args) -> int:
     return 1 if failed else 0
 
 
-COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_reference, "validate": cmd_validate,
+COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_continuous, "validate": cmd_validate,
             **sweep_cli.COMMANDS}
 
 

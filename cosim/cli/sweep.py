@@ -100,15 +100,15 @@ def add_parsers(sub) -> None:
     _cluster_options(i)
     i.add_argument("--out", type=Path, required=True, help="the study folder")
     _add_montecarlo(studies)
-    _add_sampling(studies)
+    _add_step_study(studies)
 
 
-def _add_sampling(studies) -> None:
+def _add_step_study(studies) -> None:
     sa = studies.add_parser(
         "sampling",
         help="tracking error against the controller's step, sampling compensation off and on",
         description="Co-simulates the system at each step with the controller's sampling compensation off and on "
-                    "(controller.compensate_sampling), and runs the continuous-time reference once; writes "
+                    "(controller.compensate_sampling), and runs the continuous-time loop once; writes "
                     "OUT/sampling.parquet and the log-log figure OUT/sampling.png (docs/sampling.md).",
     )
     sa.add_argument("--steps", default="0.01,0.02,0.05,0.1,0.2,0.3,0.5", metavar="H1,H2,...",
@@ -229,16 +229,16 @@ def cmd_montecarlo(args) -> int:
     return _study_done(study)
 
 
-def cmd_sampling(args) -> int:
-    from cosim.studies.sampling import run_sampling
+def cmd_step_study(args) -> int:
+    from cosim.studies.steps import run_step_study
 
     try:
         steps = [float(v) for v in args.steps.split(",") if v.strip()]
     except ValueError:
         raise CosimError(f"--steps {args.steps!r}: expected comma-separated numbers") from None
-    study = run_sampling(_system_path(args.system), args.out, steps=steps, stop_time=args.stop_time,
-                         algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
-                         executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
+    study = run_step_study(_system_path(args.system), args.out, steps=steps, stop_time=args.stop_time,
+                           algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
+                           executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 
@@ -248,7 +248,7 @@ def cmd_study(args) -> int:
     if args.study == "montecarlo":
         return cmd_montecarlo(args)
     if args.study == "sampling":
-        return cmd_sampling(args)
+        return cmd_step_study(args)
     from cosim.studies.insensitivity import run_insensitivity
 
     scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})

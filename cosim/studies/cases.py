@@ -30,8 +30,9 @@ from cosim.engine.params import (
 #: The varied name that is the communication step (s), not an FMU variable.
 STEP = "step"
 
-#: Algorithm of a case run by the continuous-time reference instead of the FMUs.
-REFERENCE = "reference"
+#: The algorithm of a case that the continuous-time run makes instead of the FMUs (its name in
+#: the tables and in ``summary.json``).
+CONTINUOUS = "reference"
 
 
 class SweepDefinitionError(ParameterArgumentError):

@@ -3,7 +3,7 @@
 ``insensitivity``: the off-diagonal mass and damping couplings (``docs/model.md``, "Couplings
 for the insensitivity study") are scaled by s (0 to 3) in the plant, while the controller's
 model stays diagonal (its couplings are bound to 0). Every scale runs twice: as the
-continuous-time reference (``run_reference`` with ``plant.<coupling>`` bindings), which
+continuous-time run (``run_continuous`` with ``plant.<coupling>`` bindings), which
 isolates the bias the ignored couplings cause (3.3 mm at s = 1, 4.4 mm at s = 3 in an
 independent simulation, ``docs/control.md``, "Closed-loop results"), and
 as a co-simulation at the communication step h, which adds the sampled-data bias of the zero-
@@ -39,7 +39,7 @@ from cosim.errors import CosimError
 from cosim.files import AtomicFile
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
+from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
@@ -71,7 +71,7 @@ def insensitivity_cases(scales: Sequence[float]) -> list[Case]:
     cases = []
     for s in scales:
         values = coupling_bindings(s)
-        cases.append(Case(values, algorithm=REFERENCE, labels={SCALE: float(s)}))
+        cases.append(Case(values, algorithm=CONTINUOUS, labels={SCALE: float(s)}))
         cases.append(Case(values, labels={SCALE: float(s)}))
     return cases
 
@@ -85,9 +85,9 @@ def insensitivity_table(report, scales: Sequence[float]) -> list[dict[str, float
     """The study table from the cases of ``report`` (their results.csv are read for the
     superposition check)."""
     by = {(r[SCALE], r["algorithm"]): r for r in report.rows if r.get("status") == "ok"}
-    cosim_algorithms = {a for (_, a) in by if a != REFERENCE}
+    cosim_algorithms = {a for (_, a) in by if a != CONTINUOUS}
     algorithm = next(iter(cosim_algorithms), None)
-    base_ref, base_cosim = by.get((0.0, REFERENCE)), by.get((0.0, algorithm))
+    base_ref, base_cosim = by.get((0.0, CONTINUOUS)), by.get((0.0, algorithm))
     vectors = {}
 
     def errors(row):
@@ -97,7 +97,7 @@ def insensitivity_table(report, scales: Sequence[float]) -> list[dict[str, float
 
     table = []
     for s in scales:
-        ref, cosim = by.get((float(s), REFERENCE)), by.get((float(s), algorithm))
+        ref, cosim = by.get((float(s), CONTINUOUS)), by.get((float(s), algorithm))
         row: dict[str, float | None] = dict.fromkeys(COLUMNS)
         row[SCALE] = float(s)
         if ref:

@@ -86,7 +86,7 @@ from cosim.version import package_version
 # (cosim.studies.local, cosim.studies.on_dask with Dask) and what a worker runs
 # (cosim.studies.worker, the master), imported when there is something to run
 
-# deferred below: cosim.spiral.reference (scipy), for the reference cases only
+# deferred below: cosim.spiral.continuous (scipy), for the continuous-time cases only
 
 #: Files of a sweep folder.
 MANIFEST = "sweep.json"

@@ -29,7 +29,7 @@ from cosim.files import atomic_write
 from cosim.runs import Outcome, simulate
 from cosim.spiral.summary import run_summary, summary_record
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import REFERENCE
+from cosim.studies.cases import CONTINUOUS
 from cosim.studies.pool import InstancePool
 from cosim.studies.store import ID, rows_table
 from cosim.studies.shared import FAILED, OK, SweepError, SystemPackage, flatten, metric_columns
@@ -157,9 +157,9 @@ def _simulate(job: CaseJob) -> Outcome:
 
 def _continuous(job: CaseJob) -> tuple[np.ndarray, str | None, dict[str, Any]]:
     """One case of the continuous-time run: its result, error and summary."""
-    from cosim.spiral.reference import run_reference  # scipy
+    from cosim.spiral.continuous import run_continuous  # scipy
 
-    result, record, wall = run_reference(job.parameters, stop_time=job.stop_time, output_step=job.step)
+    result, record, wall = run_continuous(job.parameters, stop_time=job.stop_time, output_step=job.step)
     error = None if record.completed else f"reference run failed: {record.error}"
     summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=job.stop_time, step=job.step,
                           algorithm=job.algorithm, wall_time_s=wall, steps=len(result) - 1,
@@ -173,7 +173,7 @@ def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
     started = time.perf_counter()
     result, error, summary, missing = None, None, None, ()
     try:
-        if job.algorithm == REFERENCE:
+        if job.algorithm == CONTINUOUS:
             result, error, summary = _continuous(job)
         else:
             outcome = _simulate(job)

@@ -1,5 +1,6 @@
-"""The sampling study: the tracking error against the controller's step, with and without the
-controller's sampling compensation (``controller.compensate_sampling``, docs/sampling.md).
+"""The step study (``auv-cosim study sampling``): the tracking error against the controller's step,
+with and without the controller's sampling compensation (``controller.compensate_sampling``,
+docs/sampling.md).
 
 Every communication step h runs twice as a co-simulation of the system, once with the
 compensation off (the continuous law evaluated at the sample instants, a steady error of
@@ -23,7 +24,7 @@ from cosim.errors import CosimError
 from cosim.files import atomic_path
 from cosim.spiral.summary import TRANSIENT_END_S
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings, kind_of
+from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STOP_TIME
 from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
@@ -37,20 +38,20 @@ COLUMNS = ("step_s", "compensate_sampling", "algorithm", "status", "final_error_
            "error", "case_id")
 
 
-def sampling_cases(steps: Sequence[float]) -> list[Case]:
+def step_cases(steps: Sequence[float]) -> list[Case]:
     """For each step, the co-simulation with compensation off and on; and the reference."""
-    cases = [Case({}, algorithm=REFERENCE)]
+    cases = [Case({}, algorithm=CONTINUOUS)]
     for h in steps:
         for on in (False, True):
             cases.append(Case({STEP: float(h), COMPENSATE: on}))
     return cases
 
 
-def sampling_table(report) -> list[dict[str, Any]]:
+def step_table(report) -> list[dict[str, Any]]:
     """The study rows from the sweep's rows: the reference first, then by step and setting."""
     rows = []
     for r in report.rows:
-        reference = r["algorithm"] == REFERENCE
+        reference = r["algorithm"] == CONTINUOUS
         rows.append({
             "step_s": None if reference else float(r[STEP]),
             "compensate_sampling": None if reference else bool(r[COMPENSATE]),
@@ -109,7 +110,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
+def step_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
     from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     with styled_figure(6.8, 4.6) as figure:
@@ -138,7 +139,7 @@ def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) 
         return save_figure(figure, path)
 
 
-def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
+def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
                  stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, executor: str | None = None, progress: bool = True,
                  plot: bool = True) -> Study:
@@ -164,10 +165,10 @@ def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DE
                          "(a controller FMU built before the sampling compensation?)")
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
-    report = run_sweep(package, sampling_cases(steps), settings, Path(folder),
+    report = run_sweep(package, step_cases(steps), settings, Path(folder),
                        kinds={STEP: "Real", COMPENSATE: kind_of(COMPENSATE, kinds)}, workers=workers,
                        scheduler=scheduler, executor=executor, progress=progress)
-    rows = sampling_table(report)
+    rows = step_table(report)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
-    figure = sampling_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
+    figure = step_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
     return Study.written(report, rows, format_table(rows), table_path, figure)
