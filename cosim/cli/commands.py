@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import gc
 import math
 import signal
@@ -18,6 +17,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
+from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
@@ -26,13 +26,12 @@ from cosim.engine.provenance import now, provenance
 from cosim.engine.results import write_csv
 from cosim.errors import CosimError
 from cosim.files import check_output_dir, remove_temporaries
-from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, build_project, cached_build
-from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
+from cosim.spiral.build import build_project
+from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
 from cosim.runs import COMPLETED, FAILED, INTERRUPTED, PreparedRun
 from cosim.spiral.summary import TRANSIENT_END_S, summarize, summary_record, write_summary
 from cosim.ssp.archive import read_system
-from cosim.version import package_version
 
 # deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
 # cosim.spiral.continuous (scipy)
@@ -46,51 +45,6 @@ SUMMARY_LINES = (
 )
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="auv-cosim",
-        description="Co-simulation of 3-D trajectory tracking for an underactuated AUV "
-                    "(FMI 2.0 and 3.0 co-simulation, SSP 1.0).",
-    )
-    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    b = sub.add_parser("build", help="build the FMUs and spiral.ssp")
-    b.add_argument("--out", type=Path, default=Path("fmus"), help="output folder (default: ./fmus)")
-    b.add_argument("--no-native", action="store_true", help="skip the native C plant AUVPlantC.fmu")
-    b.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
-                   help="build with another parameter default, e.g. plant.m=250 (repeatable)")
-    b.add_argument("--fmi", choices=("2", "3"), default="2",
-                   help="3: also build the FMUs as FMI 3.0 (pythonfmu3) with their spiral.ssp into "
-                        "OUT/fmi3 (the FMI 2.0 FMUs are always built)")
-    b.add_argument("--cross-check", action="store_true",
-                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ of the three "
-                        "pythonfmu FMUs AUVPlant, BacksteppingController and SpiralReference (not "
-                        "AUVPlantC.fmu), and OUT/fmi3/cross-check/ with --fmi 3")
-
-    r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
-    r.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
-    r.add_argument("--step", type=float, default=None,
-                   help=f"communication step h in s (default: the system's, or {DEFAULT_STEP:g})")
-    r.add_argument("--stop-time", type=float, default=None,
-                   help=f"stop time in s (default: the system's, or {DEFAULT_STOP_TIME:g})")
-    r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    _common(r)
-    r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
-                   help="use another FMU with the same interface for a component")
-
-    f = sub.add_parser("reference", help="the spiral scenario as a continuous-time closed loop (no FMUs)")
-    sweep_cli.add_step(f, "output interval in s")
-    sweep_cli.add_stop_time(f)
-    _common(f)
-
-    v = sub.add_parser("validate", help="check FMUs, SSP files and cross-check folders and print every problem")
-    v.add_argument("files", nargs="+", type=Path, metavar="FILE",
-                   help="an .fmu, an .ssp/.ssd, or a cross-check folder <ModelName>/ (simulated with FMPy)")
-    sweep_cli.add_parsers(sub)
-    return p
-
-
 def _check_seconds(args) -> None:
     """``--step`` and ``--stop-time`` are finite numbers of seconds > 0 (:func:`timegrid.seconds`)."""
     for option, name, what in (("--step", "step", "the step"), ("--stop-time", "stop_time", "the stop time")):
@@ -100,13 +54,6 @@ def _check_seconds(args) -> None:
                 timegrid.seconds(value, what)
             except ValueError as exc:
                 raise CosimError(f"{option} {value!r}: {exc}") from None
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
-                   help="set a parameter, e.g. plant.m=200 or controller.K.x=0.3 (repeatable)")
-    p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: ./results)")
-    p.add_argument("--no-plot", action="store_true", help="do not write the PNG figures")
 
 
 def _print_summary(summary) -> None:
@@ -192,16 +139,6 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _system_file(path: Path | None) -> tuple[Path, str | None]:
-    """The system file to run, and where it came from when the command line named none (the
-    spiral system of the build cache, built on first use)."""
-    if path is not None:
-        return path, None
-    if not (build_cache_dir() / SPIRAL_SSP).is_file():
-        print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
-    return cached_build() / SPIRAL_SSP, "the spiral system built by this version"
-
-
 def _replace(system, replacements: Sequence[str]):
     """``system`` with every ``--replace COMP=FILE.fmu`` applied, and {component: file}."""
     replaced: dict[str, str] = {}
@@ -223,7 +160,7 @@ def cmd_run(args) -> int:
     started = now()
     out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    system_path, note = _system_file(args.system)
+    system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = system.with_interfaces()
@@ -360,7 +297,7 @@ def _sigterm_as_keyboard_interrupt(signum, frame):
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = _parser().parse_args(argv)
+    args = parser().parse_args(argv)
     args.argv = argv
     command = args.command
     try:
