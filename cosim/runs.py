@@ -8,7 +8,6 @@ builds the master once, runs it, says how the run ended and summarises it
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from cosim.engine.interrupts import StopRequest, signal_name
-from cosim.engine.master import InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError, \
-    step_count
+from cosim.engine.master import InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError
 from cosim.engine.results import RecordingPlan, plan_recording, read_csv_blocks, write_csv
 from cosim.engine.system import System
 from cosim.spiral.summary import missing_tracking_columns, run_summary
@@ -78,19 +76,17 @@ class PreparedRun:
                  stop: StopRequest | None = None, progress: Callable[[float], None] | None = None,
                  instance_factory: InstanceFactory | None = None, check: bool = True,
                  order: Sequence[str] | None = None) -> None:
-        system = system.with_interfaces()
         self.stop = stop
+        self.master = master = Master(system, settings, check=check, order=order,
+                                      instance_factory=instance_factory, stop=stop, progress=progress)
         self.plan: RecordingPlan | None = None
         self.results_path = None if out is None else Path(out) / RESULTS_FILE
         if out is not None:
-            resolved = settings.resolved(system)
-            rows = step_count(resolved.start_time, resolved.stop_time, resolved.step) + 1
-            self.plan = plan_recording(rows, sum(len(i.real_outputs) for i in system.interfaces.values()), out,
-                                       what=f"--step {resolved.step:g} s to {resolved.stop_time:g} s")
+            s = master.settings
+            self.plan = plan_recording(master.n + 1, len(master.columns), out,
+                                       what=f"--step {s.step:g} s to {s.stop_time:g} s")
             if self.plan.stream:
-                settings = dataclasses.replace(settings, stream_to=self.results_path)
-        self.master = Master(system, settings, check=check, order=order, instance_factory=instance_factory,
-                             stop=stop, progress=progress)
+                master.stream_to(self.results_path)
 
     def run(self) -> Outcome:
         """Run it; an error while it runs is the outcome's (``status``, ``error``), not raised."""

@@ -63,13 +63,14 @@ def _targets(module: str, node: ast.Import | ast.ImportFrom) -> list[str]:
     return [name if name in MODULES else base for name in names]
 
 
-def _imports(module: str) -> list[Import]:
+def _imports(module: str, type_checking: bool = False) -> list[Import]:
+    """The imports of ``module``; those under ``if TYPE_CHECKING:`` only with ``type_checking``."""
     tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
     found: list[Import] = []
 
     def visit(node: ast.AST, deferred: bool) -> None:
         for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child):
+            if isinstance(child, ast.If) and _is_type_checking(child) and not type_checking:
                 continue  # annotations only, never imported at run time
             if isinstance(child, (ast.Import, ast.ImportFrom)):
                 for target in _targets(module, child):
@@ -86,9 +87,9 @@ def _imports(module: str) -> list[Import]:
 IMPORTS = [i for module in MODULES for i in _imports(module)]
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(imports: list[Import] = IMPORTS) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {m: set() for m in MODULES}
-    for i in IMPORTS:
+    for i in imports:
         if i.target in MODULES and i.target != i.source:
             graph[i.source].add(i.target)
     return graph
@@ -118,6 +119,12 @@ def test_the_graph_is_read_from_every_module():
 def test_no_import_cycles():
     cycles = _cycles(_graph())
     assert cycles == [], f"import cycles: {cycles}"
+
+
+def test_no_import_cycles_also_for_type_checking():
+    every = [i for module in MODULES for i in _imports(module, type_checking=True)]
+    cycles = _cycles(_graph(every))
+    assert cycles == [], f"import cycles, counting imports for type checking: {cycles}"
 
 
 def test_the_cycle_finder_finds_a_cycle():

@@ -218,6 +218,12 @@ class Master:
         #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
         self.columns = tuple(f"{name}.{v.name}" for name in self.order for v in system.interfaces[name].real_outputs)
 
+    def stream_to(self, path: Path | str) -> None:
+        """Record the rows of the coming run into the CSV file ``path`` as it goes, instead of
+        memory (as ``RunSettings(stream_to=path)``); for a caller that decides once it knows the
+        run's size (:attr:`n`, :attr:`columns`)."""
+        self.settings = replace(self.settings, stream_to=Path(path))
+
     def _unsupported(self) -> list[str]:
         """What this master cannot run although the system is valid."""
         interfaces = self.system.interfaces
