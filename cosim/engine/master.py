@@ -1,25 +1,10 @@
-"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3`` (semantics: ``docs/cosimulation.md``).
+"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3``; its semantics: ``docs/cosimulation.md``.
 
-A system may mix FMI 2.0 and FMI 3.0 components: each gets the instance class of its model
-description's ``fmiVersion`` (:func:`cosim.engine.fmi.instance_for`), and Real (FMI 2.0) and
-Float64 (FMI 3.0) ports connect to each other.
-
-Time is an integer tick count: t_k = t0 + k h. Two algorithms:
-
-* ``gauss-seidel`` (default, feedthrough-ordered): at each t_k, the components with outputs
-  that depend on no input are read first, then the components with direct feedthrough get
-  their inputs and give their outputs in dependency order, then every input is final and
-  every FMU steps from t_k to t_{k+1}. A plant (no feedthrough) and a controller (feedthrough) thus form a
-  sampled-data loop with no extra delay.
-* ``jacobi``: read every output after the step, then set every input, then step (what
-  libcosim and ecos do): a feedthrough block's output lags its inputs by one step.
-
-The initialization exchange runs the Gauss-Seidel propagation in initialization mode, so
-the controller sees the true initial plant state at t0. Value references are resolved
-once; each step does one batched get and one batched set per FMU into preallocated buffers.
-Every output is recorded at t0 and after every step. On an FMU error the run stops, keeps
-what it recorded, and raises :class:`SimulationError` naming component, FMI function,
-status, time and the FMU's last log message. Instances are always terminated and freed.
+Time is an integer tick count, t_k = t0 + k h. ``gauss-seidel`` (the default) reads the outputs
+that depend on no input, then sets and reads the feedthrough components in dependency order,
+then steps every FMU; ``jacobi`` reads every output, sets every input, then steps (as libcosim
+and ecos do). Initialization runs the Gauss-Seidel exchange. An FMU error stops the run with a
+:class:`SimulationError` that keeps the rows recorded; instances are always freed.
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """Simulation results: recording, and the CSV and Parquet files they are kept in.
 
-A result is a numpy structured array with one row per recorded time point. Its first field is
-``time`` (s); every other field is a float64 named ``component.variable`` with the FMU's own
-structured variable name, e.g. ``plant.eta.x`` or ``controller.tau.X``.
-
-:class:`Recorder` collects the rows of a run into a preallocated buffer, one call per
-communication step, and can stream full chunks to a CSV file so that memory stays bounded
-for very long runs. :func:`write_csv` and :func:`read_csv` use the FMI cross-check CSV layout
-and round-trip every float64 exactly; :func:`write_parquet` and :func:`read_parquet` are the
-columnar alternative for large sweeps (they need the optional ``pyarrow`` package). Every file
-is written to a temporary name and renamed into place (:mod:`cosim.files`), so a folder never
-holds a cut or empty results file, whenever the writer is stopped.
+A result is a numpy structured array, one row per recorded time point: ``time`` (s) first, then
+one float64 per output named ``component.variable`` (``plant.eta.x``). :class:`Recorder` fills a
+preallocated buffer, or streams chunks to a CSV file; :func:`write_csv` and :func:`read_csv` use
+the FMI cross-check layout and round-trip every float64; :func:`write_parquet` and
+:func:`read_parquet` (optional ``pyarrow``) are the columnar form. Every file is replaced
+atomically (:mod:`cosim.files`).
 """
 
 from __future__ import annotations
@@ -161,24 +156,12 @@ def plan_recording(rows: int, columns: int, folder: Path | str, *, what: str = "
 class Recorder:
     """Collects the rows of a run: one call of :meth:`record` per communication point.
 
-    Parameters
-    ----------
-    columns:
-        The value column names, ``component.variable``, in the order of the ``values`` given to
-        :meth:`record`. ``time`` is added in front and must not be among them.
-    capacity_hint:
-        The expected number of rows (e.g. ``steps + 1``). The buffer is preallocated to it and
-        doubles whenever it is full, so a wrong hint costs time, not correctness.
-    stream_to:
-        If given, the CSV file (FMI cross-check layout, as :func:`write_csv`) that the rows are
-        streamed to: the header is written at once, every full chunk of ``chunk_rows`` rows is
-        appended and flushed, and :meth:`finish` writes the rest. Memory stays at one chunk
-        whatever the length of the run.
-    chunk_rows:
-        Rows per streamed chunk, i.e. the largest in-memory buffer in streaming mode.
-
-    A failed run keeps what it recorded: :meth:`result` returns the rows so far at any time, and
-    :meth:`finish` (also called on leaving a ``with`` block, exception or not) completes the file.
+    ``columns`` are the value columns (``component.variable``; ``time`` is added in front);
+    ``capacity_hint`` the rows expected (the buffer doubles when full, so a wrong hint costs
+    time only). With ``stream_to`` the rows go to that CSV file (as :func:`write_csv`) a chunk
+    of ``chunk_rows`` at a time, so memory stays at one chunk. A failed run keeps what it
+    recorded: :meth:`result` gives the rows so far, :meth:`finish` (also on leaving a ``with``
+    block) completes the file.
     """
 
     def __init__(

@@ -1,38 +1,10 @@
-"""FMI cross-check artefacts for the project's FMUs, and the check that they reproduce.
+"""FMI cross-check folders for the project's FMUs, and the check that they reproduce.
 
-The FMI cross-check (repository ``modelica/fmi-cross-check``, rules 4.1, section 9.1.4) publishes per
-exported FMU a folder with the FMU, the options to simulate it and a reference result.
-:func:`write_cross_check` writes that layout for the FMUs of a spiral build folder::
-
-    cross-check/<ModelName>/<ModelName>.fmu
-    cross-check/<ModelName>/<ModelName>_in.csv     input signals (FMUs with inputs only)
-    cross-check/<ModelName>/<ModelName>_ref.csv    reference result
-    cross-check/<ModelName>/<ModelName>_ref.opt    StartTime, StopTime, StepSize, RelTol
-    cross-check/<ModelName>/ReadMe.md              how the reference was produced
-
-How the files are produced (also written into each ``ReadMe.md``):
-
-1. The spiral system of the folder is co-simulated by the project's master (Gauss-Seidel,
-   communication step ``StepSize``, from ``StartTime`` to ``StopTime``).
-2. An FMU's inputs are what its input ports received in that run, at every communication
-   point: the plant gets the controller's tau(t); the controller gets the plant state and the
-   reference p_d(t) and its derivatives; the reference has no inputs.
-3. The reference result is the FMU stepped alone by the project's FMI layer the way the
-   cross-check importers (FMPy, the FMI Compliance Checker) step a co-simulation FMU: the
-   inputs of t_k are set, ``doStep(t_k, h)``, and the outputs are read at t_{k+1} before
-   the next inputs are set. For the plant and the reference this is their trajectory in the
-   co-simulation; for the controller (direct feedthrough) it is tau of the filter state at
-   t_{k+1} and the inputs of t_k, where the co-simulation read it after setting the inputs
-   of t_{k+1}.
-4. A cross-check run sets no parameters, so the system's parameter bindings (the spiral's
-   initial plant state) are built into that FMU's copy as parameter defaults.
-
-:func:`check_cross_check` is what an importer does with such a folder, with FMPy: it checks
-files and sizes as ``fmpy.cross_check.validate_vendor_repo`` does, simulates the FMU with
-``fmpy.simulate_fmu`` on the ``_in.csv`` signals and the ``_ref.opt`` settings, and accepts
-the result only if both of FMPy's comparisons pass: ``fmpy.util.validate_result`` (the
-cross-check report's score: no sample outside the band around the reference) and
-``fmpy.cross_check.validate_result`` (the repository's check of submitted results).
+:func:`write_cross_check` writes, for the FMUs of a spiral build folder,
+``cross-check/<ModelName>/`` with the FMU, ``_in.csv``, ``_ref.csv``, ``_ref.opt`` and a
+``ReadMe.md``; :func:`check_cross_check` simulates such a folder with FMPy and compares it as
+FMPy's cross-check tools do. How the references are made: ``docs/third-party-masters.md``,
+"The FMI cross-check folders".
 """
 
 from __future__ import annotations

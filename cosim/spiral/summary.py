@@ -196,28 +196,12 @@ def summarize(
     completed: bool = True,
     loop: str | None = None,
 ) -> dict[str, Any]:
-    """The metrics of one run, as a dict with the keys :data:`SUMMARY_KEYS`.
+    """The metrics of one run, keys :data:`SUMMARY_KEYS` (their meaning: README, "Reading summary.json").
 
-    ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
-    :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).
-    ``stop_time`` (the one asked for), ``step``, ``algorithm`` (``"reference"`` for the
-    continuous-time reference run), ``wall_time_s`` (of the simulation loop alone), ``steps`` and
-    ``loop`` (the master's stepping loop, ``"compiled"`` or ``"python"``; None for the reference
-    run) are copied into the summary; ``time_reached_s`` is the last recorded time.
-
-    * ``final_error_m``: |e| at the stop time.
-    * ``max_error_after_100s_m``, ``rms_error_after_100s_m``, ``mean_tau_after_100s``: over the
-      samples with t ≥ 100 s, each sample weighted equally (the grids are uniform); None if the
-      run is shorter than 100 s (``mean_tau_after_100s`` is then ``{"X": None, "M": None, "N": None}``).
-    * ``settle_time_10cm_s``, ``settle_time_1cm_s``: see :func:`settle_time`; None if never settled.
-    * ``peak_abs_tau``: max |X|, |M|, |N| over the whole run (N, N m, N m).
-
-    A run that did not reach its stop time (``completed=False``: interrupted or failed) never
-    covered the windows these metrics are defined over, so all of them are None; only
-    ``time_reached_s``, ``steps`` and ``wall_time_s`` describe it.
-
-    Values are Python floats or None; a non-finite value (a diverged run) stays a float here and
-    becomes null in :func:`write_summary`.
+    ``result`` needs :data:`TRACKING_COLUMNS` (else :class:`~cosim.engine.results.MissingColumnsError`);
+    the other arguments are copied into the summary. A run that did not complete has no metrics
+    (None): it never covered the windows they are defined over. Values are floats or None; a
+    non-finite one stays a float here and becomes null in :func:`write_summary`.
     """
     require_columns(result, TRACKING_COLUMNS, "summarize")
     metrics = _Metrics()

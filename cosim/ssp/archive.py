@@ -1,25 +1,12 @@
 """SSP 1.0 system files: read and write ``SystemStructure.ssd`` and ``.ssp`` archives.
 
-The writer writes one dialect that libcosim and ecos both run unchanged (namespace prefixes
-``ssd``/``ssc``/``ssv``, ``version="1.0"``, a typed connector for every input, output and
-parameter, one inline parameter set ``initialValues`` per component, a default experiment);
-``docs/ssp-notes.md`` says why each choice, and what each tool accepts.
-
-The reader accepts both binding forms (several bindings per component apply in order, later
-values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources that
-resolve inside the archive (for an ``.ssd`` on disk: inside its folder); it raises
-:class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a DOCTYPE or entity
-reference (SSP files have neither), a truncated, corrupt or oversized archive (more than
-``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked, see :mod:`cosim.archives`), a missing
-``SystemStructure.ssd``, a component or parameter ``source`` outside the archive (naming the
-element, the attribute and the path), a component whose FMU is missing, an empty system name,
-unknown or unsupported types and elements, and connections to undeclared connectors; then it
-validates the SSD and every ``.ssv`` file against the SSP 1.0 schemas that FMPy ships (as FMPy's
-own reader does) and reports every violation with its line. :func:`read_model` also keeps what
-the system model does not: each component's parameter sets by name, in binding order, and the
-components with ``proxyfmu://`` sources (the third-party runners need both).
-Connectors are not part of :class:`~cosim.engine.system.System`: the FMUs' model descriptions are the
-authority on ports, and the writer derives connectors from them.
+The writer writes one dialect that libcosim and ecos both run unchanged (``docs/ssp-notes.md``
+says why each choice); connectors come from the FMUs' interfaces, the authority on ports. The
+reader accepts both binding forms (later values win), any namespace prefixes and sources that
+resolve inside the archive or the ``.ssd``'s folder; it raises :class:`~cosim.errors.SSPError`
+naming the file and line for anything malformed, unsafe or unsupported (README, "The command
+line"), then validates against the SSP 1.0 schemas FMPy ships. :func:`read_model` also keeps
+each component's parameter sets and its ``proxyfmu://`` sources (the third-party runners need both).
 """
 
 from __future__ import annotations

@@ -1,25 +1,10 @@
-"""Built-in studies: sweeps with their own table and figure.
+"""The insensitivity study: off-diagonal plant couplings against a diagonal controller model.
 
-``insensitivity``: the off-diagonal mass and damping couplings (``docs/model.md``, "Couplings
-for the insensitivity study") are scaled by s (0 to 3) in the plant, while the controller's
-model stays diagonal (its couplings are bound to 0). Every scale runs twice: as the
-continuous-time run (``run_continuous`` with ``plant.<coupling>`` bindings), which
-isolates the bias the ignored couplings cause (3.3 mm at s = 1, 4.4 mm at s = 3 in an
-independent simulation, ``docs/control.md``, "Closed-loop results"), and
-as a co-simulation at the communication step h, which adds the sampled-data bias of the zero-
-order hold (0.0335 m at h = 0.05 s, ``docs/cosimulation.md``, "The sampled-data bias").
-
-How "the co-simulated error is the sampled-data bias plus the coupling bias" is checked:
-both biases are small perturbations of one exponentially stable loop, so their error
-*vectors* add. With e_c(s, t) the co-simulation's position error at scale s and e_r(s, t)
-the reference's, the table's ``superposition_residual_m`` is
-
-    max over t >= 100 s of | e_c(s, t) - e_c(0, t) - (e_r(s, t) - e_r(0, t)) |,
-
-the part of the co-simulated error that the sum of the two biases does not explain, and
-``predicted_cosim_max_error_m`` is max |e_c(0, t) + e_r(s, t) - e_r(0, t)| over t >= 100 s.
-(The *norms* add only where the two error vectors are aligned: at s = 1 the co-simulated
-maximum is within 0.3 % of the sum of the two maxima, at s = 3 it is below it.)
+The couplings (``docs/model.md``, "Couplings for the insensitivity study") are scaled by s in
+the plant while the controller's model stays diagonal; every scale runs as the continuous-time
+run (the bias of the ignored couplings) and as a co-simulation (which adds the sampled-data
+bias). The table's ``predicted_cosim_max_error_m`` and ``superposition_residual_m`` check that
+the two error vectors add (``docs/sweeps.md``, "The insensitivity study").
 """
 
 from __future__ import annotations

@@ -1,35 +1,12 @@
 """Worker processes of the command's own: where a sweep's cases run on one machine by default.
 
-:class:`LocalWorkers` starts ``N`` worker processes (on Linux forked from the command, after it
-has imported what a worker runs, so each is ready in milliseconds; elsewhere fresh
-interpreters) and drives them over one pipe each: it sends a worker one batch of cases
-(:class:`~cosim.studies.worker.BatchJob`) at a time and receives its
-:class:`~cosim.studies.worker.BatchOutcome`. The executor itself does nothing while the cases
-run (no scheduler, no event loop, no heartbeat, no thread), so on a machine whose cores all run
-cases the loops get the cores.
-
-It keeps the semantics of a sweep on Dask (:mod:`cosim.studies.on_dask`):
-
-* A worker process that dies mid-batch (killed, out of memory, a crash in an FMU) is replaced
-  by a new one, and its batch is run again; a batch that has been running in
-  :data:`ALLOWED_FAILURES` processes that died is handed back as lost
-  (:class:`WorkerLost`, which :func:`~cosim.studies.sweep.run_sweep` answers by splitting the
-  batch into single cases, as it does Dask's ``KilledWorker``). Each batch's outcome reaches
-  the command once.
-* A worker whose FMU left its interpreter damaged (the outcome says ``poisoned``) ends after
-  sending its outcome; :meth:`LocalWorkers.restart` starts its replacement.
-* A worker first reads the system and says it is ready. One that cannot read it stops the sweep
-  with its message, and so do :data:`ALLOWED_FAILURES` in a row that end before they are ready
-  (a start that fails in every process is not a case's fault, and must not be retried for ever).
-* The workers end with the command: they ignore SIGINT (Ctrl-C in a terminal reaches the whole
-  process group; the command decides what stops), :meth:`LocalWorkers.close` ends them, and on
-  Linux the kernel kills them if the command dies without closing them (``PR_SET_PDEATHSIG``),
-  even after SIGKILL. Elsewhere a worker notices at its next batch (its pipe is closed).
-
-Why not :class:`concurrent.futures.ProcessPoolExecutor`: when one of its processes dies, every
-pending future fails with ``BrokenProcessPool`` and the pool is unusable, without saying which
-task was running in the process that died; a sweep must rerun exactly that batch and count the
-deaths it caused.
+:class:`LocalWorkers` starts ``N`` worker processes (forked from the command on Linux, fresh
+interpreters elsewhere) and drives them over one pipe each, one batch of cases
+(:class:`~cosim.studies.worker.BatchJob`) at a time, with the semantics of a sweep on Dask: a
+worker that dies is replaced and its batch run again, a batch that :data:`ALLOWED_FAILURES`
+processes died running is handed back as lost (:class:`WorkerLost`), a poisoned worker ends
+after its outcome, workers that cannot start stop the sweep, and the workers end with the
+command. The details and why: ``docs/sweeps.md``, "Where the cases run".
 """
 
 from __future__ import annotations

@@ -1,27 +1,12 @@
 """Monte Carlo study: the spiral from uncertain start poses with an uncertain plant.
 
-Each sample draws, independently and uniformly,
-
-* the start pose: ``plant.eta0.x``, ``plant.eta0.y``, ``plant.eta0.z`` within
-  ``± position_spread_m`` of the system's start position and ``plant.eta0.psi`` within
-  ``± heading_spread_deg`` of its start heading;
-* the plant's parameters: each of :data:`UNCERTAIN_PARAMETERS` (mass, inertias, added mass and
-  damping) multiplied by a factor in ``[1 − parameter_spread, 1 + parameter_spread]``,
-
-while the controller keeps the nominal model (its own copies of the parameters are not
-touched): a study of the loop's robustness to the start and to model mismatch.
-
-The draws are one ``numpy.random.default_rng(seed)`` matrix of ``samples`` rows, filled row
-by row, so sample k is the same for every sample count: raising ``--samples`` with the same
-seed keeps the cases already run (a rerun runs only the new ones). A spread of 0 leaves that
-quantity at its nominal value.
-
-The study is a sweep (see :mod:`cosim.studies.sweep`), so it runs on a local or remote Dask
-cluster, is interruptible and resumable. It writes ``montecarlo.csv`` (percentiles of each
-metric), ``montecarlo.png`` (the empirical distribution functions of the final error, the
-maximum error after 100 s and the settle times) and ``summary.txt``. A case that never
-settles below a threshold counts as settling at +inf: a percentile that falls among those
-cases is "never".
+Each sample draws, uniformly, the plant's start position and heading around the system's
+(:data:`POSE`) and a factor in ``[1 - spread, 1 + spread]`` for each of
+:data:`UNCERTAIN_PARAMETERS`, while the controller keeps the nominal model. The draws are one
+seeded matrix filled row by row, so sample k is the same for every sample count and a larger
+``--samples`` keeps the cases already run. It writes ``montecarlo.csv`` (percentiles; a case
+that never settles counts as +inf, "never"), ``montecarlo.png`` and ``summary.txt``
+(``docs/sweeps.md``, "The Monte Carlo study").
 """
 
 from __future__ import annotations

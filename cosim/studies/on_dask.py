@@ -1,27 +1,11 @@
 """Sweeps on Dask: an existing cluster (``--scheduler``) or a local Dask cluster (``--executor dask``).
 
-:class:`DaskWorkers` is the executor :func:`cosim.studies.sweep.run_sweep` drives (the same
-interface as :class:`cosim.studies.local.LocalWorkers`): it submits each batch of cases as one
-Dask task running :func:`run_batch_on_dask` and hands back the outcomes as they finish.
-
-How the FMUs get to the workers
-    Never through a shared disk: the system is one ``.ssp`` archive (its FMUs inside), sent
-    to every worker by a worker plugin (:class:`SystemFiles`, registered under a name keyed
-    by the archive's sha256) that writes it into the worker's local directory and reads it
-    there. The scheduler keeps the plugin, so a worker that joins or is restarted mid-sweep
-    gets it too. Tasks carry only the digest and the cases' values.
-
-A worker whose FMU left its interpreter damaged
-    hands any further task back to the scheduler (``Reschedule``); the command restarts it
-    through its nanny (:func:`restart_worker`; a worker without a nanny is retired instead).
-
-A worker lost mid-batch
-    makes the scheduler run the batch again elsewhere; after
-    ``distributed.scheduler.allowed-failures`` (3) lost workers the task fails with
-    ``KilledWorker``, which :func:`~cosim.studies.sweep.run_sweep` answers by splitting the batch.
-
-Imported only when a sweep runs on Dask, so that the other sweeps (and every rerun with
-nothing to run) start without importing Dask.
+:class:`DaskWorkers` is the executor :func:`cosim.studies.sweep.run_sweep` drives (the interface
+of :class:`cosim.studies.local.LocalWorkers`): each batch of cases is one Dask task running
+:func:`run_batch_on_dask`. The system reaches the workers as one ``.ssp`` archive sent by a worker
+plugin (:class:`SystemFiles`), never through a shared disk; a poisoned worker hands its tasks
+back (``Reschedule``) and is restarted through its nanny (:func:`restart_worker`). Imported only
+when a sweep runs on Dask. Details: ``docs/sweeps.md``, "On an existing Dask cluster".
 """
 
 from __future__ import annotations

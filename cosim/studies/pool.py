@@ -1,23 +1,13 @@
 """FMU instances kept instantiated across runs in one process, reset between runs.
 
-Repeated ``fmi2Instantiate``/``fmi2FreeInstance`` cycles in one
-process crash or hang after about a thousand with some FMUs, so a process that runs many
-cases (a sweep worker) keeps one instance per component and FMU, and reuses it: at the end
-of a run it is terminated instead of freed, and at the start of the next one
-``fmi2Reset`` (``fmi3Reset``) brings it back to the state right after instantiation (parameters and start
-values at their defaults; pythonfmu re-creates the Python slave object).
-
-:class:`InstancePool` is an instance factory for :class:`~cosim.engine.master.Master`
-(``Master(system, settings, instance_factory=pool)``). An instance that reported an error
-or a fatal status during a run is freed at its end (fatal: abandoned, nothing may be called)
-and replaced by a fresh one in the next run, so only failed cases cost a free/instantiate
-cycle. The pool is meant for one run at a time per process (Dask workers with one thread);
-concurrent runs get separate instances.
-
-pythonfmu 0.7.0 behaviour that matters here: freeing an instance of a pythonfmu FMU
-silences the logger of every other live instance of the same FMU in the process (so do not mix
-pooled and unpooled instances of one FMU in a process), and a fatal error can leave the process
-unable to instantiate (see :attr:`InstancePool.poisoned`).
+Many ``fmi2Instantiate``/``fmi2FreeInstance`` cycles in one process crash or hang with some
+FMUs, so a process that runs many cases (a sweep worker) keeps one instance per component and
+FMU: it is terminated at the end of a run and reset (``fmi2Reset``, ``fmi3Reset``) at the start of
+the next. :class:`InstancePool` is an instance factory for :class:`~cosim.engine.master.Master`;
+an instance that failed is freed and replaced. With pythonfmu 0.7.0, freeing an instance
+silences the logger of every other live instance of its FMU (so pooled and unpooled instances
+of one FMU are not mixed), and a fatal error can leave the process unable to instantiate
+(:attr:`InstancePool.poisoned`).
 """
 
 from __future__ import annotations

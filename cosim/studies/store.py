@@ -1,25 +1,12 @@
 """The table of a sweep's finished cases: append-only part files, consolidated on demand.
 
-Layout of a sweep folder's record::
-
-    cases/part-<seq>-<random>.parquet   the rows of one batch of cases, written the moment the
-                                        batch finishes (a temporary name, synced, renamed: a part
-                                        is complete or absent)
-    cases.parquet                       the consolidated table: every finished case once
-
-Parts are numbered in the order they were written (``seq``). The consolidated table notes in
-its metadata the highest part number it includes, so reading the record is: the table, plus the
-few parts written after it. Where a case id appears more than once (a failed case run again
-with ``--retry-failed``), the row written last wins. Appending a part costs the same for the
-10th batch as for the 10 000th (one small file); the table is rewritten only when many parts
-have piled up since the last rewrite (:data:`CONSOLIDATE_AFTER_PARTS`, and then at most a
-tenth of the time since that rewrite), when the sweep ends or is interrupted, and never by a
-reader. A sweep killed at any instant loses no finished batch: the next :meth:`CaseStore.load`
-reads the parts the table lacks, and a damaged or missing table is rebuilt from the parts.
-
-Temporary files (``.*.tmp``) that a killed writer left behind are removed by
-:meth:`CaseStore.load`. Folders written by earlier versions (one ``cases/<case id>.parquet``
-per case) are read too; their rows count as written before any part.
+Each finished batch is one part, ``cases/part-<seq>-<random>.parquet`` (complete or absent);
+``cases.parquet`` is the consolidated table, whose metadata names the last part it holds, so a
+reader takes the table plus the few parts after it, and the row written last wins for a case
+id. The table is rewritten only after :data:`CONSOLIDATE_AFTER_PARTS` parts (and at most a
+tenth of the time since), when a sweep ends or is interrupted, never by a reader; a killed
+writer loses no part, and :meth:`CaseStore.load` removes its temporaries and rebuilds a damaged
+table (``docs/sweeps.md``, "The sweep folder").
 """
 
 from __future__ import annotations

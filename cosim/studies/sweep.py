@@ -1,58 +1,13 @@
 """Studies at scale: the cases of a sweep in batches on worker processes, and the table of their results.
 
-Each case is one co-simulation as ``auv-cosim run`` does it (or, for the algorithm
-``reference``, one continuous-time reference run as ``auv-cosim reference`` does it).
-
-Where the cases run
-    By default on worker *processes* of the command's own (:class:`~cosim.studies.local.LocalWorkers`,
-    ``--workers N``, one per core by default), each running one case at a time: pythonfmu FMUs
-    share one Python interpreter per process, so threads give nothing (``docs/fmi-notes.md``,
-    "One interpreter per process"). On Linux they are forked from the command after it has
-    imported what a worker runs, so they start in milliseconds. With a scheduler address the
-    cases run on that existing Dask cluster, unchanged (:class:`~cosim.studies.on_dask.DaskWorkers`);
-    ``executor="dask"`` runs them on a local Dask cluster instead of the command's own processes.
-    The driver below (:func:`_run_batches`) is the same for both.
-
-Tasks are batches of cases
-    A worker runs a batch of cases one after the other and returns their rows as one Arrow
-    table (the summary of each case is computed on the worker, in the flattened form the table
-    keeps), so the command sees one round trip per batch, not per case. Batches hold about
-    :data:`BATCH_STEPS` communication steps (one case at least), and shrink towards the end of
-    the sweep (guided scheduling: a batch is at most the remaining cases over twice the number
-    of workers), so that the workers finish together. On Dask, a worker that joins mid-sweep
-    takes the next batches the scheduler holds.
-
-How workers reuse what they can
-    A worker process reads the archive and the model descriptions once per system and keeps
-    one :class:`~cosim.studies.pool.InstancePool`: every case after the first resets the
-    instances of the previous case (``fmi2Reset``) instead of instantiating new ones; only an
-    instance that failed is freed and replaced. The pre-flight check of the system runs once
-    per set of bound names and value types (what it depends on besides the system), not once
-    per case.
-
-A worker whose FMU failed fatally
-    The case is recorded as failed with its message, and the worker replaces the abandoned
-    instance by a fresh one at once. If that instantiation fails, the worker's interpreter is
-    damaged (seen with pythonfmu 0.7.0 before the adapters balanced its reference counting:
-    every later instantiation failed in findClass): the worker returns the rest of its batch
-    unrun, the command runs it elsewhere and replaces the worker (a local process is started
-    anew, a Dask worker is restarted through its nanny or retired).
-
-A worker that dies
-    Its batch runs again on another worker; its rows are written once, by the command. A batch
-    that kills three workers (Dask's ``KilledWorker``, :class:`~cosim.studies.local.WorkerLost`)
-    is split into single cases, so that only the case at fault is recorded as failed.
-
-Where the code lives
-    This module is the command's side; :mod:`cosim.studies.worker` what a worker runs,
-    :mod:`cosim.studies.local` and :mod:`cosim.studies.on_dask` the two executors. The command
-    imports them only when there is something to run (and Dask only for a sweep on Dask), so a
-    rerun with nothing to run starts in the time it takes to read the table.
-
-What is kept
-    See :mod:`cosim.studies.store`: each finished batch is one Parquet part file, durable
-    before the next batch is looked at; ``DIR/cases.parquet`` is the consolidated table. Case
-    ids hash all that decides a result, so a rerun runs only the cases it lacks.
+Each case is one run as ``auv-cosim run`` makes it (:func:`cosim.runs.simulate`) or, for the
+algorithm :data:`~cosim.studies.cases.CONTINUOUS`, one continuous-time run. :func:`run_sweep`
+hands batches of cases to the command's own worker processes (:mod:`cosim.studies.local`) or to
+a Dask cluster (:mod:`cosim.studies.on_dask`) through one driver (:func:`_run_batches`); a worker
+runs them (:mod:`cosim.studies.worker`), and every finished batch is kept at once
+(:mod:`cosim.studies.store`), so a rerun runs only the cases it lacks. How the cases are
+batched, how workers reuse instances and what happens when one fails or dies:
+``docs/sweeps.md``.
 """
 
 from __future__ import annotations
