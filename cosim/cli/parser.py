@@ -137,11 +137,18 @@ def _add_sweep_and_study(sub) -> None:
                    help="coupling scales (default 0,0.5,1,1.5,2,2.5,3; 0 is always added)")
     add_step(i)
     add_stop_time(i)
-    i.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
-    _cluster_options(i)
-    i.add_argument("--out", type=Path, required=True, help="the study folder")
+    _study_options(i, algorithm=False)
     _add_montecarlo(studies)
     _add_step_study(studies)
+
+
+def _study_options(p: argparse.ArgumentParser, algorithm: bool = True) -> None:
+    """What every study takes after its own options: the algorithm, the system, the cluster, the folder."""
+    if algorithm:
+        p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    p.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
+    _cluster_options(p)
+    p.add_argument("--out", type=Path, required=True, help="the study folder")
 
 
 def _add_step_study(studies) -> None:
@@ -155,10 +162,7 @@ def _add_step_study(studies) -> None:
     sa.add_argument("--steps", default="0.01,0.02,0.05,0.1,0.2,0.3,0.5", metavar="H1,H2,...",
                     help="communication steps in s (default 0.01,0.02,0.05,0.1,0.2,0.3,0.5)")
     add_stop_time(sa)
-    sa.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    sa.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
-    _cluster_options(sa)
-    sa.add_argument("--out", type=Path, required=True, help="the study folder")
+    _study_options(sa)
 
 
 def _add_montecarlo(studies) -> None:
@@ -182,9 +186,6 @@ def _add_montecarlo(studies) -> None:
                    help="relative half-width of each plant parameter's uniform factor (default 0.1: +-10 %%)")
     add_step(m)
     add_stop_time(m)
-    m.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    m.add_argument("--system", type=Path, help="an .ssp archive (default: the built spiral.ssp)")
-    _cluster_options(m)
-    m.add_argument("--out", type=Path, required=True, help="the study folder")
+    _study_options(m)
 
 
