@@ -8,7 +8,7 @@ builds the master once, runs it, says how the run ended and summarises it
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,9 +19,10 @@ from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine.master import InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError
 from cosim.engine.results import RecordingPlan, plan_recording, read_csv_blocks, write_csv
 from cosim.engine.system import System
+from cosim.spiral.scenario import CONTINUOUS_ALGORITHM
 from cosim.spiral.summary import missing_tracking_columns, run_summary
 
-__all__ = ["COMPLETED", "FAILED", "INTERRUPTED", "Outcome", "PreparedRun", "RESULTS_FILE", "simulate"]
+__all__ = ["COMPLETED", "FAILED", "INTERRUPTED", "Outcome", "PreparedRun", "RESULTS_FILE", "continuous", "simulate"]
 
 #: How a run ended (``summary.json``'s ``status``).
 COMPLETED, INTERRUPTED, FAILED = "completed", "interrupted", "failed"
@@ -109,6 +110,21 @@ class PreparedRun:
                               loop=run.loop, time_reached=run.time_reached)
         return Outcome(run, status, error, signum, summary, tuple(missing_tracking_columns(run.columns)),
                        self.master.order, self.plan, self.results_path)
+
+
+def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float,
+               ) -> tuple[np.ndarray, str | None, dict[str, Any]]:
+    """The continuous-time run of the spiral scenario with these bindings, sampled every ``step``:
+    its result, its error (None if it completed) and its summary, as ``auv-cosim reference``
+    and a sweep's continuous-time case make it."""
+    from cosim.spiral.continuous import run_continuous  # scipy
+
+    result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step)
+    error = None if record.completed else f"reference run failed: {record.error}"
+    summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=stop_time, step=step,
+                          algorithm=CONTINUOUS_ALGORITHM, wall_time_s=wall, steps=len(result) - 1,
+                          completed=record.completed)
+    return result, error, summary
 
 
 def simulate(system: System, settings: RunSettings, *, out: Path | None = None, stop: StopRequest | None = None,

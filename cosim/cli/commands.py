@@ -29,8 +29,8 @@ from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
 from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.runs import COMPLETED, FAILED, INTERRUPTED, PreparedRun
-from cosim.spiral.summary import TRANSIENT_END_S, summarize, summary_record, write_summary
+from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous
+from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
 from cosim.ssp.archive import read_system
 
 # deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
@@ -217,7 +217,7 @@ def _start_values(system) -> dict[str, object]:
 
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
-    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES, run_continuous  # scipy
+    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
 
     _check_seconds(args)
     started = now()
@@ -226,16 +226,13 @@ def cmd_continuous(args) -> int:
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
     changed = _changed(bindings, {**defaults, **NOMINAL_BINDINGS})
-    result, loop_record, wall = run_continuous(bindings, stop_time=args.stop_time, output_step=args.step)
-    status = "completed" if loop_record.completed else "failed"
-    error = None if loop_record.completed else f"reference run failed: {loop_record.error}"
-    metrics = summarize(result, stop_time=args.stop_time, step=args.step, algorithm="reference",
-                        wall_time_s=wall, steps=len(result) - 1, completed=loop_record.completed)
-    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings, algorithm="reference",
-                        step=args.step, stop_time=args.stop_time)
-    write_csv(result, out / "results.csv")
-    write_summary(summary_record(metrics, status=status, error=error, provenance=record), out / "summary.json")
-    if not args.no_plot and loop_record.completed and len(result) > 1:
+    result, error, metrics = continuous(bindings, stop_time=args.stop_time, step=args.step)
+    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings,
+                        algorithm=metrics["algorithm"], step=args.step, stop_time=args.stop_time)
+    write_csv(result, out / RESULTS_FILE)
+    write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
+                                 provenance=record), out / "summary.json")
+    if not args.no_plot and error is None and len(result) > 1:
         from cosim.spiral.figures import plot_all
 
         plot_all(result, out, title=_title("continuous-time reference", changed))

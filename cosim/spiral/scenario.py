@@ -28,6 +28,9 @@ NOMINAL_BINDINGS: dict[str, float] = {
 DEFAULT_STOP_TIME = 300.0
 DEFAULT_STEP = 0.05
 
+#: The algorithm of the scenario's continuous-time run, as summaries and a sweep's table name it.
+CONTINUOUS_ALGORITHM = "reference"
+
 
 def run_defaults(system: System, step: float | None = None, stop_time: float | None = None) -> tuple[float, float]:
     """The step and stop time of a run of ``system``: those given, else the system's, else the scenario's."""

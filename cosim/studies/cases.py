@@ -19,7 +19,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from cosim.spiral.scenario import DEFAULT_STEP
+from cosim.spiral.scenario import CONTINUOUS_ALGORITHM, DEFAULT_STEP
 from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
@@ -30,9 +30,8 @@ from cosim.engine.params import (
 #: The varied name that is the communication step (s), not an FMU variable.
 STEP = "step"
 
-#: The algorithm of a case that the continuous-time run makes instead of the FMUs (its name in
-#: the tables and in ``summary.json``).
-CONTINUOUS = "reference"
+#: The algorithm of a case that the continuous-time run makes instead of the FMUs.
+CONTINUOUS = CONTINUOUS_ALGORITHM
 
 
 class SweepDefinitionError(ParameterArgumentError):

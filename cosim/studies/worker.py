@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 
 # What a worker runs: imported here, so that worker processes forked from the command start
@@ -26,8 +25,8 @@ from cosim.engine.master import RunSettings
 from cosim.engine.results import write_csv
 from cosim.engine.system import System
 from cosim.files import atomic_write
-from cosim.runs import Outcome, simulate
-from cosim.spiral.summary import run_summary, summary_record
+from cosim.runs import Outcome, continuous, simulate
+from cosim.spiral.summary import summary_record
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import CONTINUOUS
 from cosim.studies.pool import InstancePool
@@ -155,18 +154,6 @@ def _simulate(job: CaseJob) -> Outcome:
         context.pool.settle()
 
 
-def _continuous(job: CaseJob) -> tuple[np.ndarray, str | None, dict[str, Any]]:
-    """One case of the continuous-time run: its result, error and summary."""
-    from cosim.spiral.continuous import run_continuous  # scipy
-
-    result, record, wall = run_continuous(job.parameters, stop_time=job.stop_time, output_step=job.step)
-    error = None if record.completed else f"reference run failed: {record.error}"
-    summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=job.stop_time, step=job.step,
-                          algorithm=job.algorithm, wall_time_s=wall, steps=len(result) - 1,
-                          completed=record.completed)
-    return result, error, summary
-
-
 def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
     """Run one case on the worker named ``worker`` and summarise it. Every error of the case itself (a bad value, an FMU
     that fails, a diverging run) is the case's result, recorded with its message."""
@@ -174,7 +161,7 @@ def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
     result, error, summary, missing = None, None, None, ()
     try:
         if job.algorithm == CONTINUOUS:
-            result, error, summary = _continuous(job)
+            result, error, summary = continuous(job.parameters, stop_time=job.stop_time, step=job.step)
         else:
             outcome = _simulate(job)
             result, error, summary, missing = outcome.run.result, outcome.error, outcome.summary, outcome.missing
