@@ -129,12 +129,17 @@ def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float,
 
 def simulate(system: System, settings: RunSettings, *, out: Path | None = None, stop: StopRequest | None = None,
              progress: Callable[[float], None] | None = None, instance_factory: InstanceFactory | None = None,
-             check: bool = True, order: Sequence[str] | None = None) -> Outcome:
+             check: bool = True, order: Sequence[str] | None = None,
+             announce: Callable[[PreparedRun], None] | None = None) -> Outcome:
     """Run ``system`` and summarise it: :class:`PreparedRun`, then its :meth:`~PreparedRun.run`.
 
     With ``out`` the results go to ``out/results.csv``, streamed there as the run goes when they
     would not fit in memory. ``stop``, ``progress``, ``instance_factory``, ``check`` and
-    ``order`` are the :class:`~cosim.engine.master.Master`'s.
+    ``order`` are the :class:`~cosim.engine.master.Master`'s; ``announce`` is called with the
+    prepared run before it starts (to say how its rows will be recorded, say).
     """
-    return PreparedRun(system, settings, out=out, stop=stop, progress=progress, instance_factory=instance_factory,
-                       check=check, order=order).run()
+    prepared = PreparedRun(system, settings, out=out, stop=stop, progress=progress,
+                           instance_factory=instance_factory, check=check, order=order)
+    if announce is not None:
+        announce(prepared)
+    return prepared.run()

@@ -29,7 +29,7 @@ from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
 from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous
+from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous, simulate
 from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
 from cosim.ssp.archive import read_system
 
@@ -172,13 +172,9 @@ def cmd_run(args) -> int:
         system = system.with_parameters(parameters)
     step, stop = run_defaults(system, args.step, args.stop_time)
     progress = _Progress(system.start_time, stop)
-    prepared = PreparedRun(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
-                           stop=STOP, progress=progress)
-    if prepared.plan.stream:
-        print(f"streaming the results to {prepared.results_path} as the run goes: {prepared.plan.describe()}",
-              file=sys.stderr)
     try:
-        outcome = prepared.run()
+        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
+                           stop=STOP, progress=progress, announce=_announce)
     finally:
         progress.close()
     run, results_path = outcome.run, outcome.results_path
@@ -207,6 +203,13 @@ def cmd_run(args) -> int:
             print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
         _print_summary(outcome.summary)
     return 0
+
+
+def _announce(prepared: PreparedRun) -> None:
+    """Say on stderr, before the run, that its rows go to the disk as it runs."""
+    if prepared.plan.stream:
+        print(f"streaming the results to {prepared.results_path} as the run goes: {prepared.plan.describe()}",
+              file=sys.stderr)
 
 
 def _start_values(system) -> dict[str, object]:

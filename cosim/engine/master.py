@@ -103,8 +103,10 @@ class RunSettings:
             timegrid.seconds(self.step, "step", CosimError)
 
     def resolved(self, system: System) -> RunSettings:
-        """These settings with the system's step, start and stop time where they leave them open;
-        a :class:`CosimError` if neither says."""
+        """These settings with the system's step and stop time where they leave them open; a
+        :class:`CosimError` if neither says."""
+        if self.step is not None and self.stop_time is not None:
+            return self
         missing = [f"{name} (RunSettings({name}=...); the system's default experiment names none)"
                    for name, mine, its in (("step", self.step, system.step), ("stop_time", self.stop_time,
                                                                                system.stop_time))
@@ -112,8 +114,7 @@ class RunSettings:
         if missing:
             raise CosimError(f"system '{system.name}': no {' and no '.join(missing)}")
         return replace(self, step=system.step if self.step is None else self.step,
-                       stop_time=system.stop_time if self.stop_time is None else self.stop_time,
-                       start_time=system.start_time if self.start_time is None else self.start_time)
+                       stop_time=system.stop_time if self.stop_time is None else self.stop_time)
 
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
@@ -184,8 +185,8 @@ class Master:
         # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
         self.instance_factory = instance_factory or instance_for
         self.settings = settings = settings.resolved(system)
-        self.t0 = settings.start_time
-        self.n = step_count(self.t0, settings.stop_time, settings.step)
+        self.t0 = system.start_time if settings.start_time is None else settings.start_time
+        self.n = timegrid.step_count(self.t0, settings.stop_time, settings.step, CosimError)
         # each component's interface is loaded once (or taken from the system) and handed down
         system = self.system = system.with_interfaces(model_descriptions)
         if check or order is None:
@@ -200,8 +201,9 @@ class Master:
             raise SystemCheckError(system.load_interfaces()[1], system.name)
         self.order = list(order)
         self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
+        self._outputs = {name: system.interfaces[name].real_outputs for name in self.order}
         #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
-        self.columns = tuple(f"{name}.{v.name}" for name in self.order for v in system.interfaces[name].real_outputs)
+        self.columns = tuple(f"{name}.{v.name}" for name, outputs in self._outputs.items() for v in outputs)
 
     def stream_to(self, path: Path | str) -> None:
         """Record the rows of the coming run into the CSV file ``path`` as it goes, instead of
@@ -236,7 +238,7 @@ class Master:
 
     def _build_nodes(self) -> list[_Node]:
         index = {name: i for i, name in enumerate(self.order)}
-        outputs = {name: self.system.interfaces[name].real_outputs for name in self.order}
+        outputs = self._outputs
         output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
         nodes: list[_Node] = []
         for name in self.order:
