@@ -9,14 +9,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.spiral.scenario import run_defaults
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import SweepSettings, define_cases, kind_of
+from cosim.studies.cases import SweepSettings, check_steps, define_cases, kind_of
 from cosim.studies.report import parameter_units, preload_figures, summary_table, sweep_figures
 
 # deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
@@ -41,17 +40,6 @@ def system_file(path: Path | None) -> tuple[Path, str | None]:
     return cached_build() / SPIRAL_SSP, "the spiral system built by this version"
 
 
-def _check_steps(cases, settings, start_time: float) -> None:
-    problems = []
-    for h in sorted({c.step(settings) for c in cases}):
-        try:
-            step_count(start_time, settings.stop_time, h)
-        except CosimError as exc:
-            problems.append(f"step {h:g} s: {exc}")
-    if problems:
-        raise CosimError("\n".join(problems))
-
-
 def _report_line(report) -> str:
     rate = ""
     if report.ran:
@@ -72,7 +60,7 @@ def cmd_sweep(args) -> int:
     step, stop = run_defaults(system, args.step, args.stop_time)
     package = SystemPackage.from_path(path)
     settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
-    _check_steps(cases, settings, system.start_time)
+    check_steps(system.start_time, settings.stop_time, (c.step(settings) for c in cases))
     _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
     names = list(dict.fromkeys(n for c in cases for n in c.values))

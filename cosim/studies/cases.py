@@ -13,13 +13,15 @@ import hashlib
 import itertools
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
 
 from cosim.spiral.scenario import CONTINUOUS_ALGORITHM, DEFAULT_STEP
+from cosim.engine.master import step_count
+from cosim.errors import CosimError
 from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
@@ -32,6 +34,18 @@ STEP = "step"
 
 #: The algorithm of a case that the continuous-time run makes instead of the FMUs.
 CONTINUOUS = CONTINUOUS_ALGORITHM
+
+
+def check_steps(start_time: float, stop_time: float, steps: Iterable[float]) -> None:
+    """Every one of ``steps`` must divide the run into whole steps; one error naming each that does not."""
+    problems = []
+    for h in sorted(set(steps)):
+        try:
+            step_count(start_time, stop_time, h)
+        except CosimError as exc:
+            problems.append(f"step {h:g} s: {exc}")
+    if problems:
+        raise CosimError("\n".join(problems))
 
 
 class SweepDefinitionError(ParameterArgumentError):

@@ -18,13 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine.master import step_count
 from cosim.engine.params import settable_parameter_kinds
 from cosim.errors import CosimError
 from cosim.files import atomic_path
 from cosim.spiral.summary import TRANSIENT_END_S
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, kind_of
+from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, check_steps, kind_of
 from cosim.spiral.scenario import DEFAULT_STOP_TIME
 from cosim.studies.sweep import Study, SystemPackage, run_sweep
 
@@ -151,14 +150,7 @@ def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = 
         raise CosimError(f"the study measures the error after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
     system = read_system(system_path).with_interfaces()
-    problems = []
-    for h in steps:
-        try:
-            step_count(system.start_time, stop_time, h)
-        except CosimError as exc:
-            problems.append(f"step {h:g} s: {exc}")
-    if problems:
-        raise CosimError("\n".join(problems))
+    check_steps(system.start_time, stop_time, steps)
     kinds = settable_parameter_kinds(system)
     if "compensate_sampling" not in kinds.get("controller", {}):
         raise CosimError("the system's component 'controller' has no parameter compensate_sampling "
