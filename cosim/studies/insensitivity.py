@@ -17,16 +17,13 @@ import numpy as np
 
 from auv_model.parameters import COUPLINGS
 
-from cosim.engine.master import step_count
-from cosim.engine.params import settable_parameter_kinds
 from cosim.engine.results import read_csv
 from cosim.errors import CosimError
 from cosim.files import AtomicFile
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
-from cosim.ssp.archive import read_system
 from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
-from cosim.studies.sweep import Study, SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "insensitivity.csv"
 STUDY_FIGURE = "insensitivity.png"
@@ -178,17 +175,9 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
                       plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     scales = sorted({0.0, *(float(s) for s in scales)})
-    if stop_time < TRANSIENT_END_S:
-        raise CosimError(f"the study measures the bias after {TRANSIENT_END_S:g} s: the stop time must be "
-                         f"at least that, got {stop_time:g} s")
-    system = read_system(system_path).with_interfaces()
-    step_count(system.start_time, stop_time, step)
-    kinds = settable_parameter_kinds(system)
     fixed = coupling_bindings(0.0, "controller")  # the controller's model stays diagonal
-    missing = [n for n in [*fixed, *coupling_bindings(1.0)] if n.partition(".")[2] not in
-               kinds.get(n.partition(".")[0], {})]
-    if missing:
-        raise CosimError(f"the system lacks the coupling parameters {', '.join(missing)}")
+    _, kinds = study_system(system_path, "insensitivity", stop_time=stop_time, steps=[step],
+                            needs=[*fixed, *coupling_bindings(1.0)], steady=True)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, "gauss-seidel", fixed)
     cases = insensitivity_cases(scales)

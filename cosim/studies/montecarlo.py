@@ -21,15 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine.master import step_count
-from cosim.engine.params import settable_parameter_kinds
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.ssp.archive import read_system
 from cosim.studies.cases import Case, SweepSettings, kind_of
 from cosim.studies.report import preload_figures
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
-from cosim.studies.sweep import Study, SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 SAMPLE = "sample"
 STUDY_TABLE = "montecarlo.csv"
@@ -225,16 +222,12 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
 
 def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
                    uncertainty: Uncertainty = Uncertainty(), step: float = DEFAULT_STEP,
-                   stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
-                   executor: str | None = None, progress: bool = True, plot: bool = True) -> Study:
+                   stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
+                   scheduler: str | None = None, executor: str | None = None, progress: bool = True,
+                   plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    system = read_system(system_path).with_interfaces()
-    step_count(system.start_time, stop_time, step)
-    kinds = settable_parameter_kinds(system)
     wanted = [name for name, _ in POSE] + [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
-    absent = [n for n in wanted if n.partition(".")[2] not in kinds.get(n.partition(".")[0], {})]
-    if absent:
-        raise CosimError(f"the system lacks the parameters {', '.join(absent)} that the Monte Carlo study draws")
+    system, kinds = study_system(system_path, "Monte Carlo", stop_time=stop_time, steps=[step], needs=wanted)
     cases = montecarlo_cases(nominal_values(system, wanted), samples, seed, uncertainty)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, algorithm)

@@ -18,14 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine.params import settable_parameter_kinds
 from cosim.errors import CosimError
 from cosim.files import atomic_path
-from cosim.spiral.summary import TRANSIENT_END_S
-from cosim.ssp.archive import read_system
-from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, check_steps, kind_of
+from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STOP_TIME
-from cosim.studies.sweep import Study, SystemPackage, run_sweep
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "sampling.parquet"
 STUDY_FIGURE = "sampling.png"
@@ -146,15 +143,7 @@ def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = 
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
         raise CosimError(f"the study needs steps > 0 s, got {steps}")
-    if stop_time < TRANSIENT_END_S:
-        raise CosimError(f"the study measures the error after {TRANSIENT_END_S:g} s: the stop time must be "
-                         f"at least that, got {stop_time:g} s")
-    system = read_system(system_path).with_interfaces()
-    check_steps(system.start_time, stop_time, steps)
-    kinds = settable_parameter_kinds(system)
-    if "compensate_sampling" not in kinds.get("controller", {}):
-        raise CosimError("the system's component 'controller' has no parameter compensate_sampling "
-                         "(a controller FMU built before the sampling compensation?)")
+    _, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE], steady=True)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
     report = run_sweep(package, step_cases(steps), settings, Path(folder),

@@ -30,9 +30,13 @@ from typing import Any
 import pyarrow as pa
 from tqdm import tqdm
 
+from cosim.engine.params import settable_parameter_kinds
+from cosim.engine.system import System
+from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.summary import write_summary
-from cosim.studies.cases import Case, SweepSettings, unique_cases
+from cosim.spiral.summary import TRANSIENT_END_S, write_summary
+from cosim.ssp.archive import read_system
+from cosim.studies.cases import Case, SweepSettings, check_steps, unique_cases
 from cosim.studies.shared import FAILED, OK, SYSTEM_FILE, SweepError, SystemPackage, flatten, metric_columns
 from cosim.studies.store import ID, CaseStore, rows_table, schema_for
 from cosim.version import package_version
@@ -82,6 +86,24 @@ class SweepReport:
     @property
     def complete(self) -> bool:
         return len(self.rows) == self.total
+
+
+def study_system(system_path: Path, study: str, *, stop_time: float, steps: Sequence[float],
+                 needs: Sequence[str] = (), steady: bool = False) -> tuple[System, dict[str, dict[str, str]]]:
+    """The system a built-in study runs, with what ``--param`` may set in it ({component:
+    {variable: FMI type}}), after the checks every study makes: each of ``steps`` divides the run
+    into whole steps, the system has the parameters the study ``needs``, and with ``steady`` the
+    run reaches the steady state its metrics are measured in."""
+    if steady and stop_time < TRANSIENT_END_S:
+        raise CosimError(f"the {study} study measures after {TRANSIENT_END_S:g} s: the stop time must be "
+                         f"at least that, got {stop_time:g} s")
+    system = read_system(system_path).with_interfaces()
+    check_steps(system.start_time, stop_time, steps)
+    kinds = settable_parameter_kinds(system)
+    missing = [name for name in needs if name.partition(".")[2] not in kinds.get(name.partition(".")[0], {})]
+    if missing:
+        raise CosimError(f"the system lacks the parameters {', '.join(missing)} that the {study} study sets")
+    return system, kinds
 
 
 @dataclass
