@@ -113,3 +113,67 @@ def test_one_lifecycle_state_owned_by_the_instance(spiral_ssp):
     assert inst.state is State.FREED
     inst.free()  # freeing twice calls nothing
     assert inst.state is State.FREED
+
+
+def test_the_system_proposes_its_step_and_the_settings_take_it(spiral_ssp, tmp_path):
+    from cosim.engine.system import System
+
+    system = read_system(spiral_ssp)
+    assert (system.step, system.stop_time) == (0.05, 300.0)
+    again = read_system(write_ssp(system.with_parameters({"plant.m": 200.0}), tmp_path / "again.ssp"))
+    assert again.step == 0.05
+    master = Master(system, RunSettings(stop_time=1.0))
+    assert (master.settings.step, master.n) == (0.05, 20)
+    bare = System("bare", system.components, system.connections, base_dir=system.base_dir)
+    with pytest.raises(CosimError, match=r"system 'bare': no step \(RunSettings\(step=\.\.\.\); .* and no stop_time"):
+        Master(bare, RunSettings())
+
+
+def test_the_run_service_plans_the_recording_before_it_builds_the_master_once(spiral_ssp, tmp_path, monkeypatch):
+    from cosim import runs
+    from cosim.engine import master
+
+    built = []
+    real = master.Master.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(master.Master, "__init__", counting)
+    monkeypatch.setenv("AUV_COSIM_MAX_MEMORY_MB", "0.001")
+    outcome = runs.simulate(read_system(spiral_ssp), RunSettings(stop_time=2.0), out=tmp_path)
+    assert built == [1] and outcome.streamed and outcome.status == "completed" and outcome.tracking
+    assert outcome.run.result.shape == (0,) and outcome.run.time_reached == 2.0
+    assert outcome.summary["time_reached_s"] == 2.0 and outcome.summary["steps"] == 40
+    from cosim.engine.results import read_csv
+
+    assert len(read_csv(outcome.results_path)) == 41
+
+
+def test_the_compiled_loop_takes_its_codes_from_python():
+    from cosim.engine import loop
+
+    header = loop.codes_header()
+    assert all(f"#define {name} {value}\n" in header for name, value in loop.CODES.items())
+    source = loop.SOURCE.read_text(encoding="utf-8")
+    assert f'#include "{loop.CODES_HEADER}"' in source
+    assert "enum {" not in source and "#define TERMINATED" not in source
+
+
+def test_one_rule_says_which_fmi_versions_run(spiral_ssp):
+    from fmpy import read_model_description
+
+    from cosim.engine.fmi import instance_for, unsupported_version
+    from cosim.errors import FMUError
+    from cosim.studies.pool import InstancePool
+
+    path = read_system(spiral_ssp).source_path("reference")
+    md = read_model_description(str(path))
+    assert unsupported_version(md) is None
+    md.fmiVersion = "1.0"
+    reason = unsupported_version(md)
+    assert reason == "FMI 1.0 FMUs are not supported (FMI 2.0 and 3.0 are)"
+    for factory in (instance_for, InstancePool()):
+        with pytest.raises(FMUError, match=r"FMI 1\.0 FMUs are not supported"):
+            factory("reference", path, md)

@@ -214,7 +214,7 @@ def _readme(system: System, name: str, md: ModelDescription, input_names: Sequen
             settings: CrossCheckSettings) -> str:
     model = md.modelName
     bindings = dict(system.component(name).parameters)
-    n = round((settings.stop_time - settings.start_time) / settings.step)
+    n = step_count(settings.start_time, settings.stop_time, settings.step)
     lines = [
         f"# {model} (FMI {md.fmiVersion} co-simulation)",
         "",
