@@ -1,0 +1,3 @@
+"""The co-simulation side of the project: the engine (``engine``), SSP files (``ssp``), one run of a
+system (``runs``), the spiral scenario (``spiral``), sweeps and studies (``studies``), third-party
+masters (``interop``), the tools that build FMUs (``build``) and the command line (``cli``)."""

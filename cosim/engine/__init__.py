@@ -1,2 +1,3 @@
-"""The co-simulation engine: FMU instances, the master and its compiled loop, the system model,
-pre-flight checks and results. It co-simulates any system; it knows no scenario."""
+"""The co-simulation engine: the FMU interfaces, the system model, the pre-flight check and execution
+order, FMU instances, the master and its compiled loop, and results. It co-simulates any system;
+it knows no scenario."""

@@ -1,2 +1,2 @@
-"""The AUV spiral scenario: the system, the FMUs' build, the continuous-time reference run,
+"""The AUV spiral scenario: the system and its defaults, the FMUs' build, the continuous-time run,
 summary metrics, figures and the FMI cross-check files."""
