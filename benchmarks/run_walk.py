@@ -4,7 +4,7 @@
 ``auv-cosim run --stop-time 1 --no-plot --out TMP`` (plus the options given) in this process
 under ``sys.settrace``, from ``main`` to the first communication step (the compiled loop's first
 block, or the first ``do_step``), and follows every call of a function of the project's packages
-(``cosim``, ``fmu_src``, ``auv_model``, ``controller``, ``timegrid``; the FMUs' own code is left
+(``cosim``, ``fmu_src``, ``auv_model``, ``controller``; the FMUs' own code is left
 out, and so is code run while a module is imported):
 
 * a *stop* is a call site: the line it is called from and the function called, counted once
@@ -31,7 +31,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 _root = ROOT  # the source tree walked (--root)
-PACKAGES = ("cosim", "fmu_src", "auv_model", "controller", "timegrid")
+PACKAGES = ("cosim", "fmu_src", "auv_model", "controller")
 #: Modules of those packages that run inside an FMU, not in the run's walk.
 FMU_RUNTIME = ("fmu_src.native",)
 #: Where the walk ends: (module, qualified function name) of the first step (the compiled loop's

@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 from auv_model import AUVModel
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.integrators import rk4_steps
-from timegrid import step_count
+from auv_model.timegrid import step_count
 
 from .backstepping import BacksteppingController
 from .reference import Trajectory

@@ -165,7 +165,7 @@ def test_the_command_line_starts_without_the_heavy_dependencies():
 
 #: The layers below cosim, each with the packages it may import of the project: what runs in
 #: an FMU never imports the tools that build it.
-LOWER_LAYERS = {"timegrid": (), "auv_model": ("auv_model",), "controller": ("controller", "auv_model", "timegrid"),
+LOWER_LAYERS = {"auv_model": ("auv_model",), "controller": ("controller", "auv_model"),
                 "fmu_src": ("fmu_src", "auv_model", "controller")}
 
 
@@ -204,3 +204,15 @@ def test_the_build_tools_live_outside_the_fmu_runtime():
     shipped = {p.name for p in Path(python_fmus.HERE).glob("*.py")}
     assert {"compiler.py", "units.py", "build.py", "native_layer.py", "native_plant.py"}.isdisjoint(shipped)
     assert python_fmus.FMU_SRC_RUNTIME <= shipped
+
+
+def test_the_engine_takes_nothing_of_the_vehicle_but_the_time_grid():
+    root = Path(cosim.__file__).parent / "engine"
+    found = set()
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [f"{node.module}.{a.name}" for a in node.names] if isinstance(node, ast.ImportFrom)
+                     and not node.level else [])
+            found |= {(path.name, n) for n in names if n.partition(".")[0] in ("auv_model", "controller", "fmu_src")}
+    assert {n for _, n in found} == {"auv_model.timegrid"}, sorted(found)

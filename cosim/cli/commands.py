@@ -12,7 +12,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import timegrid
+from auv_model import timegrid
 from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
@@ -46,7 +46,7 @@ SUMMARY_LINES = (
 
 
 def _check_seconds(args) -> None:
-    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0 (:func:`timegrid.seconds`)."""
+    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0 (:func:`auv_model.timegrid.seconds`)."""
     for option, name, what in (("--step", "step", "the step"), ("--stop-time", "stop_time", "the stop time")):
         value = getattr(args, name, None)
         if value is not None:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import timegrid
+from auv_model import timegrid
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
@@ -119,7 +119,7 @@ class RunSettings:
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
     """The number of steps n with t0 + n h = stop time; a :class:`CosimError` if that is not a
-    whole number (:func:`timegrid.step_count`)."""
+    whole number (:func:`auv_model.timegrid.step_count`)."""
     return timegrid.step_count(start_time, stop_time, step, CosimError)
 
 

@@ -24,7 +24,7 @@ from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
 
-import timegrid
+from auv_model import timegrid
 from fmpy.model_description import ModelDescription
 
 from cosim.engine.interfaces import FMUInterface, read_interface

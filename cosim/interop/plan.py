@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import timegrid
+from auv_model import timegrid
 
 from cosim.engine.interfaces import value_kind
 from cosim.errors import CosimError, SSPError

@@ -1,8 +1,9 @@
 """The time grid of every fixed-step run, t_k = t0 + k h, and the one check of its step and stop time.
 
-Standard library only, below every other package: the pure simulations
+Standard library only and no physics, in the lowest package: the pure simulations
 (:mod:`controller.closed_loop`), the co-simulation master, the command line and the
-third-party runners all take their grid from here. Each check raises the caller's exception
+third-party runners all take their grid from here (the one module of :mod:`auv_model` the
+engine imports). Each check raises the caller's exception
 class (``error``), so that a bad value surfaces as the caller's own kind of error.
 """
 
