@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -75,48 +76,24 @@ class VehicleParameters:
     M_w: float = _p(0.0, "kg m/s", "pitch-heave linear damping coupling (D[4,2] = -M_w)")
 
     def __post_init__(self) -> None:
+        problems = []
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, self.check_value(f.name, getattr(self, f.name)))
-        M = self.mass_entries()
-        tol = 1e-9 * max(1.0, max(abs(x) for x in M.values()))
-        if abs(M[1, 5] - M[5, 1]) > tol or abs(M[2, 4] - M[4, 2]) > tol:
-            raise ParameterError(
-                "the mass matrix must be symmetric: added mass couplings must satisfy "
-                f"Y_rdot == N_vdot and Z_qdot == M_wdot, got Y_rdot={self.Y_rdot}, N_vdot={self.N_vdot}, "
-                f"Z_qdot={self.Z_qdot}, M_wdot={self.M_wdot}"
-            )
-        eig_m = smallest_eigenvalue(M)
-        if eig_m <= 0.0:
-            raise ParameterError(
-                f"the mass matrix M = M_RB + M_A must be positive definite; its smallest eigenvalue is "
-                f"{eig_m:.6g} (check m, I_x, I_y, I_z and the added mass derivatives X_udot ... N_rdot)"
-            )
-        D = self.linear_damping_entries()
-        eig_d = smallest_eigenvalue(D)
-        if eig_d < -1e-12 * max(1.0, max(abs(x) for x in D.values())):
-            raise ParameterError(
-                "the linear damping matrix must be positive semidefinite (damping that generates energy); "
-                f"the smallest eigenvalue of its symmetric part is {eig_d:.6g} "
-                "(check X_u ... N_r and the couplings Y_r, N_v, Z_q, M_w)"
-            )
+            try:
+                object.__setattr__(self, f.name, self.check_value(f.name, getattr(self, f.name)))
+            except ParameterError as exc:
+                problems.append(str(exc))
+        if not problems:  # the matrix rules need every entry
+            problems = matrix_problems(self)
+        if problems:
+            raise ParameterError("; ".join(problems))
 
     @staticmethod
     def check_value(name: str, value: Any) -> float:
-        """``value`` for the parameter ``name`` checked against the range that parameter has on
-        its own (the conditions on the mass and damping matrices involve several and are
-        checked by the whole set); returns it as a float. Raises :class:`ParameterError`
+        """``value`` for the parameter ``name`` checked against the rules of :data:`VEHICLE_RULES`
+        on that parameter alone (the rules on the mass and damping matrices involve several and
+        are checked by the whole set); returns it as a float. Raises :class:`ParameterError`
         naming the parameter and its valid range."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParameterError(f"vehicle parameter {name} must be a finite number, got {value!r}")
-        value = float(value)
-        if name in ("m", "I_x", "I_y", "I_z") and value <= 0.0:
-            raise ParameterError(f"vehicle parameter {name} must be > 0, got {value}")
-        if name in ("X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr") and value > 0.0:
-            raise ParameterError(
-                f"vehicle parameter {name} must be <= 0 (a positive quadratic damping derivative "
-                f"generates energy), got {value}"
-            )
-        return value
+        return _check_alone(VEHICLE_RULES, name, value)
 
     # -- derived matrices ---------------------------------------------------------------
     #
@@ -232,6 +209,150 @@ def smallest_eigenvalue(entries: dict[tuple[int, int], float]) -> float:
     return lowest
 
 
+# -- validity rules ---------------------------------------------------------------------
+#
+# The one statement of what a plant parameter set must satisfy: the Python checks below and
+# the C plant's rule header (generated from these tables by the native plant's builder) both
+# read it, rule by rule, in this order, with the same method (the closed-form smallest
+# eigenvalue of each block).
+
+FINITE = "finite"  #: each parameter is a finite number
+POSITIVE = "positive"  #: each parameter is > 0 (a finite one)
+NOT_POSITIVE = "not_positive"  #: each parameter is <= 0 (a finite one)
+FINITE_POSITIVE = "finite_positive"  #: each parameter is a finite number > 0
+BOOLEAN = "boolean"  #: each parameter is a Boolean (a type the C plant's Booleans always have)
+SYMMETRIC = "symmetric"  #: the matrix equals its transpose to ``tolerance`` times max(1, max |entry|)
+POSITIVE_DEFINITE = "positive_definite"  #: the matrix's smallest eigenvalue is > 0
+#: the smallest eigenvalue of the matrix's symmetric part is >= -``tolerance`` times max(1, max |entry|)
+POSITIVE_SEMIDEFINITE = "positive_semidefinite"
+#: with the Boolean ``condition`` true, each parameter (of the initial state) is 0
+ZERO_WHEN = "zero_when"
+
+#: The kinds that constrain each parameter alone; the others, a matrix of the whole set.
+PER_VALUE = (FINITE, POSITIVE, NOT_POSITIVE, FINITE_POSITIVE, BOOLEAN)
+
+#: The matrices the matrix rules are about: the name of the method giving their entries.
+MATRICES = {"mass": "mass_entries", "linear_damping": "linear_damping_entries"}
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One validity rule: ``kind`` (a constant above) of the parameters ``names`` (of
+    ``matrix``, a key of :data:`MATRICES`, for the matrix rules), and the text of a violation,
+    with ``{name}`` and ``{value}`` (a per-value rule), ``{values}`` (``name=value, ...``),
+    ``{smallest}`` (the smallest eigenvalue, 6 significant digits) or ``{names}``/``{values}``
+    joined by "and" (:data:`ZERO_WHEN`) filled in, in that order."""
+
+    kind: str
+    names: tuple[str, ...]
+    message: str
+    matrix: str = ""
+    tolerance: float = 0.0
+    condition: str = ""  # the Boolean parameter of a ZERO_WHEN rule
+
+
+def _vehicle_names() -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(VehicleParameters))
+
+
+#: The rules of :class:`VehicleParameters`. A matrix rule is checked once every parameter
+#: passes its own rules, and only while the rules before it on the same matrix hold.
+VEHICLE_RULES = (
+    Rule(FINITE, _vehicle_names(), "vehicle parameter {name} must be a finite number, got {value}"),
+    Rule(POSITIVE, ("m", "I_x", "I_y", "I_z"), "vehicle parameter {name} must be > 0, got {value}"),
+    Rule(NOT_POSITIVE, ("X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"),
+         "vehicle parameter {name} must be <= 0 (a positive quadratic damping derivative generates energy), "
+         "got {value}"),
+    Rule(SYMMETRIC, ("Y_rdot", "N_vdot", "Z_qdot", "M_wdot"),
+         "the mass matrix must be symmetric: added mass couplings must satisfy Y_rdot == N_vdot and "
+         "Z_qdot == M_wdot, got {values}", matrix="mass", tolerance=1e-9),
+    Rule(POSITIVE_DEFINITE, (), "the mass matrix M = M_RB + M_A must be positive definite; its smallest "
+         "eigenvalue is {smallest} (check m, I_x, I_y, I_z and the added mass derivatives X_udot ... N_rdot)",
+         matrix="mass"),
+    Rule(POSITIVE_SEMIDEFINITE, (), "the linear damping matrix must be positive semidefinite (damping that "
+         "generates energy); the smallest eigenvalue of its symmetric part is {smallest} (check X_u ... N_r and "
+         "the couplings Y_r, N_v, Z_q, M_w)", matrix="linear_damping", tolerance=1e-12),
+)
+
+#: The rules of :class:`PlantSettings`.
+SETTING_RULES = (
+    Rule(BOOLEAN, ("five_dof",), "plant setting {name} must be a Boolean, got {value}"),
+    Rule(FINITE_POSITIVE, ("max_substep",), "plant setting {name} must be a finite number > 0 s, got {value}"),
+)
+
+#: The rules of the plant's initial state x0 = [eta0, nu0], by index into x0 (their names
+#: are the interface's); ``condition`` names a plant setting.
+INITIAL_STATE_RULES = (
+    Rule(FINITE, tuple(str(i) for i in range(12)), "initial state {name} must be a finite number, got {value}"),
+    Rule(ZERO_WHEN, ("3", "9"), "with five_dof = true, {names} must be 0 (got {values})", condition="five_dof"),
+)
+
+
+def _violates(kind: str, value: Any) -> bool:
+    if kind == BOOLEAN:
+        numpy = sys.modules.get("numpy")  # a numpy Boolean can only come from a loaded numpy
+        return not (isinstance(value, bool) or (numpy is not None and isinstance(value, numpy.bool_)))
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return kind in (FINITE, FINITE_POSITIVE)
+    return (kind == POSITIVE and value <= 0.0) or (kind == NOT_POSITIVE and value > 0.0) or (
+        kind == FINITE_POSITIVE and value <= 0.0)
+
+
+def _check_alone(rules: tuple[Rule, ...], name: str, value: Any) -> Any:
+    """``value`` of ``name`` after the per-value rules on it (a float, or a bool for
+    :data:`BOOLEAN`); raises :class:`ParameterError` with the first rule it breaks."""
+    for rule in rules:
+        if rule.kind in PER_VALUE and name in rule.names:
+            if _violates(rule.kind, value):
+                raise ParameterError(rule.message.format(name=name, value=repr(value)))
+            value = bool(value) if rule.kind == BOOLEAN else float(value)  # the later rules see a float
+    return value
+
+
+def matrix_problems(parameters: VehicleParameters) -> list[str]:
+    """The violated matrix rules of :data:`VEHICLE_RULES` (every parameter finite), as messages."""
+    problems, broken = [], set()
+    for rule in VEHICLE_RULES:
+        if rule.kind in PER_VALUE or rule.matrix in broken:
+            continue
+        entries = getattr(parameters, MATRICES[rule.matrix])()
+        scale = rule.tolerance * max(1.0, max(abs(x) for x in entries.values()))
+        if rule.kind == SYMMETRIC:
+            bad = any(abs(entries[i, j] - entries[j, i]) > scale for i, j in PAIRS)
+            text = rule.message.format(values=", ".join(f"{n}={getattr(parameters, n)}" for n in rule.names))
+        else:
+            smallest = smallest_eigenvalue(entries)
+            bad = smallest <= 0.0 if rule.kind == POSITIVE_DEFINITE else smallest < -scale
+            text = rule.message.format(smallest=f"{smallest:.6g}")
+        if bad:
+            problems.append(text)
+            broken.add(rule.matrix)
+    return problems
+
+
+def check_initial_state(index: int, name: str, value: Any) -> float:
+    """``value`` of the initial-state component ``index`` of x0 (the parameter ``name``) after
+    the per-value rules of :data:`INITIAL_STATE_RULES`; raises :class:`ParameterError`."""
+    rules = tuple(dataclasses.replace(rule, names=(name,)) for rule in INITIAL_STATE_RULES
+                  if rule.kind in PER_VALUE and str(index) in rule.names)
+    return _check_alone(rules, name, value)
+
+
+def initial_state_problems(x0: Sequence[Any], settings: Mapping[str, Any], names: Sequence[str]) -> list[str]:
+    """The violated rules of :data:`INITIAL_STATE_RULES` for ``x0`` (12 values) under the plant
+    ``settings`` ({name: value}), named by ``names`` (the 12 initial-state parameter names)."""
+    problems = []
+    for rule in INITIAL_STATE_RULES:
+        indices = [int(i) for i in rule.names]
+        if rule.kind == FINITE:
+            problems += [rule.message.format(name=names[i], value=repr(x0[i])) for i in indices
+                         if _violates(FINITE, x0[i])]
+        elif rule.kind == ZERO_WHEN and settings[rule.condition] and any(x0[i] != 0.0 for i in indices):
+            problems.append(rule.message.format(names=" and ".join(names[i] for i in indices),
+                                                values=" and ".join(str(x0[i]) for i in indices)))
+    return problems
+
+
 def parameter_names() -> tuple[str, ...]:
     return tables.names(VehicleParameters)
 
@@ -283,16 +404,10 @@ class PlantSettings:
 
     @staticmethod
     def check_value(name: str, value: Any) -> Any:
-        """``value`` for the setting ``name`` checked against its valid range (a Boolean, or a
-        float); raises :class:`ParameterError` naming the setting and its valid range."""
-        if name == "five_dof":
-            numpy = sys.modules.get("numpy")  # a numpy Boolean can only come from a loaded numpy
-            if not (isinstance(value, bool) or (numpy is not None and isinstance(value, numpy.bool_))):
-                raise ParameterError(f"plant setting five_dof must be a Boolean, got {value!r}")
-            return bool(value)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ParameterError(f"plant setting {name} must be a finite number > 0 s, got {value!r}")
-        return float(value)
+        """``value`` for the setting ``name`` checked against its rules in :data:`SETTING_RULES`
+        (a Boolean, or a float); raises :class:`ParameterError` naming the setting and its valid
+        range."""
+        return _check_alone(SETTING_RULES, name, value)
 
 
 def settings_table() -> tuple[tuple[str, Any, str, str], ...]:

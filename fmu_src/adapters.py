@@ -32,6 +32,7 @@ from auv_model import AUVModel, PlantSettings, VehicleParameters, settings_table
 from auv_model import parameter_table as vehicle_table
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.integrators import rk4_steps
+from auv_model.parameters import check_initial_state, initial_state_problems
 from auv_model.tables import from_values, names
 from controller import BacksteppingController, ControllerParameters
 from controller.sampling import DigitalController
@@ -420,8 +421,8 @@ class PlantAdapter(AdapterCore):
         self._out = self.register_ports(PLANT_OUTPUTS, OUTPUT)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
         self._x0 = [self._register(n, 0.0, PARAMETER, described(n)) for n in ETA0 + NU0]
-        for vr, name in zip(self._x0, ETA0 + NU0):
-            self._checks[vr] = functools.partial(_finite_initial_state, name)
+        for i, (vr, name) in enumerate(zip(self._x0, ETA0 + NU0)):
+            self._checks[vr] = functools.partial(check_initial_state, i, name)
         self.register_table(settings_table(), PlantSettings.check_value)
 
     def _clear(self) -> None:
@@ -436,11 +437,10 @@ class PlantAdapter(AdapterCore):
         self.max_substep = settings.max_substep
         if keep_state:
             return
-        x0 = [_finite_initial_state(n, self._values[vr]) for n, vr in zip(ETA0 + NU0, self._x0)]
-        if settings.five_dof and (x0[3] != 0.0 or x0[9] != 0.0):
-            raise ParameterError(
-                f"with five_dof = true, eta0.phi and nu0.p must be 0 (got {x0[3]} and {x0[9]})"
-            )
+        x0 = [check_initial_state(i, n, self._values[vr]) for i, (n, vr) in enumerate(zip(ETA0 + NU0, self._x0))]
+        problems = initial_state_problems(x0, {"five_dof": settings.five_dof}, ETA0 + NU0)
+        if problems:
+            raise ParameterError("; ".join(problems))
         self.state = x0
         self._publish()
 
@@ -466,12 +466,6 @@ class PlantAdapter(AdapterCore):
     def _restore_internal_state(self, state) -> None:
         self.state = [float(x) for x in state]
         self._publish()
-
-
-def _finite_initial_state(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f"initial state {name} must be a finite number, got {value!r}")
-    return float(value)
 
 
 # =========================================================================== controller
