@@ -664,20 +664,39 @@ print("\\n".join(messages))
 """
 
 
-def test_an_fmu_in_a_python_of_another_minor_version_is_refused_with_the_versions_named(unpacked):
-    """A process whose Python is not the FMU's (3.12 for a 3.11 build, or an older one that lacks
-    C-API functions the layer uses) gets NULL from fmi2Instantiate and one fatal message naming
-    both versions and the fix; it does not crash. Every other minor version on the machine."""
-    others = _other_pythons()
-    if not others:
-        pytest.skip("no Python of another minor version on this machine (pyenv or python3.X on PATH)")
+def _minor(version: str) -> int:
+    return int(version.split(".")[1])
+
+
+def test_an_fmu_in_a_python_older_than_3_11_is_refused_with_the_versions_named(unpacked):
+    """A process whose Python is older than 3.11 (it lacks C-API functions the layer uses) gets
+    NULL from fmi2Instantiate and one fatal message naming both versions and the fix; it does
+    not crash. Every such minor version on the machine."""
+    older = {v: p for v, p in _other_pythons().items() if _minor(v) < 11}
+    if not older:
+        pytest.skip("no Python older than 3.11 on this machine (pyenv or python3.X on PATH)")
     fmu = unpacked[2, "SpiralReference"]
     mine = f"{sys.version_info.major}.{sys.version_info.minor}"
-    for version, python in others.items():
+    for version, python in older.items():
         done = subprocess.run([str(python), "-c", INSTANTIATE_IN_THIS_PYTHON, str(fmu.library), str(fmu.resources),
                                fmu.token], capture_output=True, text=True, timeout=120, env=host_env())
         assert done.returncode == 0, (version, done.stderr[-3000:])
         lines = done.stdout.splitlines()
         assert lines[0] == "NULL", version
         assert any(line.startswith("4 ") and f"built for Python {mine}, but" in line and f"Python {version}." in line
-                   and "rebuild it" in line for line in lines[1:]), (version, done.stdout)
+                   and "needs Python 3.11 or later" in line and "rebuild it" in line for line in lines[1:]), \
+            (version, done.stdout)
+
+
+def test_an_fmu_instantiates_in_a_python_of_every_later_minor_version(unpacked):
+    """A process of any other Python from 3.11 on gets an instance (the FMU's modules are
+    compiled from the sources it ships beside the bytecode of the Python it was built with)."""
+    later = {v: p for v, p in _other_pythons().items() if _minor(v) >= 11}
+    if not later:
+        pytest.skip("no Python of another minor version >= 3.11 on this machine (pyenv or python3.X on PATH)")
+    fmu = unpacked[2, "SpiralReference"]
+    for version, python in later.items():
+        done = subprocess.run([str(python), "-c", INSTANTIATE_IN_THIS_PYTHON, str(fmu.library), str(fmu.resources),
+                               fmu.token], capture_output=True, text=True, timeout=120, env=host_env())
+        assert done.returncode == 0, (version, done.stderr[-3000:])
+        assert done.stdout.splitlines() == ["instance", ""], (version, done.stdout)

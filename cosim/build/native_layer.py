@@ -1,7 +1,9 @@
-"""The project's native FMI layer for its Python FMUs: compile ``native/fmu_layer.c`` and put
-it into an FMU built by pythonfmu or pythonfmu3, in place of their binary.
+"""The project's native FMI layer for its Python FMUs: compile it (``fmu_src/native``: the
+bridge ``python_bridge.c``, the start of Python ``python_start.c``, the core ``fmu_core.c`` and
+the file of the FMI version, ``fmi2_functions.c`` or ``fmi3_functions.c``) and put it into an
+FMU built by pythonfmu or pythonfmu3, in place of their binary.
 
-The layer (see the comment at the top of ``native/fmu_layer.c``) runs the FMU's slave class in
+The layer (see the comment at the top of ``native/python_bridge.c``) runs the FMU's slave class in
 any host: it uses the process's Python or starts the one recorded here, never finalizes it,
 imports each FMU's modules apart from everything else (``native/loader.py``), and sends
 Python exceptions to the host's logger. :func:`install_layer` compiles it once per FMI
@@ -64,8 +66,10 @@ __all__ = [
 
 HERE = Path(fmu_src.__file__).parent / "native"
 
-#: The C source of the layer and the Python half it compiles in.
-SOURCE = HERE / "fmu_layer.c"
+#: The C sources of the layer (beside the file of the FMI version), its headers, and the
+#: Python half it compiles in.
+SOURCES = (HERE / "python_bridge.c", HERE / "python_start.c", HERE / "fmu_core.c")
+HEADERS = (HERE / "fmu_core.h", HERE / "python_api.h", HERE / "fmi_unsupported.h")
 LOADER = HERE / "loader.py"
 
 #: The resource file with the Python to start and the FMU's build digest.
@@ -128,10 +132,10 @@ def compile_layer(fmi_version: int, compiler: str | None = None) -> Path:
         generated = Path(tmp) / "fmu_layer_loader.h"
         generated.write_text(_loader_header(LOADER.read_text(encoding="utf-8")), encoding="utf-8")
         return compilers.compile_shared(
-            f"fmu_layer{fmi_version}-py{sys.version_info.major}{sys.version_info.minor}", [SOURCE],
-            flags=[*COMPILE_FLAGS, f"-DAUV_FMI_VERSION={fmi_version}"],
-            include_dirs=[Path(tmp), headers, include], libraries=["-ldl", "-lpthread"],
-            depends=[generated, *fmi_files, include / "patchlevel.h"], compiler=compiler,
+            f"fmu_layer{fmi_version}-py{sys.version_info.major}{sys.version_info.minor}",
+            [*SOURCES, HERE / f"fmi{fmi_version}_functions.c"], flags=COMPILE_FLAGS,
+            include_dirs=[Path(tmp), HERE, headers, include], libraries=["-ldl", "-lpthread"],
+            depends=[generated, *HEADERS, *fmi_files, include / "patchlevel.h"], compiler=compiler,
         )
 
 

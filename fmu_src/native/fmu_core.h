@@ -1,0 +1,126 @@
+/* fmu_core.h: the version-neutral core of the project's native FMUs.
+ *
+ * In the shape of the FMI project's Reference FMUs: one file per standard (fmi2_functions.c,
+ * fmi3_functions.c) turns the standard's calls into calls of a model, FMU_MODEL below, with the
+ * core's own status type; a model includes no FMI header and has no FMI version in its code.
+ * Two models use it: the bridge to the slave classes of the Python FMUs (python_bridge.c) and
+ * the native plant (plant_fmu.c). A function a model leaves NULL is refused by the per-standard
+ * file with an error naming it; the functions no model has are stubs generated from the one
+ * list in fmi_unsupported.h.
+ *
+ * A model instance begins with its FmuHost (the first member of its struct), so that the
+ * per-standard files can log for any instance.
+ */
+#ifndef FMU_CORE_H
+#define FMU_CORE_H
+
+#include <stdarg.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+/* the statuses of both standards, with their values */
+typedef enum { FMU_OK, FMU_WARNING, FMU_DISCARD, FMU_ERROR, FMU_FATAL } FmuStatus;
+
+typedef enum { FMU_CO_SIMULATION, FMU_MODEL_EXCHANGE } FmuInterface;
+
+typedef struct FmuHost FmuHost;
+
+/* The host's logger, as the per-standard file calls it: the message is plain text. */
+typedef void FmuLogger(const FmuHost *host, FmuStatus status, const char *category, const char *message);
+
+struct FmuHost {
+    FmuLogger *log;      /* NULL: the host gave no logger */
+    void (*logger)(void); /* the host's function, of the standard's type */
+    void *environment;   /* the host's pointer, given back to its logger */
+    char *instance_name; /* owned: fmu_host_free releases it */
+    bool logging_on;     /* debug logging, as set by the host */
+};
+
+/* The FMI version the library implements (2 or 3): defined by the per-standard file. */
+extern const int FMU_FMI_VERSION;
+
+/* What a model provides; NULL for a function it does not have. Value references are the
+ * model's, arrays hold scalar variables (one value per reference). */
+typedef struct {
+    /* instances: `host` is copied; `token` is the GUID (FMI 2.0) or instantiation token */
+    void *(*instantiate)(const FmuHost *host, FmuInterface interface, const char *token, const char *resources,
+                         bool visible);
+    void (*free_instance)(void *instance);
+    FmuStatus (*set_debug_logging)(void *instance, bool on, size_t n, const char *const categories[]);
+    FmuStatus (*setup_experiment)(void *instance, bool tolerance_defined, double tolerance, double start,
+                                  bool stop_defined, double stop);
+    FmuStatus (*enter_initialization_mode)(void *instance);
+    FmuStatus (*exit_initialization_mode)(void *instance);
+    FmuStatus (*terminate)(void *instance);
+    FmuStatus (*reset)(void *instance);
+
+    /* variables */
+    FmuStatus (*get_float64)(void *instance, const unsigned int vr[], size_t n, double values[]);
+    FmuStatus (*set_float64)(void *instance, const unsigned int vr[], size_t n, const double values[]);
+    FmuStatus (*get_int32)(void *instance, const unsigned int vr[], size_t n, int32_t values[]);
+    FmuStatus (*set_int32)(void *instance, const unsigned int vr[], size_t n, const int32_t values[]);
+    FmuStatus (*get_int64)(void *instance, const unsigned int vr[], size_t n, int64_t values[]);
+    FmuStatus (*set_int64)(void *instance, const unsigned int vr[], size_t n, const int64_t values[]);
+    FmuStatus (*get_uint64)(void *instance, const unsigned int vr[], size_t n, uint64_t values[]);
+    FmuStatus (*set_uint64)(void *instance, const unsigned int vr[], size_t n, const uint64_t values[]);
+    FmuStatus (*get_boolean)(void *instance, const unsigned int vr[], size_t n, bool values[]);
+    FmuStatus (*set_boolean)(void *instance, const unsigned int vr[], size_t n, const bool values[]);
+    /* the strings stay valid until the next get_string of the instance */
+    FmuStatus (*get_string)(void *instance, const unsigned int vr[], size_t n, const char *values[]);
+    FmuStatus (*set_string)(void *instance, const unsigned int vr[], size_t n, const char *const values[]);
+
+    /* FMU state: *state is NULL or a state of this model, reused */
+    FmuStatus (*get_state)(void *instance, void **state);
+    FmuStatus (*set_state)(void *instance, void *state);
+    FmuStatus (*free_state)(void *instance, void **state);
+    FmuStatus (*serialized_size)(void *instance, void *state, size_t *size);
+    FmuStatus (*serialize)(void *instance, void *state, unsigned char bytes[], size_t size);
+    FmuStatus (*deserialize)(void *instance, const unsigned char bytes[], size_t size, void **state);
+
+    /* co-simulation; the flags may be NULL (FMI 2.0 has none) */
+    FmuStatus (*do_step)(void *instance, double t, double h, bool *event_needed, bool *terminate,
+                         bool *early_return);
+    FmuStatus (*last_successful_time)(void *instance, double *time);
+
+    /* model exchange */
+    FmuStatus (*enter_event_mode)(void *instance);
+    FmuStatus (*update_discrete_states)(void *instance, bool *update_again, bool *terminate,
+                                        bool *nominals_changed, bool *values_changed, bool *next_time_defined,
+                                        double *next_time);
+    FmuStatus (*enter_continuous_time_mode)(void *instance);
+    FmuStatus (*completed_integrator_step)(void *instance, bool *enter_event_mode, bool *terminate);
+    FmuStatus (*set_time)(void *instance, double time);
+    FmuStatus (*set_continuous_states)(void *instance, const double x[], size_t nx);
+    FmuStatus (*get_continuous_states)(void *instance, double x[], size_t nx);
+    FmuStatus (*get_derivatives)(void *instance, double dx[], size_t nx);
+    FmuStatus (*get_nominals)(void *instance, double nominals[], size_t nx);
+    FmuStatus (*get_event_indicators)(void *instance, double z[], size_t nz);
+    FmuStatus (*number_of_continuous_states)(void *instance, size_t *nx);
+    FmuStatus (*number_of_event_indicators)(void *instance, size_t *nz);
+} FmuModel;
+
+/* The model of the library (python_bridge.c or plant_fmu.c). */
+extern const FmuModel FMU_MODEL;
+
+/* ------------------------------------------------------------------------------ helpers */
+
+/* "logAll", "logStatusWarning", ... for a status */
+const char *fmu_category(FmuStatus status);
+/* send a message to the host's logger now (plain text) */
+void fmu_emit(const FmuHost *host, FmuStatus status, const char *category, const char *message);
+/* printf into the host's logger with the category of the status */
+void fmu_logf(const FmuHost *host, FmuStatus status, const char *format, ...)
+    __attribute__((format(printf, 3, 4)));
+void fmu_vlogf(const FmuHost *host, FmuStatus status, const char *format, va_list args);
+/* the error of a function a model does not have; FMU_ERROR */
+FmuStatus fmu_unsupported(const FmuHost *host, const char *function);
+/* a copy of the host's description with its own instance name; 0 when out of memory */
+int fmu_host_copy(FmuHost *to, const FmuHost *from);
+void fmu_host_free(FmuHost *host);
+/* a malloc'd copy of s ("" for NULL) */
+char *fmu_copy_text(const char *s);
+/* "file:///a/b%20c/" or "file:/a/b" -> "/a/b c"; a plain path stays as it is; no trailing '/' */
+char *fmu_path_of_uri(const char *uri);
+
+#endif /* FMU_CORE_H */
