@@ -104,14 +104,17 @@ def cache_dir() -> Path:
     return cache_root() / "native"
 
 
-def fmi_platform() -> tuple[str, str]:
-    """(FMI 2.0 binaries folder, shared-library suffix) of this machine, e.g. ``("linux64", ".so")``."""
+def fmi_platform(fmi_version: int = 2) -> tuple[str, str]:
+    """(binaries folder of ``fmi_version``, shared-library suffix) of this machine, e.g.
+    ``("linux64", ".so")`` for FMI 2.0, ``("x86_64-linux", ".so")`` for FMI 3.0."""
     is_64bit = sys.maxsize > 2**32
     system = platform.system()
-    if system == "Linux" and is_64bit:
-        return "linux64", ".so"
-    if system == "Darwin" and is_64bit:
-        return "darwin64", ".dylib"
+    if system in ("Linux", "Darwin") and is_64bit:
+        suffix = ".so" if system == "Linux" else ".dylib"
+        if fmi_version == 2:
+            return ("linux64" if system == "Linux" else "darwin64"), suffix
+        machine = "aarch64" if platform.machine() in ("arm64", "aarch64") else "x86_64"
+        return f"{machine}-{system.lower()}", suffix
     raise CompilerError(
         f"native FMU binaries can be built on 64-bit Linux or macOS only, not on {system} "
         f"({'64' if is_64bit else '32'}-bit)"

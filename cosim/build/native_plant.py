@@ -1,19 +1,28 @@
-"""Build ``AUVPlantC.fmu``: the plant of :mod:`auv_model` as a native C FMI 2.0 co-simulation FMU.
+"""Build the native C plant: the plant of :mod:`auv_model` as FMI 2.0 or 3.0 FMUs that need
+no Python at run time, ``AUVPlantC`` (co-simulation) and ``AUVPlantC_ME`` (model exchange).
 
-The FMU is a drop-in replacement for the pythonfmu plant ``AUVPlant``: the same variable
-names, causalities, types, parameters and step semantics (docs/cosimulation.md), written in
-C (``native/auv_plant.c``) so that it needs no Python at run time.
+``AUVPlantC`` is a drop-in replacement for the pythonfmu plant ``AUVPlant``: the same variable
+names, causalities, types, parameters and step semantics (docs/cosimulation.md). ``AUVPlantC_ME``
+has the same parameters, inputs and outputs, the continuous states x = [eta, nu] (the outputs)
+and their derivatives ``der(eta.x)`` ... ``der(nu.r)``, and no events: an importer integrates it
+with its own solver. They are two FMUs because one model description holds one model structure:
+a model-exchange plant has derivative variables the co-simulation plant does not, and an output
+of the current-relative velocity depends on the current input directly in model exchange, but
+not at the communication points of a co-simulation step.
 
 Nothing is typed twice: the variable list, units, descriptions and start values come from
-:func:`auv_model.parameter_table`, :func:`auv_model.settings_table` and
-:mod:`fmu_src.interface` (unit names in FMI syntax and their SI base units as in
-:mod:`cosim.build.python_fmus`). From that one list this module writes ``modelDescription.xml`` and a
-small C header (``auv_plant_variables.h``) with the value references and start values, then
-compiles the source with the system C compiler (:mod:`cosim.build.compiler`) against the FMI 2.0
-headers that fmpy ships.
+:func:`auv_model.parameter_table`, :func:`auv_model.settings_table` and :mod:`fmu_src.interface`
+(unit names in FMI syntax and their SI base units as in :mod:`cosim.build.python_fmus`), the
+parameter checks from the rule tables of :mod:`auv_model.parameters`. From them this module writes
+``modelDescription.xml`` and two C headers, ``auv_plant_variables.h`` (value references, names,
+start values) and ``auv_plant_rules.h`` (the rules), and compiles the C sources of
+``fmu_src/native`` (the model ``auv_plant.c``, its FMI side ``plant_fmu.c``, the core
+``fmu_core.c`` and the file of the FMI version) with the system C compiler
+(:mod:`cosim.build.compiler`) against the FMI headers that fmpy ships.
 
 >>> from pathlib import Path
 >>> fmu = build_native_plant(Path("build"))     # doctest: +SKIP
+>>> fmus = build_native_plants(Path("build/fmi3"), fmi_version=3)     # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import re
 import shlex
+import string
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -30,41 +40,59 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from auv_model import parameter_table, settings_table
+from auv_model import parameters as rules
 from auv_model.errors import AUVError
 import fmu_src
-from fmu_src.interface import ETA, ETA0, NU, NU0, TAU, UNITS, described
+from fmu_src.interface import ETA, ETA0, NU, NU0, TAU, UNITS, DESCRIPTIONS, described
 
 from . import compiler as compilers
 from .python_fmus import base_unit_exponents
 from .units import unit_name
 
 __all__ = [
+    "INTERFACES",
+    "ME_MODEL_IDENTIFIER",
     "MODEL_IDENTIFIER",
     "NativeBuildError",
     "NativeVariable",
     "build_native_plant",
+    "build_native_plants",
     "compiler_command",
     "model_description_xml",
     "native_compiler_available",
     "native_variables",
+    "rules_header",
     "variables_header",
 ]
 
-#: The FMU's model identifier (the shared library is ``binaries/<platform>/AUVPlantC.so``).
+#: The model identifier of the co-simulation plant (its library is ``binaries/<platform>/AUVPlantC.so``).
 MODEL_IDENTIFIER = "AUVPlantC"
+#: ... and of the model-exchange plant.
+ME_MODEL_IDENTIFIER = "AUVPlantC_ME"
 
-#: The hand-written C source of the plant.
-SOURCE = Path(fmu_src.__file__).parent / "native" / "auv_plant.c"
+#: The interfaces: FMI's element name -> the model identifier of the plant offering it.
+INTERFACES = {"CoSimulation": MODEL_IDENTIFIER, "ModelExchange": ME_MODEL_IDENTIFIER}
 
-#: The generated header with value references and start values, included by :data:`SOURCE`.
+NATIVE = Path(fmu_src.__file__).parent / "native"
+
+#: The hand-written C sources: the model, its FMI side, the core (the file of the FMI version,
+#: ``fmi<version>_functions.c``, comes beside them) and their headers.
+SOURCES = (NATIVE / "auv_plant.c", NATIVE / "plant_fmu.c", NATIVE / "fmu_core.c")
+HEADERS = (NATIVE / "auv_plant.h", NATIVE / "fmu_core.h", NATIVE / "fmi_unsupported.h")
+#: The C source of the model (as the FMI 2.0 ``SourceFiles`` first name it).
+SOURCE = SOURCES[0]
+
+#: The generated headers: value references and start values, and the parameter rules.
 HEADER_NAME = "auv_plant_variables.h"
+RULES_HEADER_NAME = "auv_plant_rules.h"
 
 #: Flags of the shared library beside :data:`cosim.build.compiler.SHARED_FLAGS`.
 #: ``-ffp-contract=off`` keeps a * b + c as two roundings, as in Python.
 COMPILE_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden", "-ffp-contract=off")
 
-#: The FMI headers the source includes (their bytes enter the compile cache's digest).
-FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+#: The FMI headers of each version (their bytes enter the compile cache's digest).
+FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+               3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 
 
 class NativeBuildError(AUVError, RuntimeError):
@@ -78,24 +106,44 @@ class NativeVariable:
     name: str
     value_reference: int
     type: str  # "Real" or "Boolean"
-    causality: str  # "output", "input" or "parameter"
+    causality: str  # "output", "input", "parameter", "local" or "independent"
     variability: str  # "continuous" or "fixed"
     initial: str | None
     start: float | bool  # for outputs: the value before initialization (they are calculated from x0)
     unit: str  # as in the tables, e.g. "kg m2/s"; written in FMI syntax ("kg.m2/s")
     description: str
+    derivative_of: str | None = None  # the state of a state derivative
 
 
-def native_variables() -> tuple[NativeVariable, ...]:
-    """Every variable of ``AUVPlantC``, in value-reference order.
+def _derivative_unit(unit: str) -> str:
+    """The unit of the time derivative of a quantity in ``unit``: "m" -> "m/s", "m/s" -> "m/s2"."""
+    return unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
 
-    Real value references are grouped so that the C code can classify them by range:
-    the state outputs ``eta.*``, ``nu.*``, the inputs ``tau.*``, the vehicle parameters, the
-    initial state ``eta0.*``, ``nu0.*`` and the Real plant settings; then the Boolean settings.
+
+def _check_interface(fmi_version: int, interface: str) -> None:
+    if fmi_version not in FMI_HEADERS:
+        raise NativeBuildError(f"FMI version {fmi_version!r}: the native plant is built for FMI 2.0 and 3.0")
+    if interface not in INTERFACES:
+        raise NativeBuildError(f"interface {interface!r}: the native plant offers {' and '.join(INTERFACES)}")
+
+
+def native_variables(fmi_version: int = 2, interface: str = "CoSimulation") -> tuple[NativeVariable, ...]:
+    """Every variable of the native plant, in value-reference order.
+
+    Real value references are grouped so that the C code can classify them by range: the state
+    outputs ``eta.*``, ``nu.*``, (model exchange) their derivatives, the inputs ``tau.*``, the
+    vehicle parameters, the initial state ``eta0.*``, ``nu0.*`` and the Real plant settings;
+    then the Boolean settings; then (FMI 3.0) the independent variable ``time``.
     """
-    rows: list[tuple[str, str, str, str, str | None, float | bool, str, str]] = []
+    _check_interface(fmi_version, interface)
+    rows: list[tuple] = []
     for name in ETA + NU:
         rows.append((name, "Real", "output", "continuous", "calculated", 0.0, UNITS[name], described(name)))
+    if interface == "ModelExchange":
+        for name in ETA + NU:
+            unit = _derivative_unit(UNITS[name])
+            rows.append((f"der({name})", "Real", "local", "continuous", "calculated", 0.0, unit,
+                         f"time derivative of the {DESCRIPTIONS[name]} [{unit}]", name))
     for name in TAU:
         rows.append((name, "Real", "input", "continuous", None, 0.0, UNITS[name], described(name)))
     for name, default, unit, description in parameter_table():
@@ -114,6 +162,8 @@ def native_variables() -> tuple[NativeVariable, ...]:
                 f"plant setting {name} has a default of type {type(default).__name__}; "
                 "the native plant supports float (Real) and bool (Boolean) settings only"
             )
+    if fmi_version == 3:
+        rows.append(("time", "Real", "independent", "continuous", None, 0.0, "s", "simulation time [s]"))
     return tuple(NativeVariable(name, vr, *row) for vr, (name, *row) in enumerate(rows))
 
 
@@ -124,10 +174,12 @@ def _with_unit(description: str, unit: str) -> str:
 # -- modelDescription.xml -------------------------------------------------------------------
 
 
-def _guid(variables: Sequence[NativeVariable], source: str) -> str:
-    """A GUID that changes whenever the interface or the C source changes (and only then)."""
-    digest = hashlib.sha256((repr(variables) + source).encode("utf-8")).hexdigest()
-    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"auv-cosim:{MODEL_IDENTIFIER}:{digest}")) + "}"
+def _guid(variables: Sequence[NativeVariable], sources: Iterable[Path]) -> str:
+    """A GUID that changes whenever the interface or a C source changes (and only then)."""
+    h = hashlib.sha256(repr(variables).encode("utf-8"))
+    for path in sources:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"auv-cosim:{MODEL_IDENTIFIER}:{h.hexdigest()}")) + "}"
 
 
 def _start_text(value: float | bool) -> str:
@@ -136,40 +188,53 @@ def _start_text(value: float | bool) -> str:
     return repr(float(value))
 
 
-def model_description_xml(variables: Sequence[NativeVariable], guid: str) -> bytes:
-    """The FMI 2.0 ``modelDescription.xml`` of the native plant."""
-    root = ET.Element(
-        "fmiModelDescription",
-        {
-            "fmiVersion": "2.0",
-            "modelName": MODEL_IDENTIFIER,
-            "guid": guid,
-            "description": "6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters), native C; "
-            "fixed-step RK4 with tau held over each communication step",
-            "generationTool": "auv-cosim cosim.build.native_plant",
-            "variableNamingConvention": "structured",
-            "numberOfEventIndicators": "0",
-        },
-    )
-    co_simulation = ET.SubElement(
-        root,
-        "CoSimulation",
-        {
-            "modelIdentifier": MODEL_IDENTIFIER,
-            "needsExecutionTool": "false",
-            "canHandleVariableCommunicationStepSize": "true",
-            "canInterpolateInputs": "false",
-            "maxOutputDerivativeOrder": "0",
-            "canRunAsynchronuously": "false",
-            "canBeInstantiatedOnlyOncePerProcess": "false",
-            "canNotUseMemoryManagementFunctions": "false",
-            "canGetAndSetFMUstate": "true",
-            "canSerializeFMUstate": "true",
-            "providesDirectionalDerivative": "false",
-        },
-    )
-    source_files = ET.SubElement(co_simulation, "SourceFiles")
-    ET.SubElement(source_files, "File", {"name": SOURCE.name})
+_DESCRIPTION = {
+    "CoSimulation": "6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters), native C; "
+                    "fixed-step RK4 with tau held over each communication step",
+    "ModelExchange": "6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters), native C; "
+                     "model exchange: continuous states eta, nu and their derivatives, no events",
+}
+
+
+def _interface_attributes(fmi_version: int, interface: str) -> dict[str, str]:
+    identifier = INTERFACES[interface]
+    if fmi_version == 2:
+        common = {"modelIdentifier": identifier, "needsExecutionTool": "false",
+                  "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
+                  "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+                  "providesDirectionalDerivative": "false"}
+        if interface == "ModelExchange":
+            return {**common, "completedIntegratorStepNotNeeded": "true"}
+        return {**common, "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+                "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false"}
+    common = {"modelIdentifier": identifier, "needsExecutionTool": "false",
+              "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+              "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false"}
+    if interface == "ModelExchange":
+        return {**common, "needsCompletedIntegratorStep": "false"}
+    return {**common, "canHandleVariableCommunicationStepSize": "true", "maxOutputDerivativeOrder": "0",
+            "hasEventMode": "false"}
+
+
+def model_description_xml(variables: Sequence[NativeVariable], guid: str, fmi_version: int = 2,
+                          interface: str = "CoSimulation") -> bytes:
+    """The ``modelDescription.xml`` of the native plant (FMI 2.0 or 3.0, co-simulation or
+    model exchange)."""
+    _check_interface(fmi_version, interface)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0" if fmi_version == 2 else "3.0",
+        "modelName": INTERFACES[interface],
+        "guid" if fmi_version == 2 else "instantiationToken": guid,
+        "description": _DESCRIPTION[interface],
+        "generationTool": "auv-cosim cosim.build.native_plant",
+        "variableNamingConvention": "structured",
+        **({"numberOfEventIndicators": "0"} if fmi_version == 2 else {}),
+    })
+    element = ET.SubElement(root, interface, _interface_attributes(fmi_version, interface))
+    if fmi_version == 2:
+        source_files = ET.SubElement(element, "SourceFiles")
+        for path in _c_files(fmi_version):
+            ET.SubElement(source_files, "File", {"name": path.name})
     units = ET.SubElement(root, "UnitDefinitions")
     for unit in sorted({unit_name(v.unit) for v in variables if v.unit}):
         ET.SubElement(ET.SubElement(units, "Unit", {"name": unit}), "BaseUnit",
@@ -183,45 +248,94 @@ def model_description_xml(variables: Sequence[NativeVariable], guid: str) -> byt
         ET.SubElement(categories, "Category", {"name": name, "description": description})
 
     model_variables = ET.SubElement(root, "ModelVariables")
+    refer = _indices(variables) if fmi_version == 2 else {v.name: str(v.value_reference) for v in variables}
     for v in variables:
-        attributes = {
-            "name": v.name,
-            "valueReference": str(v.value_reference),
-            "description": v.description,
-            "causality": v.causality,
-            "variability": v.variability,
-        }
+        attributes = {"name": v.name, "valueReference": str(v.value_reference), "description": v.description,
+                      "causality": v.causality, "variability": v.variability}
         if v.initial is not None:
             attributes["initial"] = v.initial
-        scalar = ET.SubElement(model_variables, "ScalarVariable", attributes)
-        type_attributes = {}
+        typed = {}
         if v.type == "Real" and v.unit:
-            type_attributes["unit"] = unit_name(v.unit)
-        if v.initial != "calculated":
-            type_attributes["start"] = _start_text(v.start)
-        ET.SubElement(scalar, v.type, type_attributes)
-
-    # Outputs at t_k are the state at t_k: they depend on no input. In
-    # initialization mode each output is its initial-state parameter (eta.x = eta0.x, ...).
-    index = {v.name: i for i, v in enumerate(variables, start=1)}
-    initial_state = dict(zip(ETA + NU, ETA0 + NU0))
-    structure = ET.SubElement(root, "ModelStructure")
-    outputs = ET.SubElement(structure, "Outputs")
-    initial_unknowns = ET.SubElement(structure, "InitialUnknowns")
-    for v in variables:
-        if v.causality == "output":
-            ET.SubElement(outputs, "Unknown", {"index": str(index[v.name]), "dependencies": ""})
-            ET.SubElement(initial_unknowns, "Unknown",
-                          {"index": str(index[v.name]), "dependencies": str(index[initial_state[v.name]])})
+            typed["unit"] = unit_name(v.unit)
+        if v.initial not in ("calculated", None) or v.causality == "input":
+            typed["start"] = _start_text(v.start)
+        if v.derivative_of:
+            typed["derivative"] = refer[v.derivative_of]
+        if fmi_version == 2:
+            ET.SubElement(ET.SubElement(model_variables, "ScalarVariable", attributes), v.type, typed)
+        else:
+            ET.SubElement(model_variables, "Float64" if v.type == "Real" else v.type, {**attributes, **typed})
+    _model_structure(root, variables, refer, fmi_version)
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-# -- the C header ---------------------------------------------------------------------------
+def _indices(variables: Sequence[NativeVariable]) -> dict[str, str]:
+    return {v.name: str(i) for i, v in enumerate(variables, start=1)}
+
+
+def _model_structure(root: ET.Element, variables: Sequence[NativeVariable], refer: dict[str, str],
+                     fmi_version: int) -> None:
+    """Outputs at t_k are the state at t_k: they depend on no input; in initialization mode each
+    is its initial-state parameter (eta.x = eta0.x, ...). A state derivative depends on the
+    states and the inputs; at initialization on every known (no ``dependencies``)."""
+    initial_state = dict(zip(ETA + NU, ETA0 + NU0))
+    outputs = [v for v in variables if v.causality == "output"]
+    derivatives = [v for v in variables if v.derivative_of]
+    sources = " ".join(refer[v.name] for v in variables if v.causality == "output" or v.causality == "input")
+    structure = ET.SubElement(root, "ModelStructure")
+    if fmi_version == 2:
+        outs = ET.SubElement(structure, "Outputs")
+        for v in outputs:
+            ET.SubElement(outs, "Unknown", {"index": refer[v.name], "dependencies": ""})
+        if derivatives:
+            ders = ET.SubElement(structure, "Derivatives")
+            for v in derivatives:
+                ET.SubElement(ders, "Unknown", {"index": refer[v.name], "dependencies": sources})
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for v in sorted(outputs + derivatives, key=lambda v: int(refer[v.name])):
+            ET.SubElement(initial, "Unknown", {"index": refer[v.name]} if v.derivative_of else
+                          {"index": refer[v.name], "dependencies": refer[initial_state[v.name]]})
+        return
+    for v in outputs:
+        ET.SubElement(structure, "Output", {"valueReference": refer[v.name], "dependencies": ""})
+    for v in derivatives:
+        ET.SubElement(structure, "ContinuousStateDerivative", {"valueReference": refer[v.name],
+                                                               "dependencies": sources})
+    for v in outputs + derivatives:
+        ET.SubElement(structure, "InitialUnknown", {"valueReference": refer[v.name]} if v.derivative_of else
+                      {"valueReference": refer[v.name], "dependencies": refer[initial_state[v.name]]})
+
+
+def _build_description(fmi_version: int, interface: str) -> bytes:
+    """``sources/buildDescription.xml`` of an FMI 3.0 source FMU."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    configuration = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": INTERFACES[interface]})
+    source_set = ET.SubElement(configuration, "SourceFileSet", {"language": "C99"})
+    for path in _c_files(fmi_version):
+        ET.SubElement(source_set, "SourceFile", {"name": path.name})
+    ET.SubElement(configuration, "Library", {"name": "m"})
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+# -- the C headers --------------------------------------------------------------------------
 
 
 def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_text(text: str, indent: str) -> str:
+    """A C string literal of ``text``, split into adjacent literals of lines within 120 characters."""
+    chunks, line = [], ""
+    for word in text.split(" "):
+        if line and len(line) + len(word) > 100:
+            chunks.append(line)
+            line = ""
+        line += word + " "
+    chunks.append(line[:-1])
+    return ("\n" + indent).join(_c_string(chunk) for chunk in chunks)
 
 
 def _c_identifier(name: str) -> str:
@@ -236,26 +350,34 @@ def _first(variables: Iterable[NativeVariable], names: Sequence[str]) -> int:
     return refs[0]
 
 
-def variables_header(variables: Sequence[NativeVariable], guid: str) -> str:
-    """``auv_plant_variables.h``: value references, names and start values for ``auv_plant.c``."""
-    reals = [v for v in variables if v.type == "Real"]
+def variables_header(variables: Sequence[NativeVariable], guid: str, interface: str = "CoSimulation") -> str:
+    """``auv_plant_variables.h``: value references, names and start values for the C sources."""
+    reals = [v for v in variables if v.type == "Real" and v.causality != "independent"]
     booleans = [v for v in variables if v.type == "Boolean"]
+    time = [v.value_reference for v in variables if v.causality == "independent"]
+    derivatives = [v.name for v in variables if v.derivative_of]
     vehicle = [name for name, *_ in parameter_table()]
     if [v.value_reference for v in reals] != list(range(len(reals))):
         raise NativeBuildError("Real value references must be 0, 1, 2, ...")
     first_parameter = min(v.value_reference for v in reals if v.causality == "parameter")
+    first_input = min(v.value_reference for v in reals if v.causality == "input")
     lines = [
         f"/* {HEADER_NAME}: generated by cosim/build/native_plant.py from auv_model.parameter_table(),",
         " * auv_model.settings_table() and fmu_src.interface. Do not edit. */",
         "#ifndef AUV_PLANT_VARIABLES_H",
         "#define AUV_PLANT_VARIABLES_H",
         "",
-        f"#define AUV_MODEL_IDENTIFIER {_c_string(MODEL_IDENTIFIER)}",
+        f"#define AUV_MODEL_IDENTIFIER {_c_string(INTERFACES[interface])}",
         f"#define AUV_GUID {_c_string(guid)}",
+        f"#define AUV_INTERFACE {'FMU_MODEL_EXCHANGE' if interface == 'ModelExchange' else 'FMU_CO_SIMULATION'}",
         "",
         "/* Real value references, by group */",
         f"#define AUV_VR_STATE {_first(variables, ETA + NU)} /* outputs eta.x ... nu.r: the state x = [eta, nu] */",
         f"#define AUV_N_STATE {len(ETA + NU)}",
+        f"#define AUV_VR_DERIVATIVE {_first(variables, derivatives) if derivatives else len(reals)}"
+        " /* der(eta.x) ... der(nu.r) (model exchange) */",
+        f"#define AUV_N_DERIVATIVE {len(derivatives)}",
+        f"#define AUV_VR_INPUT {first_input} /* the inputs; every Real before them is computed */",
         f"#define AUV_VR_TAU {_first(variables, TAU)} /* inputs tau.X, tau.M, tau.N */",
         f"#define AUV_N_TAU {len(TAU)}",
         f"#define AUV_VR_PARAMETER {first_parameter} /* every Real from here on is a fixed parameter */",
@@ -263,6 +385,7 @@ def variables_header(variables: Sequence[NativeVariable], guid: str) -> str:
         f"#define AUV_N_VEHICLE {len(vehicle)}",
         f"#define AUV_VR_STATE0 {_first(variables, ETA0 + NU0)} /* eta0.x ... nu0.r: the initial state */",
         f"#define AUV_N_REAL {len(reals)}",
+        f"#define AUV_VR_TIME {time[0] if time else -1} /* the independent variable (FMI 3.0), -1 if none */",
         "",
         "/* Boolean value references */",
         f"#define AUV_VR_BOOLEAN {booleans[0].value_reference if booleans else len(reals)}",
@@ -287,6 +410,80 @@ def variables_header(variables: Sequence[NativeVariable], guid: str) -> str:
     return "\n".join(lines)
 
 
+#: The rule kinds the C plant checks (a Boolean is always a Boolean there), with their C names.
+_C_KINDS = {rules.FINITE: 1, rules.POSITIVE: 2, rules.NOT_POSITIVE: 3, rules.FINITE_POSITIVE: 4,
+            rules.SYMMETRIC: 5, rules.POSITIVE_DEFINITE: 6, rules.POSITIVE_SEMIDEFINITE: 7, rules.ZERO_WHEN: 8}
+_C_MATRICES = {"": 0, "mass": 1, "linear_damping": 2}
+#: The fields each kind's message fills, in the order the C code passes them.
+_FIELDS = {rules.SYMMETRIC: ["values"], rules.POSITIVE_DEFINITE: ["smallest"],
+           rules.POSITIVE_SEMIDEFINITE: ["smallest"], rules.ZERO_WHEN: ["names", "values"]}
+
+
+def _c_format(rule: rules.Rule) -> str:
+    """The rule's message as a printf format of string arguments ("{name}" -> "%s", "%" -> "%%")."""
+    out, fields = [], []
+    for literal, field, spec, conversion in string.Formatter().parse(rule.message):
+        out.append(literal.replace("%", "%%"))
+        if field is not None:
+            if spec or conversion:
+                raise NativeBuildError(f"rule message {rule.message!r}: {{{field}}} must be plain for the C plant")
+            out.append("%s")
+            fields.append(field)
+    expected = _FIELDS.get(rule.kind, ["name", "value"])
+    if fields != expected:
+        raise NativeBuildError(f"rule message {rule.message!r} fills {fields}; the C plant fills {expected}")
+    return "".join(out)
+
+
+def rules_header(variables: Sequence[NativeVariable]) -> str:
+    """``auv_plant_rules.h``: the rule tables of :mod:`auv_model.parameters` for ``auv_plant.c``,
+    each parameter named by its value reference."""
+    by_name = {v.name: v.value_reference for v in variables}
+    initial_state = ETA0 + NU0
+    groups = ((0, rules.VEHICLE_RULES, None), (1, rules.SETTING_RULES, None),
+              (2, rules.INITIAL_STATE_RULES, initial_state))
+    lines = [
+        f"/* {RULES_HEADER_NAME}: generated by cosim/build/native_plant.py from the rule tables of",
+        " * auv_model.parameters (VEHICLE_RULES, SETTING_RULES, INITIAL_STATE_RULES). Do not edit. */",
+        "#ifndef AUV_PLANT_RULES_H",
+        "#define AUV_PLANT_RULES_H",
+        "",
+        *[f"#define AUV_RULE_{kind.upper()} {code}" for kind, code in _C_KINDS.items()],
+        *[f"#define AUV_MATRIX_{name.upper()} {code}" for name, code in _C_MATRICES.items() if name],
+        f"#define AUV_MATRICES {len(_C_MATRICES)}",
+        "#define AUV_RULE_GROUPS 3 /* the vehicle parameters, the settings, the initial state */",
+        "",
+        "/* A rule: a matrix rule of a group is checked once the group's values pass their rules, and",
+        " * only while the rules before it on the same matrix hold. `refs` are Real value references;",
+        " * `condition`, the Boolean one of a zero_when rule; `format` takes string arguments. */",
+        "typedef struct {",
+        "    int group, kind, matrix;",
+        "    double tolerance;",
+        "    int condition, n;",
+        "    const int *refs;",
+        "    const char *format;",
+        "} AuvRule;",
+        "",
+    ]
+    entries = []
+    for group, table, index_names in groups:
+        for rule in table:
+            if rule.kind not in _C_KINDS:
+                continue  # BOOLEAN: the C plant's Booleans are Booleans
+            names = [index_names[int(n)] for n in rule.names] if index_names else list(rule.names)
+            refs = [by_name[n] for n in names]
+            array = f"AUV_RULE_REFS_{len(entries)}"
+            numbers = [", ".join(map(str, refs[k:k + 16])) for k in range(0, len(refs), 16)] or ["-1"]
+            lines.append(f"static const int {array}[] = {{{(',' + chr(10) + '    ').join(numbers)}}};")
+            condition = by_name[rule.condition] if rule.condition else -1
+            entries.append(f"    {{{group}, AUV_RULE_{rule.kind.upper()}, {_C_MATRICES[rule.matrix]}, "
+                           f"{rule.tolerance!r}, {condition}, {len(refs)}, {array},\n"
+                           f"     {_c_text(_c_format(rule), '     ')}}},")
+    lines += ["", "static const AuvRule AUV_RULES[] = {", *entries, "};",
+              "#define AUV_N_RULES (sizeof AUV_RULES / sizeof AUV_RULES[0])", "", "#endif /* AUV_PLANT_RULES_H */", ""]
+    return "\n".join(lines)
+
+
 # -- compiling and packing ------------------------------------------------------------------
 
 
@@ -300,38 +497,56 @@ def native_compiler_available(compiler: str | None = None) -> bool:
     return compilers.compiler_available(compiler)
 
 
-def build_native_plant(out_dir: Path, compiler: str | None = None) -> Path:
-    """Build ``out_dir/AUVPlantC.fmu`` and return its path.
+def _c_files(fmi_version: int) -> tuple[Path, ...]:
+    return (*SOURCES, NATIVE / f"fmi{fmi_version}_functions.c")
+
+
+def build_native_plant(out_dir: Path, compiler: str | None = None, *, fmi_version: int = 2,
+                       interface: str = "CoSimulation") -> Path:
+    """Build ``out_dir/AUVPlantC.fmu`` (or with ``interface="ModelExchange"``
+    ``out_dir/AUVPlantC_ME.fmu``) for ``fmi_version`` 2 or 3 and return its path.
 
     ``compiler`` is the C compiler command (default ``$CC`` or ``gcc``). Raises
     :class:`NativeBuildError` if the compiler is missing or the compilation fails.
     """
+    _check_interface(fmi_version, interface)
     try:
-        binaries, suffix = compilers.fmi_platform()
+        binaries, suffix = compilers.fmi_platform(fmi_version)
         headers = compilers.fmi_headers()
     except compilers.CompilerError as exc:
         raise NativeBuildError(str(exc)) from None
-    source = SOURCE.read_text(encoding="utf-8")
-    variables = native_variables()
-    guid = _guid(variables, source)
+    identifier = INTERFACES[interface]
+    sources = _c_files(fmi_version)
+    variables = native_variables(fmi_version, interface)
+    guid = _guid(variables, (*sources, *HEADERS))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fmu_path = out_dir / f"{MODEL_IDENTIFIER}.fmu"
+    fmu_path = out_dir / f"{identifier}.fmu"
 
     with tempfile.TemporaryDirectory(prefix="auv_plant_c_") as tmp:
         work = Path(tmp)
-        header = work / HEADER_NAME
-        header.write_text(variables_header(variables, guid), encoding="utf-8")
+        generated = [work / HEADER_NAME, work / RULES_HEADER_NAME]
+        generated[0].write_text(variables_header(variables, guid, interface), encoding="utf-8")
+        generated[1].write_text(rules_header(variables), encoding="utf-8")
         try:
             library = compilers.compile_shared(
-                MODEL_IDENTIFIER, [SOURCE], flags=COMPILE_FLAGS, include_dirs=[headers, work],
-                libraries=["-lm"], depends=[header, *(headers / h for h in FMI2_HEADERS)], compiler=compiler,
+                identifier, sources, flags=COMPILE_FLAGS, include_dirs=[headers, work, NATIVE], libraries=["-lm"],
+                depends=[*generated, *HEADERS, *(headers / h for h in FMI_HEADERS[fmi_version])], compiler=compiler,
             )
         except compilers.CompilerError as exc:
             raise NativeBuildError(str(exc)) from None
         with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as fmu:
-            fmu.writestr("modelDescription.xml", model_description_xml(variables, guid))
-            fmu.write(library, f"binaries/{binaries}/{MODEL_IDENTIFIER}{suffix}")
-            fmu.write(SOURCE, f"sources/{SOURCE.name}")
-            fmu.write(header, f"sources/{HEADER_NAME}")
+            fmu.writestr("modelDescription.xml", model_description_xml(variables, guid, fmi_version, interface))
+            fmu.write(library, f"binaries/{binaries}/{identifier}{suffix}")
+            for path in (*sources, *HEADERS, *generated):
+                fmu.write(path, f"sources/{path.name}")
+            if fmi_version == 3:
+                fmu.writestr("sources/buildDescription.xml", _build_description(fmi_version, interface))
     return fmu_path
+
+
+def build_native_plants(out_dir: Path, compiler: str | None = None, *, fmi_version: int = 2) -> dict[str, Path]:
+    """Build both native plants of ``fmi_version`` into ``out_dir``: {model identifier: FMU}
+    (``AUVPlantC.fmu``, co-simulation, and ``AUVPlantC_ME.fmu``, model exchange)."""
+    return {identifier: build_native_plant(out_dir, compiler, fmi_version=fmi_version, interface=interface)
+            for interface, identifier in INTERFACES.items()}

@@ -1,0 +1,58 @@
+/* auv_plant.h: the mathematics of the native plant (auv_plant.c), apart from any FMI: the model
+ * of auv_model in the same operations and the same order, so that the native plant and the
+ * Python plant agree to the last bit. */
+#ifndef AUV_PLANT_H
+#define AUV_PLANT_H
+
+#include <stddef.h>
+
+#define N_DOF 6
+#define N_X 12 /* x = [eta, nu] */
+/* positions in x of the components the 5-DOF reduction removes, and of theta */
+#define X_PHI 3
+#define X_THETA 4
+#define X_P (N_DOF + 3)
+
+/* The coefficients of the model, built once from the parameters (AUVModel.__init__): the
+ * entries of M, D_L and M^-1 on their blocks (u), (p), (v, r), (w, q), in the order of
+ * auv_model.parameters.BLOCK_ENTRIES, and the quadratic damping coefficients. */
+typedef struct {
+    double M[10];
+    double D_L[10];
+    double d_quadratic[N_DOF];
+    double M_inv[10];
+    int five_dof;
+} PlantModel;
+
+/* The inputs of the model over a step: tau_a = (X, M, N). */
+typedef struct {
+    double tau[3];
+} PlantInputs;
+
+typedef enum { PLANT_OK, PLANT_SINGULAR } PlantResult;
+
+/* Build the model from the vehicle parameters (in the order of auv_model.parameter_table());
+ * 0 if M cannot be inverted. */
+int plant_build(PlantModel *model, const double vehicle[], int five_dof);
+
+/* x_dot of x = [eta, nu] (AUVModel.derivative_list); PLANT_SINGULAR at theta = +-90 deg. */
+PlantResult plant_derivative(const PlantModel *model, const double x[N_X], const PlantInputs *in, double x_dot[N_X]);
+
+/* One classical RK4 step of size h (integrators.rk4_step), x overwritten with the new state;
+ * on a singularity, *theta is the pitch angle of the offending stage. */
+PlantResult plant_rk4_step(const PlantModel *model, double x[N_X], const PlantInputs *in, double h, double *theta);
+
+/* n = max(1, ceil(h / max_substep * (1 - 1e-9))) (integrators.substep_count); 0 if too many. */
+long plant_substep_count(double h, double max_substep);
+
+/* The shortest text that reads back as x: fixed notation for 1e-5 <= |x| < 1e16, else an
+ * exponent (like Python's repr, without a trailing ".0"). */
+void plant_format_double(char *buf, size_t size, double x);
+
+/* Check the parameters against the rules of auv_model.parameters (auv_plant_rules.h, generated
+ * from its tables): `real` and `boolean` hold every variable by value reference (booleans from
+ * AUV_VR_BOOLEAN on); each broken rule is given to `report` as a message. The count of them. */
+int plant_check_parameters(const double real[], const int boolean[], void (*report)(void *context, const char *text),
+                           void *context);
+
+#endif /* AUV_PLANT_H */

@@ -1,0 +1,687 @@
+/*
+ * plant_fmu.c: the FMU side of the native plant: the model of the version-neutral core
+ * (fmu_core.h) over the mathematics of auv_plant.c. With fmi2_functions.c or fmi3_functions.c it
+ * is AUVPlantC, the co-simulation plant, or AUVPlantC_ME, the model-exchange plant: the same
+ * variables, parameters and checks as the pythonfmu plant AUVPlant (docs/model.md,
+ * docs/cosimulation.md); which one, and the value references, come from the generated header
+ * auv_plant_variables.h (written by cosim/build/native_plant.py from the Python tables).
+ *
+ * Co-simulation, a step from t to t + h: tau is held constant over the step (zero-order hold)
+ * and the state is advanced by n = max(1, ceil(h / max_substep * (1 - 1e-9))) equal classical
+ * RK4 substeps of h / n. The outputs at t_k are the state at t_k (no direct feedthrough).
+ *
+ * Model exchange: the continuous states are x = [eta, nu] (the outputs), their derivatives the
+ * variables der(eta.x) ... der(nu.r), computed from the states and inputs last set; there are no
+ * events and no event indicators.
+ *
+ * Errors (an error status, with a message through the host's logger naming the variable):
+ * invalid parameters at ExitInitializationMode (the rules of auv_model.parameters), non-finite
+ * inputs, a non-finite state and the theta = +-90 deg singularity in a step or a derivative. A
+ * failed step leaves the state and the outputs at their last valid values.
+ */
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "auv_plant.h"
+#include "auv_plant_variables.h"
+#include "fmu_core.h"
+
+#define STATE_MAGIC 0x43565541u /* "AUVC" */
+#define STATE_VERSION 2u
+#define DEGREES (180.0 / 3.14159265358979323846)
+
+typedef enum {
+    MODE_INSTANTIATED,
+    MODE_INITIALIZATION,
+    MODE_STEP_COMPLETE, /* co-simulation, after initialization */
+    MODE_EVENT,         /* model exchange */
+    MODE_CONTINUOUS,    /* model exchange */
+    MODE_TERMINATED,
+    MODE_ERROR
+} Mode;
+
+#define MODE_BIT(mode) (1u << (mode))
+#define RUNNING (MODE_BIT(MODE_STEP_COMPLETE) | MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))
+#define SETTABLE (MODE_BIT(MODE_INSTANTIATED) | MODE_BIT(MODE_INITIALIZATION) | RUNNING)
+
+/* Everything that makes up the FMU state: copied by GetFMUState, serialized as bytes. */
+typedef struct {
+    Mode mode;
+    double time;
+    double real[AUV_N_REAL];    /* every Real variable by value reference; the state outputs hold x */
+    int boolean[AUV_N_BOOLEAN]; /* every Boolean variable, by value reference - AUV_VR_BOOLEAN */
+    PlantModel model;           /* built at ExitInitializationMode */
+} PlantState;
+
+typedef struct {
+    FmuHost host; /* first: the per-standard files log through it */
+    int log_events;
+    PlantState s;
+} Plant;
+
+typedef struct {
+    unsigned int magic;
+    unsigned int version;
+    unsigned long long size;
+} StateHeader;
+
+/* "fmi2<name>" or "fmi3<name>" (a string literal) */
+#define fmi(name) (FMU_FMI_VERSION == 2 ? "fmi2" name : "fmi3" name)
+
+/* Errors are always reported; other messages only with logging switched on. */
+__attribute__((format(printf, 3, 4)))
+static void log_message(const Plant *plant, FmuStatus status, const char *format, ...) {
+    if (status == FMU_OK && !(plant->host.logging_on && plant->log_events)) return;
+    if (status == FMU_WARNING && !plant->host.logging_on) return;
+    va_list args;
+    va_start(args, format);
+    fmu_vlogf(&plant->host, status, format, args);
+    va_end(args);
+}
+
+#define LOG_ERROR(plant, ...) log_message((plant), FMU_ERROR, __VA_ARGS__)
+
+/* Log an error, put the instance into the error state and return FMU_ERROR. */
+__attribute__((format(printf, 2, 3)))
+static FmuStatus fail(Plant *plant, const char *format, ...) {
+    va_list args;
+    va_start(args, format);
+    fmu_vlogf(&plant->host, FMU_ERROR, format, args);
+    va_end(args);
+    plant->s.mode = MODE_ERROR;
+    return FMU_ERROR;
+}
+
+static const char *mode_name(Mode mode) {
+    switch (mode) {
+    case MODE_INSTANTIATED: return "instantiated";
+    case MODE_INITIALIZATION: return "initialization mode";
+    case MODE_STEP_COMPLETE: return "step mode";
+    case MODE_EVENT: return "event mode";
+    case MODE_CONTINUOUS: return "continuous-time mode";
+    case MODE_TERMINATED: return "terminated";
+    default: return "error state";
+    }
+}
+
+/* 1 if the instance is in a mode of `allowed`, else 0 after an error message (the mode kept) */
+static int check_mode(const Plant *plant, const char *function, unsigned int allowed) {
+    if (allowed & MODE_BIT(plant->s.mode)) return 1;
+    LOG_ERROR(plant, "%s is not allowed in %s", function, mode_name(plant->s.mode));
+    return 0;
+}
+
+static int in_block(unsigned int r, unsigned int first, unsigned int count) { return r >= first && r - first < count; }
+
+/* the independent variable time (FMI 3.0 only) */
+static int is_time(unsigned int r) { return AUV_VR_TIME >= 0 && r == (unsigned int)(AUV_VR_TIME + 0); }
+
+static int is_pre_initialization(const Plant *plant) {
+    return plant->s.mode == MODE_INSTANTIATED || plant->s.mode == MODE_INITIALIZATION;
+}
+
+static void set_defaults(PlantState *s) {
+    memset(s, 0, sizeof *s);
+    s->mode = MODE_INSTANTIATED;
+    memcpy(s->real, AUV_REAL_START, sizeof s->real);
+    memcpy(s->boolean, AUV_BOOLEAN_START, sizeof s->boolean);
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Instances                                                                                   */
+/* ------------------------------------------------------------------------------------------ */
+
+static void *instantiate(const FmuHost *host, FmuInterface interface, const char *token, const char *resources,
+                         bool visible) {
+    (void)resources, (void)visible;
+    const char *function = FMU_FMI_VERSION == 2 ? "fmi2Instantiate"
+                           : interface == FMU_MODEL_EXCHANGE ? "fmi3InstantiateModelExchange"
+                                                             : "fmi3InstantiateCoSimulation";
+    if (!host->instance_name[0]) {
+        fmu_logf(host, FMU_ERROR, "%s: the instance name must not be empty", function);
+        return NULL;
+    }
+    if (interface != AUV_INTERFACE) {
+        fmu_logf(host, FMU_ERROR, "%s: " AUV_MODEL_IDENTIFIER " supports %s only", function,
+                 AUV_INTERFACE == FMU_MODEL_EXCHANGE ? "model exchange" : "co-simulation");
+        return NULL;
+    }
+    if (token == NULL || strcmp(token, AUV_GUID) != 0) {
+        fmu_logf(host, FMU_ERROR, "%s: wrong %s (the modelDescription.xml does not belong to this binary)", function,
+                 FMU_FMI_VERSION == 2 ? "GUID" : "instantiation token");
+        return NULL;
+    }
+    Plant *plant = calloc(1, sizeof *plant);
+    if (plant == NULL) return NULL;
+    if (!fmu_host_copy(&plant->host, host)) {
+        free(plant);
+        return NULL;
+    }
+    plant->log_events = 1;
+    set_defaults(&plant->s);
+    log_message(plant, FMU_OK, "%s: %s", function, plant->host.instance_name);
+    return plant;
+}
+
+static void free_instance(void *instance) {
+    Plant *plant = instance;
+    fmu_host_free(&plant->host);
+    free(plant);
+}
+
+static FmuStatus set_debug_logging(void *instance, bool on, size_t n, const char *const categories[]) {
+    Plant *plant = instance;
+    plant->host.logging_on = on;
+    plant->log_events = n == 0;
+    for (size_t i = 0; i < n; i++) {
+        const char *category = categories[i];
+        if (category == NULL) continue;
+        if (strcmp(category, "logEvents") == 0 || strcmp(category, "logAll") == 0) {
+            plant->log_events = 1;
+        } else if (strcmp(category, "logStatusError") != 0 && strcmp(category, "logStatusWarning") != 0) {
+            LOG_ERROR(plant, "unknown log category \"%s\"; valid categories: logEvents, logStatusWarning, "
+                      "logStatusError, logAll", category);
+            return FMU_ERROR;
+        }
+    }
+    return FMU_OK;
+}
+
+static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double tolerance, double start,
+                                  bool stop_defined, double stop) {
+    Plant *plant = instance;
+    char a[40];
+    (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
+    const char *function = FMU_FMI_VERSION == 2 ? "fmi2SetupExperiment" : "fmi3EnterInitializationMode";
+    if (!check_mode(plant, function, MODE_BIT(MODE_INSTANTIATED))) return FMU_ERROR;
+    if (!isfinite(start)) {
+        plant_format_double(a, sizeof a, start);
+        LOG_ERROR(plant, "%s: the start time must be finite, got %s", function, a);
+        return FMU_ERROR;
+    }
+    plant->s.time = start;
+    return FMU_OK;
+}
+
+static FmuStatus enter_initialization_mode(void *instance) {
+    Plant *plant = instance;
+    if (!check_mode(plant, fmi("EnterInitializationMode"), MODE_BIT(MODE_INSTANTIATED))) return FMU_ERROR;
+    plant->s.mode = MODE_INITIALIZATION;
+    return FMU_OK;
+}
+
+static void report_problem(void *context, const char *text) { LOG_ERROR((const Plant *)context, "%s", text); }
+
+/* the model of the parameters as set; 0 after logging why not */
+static int build_model(const Plant *plant, PlantModel *model, const char *function, int *problems) {
+    *problems = plant_check_parameters(plant->s.real, plant->s.boolean, report_problem, (void *)plant);
+    if (*problems > 0) {
+        LOG_ERROR(plant, "%s: %d invalid parameter%s (see the messages above)", function, *problems,
+                  *problems == 1 ? "" : "s");
+        return 0;
+    }
+    if (!plant_build(model, &plant->s.real[AUV_VR_VEHICLE], plant->s.boolean[AUV_VR_FIVE_DOF - AUV_VR_BOOLEAN])) {
+        LOG_ERROR(plant, "%s: the mass matrix M is singular", function);
+        return 0;
+    }
+    return 1;
+}
+
+static FmuStatus exit_initialization_mode(void *instance) {
+    Plant *plant = instance;
+    PlantState *s = &plant->s;
+    int problems;
+    const char *function = fmi("ExitInitializationMode");
+    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION))) return FMU_ERROR;
+    if (!build_model(plant, &s->model, function, &problems)) {
+        s->mode = MODE_ERROR;
+        return FMU_ERROR;
+    }
+    /* x(t0) = [eta0, nu0] */
+    memcpy(&s->real[AUV_VR_STATE], &s->real[AUV_VR_STATE0], AUV_N_STATE * sizeof(double));
+    s->mode = AUV_INTERFACE == FMU_MODEL_EXCHANGE ? MODE_EVENT : MODE_STEP_COMPLETE;
+    return FMU_OK;
+}
+
+static FmuStatus terminate(void *instance) {
+    ((Plant *)instance)->s.mode = MODE_TERMINATED;
+    return FMU_OK;
+}
+
+static FmuStatus reset(void *instance) {
+    set_defaults(&((Plant *)instance)->s);
+    return FMU_OK;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Variables                                                                                   */
+/* ------------------------------------------------------------------------------------------ */
+
+/* the inputs as set, checked to be finite; 0 after logging which is not */
+static int inputs(Plant *plant, PlantInputs *in, const char *when) {
+    char a[40];
+    for (int j = 0; j < AUV_N_TAU; j++) {
+        in->tau[j] = plant->s.real[AUV_VR_TAU + j];
+        if (!isfinite(in->tau[j])) {
+            plant_format_double(a, sizeof a, in->tau[j]);
+            LOG_ERROR(plant, "input %s is not finite %s: got %s", AUV_REAL_NAMES[AUV_VR_TAU + j], when, a);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* x_dot at the state and inputs as set (model exchange); the model is built on demand in
+ * initialization mode. FMU_ERROR after logging why not. */
+static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *function) {
+    PlantModel built;
+    const PlantModel *model = &plant->s.model;
+    const double *x = &plant->s.real[is_pre_initialization(plant) ? AUV_VR_STATE0 : AUV_VR_STATE];
+    PlantInputs in;
+    char when[120], a[40], b[40];
+    int problems;
+    plant_format_double(a, sizeof a, plant->s.time);
+    snprintf(when, sizeof when, "at t = %s s", a);
+    if (is_pre_initialization(plant)) {
+        if (!build_model(plant, &built, function, &problems)) return FMU_ERROR;
+        model = &built;
+    }
+    if (!inputs(plant, &in, when)) return FMU_ERROR;
+    if (plant_derivative(model, x, &in, x_dot) != PLANT_OK) {
+        plant_format_double(b, sizeof b, x[X_THETA] * DEGREES);
+        LOG_ERROR(plant, "%s: pitch angle theta = %s deg %s is at the +-90 deg singularity of the zyx Euler-angle "
+                  "kinematics (T_Theta is undefined there)", function, b, when);
+        return FMU_ERROR;
+    }
+    for (int j = 0; j < N_X; j++) {
+        if (!isfinite(x_dot[j])) {
+            LOG_ERROR(plant, "%s: the derivative of %s is not finite %s (the state or an input left any physical "
+                      "range)", function, AUV_REAL_NAMES[AUV_VR_STATE + j], when);
+            return FMU_ERROR;
+        }
+    }
+    return FMU_OK;
+}
+
+static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, double values[]) {
+    Plant *plant = instance;
+    double x_dot[N_X];
+    int have_derivatives = 0;
+    for (size_t i = 0; i < n; i++) {
+        const unsigned int r = vr[i];
+        if (is_time(r)) {
+            values[i] = plant->s.time;
+        } else if (r >= AUV_N_REAL) {
+            LOG_ERROR(plant, "%s: unknown value reference %u", (FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64"), r);
+            return FMU_ERROR;
+        } else if (in_block(r, AUV_VR_STATE, AUV_N_STATE) && is_pre_initialization(plant)) {
+            /* before initialization the outputs show the initial state [eta0, nu0] */
+            values[i] = plant->s.real[AUV_VR_STATE0 + (r - AUV_VR_STATE)];
+        } else if (in_block(r, AUV_VR_DERIVATIVE, AUV_N_DERIVATIVE)) {
+            if (!have_derivatives && derivatives(plant, x_dot, FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64") != FMU_OK) return FMU_ERROR;
+            have_derivatives = 1;
+            values[i] = x_dot[r - AUV_VR_DERIVATIVE];
+        } else {
+            values[i] = plant->s.real[r];
+        }
+    }
+    return FMU_OK;
+}
+
+static FmuStatus set_float64(void *instance, const unsigned int vr[], size_t n, const double values[]) {
+    Plant *plant = instance;
+    const char *function = (FMU_FMI_VERSION == 2 ? "fmi2SetReal" : "fmi3SetFloat64");
+    if (!check_mode(plant, function, SETTABLE)) return FMU_ERROR;
+    for (size_t i = 0; i < n; i++) {
+        const unsigned int r = vr[i];
+        if (r >= AUV_N_REAL) {
+            LOG_ERROR(plant, "%s: unknown value reference %u", function, r);
+            return FMU_ERROR;
+        }
+        if (r < AUV_VR_INPUT) {
+            LOG_ERROR(plant, "%s: %s is %s and cannot be set", function, AUV_REAL_NAMES[r],
+                      r < AUV_VR_STATE + AUV_N_STATE ? "an output" : "a state derivative");
+            return FMU_ERROR;
+        }
+        if (r >= AUV_VR_PARAMETER && !is_pre_initialization(plant)) {
+            LOG_ERROR(plant, "%s: parameter %s has variability \"fixed\" and cannot be changed after initialization",
+                      function, AUV_REAL_NAMES[r]);
+            return FMU_ERROR;
+        }
+        plant->s.real[r] = values[i];
+    }
+    return FMU_OK;
+}
+
+static FmuStatus get_boolean(void *instance, const unsigned int vr[], size_t n, bool values[]) {
+    Plant *plant = instance;
+    for (size_t i = 0; i < n; i++) {
+        if (!in_block(vr[i], AUV_VR_BOOLEAN, AUV_N_BOOLEAN)) {
+            LOG_ERROR(plant, "%s: unknown value reference %u", fmi("GetBoolean"), vr[i]);
+            return FMU_ERROR;
+        }
+        values[i] = plant->s.boolean[vr[i] - AUV_VR_BOOLEAN] != 0;
+    }
+    return FMU_OK;
+}
+
+static FmuStatus set_boolean(void *instance, const unsigned int vr[], size_t n, const bool values[]) {
+    Plant *plant = instance;
+    const char *function = fmi("SetBoolean");
+    if (!check_mode(plant, function, SETTABLE)) return FMU_ERROR;
+    for (size_t i = 0; i < n; i++) {
+        if (!in_block(vr[i], AUV_VR_BOOLEAN, AUV_N_BOOLEAN)) {
+            LOG_ERROR(plant, "%s: unknown value reference %u", function, vr[i]);
+            return FMU_ERROR;
+        }
+        if (!is_pre_initialization(plant)) {
+            LOG_ERROR(plant, "%s: parameter %s has variability \"fixed\" and cannot be changed after initialization",
+                      function, AUV_BOOLEAN_NAMES[vr[i] - AUV_VR_BOOLEAN]);
+            return FMU_ERROR;
+        }
+        plant->s.boolean[vr[i] - AUV_VR_BOOLEAN] = values[i] ? 1 : 0;
+    }
+    return FMU_OK;
+}
+
+/* There are no variables of the other types. */
+static FmuStatus no_variables(void *instance, const char *function, size_t n, const unsigned int vr[]) {
+    if (n == 0) return FMU_OK;
+    LOG_ERROR((Plant *)instance, "%s: unknown value reference %u (this FMU has no variables of that type)", function,
+              vr[0]);
+    return FMU_ERROR;
+}
+
+#define NO_VARIABLES(kind, ctype, get2, get3, set2, set3)                                                          \
+    static FmuStatus get_##kind(void *instance, const unsigned int vr[], size_t n, ctype values[]) {               \
+        (void)values;                                                                                              \
+        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" get2 : "fmi3" get3, n, vr);                                  \
+    }                                                                                                              \
+    static FmuStatus set_##kind(void *instance, const unsigned int vr[], size_t n, const ctype values[]) {         \
+        (void)values;                                                                                              \
+        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" set2 : "fmi3" set3, n, vr);                                  \
+    }
+typedef const char *text;
+NO_VARIABLES(int32, int32_t, "GetInteger", "GetInt32", "SetInteger", "SetInt32")
+NO_VARIABLES(int64, int64_t, "GetInt64", "GetInt64", "SetInt64", "SetInt64")
+NO_VARIABLES(uint64, uint64_t, "GetUInt64", "GetUInt64", "SetUInt64", "SetUInt64")
+NO_VARIABLES(string, text, "GetString", "GetString", "SetString", "SetString")
+
+/* ------------------------------------------------------------------------------------------ */
+/* FMU state                                                                                   */
+/* ------------------------------------------------------------------------------------------ */
+
+static FmuStatus get_state(void *instance, void **state) {
+    Plant *plant = instance;
+    PlantState *copy = *state;
+    if (copy == NULL && (copy = malloc(sizeof *copy)) == NULL) {
+        LOG_ERROR(plant, "%s: out of memory", fmi("GetFMUstate"));
+        return FMU_ERROR;
+    }
+    *copy = plant->s;
+    *state = copy;
+    return FMU_OK;
+}
+
+static FmuStatus set_state(void *instance, void *state) {
+    Plant *plant = instance;
+    if (state == NULL) {
+        LOG_ERROR(plant, "%s: the FMU state is NULL", fmi("SetFMUstate"));
+        return FMU_ERROR;
+    }
+    plant->s = *(const PlantState *)state;
+    return FMU_OK;
+}
+
+static FmuStatus free_state(void *instance, void **state) {
+    (void)instance;
+    free(*state);
+    *state = NULL;
+    return FMU_OK;
+}
+
+static FmuStatus serialized_size(void *instance, void *state, size_t *size) {
+    (void)instance, (void)state;
+    *size = sizeof(StateHeader) + sizeof(PlantState);
+    return FMU_OK;
+}
+
+static FmuStatus serialize(void *instance, void *state, unsigned char bytes[], size_t size) {
+    Plant *plant = instance;
+    StateHeader header = {STATE_MAGIC, STATE_VERSION, sizeof(PlantState)};
+    if (state == NULL || bytes == NULL || size < sizeof header + sizeof(PlantState)) {
+        LOG_ERROR(plant, "%s: needs a state and a buffer of %lu bytes, got %lu bytes", fmi("SerializeFMUstate"),
+                  (unsigned long)(sizeof header + sizeof(PlantState)), (unsigned long)size);
+        return FMU_ERROR;
+    }
+    memcpy(bytes, &header, sizeof header);
+    memcpy(bytes + sizeof header, state, sizeof(PlantState));
+    return FMU_OK;
+}
+
+static FmuStatus deserialize(void *instance, const unsigned char bytes[], size_t size, void **state) {
+    Plant *plant = instance;
+    StateHeader header;
+    const char *function = FMU_FMI_VERSION == 2 ? "fmi2DeSerializeFMUstate" : "fmi3DeserializeFMUState";
+    if (bytes == NULL || size != sizeof header + sizeof(PlantState)) {
+        LOG_ERROR(plant, "%s: expected %lu bytes, got %lu", function,
+                  (unsigned long)(sizeof header + sizeof(PlantState)), (unsigned long)size);
+        return FMU_ERROR;
+    }
+    memcpy(&header, bytes, sizeof header);
+    if (header.magic != STATE_MAGIC || header.version != STATE_VERSION || header.size != sizeof(PlantState)) {
+        LOG_ERROR(plant, "%s: the bytes are not a serialized " AUV_MODEL_IDENTIFIER " state of this build", function);
+        return FMU_ERROR;
+    }
+    PlantState *copy = *state;
+    if (copy == NULL && (copy = malloc(sizeof *copy)) == NULL) {
+        LOG_ERROR(plant, "%s: out of memory", function);
+        return FMU_ERROR;
+    }
+    memcpy(copy, bytes + sizeof header, sizeof(PlantState));
+    *state = copy;
+    return FMU_OK;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Co-simulation                                                                               */
+/* ------------------------------------------------------------------------------------------ */
+
+static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *terminate_, bool *early) {
+    Plant *plant = instance;
+    PlantState *s = &plant->s;
+    PlantInputs in;
+    double x[N_X];
+    char a[40], b[40], d[40], when[80];
+    (void)event, (void)terminate_, (void)early;
+    const char *function = fmi("DoStep");
+
+    if (!check_mode(plant, function, MODE_BIT(MODE_STEP_COMPLETE))) return FMU_ERROR;
+    plant_format_double(a, sizeof a, t);
+    plant_format_double(b, sizeof b, h);
+    if (!(h > 0.0 && isfinite(h)))
+        return fail(plant, "%s at t = %s s: the communication step size must be a finite number > 0, got %s",
+                    function, a, b);
+    snprintf(when, sizeof when, "at t = %s s", a);
+    if (!inputs(plant, &in, when)) { /* zero-order hold of tau = [X, 0, 0, 0, M, N] over the step */
+        s->mode = MODE_ERROR;
+        return FMU_ERROR;
+    }
+    const long n = plant_substep_count(h, s->real[AUV_VR_MAX_SUBSTEP]);
+    if (n == 0)
+        return fail(plant, "%s at t = %s s: step size h = %s s needs too many substeps of max_substep", function, a, b);
+    const double dt = h / (double)n;
+
+    memcpy(x, &s->real[AUV_VR_STATE], sizeof x);
+    for (long i = 0; i < n; i++) {
+        double theta = 0.0;
+        if (plant_rk4_step(&s->model, x, &in, dt, &theta) != PLANT_OK) {
+            plant_format_double(d, sizeof d, theta * DEGREES);
+            plant_format_double(b, sizeof b, t + (double)i * dt);
+            return fail(plant, "pitch angle theta = %s deg at t = %s s is at the +-90 deg singularity of the zyx "
+                        "Euler-angle kinematics (T_Theta is undefined there)", d, b);
+        }
+    }
+    for (int j = 0; j < N_X; j++) {
+        if (!isfinite(x[j]))
+            return fail(plant, "integration from t = %s s over %s s gave a non-finite state (%s is %s)", a, b,
+                        AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf");
+    }
+    memcpy(&s->real[AUV_VR_STATE], x, sizeof x);
+    s->time = t + h;
+    return FMU_OK;
+}
+
+static FmuStatus last_successful_time(void *instance, double *time) {
+    *time = ((Plant *)instance)->s.time;
+    return FMU_OK;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Model exchange                                                                              */
+/* ------------------------------------------------------------------------------------------ */
+
+#define AFTER_INITIALIZATION (MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS) | MODE_BIT(MODE_TERMINATED))
+
+static FmuStatus enter_event_mode(void *instance) {
+    Plant *plant = instance;
+    if (!check_mode(plant, fmi("EnterEventMode"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS)))
+        return FMU_ERROR;
+    plant->s.mode = MODE_EVENT;
+    return FMU_OK;
+}
+
+/* no discrete states, no time events: nothing to update */
+static FmuStatus update_discrete_states(void *instance, bool *update_again, bool *terminate_, bool *nominals_changed,
+                                        bool *values_changed, bool *next_time_defined, double *next_time) {
+    Plant *plant = instance;
+    if (!check_mode(plant, (FMU_FMI_VERSION == 2 ? "fmi2NewDiscreteStates" : "fmi3UpdateDiscreteStates"),
+                    MODE_BIT(MODE_EVENT)))
+        return FMU_ERROR;
+    *update_again = *terminate_ = *nominals_changed = *values_changed = *next_time_defined = false;
+    *next_time = 0.0;
+    return FMU_OK;
+}
+
+static FmuStatus enter_continuous_time_mode(void *instance) {
+    Plant *plant = instance;
+    if (!check_mode(plant, fmi("EnterContinuousTimeMode"), MODE_BIT(MODE_EVENT))) return FMU_ERROR;
+    plant->s.mode = MODE_CONTINUOUS;
+    return FMU_OK;
+}
+
+static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate_) {
+    Plant *plant = instance;
+    if (!check_mode(plant, fmi("CompletedIntegratorStep"), MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
+    *enter_event = *terminate_ = false;
+    return FMU_OK;
+}
+
+static FmuStatus set_time(void *instance, double time) {
+    Plant *plant = instance;
+    char a[40];
+    if (!check_mode(plant, fmi("SetTime"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
+    if (!isfinite(time)) {
+        plant_format_double(a, sizeof a, time);
+        LOG_ERROR(plant, "%s: the time must be finite, got %s", fmi("SetTime"), a);
+        return FMU_ERROR;
+    }
+    plant->s.time = time;
+    return FMU_OK;
+}
+
+static int check_count(const Plant *plant, const char *function, size_t n, size_t expected, const char *what) {
+    if (n == expected) return 1;
+    LOG_ERROR(plant, "%s: %zu %s given, the FMU has %zu", function, n, what, expected);
+    return 0;
+}
+
+static FmuStatus set_continuous_states(void *instance, const double x[], size_t nx) {
+    Plant *plant = instance;
+    const char *function = fmi("SetContinuousStates");
+    if (!check_mode(plant, function, MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
+    if (!check_count(plant, function, nx, N_X, "continuous states")) return FMU_ERROR;
+    memcpy(&plant->s.real[AUV_VR_STATE], x, N_X * sizeof *x);
+    return FMU_OK;
+}
+
+static FmuStatus get_continuous_states(void *instance, double x[], size_t nx) {
+    Plant *plant = instance;
+    const char *function = fmi("GetContinuousStates");
+    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION) | AFTER_INITIALIZATION)) return FMU_ERROR;
+    if (!check_count(plant, function, nx, N_X, "continuous states")) return FMU_ERROR;
+    memcpy(x, &plant->s.real[is_pre_initialization(plant) ? AUV_VR_STATE0 : AUV_VR_STATE], N_X * sizeof *x);
+    return FMU_OK;
+}
+
+static FmuStatus get_derivatives(void *instance, double dx[], size_t nx) {
+    Plant *plant = instance;
+    const char *function = (FMU_FMI_VERSION == 2 ? "fmi2GetDerivatives" : "fmi3GetContinuousStateDerivatives");
+    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION) | AFTER_INITIALIZATION)) return FMU_ERROR;
+    if (!check_count(plant, function, nx, N_X, "state derivatives")) return FMU_ERROR;
+    return derivatives(plant, dx, function);
+}
+
+static FmuStatus get_nominals(void *instance, double nominals[], size_t nx) {
+    Plant *plant = instance;
+    if (!check_count(plant, fmi("GetNominalsOfContinuousStates"), nx, N_X, "nominals")) return FMU_ERROR;
+    for (size_t i = 0; i < nx; i++) nominals[i] = 1.0;
+    return FMU_OK;
+}
+
+static FmuStatus get_event_indicators(void *instance, double z[], size_t nz) {
+    (void)z;
+    return check_count(instance, fmi("GetEventIndicators"), nz, 0, "event indicators") ? FMU_OK : FMU_ERROR;
+}
+
+static FmuStatus number_of_continuous_states(void *instance, size_t *nx) {
+    (void)instance;
+    *nx = N_X;
+    return FMU_OK;
+}
+
+static FmuStatus number_of_event_indicators(void *instance, size_t *nz) {
+    (void)instance;
+    *nz = 0;
+    return FMU_OK;
+}
+
+const FmuModel FMU_MODEL = {
+    .instantiate = instantiate,
+    .free_instance = free_instance,
+    .set_debug_logging = set_debug_logging,
+    .setup_experiment = setup_experiment,
+    .enter_initialization_mode = enter_initialization_mode,
+    .exit_initialization_mode = exit_initialization_mode,
+    .terminate = terminate,
+    .reset = reset,
+    .get_float64 = get_float64, .set_float64 = set_float64,
+    .get_int32 = get_int32, .set_int32 = set_int32,
+    .get_int64 = get_int64, .set_int64 = set_int64,
+    .get_uint64 = get_uint64, .set_uint64 = set_uint64,
+    .get_boolean = get_boolean, .set_boolean = set_boolean,
+    .get_string = get_string, .set_string = set_string,
+    .get_state = get_state,
+    .set_state = set_state,
+    .free_state = free_state,
+    .serialized_size = serialized_size,
+    .serialize = serialize,
+    .deserialize = deserialize,
+    .do_step = do_step,
+    .last_successful_time = last_successful_time,
+    .enter_event_mode = enter_event_mode,
+    .update_discrete_states = update_discrete_states,
+    .enter_continuous_time_mode = enter_continuous_time_mode,
+    .completed_integrator_step = completed_integrator_step,
+    .set_time = set_time,
+    .set_continuous_states = set_continuous_states,
+    .get_continuous_states = get_continuous_states,
+    .get_derivatives = get_derivatives,
+    .get_nominals = get_nominals,
+    .get_event_indicators = get_event_indicators,
+    .number_of_continuous_states = number_of_continuous_states,
+    .number_of_event_indicators = number_of_event_indicators,
+};
