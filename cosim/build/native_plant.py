@@ -56,6 +56,7 @@ __all__ = [
     "NativeBuildError",
     "NativeVariable",
     "build_native_plant",
+    "build_native_plant_set",
     "build_native_plants",
     "compiler_command",
     "model_description_xml",
@@ -550,3 +551,14 @@ def build_native_plants(out_dir: Path, compiler: str | None = None, *, fmi_versi
     (``AUVPlantC.fmu``, co-simulation, and ``AUVPlantC_ME.fmu``, model exchange)."""
     return {identifier: build_native_plant(out_dir, compiler, fmi_version=fmi_version, interface=interface)
             for interface, identifier in INTERFACES.items()}
+
+
+def build_native_plant_set(folder: Path, fmi_versions: Iterable[int] = (2,), *, fmi3_folder: str = "fmi3",
+                           compiler: str | None = None) -> Path:
+    """Both native plants of each of ``fmi_versions`` in the layout of a build folder: the FMI 2.0
+    ones in ``folder``, the FMI 3.0 ones in ``folder/<fmi3_folder>``. Returns the FMI 2.0
+    ``AUVPlantC.fmu`` (it is always built)."""
+    folder = Path(folder)
+    for fmi_version in sorted({2, *fmi_versions}):
+        build_native_plants(folder if fmi_version == 2 else folder / fmi3_folder, compiler, fmi_version=fmi_version)
+    return folder / f"{MODEL_IDENTIFIER}.fmu"

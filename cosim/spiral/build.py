@@ -28,7 +28,7 @@ import controller
 import fmu_src
 import cosim.build
 from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all
-from cosim.build.native_plant import NativeBuildError, build_native_plant
+from cosim.build.native_plant import NativeBuildError, build_native_plant_set
 
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
@@ -138,7 +138,7 @@ def build_project(out_dir: Path, *, native: bool = True,
     if native:
         try:
             with staged_files(out_dir) as staging:
-                native_fmu = out_dir / build_native_plant(staging).name
+                native_fmu = out_dir / build_native_plant_set(staging, tuple(sets), fmi3_folder=FMI3_DIR).name
         except NativeBuildError as exc:
             note = str(exc)
     return BuildReport(out_dir, fmus, ssp, native_fmu, note, sets)

@@ -308,6 +308,7 @@ static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *functi
 
 static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, double values[]) {
     Plant *plant = instance;
+    const char *function = FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64";
     double x_dot[N_X];
     int have_derivatives = 0;
     for (size_t i = 0; i < n; i++) {
@@ -315,13 +316,13 @@ static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, 
         if (is_time(r)) {
             values[i] = plant->s.time;
         } else if (r >= AUV_N_REAL) {
-            LOG_ERROR(plant, "%s: unknown value reference %u", (FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64"), r);
+            LOG_ERROR(plant, "%s: unknown value reference %u", function, r);
             return FMU_ERROR;
         } else if (in_block(r, AUV_VR_STATE, AUV_N_STATE) && is_pre_initialization(plant)) {
             /* before initialization the outputs show the initial state [eta0, nu0] */
             values[i] = plant->s.real[AUV_VR_STATE0 + (r - AUV_VR_STATE)];
         } else if (in_block(r, AUV_VR_DERIVATIVE, AUV_N_DERIVATIVE)) {
-            if (!have_derivatives && derivatives(plant, x_dot, FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64") != FMU_OK) return FMU_ERROR;
+            if (!have_derivatives && derivatives(plant, x_dot, function) != FMU_OK) return FMU_ERROR;
             have_derivatives = 1;
             values[i] = x_dot[r - AUV_VR_DERIVATIVE];
         } else {
@@ -398,11 +399,11 @@ static FmuStatus no_variables(void *instance, const char *function, size_t n, co
 #define NO_VARIABLES(kind, ctype, get2, get3, set2, set3)                                                          \
     static FmuStatus get_##kind(void *instance, const unsigned int vr[], size_t n, ctype values[]) {               \
         (void)values;                                                                                              \
-        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" get2 : "fmi3" get3, n, vr);                                  \
+        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" get2 : "fmi3" get3, n, vr);                    \
     }                                                                                                              \
     static FmuStatus set_##kind(void *instance, const unsigned int vr[], size_t n, const ctype values[]) {         \
         (void)values;                                                                                              \
-        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" set2 : "fmi3" set3, n, vr);                                  \
+        return no_variables(instance, FMU_FMI_VERSION == 2 ? "fmi2" set2 : "fmi3" set3, n, vr);                    \
     }
 typedef const char *text;
 NO_VARIABLES(int32, int32_t, "GetInteger", "GetInt32", "SetInteger", "SetInt32")

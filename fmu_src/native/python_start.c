@@ -206,7 +206,8 @@ static int initialize_python(const char *library, const char *executable) {
     start.Config_Clear(&config);
     if (start.Status_Exception(status)) {
         snprintf(problem, sizeof problem, "Python (%s) could not be initialized: %s%s%s", found,
-                 status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "unknown error");
+                 status.func ? status.func : "", status.func ? ": " : "",
+                 status.err_msg ? status.err_msg : "unknown error");
         return -1;
     }
     start.Eval_SaveThread(); /* release the GIL: every FMI call takes it with PyGILState_Ensure */

@@ -1,0 +1,312 @@
+"""The native plant in its other forms: FMI 3.0 co-simulation (``fmi3/AUVPlantC.fmu``) and model
+exchange (``AUVPlantC_ME.fmu``, FMI 2.0 and 3.0), built for real, validated by fmpy, the model
+exchange plant integrated by FMPy's own solvers against the co-simulation plant under the tau of
+a recorded spiral co-simulation, and the FMI 3.0 plant in mixed FMI 2.0/3.0 systems."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from ctypes import byref, c_double
+
+import numpy as np
+import pytest
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi3 import FMU3Model, FMU3Slave
+from fmpy.logging import addLoggerProxy
+from fmpy.validation import validate_fmu
+
+from auv_model import CANONICAL, AUVModel
+from cosim.build.native_plant import (INTERFACES, ME_MODEL_IDENTIFIER, MODEL_IDENTIFIER, build_native_plants,
+                                      native_compiler_available)
+from cosim.build.python_fmus import build_fmu
+from cosim.engine.master import Master, RunSettings
+from cosim.spiral.scenario import spiral_system
+from fmi_helpers import Standalone
+from fmu_src.interface import ETA, NU, TAU
+
+pytestmark = pytest.mark.skipif(not native_compiler_available(), reason="no C compiler (gcc) on the PATH")
+
+H = 0.05
+WINDOW = 20.0  # s of the recorded tau: the open-loop plant is pitch-unstable, errors grow as about e^(0.14 t)
+STEPS = round(WINDOW / H)
+STATE = ETA + NU
+
+
+@pytest.fixture(scope="module")
+def plants(tmp_path_factory) -> dict[tuple[int, str], object]:
+    """(FMI version, model identifier) -> the FMU."""
+    root = tmp_path_factory.mktemp("native_forms")
+    return {(v, name): path for v in (2, 3)
+            for name, path in build_native_plants(root / f"fmi{v}", fmi_version=v).items()}
+
+
+@pytest.fixture(scope="module")
+def spiral_run(fmu_dir):
+    """The spiral co-simulated with the pythonfmu FMUs (FMI 2.0), 300 s."""
+    return Master(spiral_system(fmu_dir), RunSettings(step=H, stop_time=300.0)).run()
+
+
+@pytest.fixture(scope="module")
+def recorded_tau(spiral_run) -> np.ndarray:
+    """tau of the spiral co-simulation: row k is the plant's input over [t_k, t_k+1]."""
+    return np.column_stack([spiral_run.result[f"controller.tau.{c}"] for c in "XMN"])[:-1]
+
+
+def co_simulate(fmu, tau, steps=STEPS, max_substep=None) -> np.ndarray:
+    """The states at t_0 ... t_steps of a co-simulation plant stepped under ``tau`` (held)."""
+    plant = Standalone(fmu, start_values={"max_substep": max_substep} if max_substep else None)
+    plant.initialize()
+    states = [plant.get(STATE)]
+    for k in range(steps):
+        plant.set(dict(zip(TAU, tau[k])))
+        plant.step(k * H, H)
+        states.append(plant.get(STATE))
+    plant.free()
+    return np.array(states)
+
+
+def held(tau, steps=STEPS) -> np.ndarray:
+    """``tau`` as fmpy input signals, held over each step: a discontinuity at every t_k."""
+    t = np.arange(steps + 1) * H
+    rows = [row for k in range(steps) for row in ((t[k], *tau[k]), (t[k + 1], *tau[k]))]
+    return np.array(rows, dtype=[("time", float)] + [(name, float) for name in TAU])
+
+
+def integrate(fmu, tau, solver, steps=STEPS, **options) -> np.ndarray:
+    """The states at t_0 ... t_steps of the model-exchange plant integrated by FMPy's ``solver``."""
+    result = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver=solver, stop_time=steps * H,
+                          input=held(tau, steps), output=list(STATE), **options)
+    at = [np.flatnonzero(np.abs(result["time"] - k * H) < 1e-9)[-1] for k in range(steps + 1)]
+    return np.column_stack([result[name] for name in STATE])[at]
+
+
+@pytest.fixture(scope="module")
+def references(plants, recorded_tau) -> dict[str, np.ndarray]:
+    """The co-simulation plant over the window (its RK4 substep 0.05 s) and a fine solution
+    (substep 0.0005 s, RK4 error below 1e-10 m)."""
+    fmu = plants[2, MODEL_IDENTIFIER]
+    return {"cs": co_simulate(fmu, recorded_tau), "fine": co_simulate(fmu, recorded_tau, max_substep=0.0005)}
+
+
+def position_error(a, b) -> float:
+    return float(np.abs(a[:, :3] - b[:, :3]).max())
+
+
+# ------------------------------------------------------------------------------- the FMUs
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("name", list(INTERFACES.values()))
+def test_each_native_plant_passes_fmpy_validation(plants, version, name):
+    assert validate_fmu(str(plants[version, name])) == []
+    md = read_model_description(str(plants[version, name]))
+    assert md.fmiVersion == f"{version}.0"
+    assert (md.coSimulation is not None, md.modelExchange is not None) == (name == MODEL_IDENTIFIER,
+                                                                           name == ME_MODEL_IDENTIFIER)
+    platform = "linux64" if version == 2 else "x86_64-linux"
+    members = set(zipfile.ZipFile(plants[version, name]).namelist())
+    assert {f"binaries/{platform}/{name}.so", "sources/auv_plant.c", "sources/plant_fmu.c",
+            f"sources/fmi{version}_functions.c", "sources/auv_plant_rules.h"} <= members
+
+
+def _interface(path):
+    md = read_model_description(str(path))
+    table = {v.name: (v.causality, v.variability, v.type, v.initial, v.unit, v.description,
+                      None if v.start is None else str(v.start)) for v in md.modelVariables}
+    outputs = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    initial = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+    return table, outputs, initial
+
+
+def test_the_fmi3_plant_has_the_interface_of_the_python_fmi3_plant(plants, tmp_path):
+    native, python = _interface(plants[3, MODEL_IDENTIFIER]), _interface(build_fmu("AUVPlant", tmp_path, fmi_version=3))
+    def start(row):  # "0" and "0.0" are the same start
+        return row[:6] + (row[6] if row[6] in (None, "true", "false") else float(row[6]),)
+
+    assert {n: start(r) for n, r in native[0].items()} == {n: start(r) for n, r in python[0].items()}
+    assert native[1] == python[1] and native[2] == python[2]
+
+
+def test_the_model_exchange_plant_has_the_variables_of_the_co_simulation_plant_and_the_derivatives(plants):
+    for version in (2, 3):
+        cs = {v.name: v for v in read_model_description(str(plants[version, MODEL_IDENTIFIER])).modelVariables}
+        me_md = read_model_description(str(plants[version, ME_MODEL_IDENTIFIER]))
+        me = {v.name: v for v in me_md.modelVariables}
+        derivatives = {f"der({name})" for name in STATE}
+        assert set(me) == set(cs) | derivatives
+        for name in cs:
+            assert (me[name].causality, me[name].variability, me[name].unit) == (
+                cs[name].causality, cs[name].variability, cs[name].unit), name
+        assert [d.variable.name for d in me_md.derivatives] == [f"der({name})" for name in STATE]
+        assert [d.variable.derivative.name for d in me_md.derivatives] == list(STATE)
+        assert (me["der(eta.x)"].unit, me["der(nu.u)"].unit, me["der(nu.r)"].unit) == ("m/s", "m/s2", "rad/s2")
+        assert me_md.numberOfContinuousStates == 12 and me_md.numberOfEventIndicators == 0
+        assert all(u.dependencies == [] for u in me_md.outputs)
+
+
+# ------------------------------------------------------------------- model exchange
+
+
+class ModelExchange:
+    """One instance of a model-exchange plant through fmpy, initialized and in continuous-time
+    mode, its log messages kept."""
+
+    def __init__(self, fmu, parameters=None, five_dof=False):
+        md = read_model_description(str(fmu))
+        self.fmi3 = md.fmiVersion.startswith("3.")
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.messages: list[str] = []
+        common = dict(unzipDirectory=extract(str(fmu)), modelIdentifier=md.modelExchange.modelIdentifier,
+                      instanceName="plant")
+        if self.fmi3:
+            self.fmu = FMU3Model(guid=md.instantiationToken, **common)
+            self._log3 = lambda env, status, category, message: self.messages.append(message.decode())
+            self.fmu.instantiate(logMessage=self._log3)
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu = FMU2Model(guid=md.guid, **common)
+            callbacks = fmi2CallbackFunctions()
+            callbacks.logger = fmi2CallbackLoggerTYPE(lambda c, name, status, category, message:
+                                                      self.messages.append(message.decode()))
+            callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            addLoggerProxy(byref(callbacks))
+            self._callbacks = callbacks
+            self.fmu.instantiate(callbacks=callbacks)
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        if parameters:
+            self.set(parameters)
+        if five_dof:
+            self.fmu.setBoolean([self.vr["five_dof"]], [True])
+        self.fmu.exitInitializationMode()
+        (self.fmu.updateDiscreteStates if self.fmi3 else self.fmu.newDiscreteStates)()
+        self.fmu.enterContinuousTimeMode()
+
+    def set(self, values):
+        (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)([self.vr[n] for n in values],
+                                                                  [float(v) for v in values.values()])
+
+    def derivatives(self, x, tau) -> list[float]:
+        self.fmu.setContinuousStates((c_double * 12)(*x), 12)
+        self.set(dict(zip(TAU, tau)))
+        dx = (c_double * 12)()
+        (self.fmu.getContinuousStateDerivatives if self.fmi3 else self.fmu.getDerivatives)(dx, 12)
+        return list(dx)
+
+    def free(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_derivatives_are_those_of_the_python_model_to_the_last_bit(plants, version):
+    rng = np.random.default_rng(24)
+    for params, five_dof in ((CANONICAL, False), (CANONICAL.with_couplings(), False), (CANONICAL, True)):
+        model = AUVModel(params, five_dof=five_dof)
+        plant = ModelExchange(plants[version, ME_MODEL_IDENTIFIER], params.as_dict(), five_dof)
+        try:
+            for _ in range(50):
+                x = [*rng.uniform(-50, 50, 3), *rng.uniform(-1.2, 1.2, 3), *rng.uniform(-2, 2, 6)]
+                tau = list(rng.uniform(-500, 500, 3))
+                assert plant.derivatives(x, tau) == model.derivative_list(x, tau)
+        finally:
+            plant.free()
+
+
+def test_cvode_integrates_the_model_exchange_plant_to_its_tolerance(plants, recorded_tau, references):
+    """FMPy's CVode over the first 20 s of the spiral's tau, the input held over each step (an
+    input event at every t_k). Measured (position, m): against the fine solution 2.6e-2 (rtol
+    1e-5, FMPy's default), 3.4e-4 (1e-8), 1.7e-6 (1e-10), 8.5e-8 (1e-12); against the
+    co-simulation plant 9.7e-6 at 1e-12: the RK4 error of its 0.05 s substeps (9.6e-6)."""
+    fmu = plants[2, ME_MODEL_IDENTIFIER]
+    errors = {rtol: position_error(integrate(fmu, recorded_tau, "CVode", relative_tolerance=rtol, output_interval=H),
+                                   references["fine"]) for rtol in (1e-8, 1e-12)}
+    assert 1e-5 < errors[1e-8] < 1e-3 and errors[1e-12] < 5e-7
+    assert errors[1e-12] < errors[1e-8] / 100  # the error follows the tolerance
+    rk4 = position_error(references["cs"], references["fine"])
+    assert 2e-6 < rk4 < 3e-5  # the co-simulation plant's own error
+    assert abs(position_error(integrate(fmu, recorded_tau, "CVode", relative_tolerance=1e-12, output_interval=H),
+                              references["cs"]) - rk4) < 1e-6
+
+
+def test_euler_converges_at_first_order_to_the_co_simulation_plant(plants, recorded_tau, references):
+    """FMPy's forward Euler (its step is the output interval). Measured (position, m, 20 s):
+    1.3e-2 at 1e-3 s, 1.3e-3 at 1e-4 s; asserted on 2e-3 s and 1e-3 s (half the error)."""
+    fmu = plants[2, ME_MODEL_IDENTIFIER]
+    coarse, fine = (position_error(integrate(fmu, recorded_tau, "Euler", output_interval=dt, step_size=dt),
+                                   references["fine"]) for dt in (2e-3, 1e-3))
+    assert 5e-3 < fine < 3e-2
+    assert 1.8 < coarse / fine < 2.2
+
+
+def test_fmi3_model_exchange_integrates_like_fmi2(plants, recorded_tau):
+    two, three = (integrate(plants[v, ME_MODEL_IDENTIFIER], recorded_tau, "CVode", relative_tolerance=1e-8,
+                            output_interval=H) for v in (2, 3))
+    assert np.array_equal(two, three)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_errors_name_the_cause(plants, version):
+    plant = ModelExchange(plants[version, ME_MODEL_IDENTIFIER])
+    try:
+        with pytest.raises(FMICallException):
+            plant.derivatives([0, 0, 0, 0, math.pi / 2, 0] + [0] * 6, [0, 0, 0])
+        assert "pitch angle theta = 90 deg at t = 0 s is at the +-90 deg singularity" in plant.messages[-1]
+        with pytest.raises(FMICallException):
+            plant.derivatives([0] * 12, [0, math.nan, 0])
+        assert plant.messages[-1] == "input tau.M is not finite at t = 0 s: got nan"
+        plant.fmu.setTime(1.5)
+        with pytest.raises(FMICallException):
+            plant.fmu.setContinuousStates((c_double * 11)(), 11)
+        assert plant.messages[-1].endswith("11 continuous states given, the FMU has 12")
+    finally:
+        plant.free()
+    messages = []  # instantiated for co-simulation: refused
+    fmu, md = plants[version, ME_MODEL_IDENTIFIER], read_model_description(str(plants[version, ME_MODEL_IDENTIFIER]))
+    common = dict(unzipDirectory=extract(str(fmu)), modelIdentifier=ME_MODEL_IDENTIFIER, instanceName="plant")
+    if version == 3:
+        slave = FMU3Slave(guid=md.instantiationToken, **common)
+        log = lambda env, status, category, message: messages.append(message.decode())  # noqa: E731
+        with pytest.raises(Exception):
+            slave.instantiate(logMessage=log)
+        expected = "fmi3InstantiateCoSimulation: AUVPlantC_ME supports model exchange only"
+    else:
+        slave = FMU2Slave(guid=md.guid, **common)
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(lambda c, n, status, category, message:
+                                                  messages.append(message.decode()))
+        addLoggerProxy(byref(callbacks))
+        with pytest.raises(Exception):
+            slave.instantiate(callbacks=callbacks)
+        expected = "fmi2Instantiate: AUVPlantC_ME supports model exchange only"
+    assert messages == [expected]
+
+
+# --------------------------------------------------------------- FMI 3.0 co-simulation
+
+
+def test_the_fmi3_plant_steps_like_the_fmi2_plant_to_the_last_bit(plants, recorded_tau):
+    two, three = (co_simulate(plants[v, MODEL_IDENTIFIER], recorded_tau, steps=len(recorded_tau)) for v in (2, 3))
+    assert two.shape == (6001, 12) and np.array_equal(two, three)
+
+
+def _positions(run):
+    return np.column_stack([run.result[f"plant.eta.{c}"] for c in "xyz"])
+
+
+def test_the_fmi3_plant_in_a_mixed_system_retraces_the_python_plants_spiral(fmu_dir, fmi3_dir, plants, spiral_run):
+    """The FMI 3.0 AUVPlantC in the FMI 2.0 spiral system (and the FMI 2.0 one in the FMI 3.0
+    system): the native plant computes what the Python plant computes, so the co-simulations are
+    the same to the last bit."""
+    for folder, plant in ((fmu_dir, plants[3, MODEL_IDENTIFIER]), (fmi3_dir, plants[2, MODEL_IDENTIFIER])):
+        mixed = spiral_system(folder).replace_component("plant", plant)
+        versions = {read_model_description(str(mixed.source_path(c.name))).fmiVersion for c in mixed.components}
+        assert versions == {"2.0", "3.0"}
+        run = Master(mixed, RunSettings(step=H, stop_time=300.0)).run()
+        assert run.completed and run.steps == 6000
+        assert np.array_equal(_positions(run), _positions(spiral_run))
