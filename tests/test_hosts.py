@@ -489,14 +489,12 @@ def test_fmpy_reloading_an_fmu_from_fresh_folders_imports_its_modules_once(fmpy_
 # ------------------------------------------------------------------ collisions
 
 
-@pytest.fixture(scope="session")
-def fmpy_venv(tmp_path_factory) -> Path:
-    """The python of a fresh virtualenv with FMPy alone (FMPy's own dependencies, no scipy,
-    not this project); FMPy at the version this environment has."""
+def _fmpy_venv(base: str | Path, root: Path) -> Path:
+    """The python of a fresh virtualenv of the Python ``base`` with FMPy alone (FMPy's own
+    dependencies, no scipy, not this project); FMPy at the version this environment has."""
     import fmpy
 
-    root = tmp_path_factory.mktemp("fmpy_venv")
-    subprocess.run([sys.executable, "-m", "venv", str(root)], check=True, env=host_env(), timeout=600)
+    subprocess.run([str(base), "-m", "venv", str(root)], check=True, env=host_env(), timeout=600)
     python = root / "bin" / "python"
     subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
                     f"fmpy=={fmpy.__version__}"], check=True, env=host_env(), timeout=900)
@@ -505,6 +503,12 @@ def fmpy_venv(tmp_path_factory) -> Path:
                            capture_output=True, text=True, env=host_env(), check=True, cwd=root)
     assert probe.stdout.strip() == "[]"  # none of these is importable in it
     return python
+
+
+@pytest.fixture(scope="session")
+def fmpy_venv(tmp_path_factory) -> Path:
+    """The python of a fresh virtualenv of this Python with FMPy alone."""
+    return _fmpy_venv(sys.executable, tmp_path_factory.mktemp("fmpy_venv"))
 
 
 def run_plan(python: Path, plan: list[dict], tmp_path: Path, code: str | None = None, env=None) -> list[dict]:
@@ -700,3 +704,36 @@ def test_an_fmu_instantiates_in_a_python_of_every_later_minor_version(unpacked):
                                fmu.token], capture_output=True, text=True, timeout=120, env=host_env())
         assert done.returncode == 0, (version, done.stderr[-3000:])
         assert done.stdout.splitlines() == ["instance", ""], (version, done.stdout)
+
+
+@pytest.fixture(scope="session")
+def other_fmpy_venvs(tmp_path_factory) -> dict[str, Path]:
+    """Version -> a virtualenv with FMPy alone of every other Python from 3.11 on of the machine."""
+    return {version: _fmpy_venv(python, tmp_path_factory.mktemp(f"fmpy_venv_{version}"))
+            for version, python in _other_pythons().items() if _minor(version) >= 11}
+
+
+def _fmpy_spiral(python: Path, folder: Path) -> dict:
+    """tests/hosts/fmpy_spiral.py in ``python``: the FMUs of ``folder`` alone and in the spiral, 300 s."""
+    done = subprocess.run([str(python), str(HOSTS / "fmpy_spiral.py"), str(folder), "6000"], capture_output=True,
+                          text=True, timeout=900, env=host_env(), cwd=folder)
+    assert done.returncode == 0, (python, done.stderr[-3000:])
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_the_python_fmus_run_the_spiral_in_fmpy_under_every_other_python(other_fmpy_venvs, fmu_dir, fmi3_dir):
+    """FMPy in a Python of another minor version (3.12, 3.13: a plain venv with FMPy alone) runs
+    every Python FMU of the FMI 2.0 and the FMI 3.0 build alone and the three in the spiral, and
+    gets this Python's results to the last bit."""
+    if not other_fmpy_venvs:
+        pytest.skip("no other Python from 3.11 on on this machine (pyenv or python3.X on PATH)")
+    for folder in (fmu_dir, fmi3_dir):
+        mine = _fmpy_spiral(Path(sys.executable), folder)
+        assert mine.pop("python") == sys.version.split()[0]
+        assert 3e-6 < mine["final_error"] < 5e-6  # the compensated sampled-data bias at h = 0.05 s
+        assert len(mine["samples"]) == 301 and mine["samples"][-1][3] > 60.0  # the spiral's thrust at 300 s
+        for version, python in other_fmpy_venvs.items():
+            theirs = _fmpy_spiral(python, folder)
+            assert theirs.pop("python").startswith(f"{version}.")
+            assert theirs == mine, (version, folder)
