@@ -13,8 +13,12 @@ symbol     meaning                                      unit
 eta        [x, y, z, phi, theta, psi]: NED position      m, rad
            of the CG and zyx Euler angles
 nu         [u, v, w, p, q, r]: body-fixed linear and     m/s, rad/s
-           angular velocity (surge, sway, heave,
-           roll, pitch, yaw)
+           angular velocity over ground (surge, sway,
+           heave, roll, pitch, yaw)
+v_c, a_c   NED velocity of the water (irrotational       m/s, m/s^2
+           ocean current) and its time derivative
+nu_r       nu - [R^T v_c; 0]: velocity through the       m/s, rad/s
+           water, on which the hydrodynamics act
 tau        [X, Y, Z, K, M, N] body forces and moments;   N, N m
            underactuated: tau = [X, 0, 0, 0, M, N]
 tau_a      the actuated part (X, M, N)                   N, N m
@@ -30,8 +34,8 @@ z down). Euler angles zyx: R = R_z(psi) R_y(theta) R_x(phi). Indices are 0-based
 
 from .errors import AUVError, InfeasibleReferenceError, NonFiniteError, ParameterError, SingularityError
 from .integrators import rk4_integrate, rk4_step, step_count, substep_count
-from .kinematics import attitude_transform, eta_dot, kinematics_matrix, rotation_matrix
-from .kinetics import ACTUATED, AUVModel, coriolis_from_mass, skew
+from .kinematics import attitude_transform, eta_dot, kinematics_matrix, ned_to_body, rotation_matrix
+from .kinetics import ACTUATED, AUVModel, coriolis_from_mass, relative_velocity, skew
 from .parameters import (
     CANONICAL,
     COUPLINGS,
@@ -47,7 +51,7 @@ from .parameters import (
 __all__ = [
     "ACTUATED", "AUVError", "AUVModel", "CANONICAL", "COUPLINGS", "InfeasibleReferenceError", "LAMBDA",
     "NonFiniteError", "ParameterError", "PlantSettings", "SingularityError", "VehicleParameters",
-    "attitude_transform", "coriolis_from_mass", "eta_dot", "kinematics_matrix", "parameter_names",
-    "parameter_table", "rk4_integrate", "rk4_step", "rotation_matrix", "settings_table", "skew",
+    "attitude_transform", "coriolis_from_mass", "eta_dot", "kinematics_matrix", "ned_to_body", "parameter_names",
+    "parameter_table", "relative_velocity", "rk4_integrate", "rk4_step", "rotation_matrix", "settings_table", "skew",
     "step_count", "substep_count", "vehicle_variant",
 ]

@@ -70,15 +70,19 @@ def substep_count(h: float, max_substep: float) -> int:
     return max(1, math.ceil(h / max_substep * (1.0 - 1e-9)))
 
 
-def rk4_steps(f: Derivative, t: float, x: Sequence[float], h: float, max_substep: float) -> list[float]:
+def rk4_steps(f: Derivative, t: float, x: Sequence[float], h: float, max_substep: float,
+              local_time: bool = False) -> list[float]:
     """Integrate x from t to t + h with equal RK4 substeps no longer than ``max_substep``.
 
+    ``f`` is called with the time of each stage; with ``local_time`` that time is counted
+    from t (0 at the start of the step: the stages of substep i at i h/n, i h/n + h/(2n), ...).
     Raises :class:`NonFiniteError` if the result is not finite (the caller's state is untouched).
     """
     n = substep_count(h, max_substep)
     dt = h / n
+    t0 = 0.0 if local_time else t
     for i in range(n):
-        x = rk4_step(f, t + i * dt, x, dt)
+        x = rk4_step(f, t0 + i * dt, x, dt)
     if not math.isfinite(sum(x)):
         raise NonFiniteError(f"integration from t = {t:.9g} s over {h:.9g} s gave a non-finite state")
     return x

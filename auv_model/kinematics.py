@@ -70,6 +70,19 @@ def kinematics_matrix(eta) -> np.ndarray:
     return J
 
 
+def ned_to_body(phi: float, theta: float, psi: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """R(Theta)^T [x, y, z]: a NED vector in the body frame (the transpose of the rotation of
+    :func:`eta_dot`: R_z(psi)^T first, then R_y(theta)^T, then R_x(phi)^T)."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    x1 = cpsi * x + spsi * y
+    y1 = cpsi * y - spsi * x
+    x2 = cth * x1 - sth * z
+    z2 = sth * x1 + cth * z
+    return (x2, cphi * y1 + sphi * z2, cphi * z2 - sphi * y1)
+
+
 def eta_dot(eta, nu) -> tuple[float, float, float, float, float, float]:
     """J(eta) nu as six floats, without building J (the form used in the hot path)."""
     phi, theta, psi = eta[3], eta[4], eta[5]

@@ -11,7 +11,8 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 from .errors import NonFiniteError
-from .kinematics import eta_dot
+from .integrators import rk4_steps
+from .kinematics import eta_dot, ned_to_body
 from .parameters import BLOCK_ENTRIES, CANONICAL, PAIRS, VehicleParameters
 
 if TYPE_CHECKING:
@@ -66,6 +67,7 @@ class AUVModel:
         self.M_inv_entries = invert_blocks(self.M_entries)
         self.D_L_entries = params.linear_damping_entries()
         self.is_diagonal = params.is_diagonal
+        self._m = params.m  # M_RB = diag(m, m, m, I_x, I_y, I_z) with r_g = 0
         pick = lambda entries: tuple(entries[ij] for ij in BLOCK_ENTRIES)  # noqa: E731
         self._coefficients = (
             pick(self.M_entries) + pick(self.D_L_entries) + params.quadratic_damping_coefficients()
@@ -150,9 +152,14 @@ class AUVModel:
             -(u * a1 - v * a0 + p * b1 - q * b0) - d62 * v - d66 * r - q6 * abs(r) * r,
         ]
 
-    def acceleration(self, nu, tau_a) -> list[float]:
-        """nu_dot = M^-1 (tau + f(nu)), with tau = [X, 0, 0, 0, M, N] from ``tau_a = (X, M, N)``."""
+    def acceleration(self, nu, tau_a, force=None) -> list[float]:
+        """nu_dot = M^-1 (f(nu) + tau), with tau = [X, 0, 0, 0, M, N] from ``tau_a = (X, M, N)``;
+        ``force`` (three floats, N) is a further body-frame force added to f(nu) before tau."""
         f0, f1, f2, f3, f4, f5 = self.hydrodynamic_forces(nu)
+        if force is not None:
+            f0 += force[0]
+            f1 += force[1]
+            f2 += force[2]
         f0 += tau_a[0]
         f4 += tau_a[1]
         f5 += tau_a[2]
@@ -180,11 +187,73 @@ class AUVModel:
             raise NonFiniteError("state derivative is not finite" + _describe(x[:12], tau_a))
         return out
 
+    def derivative_in_current(self, x, tau_a, v_c, a_c) -> list[float]:
+        """x_dot for x = [eta, nu] (nu over ground) in an irrotational ocean current of NED
+        velocity ``v_c`` and acceleration ``a_c`` (m/s, m/s^2; three floats each), as a list.
+
+        Fossen 2011, the equations of motion with ocean currents (r_g = 0, docs/model.md)::
+
+            v_c^b = R^T v_c,  a_c^b = R^T a_c,  nu_r = nu - [v_c^b; 0]
+            eta_dot = J(eta) nu
+            nu_r_dot = M^-1 (f(nu_r) - [m a_c^b; 0] + tau)
+            nu_dot = nu_r_dot + [a_c^b - omega x v_c^b; 0]
+
+        computed in this order of operations (the native plant repeats it). With a zero current
+        this is :meth:`derivative_list` up to the signs of zeros; the plant calls that then.
+        """
+        eta, nu = x[:6], x[6:12]
+        if self.five_dof:
+            eta = (eta[0], eta[1], eta[2], 0.0, eta[4], eta[5])
+            nu = (nu[0], nu[1], nu[2], 0.0, nu[4], nu[5])
+        phi, theta, psi = eta[3], eta[4], eta[5]
+        cu, cv, cw = ned_to_body(phi, theta, psi, v_c[0], v_c[1], v_c[2])
+        au, av, aw = ned_to_body(phi, theta, psi, a_c[0], a_c[1], a_c[2])
+        u, v, w, p, q, r = nu
+        m = self._m
+        deta = eta_dot(eta, nu)
+        if self.five_dof:
+            deta = (deta[0], deta[1], deta[2], 0.0, deta[4], deta[5])
+        du, dv, dw, dp, dq, dr = self.acceleration((u - cu, v - cv, w - cw, p, q, r), tau_a, (-m * au, -m * av, -m * aw))
+        out = [*deta, du + (au - (q * cw - r * cv)), dv + (av - (r * cu - p * cw)), dw + (aw - (p * cv - q * cu)),
+               dp, dq, dr]
+        if not math.isfinite(sum(out)):
+            raise NonFiniteError("state derivative is not finite" + _describe(x[:12], tau_a, (*v_c, *a_c)))
+        return out
+
+    def advance(self, x, tau_a, h: float, max_substep: float, t: float = 0.0, v_c=None, a_c=None) -> list[float]:
+        """x = [eta, nu] at t + h from x at t, with ``tau_a`` held over the step and the current
+        v_c(t + s) = v_c + a_c s (a first-order hold; ``None`` for zero), by equal RK4
+        substeps no longer than ``max_substep`` (:func:`~auv_model.integrators.rk4_steps`).
+
+        With a zero current (every component exactly 0, or None) this integrates
+        :meth:`derivative_list`, the still-water equations; otherwise
+        :meth:`derivative_in_current` with the current evaluated at the time of each stage,
+        counted from the start of the step.
+        """
+        if _zero(v_c) and _zero(a_c):
+            derivative = self.derivative_list
+            return rk4_steps(lambda _t, s: derivative(s, tau_a), t, x, h, max_substep)
+        cx, cy, cz = ZERO3 if v_c is None else v_c
+        ax, ay, az = a_c = ZERO3 if a_c is None else a_c
+        derivative = self.derivative_in_current
+        return rk4_steps(lambda s, y: derivative(y, tau_a, (cx + ax * s, cy + ay * s, cz + az * s), a_c),
+                         t, x, h, max_substep, local_time=True)
+
     def derivative(self, x, tau_a) -> np.ndarray:
         """x_dot for the 12-state x = [eta, nu] under the actuated input tau_a = (X, M, N), as an array."""
         import numpy as np
 
         return np.array(self.derivative_list([float(xi) for xi in x], [float(t) for t in tau_a]))
+
+
+def relative_velocity(eta, nu, v_c) -> tuple[float, float, float]:
+    """(u_r, v_r, w_r) = nu_1 - R(Theta)^T v_c: the body velocity through the water of a
+    vehicle at ``eta`` moving at ``nu`` over ground in a current of NED velocity ``v_c`` (what
+    a DVL in water-track mode measures); nu_1 itself, exactly, in still water (``v_c`` None or 0)."""
+    if _zero(v_c):
+        return (nu[0], nu[1], nu[2])
+    cu, cv, cw = ned_to_body(eta[3], eta[4], eta[5], v_c[0], v_c[1], v_c[2])
+    return (nu[0] - cu, nu[1] - cv, nu[2] - cw)
 
 
 #: Names of the 12 states [eta, nu] and the three actuated inputs, for messages.
@@ -193,16 +262,28 @@ STATE_NAMES = ("eta.x", "eta.y", "eta.z", "eta.phi", "eta.theta", "eta.psi",
 INPUT_NAMES = ("X", "M", "N")
 
 
-def _describe(x, tau_a) -> str:
+ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _zero(vector) -> bool:
+    """True for None or a vector whose components are all exactly 0 (still water)."""
+    return vector is None or not any(vector)
+
+
+CURRENT_NAMES = ("v_c.x", "v_c.y", "v_c.z", "v_c_dot.x", "v_c_dot.y", "v_c_dot.z")
+
+
+def _describe(x, tau_a, current=()) -> str:
     """The state and input in one line: the entries that are not finite, or else the largest
     position, angle and velocity and the input (a state that left any physical range)."""
-    values = [*zip(STATE_NAMES, x), *zip(("tau_a." + n for n in INPUT_NAMES), tau_a)]
+    values = [*zip(STATE_NAMES, x), *zip(("tau_a." + n for n in INPUT_NAMES), tau_a), *zip(CURRENT_NAMES, current)]
     bad = [f"{name} = {v!r}" for name, v in values if not math.isfinite(v)]
     if bad:
         return " because of " + ", ".join(bad)
     largest = [max(group, key=lambda item: abs(item[1])) for group in (values[0:3], values[3:6], values[6:12])]
     return (": the state has left any physical range (largest: " + ", ".join(f"{n} = {v:.3g}" for n, v in largest)
-            + ") under the input tau_a = (" + ", ".join(f"{v:.3g}" for v in tau_a) + ")")
+            + ") under the input tau_a = (" + ", ".join(f"{v:.3g}" for v in tau_a) + ")"
+            + ("" if not current else " in the current (v_c, v_c_dot) = (" + ", ".join(f"{v:.3g}" for v in current) + ")"))
 
 
 def invert_blocks(entries: dict[tuple[int, int], float]) -> dict[tuple[int, int], float]:

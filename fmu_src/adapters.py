@@ -28,10 +28,10 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from auv_model import AUVModel, PlantSettings, VehicleParameters, settings_table
+from auv_model import AUVModel, PlantSettings, VehicleParameters, relative_velocity, settings_table
 from auv_model import parameter_table as vehicle_table
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.integrators import rk4_steps
+from auv_model.kinetics import ZERO3
 from auv_model.parameters import check_initial_state, initial_state_problems
 from auv_model.tables import from_values, names
 from controller import BacksteppingController, ControllerParameters
@@ -39,8 +39,8 @@ from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_OUTPUTS,
-                        REFERENCE_OUTPUTS, TAU, described)
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_ALL_OUTPUTS, PLANT_INPUTS,
+                        REFERENCE_OUTPUTS, TAU, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
 START_VALUES_FILE = "start_values.json"
@@ -454,29 +454,35 @@ SETTING_NAMES = tuple(row[0] for row in settings_table())
 
 
 class PlantAdapter(AdapterCore):
-    """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N; outputs eta and nu).
+    """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N and the ocean current;
+    outputs eta, nu and nu_r).
 
     No direct feedthrough: outputs at t_k are the state at t_k. A step integrates the 6-DOF
-    equations with tau held (zero-order hold) by the shared RK4 in ceil(h / max_substep)
-    substeps.
+    equations with tau held (zero-order hold) and the current v_c(t) = v_c(t_k) + v_c_dot(t_k)
+    (t - t_k) (first-order hold) by the shared RK4 in ceil(h / max_substep) substeps. The
+    velocity through the water nu_r at t_k is that of the state at t_k in the current the
+    plant integrated with, at t_k (at the start: the current inputs of initialization).
     """
 
-    description = "6-DOF underactuated AUV (Fossen model, Table 1 parameters), fixed-step RK4 over each step"
+    description = ("6-DOF underactuated AUV (Fossen model, Table 1 parameters) in an ocean current, "
+                   "fixed-step RK4 over each step")
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._in = self.register_ports(TAU, INPUT)
-        self._out = self.register_ports(PLANT_OUTPUTS, OUTPUT)
+        self._in = self.register_ports(PLANT_INPUTS, INPUT)
+        self._out = self.register_ports(PLANT_ALL_OUTPUTS, OUTPUT)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
         self._x0 = [self._register(n, 0.0, PARAMETER, described(n)) for n in ETA0 + NU0]
         for i, (vr, name) in enumerate(zip(self._x0, ETA0 + NU0)):
             self._checks[vr] = functools.partial(check_initial_state, i, name)
         self.register_table(settings_table(), PlantSettings.check_value)
+        self._v_c = slice(self._in.start + len(TAU), self._in.start + len(TAU) + len(V_C))
 
     def _clear(self) -> None:
         super()._clear()
         self.model: AUVModel | None = None
         self.state = [0.0] * 12
+        self.current: Sequence[float] = ZERO3  # the current (NED) the plant integrated with, at the state's time
 
     def _initialize(self, keep_state: bool = False) -> None:
         params = VehicleParameters(**self.parameter_values(VEHICLE_NAMES))
@@ -490,29 +496,40 @@ class PlantAdapter(AdapterCore):
         if problems:
             raise ParameterError("; ".join(problems))
         self.state = x0
+        self.current = self._checked_inputs(self._v_c, self.start_time)
         self._publish()
 
     def _refresh(self) -> None:
-        if self.model is None:  # initialization mode: outputs are the initial-state parameters
-            self._values[self._out] = [self._values[vr] for vr in self._x0]
+        if self.model is None:  # initialization mode: the initial state, in the current inputs as set
+            x0 = [self._values[vr] for vr in self._x0]
+            self._values[self._out] = [*x0, *relative_velocity(x0[:6], x0[6:], self._values[self._v_c])]
 
     def _publish(self) -> None:
-        self._values[self._out] = self.state
+        x = self.state
+        self._values[self._out] = [*x, *relative_velocity(x, x[6:], self.current)]
+
+    def _checked_inputs(self, ports: slice, t: float) -> list[float]:
+        """The values of the inputs ``ports``, checked to be finite."""
+        inputs = self._values[ports]
+        if not math.isfinite(sum(inputs)):
+            names = self._names[ports]
+            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(names, inputs) if not math.isfinite(x))
+            raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
+        return inputs
 
     def _step(self, t: float, h: float) -> None:
-        tau = self._values[self._in]
-        if not math.isfinite(sum(tau)):
-            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(TAU, tau) if not math.isfinite(x))
-            raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
-        derivative = self.model.derivative_list
-        self.state = rk4_steps(lambda _t, x: derivative(x, tau), t, self.state, h, self.max_substep)
+        inputs = self._checked_inputs(self._in, t)
+        tau, v_c, a_c = inputs[0:3], inputs[3:6], inputs[6:9]
+        self.state = self.model.advance(self.state, tau, h, self.max_substep, t, v_c, a_c)
+        self.current = v_c if not any(a_c) else [c + a * h for c, a in zip(v_c, a_c)]
         self._publish()
 
     def _internal_state(self):
-        return list(self.state)
+        return {"state": list(self.state), "current": list(self.current)}
 
     def _restore_internal_state(self, state) -> None:
-        self.state = [float(x) for x in state]
+        self.state = [float(x) for x in state["state"]]
+        self.current = [float(x) for x in state["current"]]
         self._publish()
 
 

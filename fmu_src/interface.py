@@ -13,7 +13,16 @@ P_D = ("p_d.x", "p_d.y", "p_d.z")
 P_D_DOT = ("p_d_dot.x", "p_d_dot.y", "p_d_dot.z")
 P_D_DDOT = ("p_d_ddot.x", "p_d_ddot.y", "p_d_ddot.z")
 REFERENCE_OUTPUTS = P_D + P_D_DOT + P_D_DDOT
+V_C = ("v_c.x", "v_c.y", "v_c.z")
+V_C_DOT = ("v_c_dot.x", "v_c_dot.y", "v_c_dot.z")
+#: The ocean current as the current model gives it and the plant takes it (NED velocity, rate).
+CURRENT = V_C + V_C_DOT
+NU_R = ("nu_r.u", "nu_r.v", "nu_r.w")
+PLANT_INPUTS = TAU + CURRENT
+#: The plant's state outputs (the vehicle's motion over ground), read by the controller.
 PLANT_OUTPUTS = ETA + NU
+#: Every output of the plant: the state and the velocity through the water.
+PLANT_ALL_OUTPUTS = PLANT_OUTPUTS + NU_R
 CONTROLLER_INPUTS = PLANT_OUTPUTS + REFERENCE_OUTPUTS
 CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
@@ -26,6 +35,8 @@ UNITS = {
     "eta.x": "m", "eta.y": "m", "eta.z": "m", "eta.phi": "rad", "eta.theta": "rad", "eta.psi": "rad",
     "nu.u": "m/s", "nu.v": "m/s", "nu.w": "m/s", "nu.p": "rad/s", "nu.q": "rad/s", "nu.r": "rad/s",
     "tau.X": "N", "tau.M": "N.m", "tau.N": "N.m",
+    "v_c.x": "m/s", "v_c.y": "m/s", "v_c.z": "m/s", "v_c_dot.x": "m/s2", "v_c_dot.y": "m/s2", "v_c_dot.z": "m/s2",
+    "nu_r.u": "m/s", "nu_r.v": "m/s", "nu_r.w": "m/s",
     "p_d.x": "m", "p_d.y": "m", "p_d.z": "m",
     "p_d_dot.x": "m/s", "p_d_dot.y": "m/s", "p_d_dot.z": "m/s",
     "p_d_ddot.x": "m/s2", "p_d_ddot.y": "m/s2", "p_d_ddot.z": "m/s2",
@@ -41,6 +52,13 @@ DESCRIPTIONS = {
     "nu.u": "surge velocity (body)", "nu.v": "sway velocity (body)", "nu.w": "heave velocity (body)",
     "nu.p": "roll rate (body)", "nu.q": "pitch rate (body)", "nu.r": "yaw rate (body)",
     "tau.X": "propeller surge force", "tau.M": "pitch moment", "tau.N": "yaw moment",
+    "v_c.x": "ocean current velocity, north (NED)", "v_c.y": "ocean current velocity, east (NED)",
+    "v_c.z": "ocean current velocity, down (NED)",
+    "v_c_dot.x": "rate of change of the north current velocity",
+    "v_c_dot.y": "rate of change of the east current velocity",
+    "v_c_dot.z": "rate of change of the down current velocity",
+    "nu_r.u": "surge velocity through the water (body)", "nu_r.v": "sway velocity through the water (body)",
+    "nu_r.w": "heave velocity through the water (body)",
     "p_d.x": "reference north position", "p_d.y": "reference east position", "p_d.z": "reference down position",
     "p_d_dot.x": "reference north velocity", "p_d_dot.y": "reference east velocity",
     "p_d_dot.z": "reference down velocity",

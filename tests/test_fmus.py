@@ -59,8 +59,12 @@ def test_parameters_are_the_tables(fmu_dir, name):
 def test_model_structure_declares_feedthrough(request, version):
     fmu_dir = request.getfixturevalue("fmu_dir" if version == 2 else "fmi3_dir")
     plant = read_model_description(str(path(fmu_dir, "AUVPlant")))
-    assert len(plant.outputs) == 12 and all(u.dependencies == [] for u in plant.outputs)
-    assert {u.variable.name for u in plant.initialUnknowns} == set(io.PLANT_OUTPUTS)
+    assert len(plant.outputs) == 15 and all(u.dependencies == [] for u in plant.outputs)
+    initial = {u.variable.name: {d.name for d in u.dependencies} for u in plant.initialUnknowns}
+    assert set(initial) == set(io.PLANT_ALL_OUTPUTS)
+    assert initial["eta.x"] == {"eta0.x"} and initial["nu.w"] == {"nu0.w"}
+    # nu_r = nu_1 - R^T v_c: the attitude, the body velocity and the current inputs
+    assert initial["nu_r.v"] == {"eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *io.V_C}
     ref = read_model_description(str(path(fmu_dir, "SpiralReference")))
     assert all(u.dependencies == [] for u in ref.outputs)
     ctrl = read_model_description(str(path(fmu_dir, "BacksteppingController")))

@@ -10,8 +10,10 @@ import pytest
 
 from auv_model import (
     CANONICAL, COUPLINGS, LAMBDA, AUVModel, NonFiniteError, ParameterError, PlantSettings, SingularityError,
-    VehicleParameters, attitude_transform, kinematics_matrix, rk4_integrate, rotation_matrix, vehicle_variant,
+    VehicleParameters, attitude_transform, coriolis_from_mass, kinematics_matrix, ned_to_body, relative_velocity,
+    rk4_integrate, rotation_matrix, vehicle_variant,
 )
+from auv_model.integrators import rk4_steps
 from auv_model.kinematics import eta_dot
 
 rng = np.random.default_rng(20150634)
@@ -123,6 +125,83 @@ def test_five_dof_keeps_roll_zero():
     x[6], x[7], x[11] = 1.0, 0.05, 0.05
     dx = model.derivative(x, (66.2, 2.0, 1.0))
     assert dx[3] == 0.0 and dx[9] == 0.0
+
+
+# -- ocean current -----------------------------------------------------------------------------
+
+def _random_motion():
+    eta = np.concatenate((rng.normal(size=3) * 10, rng.uniform(-1.2, 1.2, size=3)))
+    return eta, random_nu(), rng.normal(size=3) * 50, rng.normal(size=3) * 0.5, rng.normal(size=3) * 0.05
+
+
+@pytest.mark.parametrize("params", MODELS)
+def test_motion_in_current_satisfies_the_equations_with_the_rigid_body_over_ground(params):
+    """The derivative in a current solves M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r
+    + D(nu_r) nu_r = tau with nu_r = nu - [R^T v_c; 0] and the body-frame current's derivative
+    R^T a_c - omega x R^T v_c (Fossen 2011, r_g = 0); the kinematics move over ground."""
+    model = AUVModel(params)
+    for _ in range(30):
+        eta, nu, tau, v_c, a_c = _random_motion()
+        d = np.array(model.derivative_in_current([*eta, *nu], tau, v_c, a_c))
+        R = rotation_matrix(*eta[3:])
+        v_cb = R.T @ v_c
+        nu_r = nu - np.concatenate((v_cb, np.zeros(3)))
+        nu_r_dot = d[6:] - np.concatenate((R.T @ a_c - np.cross(nu[3:], v_cb), np.zeros(3)))
+        lhs = (model.M_RB @ d[6:] + coriolis_from_mass(model.M_RB, nu) @ nu + model.M_A @ nu_r_dot
+               + coriolis_from_mass(model.M_A, nu_r) @ nu_r + model.damping_matrix(nu_r) @ nu_r)
+        assert np.allclose(lhs, [tau[0], 0, 0, 0, tau[1], tau[2]], rtol=0, atol=1e-10)
+        assert np.allclose(d[:6], kinematics_matrix(eta) @ nu, rtol=0, atol=1e-13)
+        assert np.allclose(relative_velocity(eta, nu, v_c), nu_r[:3], rtol=0, atol=1e-15)
+
+
+def test_a_vehicle_at_rest_in_the_water_drifts_with_a_constant_current():
+    """tau = 0 and nu_r(0) = 0: the vehicle moves with the water, p(t) = p(0) + v_c t."""
+    model = AUVModel()
+    eta0 = [4.0, -2.0, 10.0, 0.1, -0.2, 2.5]
+    v_c = (0.3, -0.4, 0.05)
+    nu0 = [*ned_to_body(*eta0[3:], *v_c), 0.0, 0.0, 0.0]
+    x = [*eta0, *nu0]
+    for k in range(2000):  # 100 s
+        x = model.advance(x, (0.0, 0.0, 0.0), 0.05, 0.05, 0.05 * k, v_c, (0.0, 0.0, 0.0))
+    assert np.allclose(x[:3], np.array(eta0[:3]) + 100.0 * np.array(v_c), rtol=0, atol=1e-11)
+    assert x[3:6] == eta0[3:] and np.allclose(relative_velocity(x, x[6:], v_c), 0.0, atol=1e-15)
+
+
+def test_still_water_takes_the_still_water_path_bit_for_bit():
+    model = AUVModel(CANONICAL.with_couplings())
+    for _ in range(20):
+        eta, nu, tau, _, _ = _random_motion()
+        x = [*eta, *nu]
+        still = rk4_steps(lambda t, s: model.derivative_list(s, tau), 3.0, x, 0.2, 0.05)
+        assert model.advance(x, tau, 0.2, 0.05, 3.0) == still
+        assert model.advance(x, tau, 0.2, 0.05, 3.0, (0.0, -0.0, 0.0), (0.0, 0.0, 0.0)) == still
+        # the equations in a current, at zero current, are the still-water ones
+        assert np.array_equal(model.derivative_in_current(x, tau, (0.0,) * 3, (0.0,) * 3), model.derivative_list(x, tau))
+        assert relative_velocity(eta, nu, (0.0, 0.0, 0.0)) == tuple(nu[:3])
+
+
+def test_the_current_is_held_first_order_over_a_step():
+    """Over a step the plant sees v_c + a_c s: a step of 0.2 s in four substeps equals four steps
+    of 0.05 s each starting from the current carried along the ramp (to round-off)."""
+    model = AUVModel()
+    eta, nu, tau, v_c, a_c = _random_motion()
+    a_c = a_c * 10
+    one = model.advance([*eta, *nu], tau, 0.2, 0.05, 7.0, v_c, a_c)
+    x = [*eta, *nu]
+    for i in range(4):
+        x = model.advance(x, tau, 0.05, 0.05, 7.0 + 0.05 * i, v_c + a_c * 0.05 * i, a_c)
+    assert np.allclose(one, x, rtol=0, atol=1e-14)
+    # with short substeps, the continuous equations in the ramp of current (an adaptive integration)
+    from scipy.integrate import solve_ivp
+
+    exact = solve_ivp(lambda s, y: model.derivative_in_current(list(y), tau, v_c + a_c * s, a_c), (0.0, 0.2),
+                      [*eta, *nu], rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.allclose(model.advance([*eta, *nu], tau, 0.2, 0.002, 7.0, v_c, a_c), exact, rtol=0, atol=1e-10)
+
+
+def test_a_non_finite_current_is_named():
+    with pytest.raises(NonFiniteError, match="v_c.y = nan"):
+        AUVModel().derivative_in_current([0.0] * 12, (0, 0, 0), (0.0, math.nan, 0.0), (0.0, 0.0, 0.0))
 
 
 @pytest.mark.parametrize(

@@ -85,8 +85,14 @@ ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
         "AUVPlant",
         HERE / "auv_plant.py",
-        {name: () for name in interface.PLANT_OUTPUTS},
-        {name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
+        {name: () for name in interface.PLANT_ALL_OUTPUTS},
+        {
+            **{name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
+            # nu_r = nu_1 - R(phi, theta, psi)^T v_c; surge does not depend on the roll angle
+            "nu_r.u": ("eta0.theta", "eta0.psi", "nu0.u", *interface.V_C),
+            "nu_r.v": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *interface.V_C),
+            "nu_r.w": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.w", *interface.V_C),
+        },
         HERE / "auv_plant_fmi3.py",
     ),
     "BacksteppingController": AdapterSpec(
