@@ -19,14 +19,14 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 
-from auv_model import CANONICAL, AUVModel
+from auv_model import CANONICAL, AUVModel, relative_velocity
 from cosim.build.native_plant import (INTERFACES, ME_MODEL_IDENTIFIER, MODEL_IDENTIFIER, build_native_plants,
                                       native_compiler_available)
 from cosim.build.python_fmus import build_fmu
 from cosim.engine.master import Master, RunSettings
 from cosim.spiral.scenario import spiral_system
 from fmi_helpers import Standalone
-from fmu_src.interface import ETA, NU, TAU
+from fmu_src.interface import ETA, NU, NU_R, TAU, V_C, V_C_DOT
 
 pytestmark = pytest.mark.skipif(not native_compiler_available(), reason="no C compiler (gcc) on the PATH")
 
@@ -56,30 +56,45 @@ def recorded_tau(spiral_run) -> np.ndarray:
     return np.column_stack([spiral_run.result[f"controller.tau.{c}"] for c in "XMN"])[:-1]
 
 
-def co_simulate(fmu, tau, steps=STEPS, max_substep=None) -> np.ndarray:
-    """The states at t_0 ... t_steps of a co-simulation plant stepped under ``tau`` (held)."""
+def steady_current(t: float) -> tuple[list[float], list[float]]:
+    """A current of 0.4 m/s toward north-north-east, sinking at 0.05 m/s: (v_c, v_c_dot) at t."""
+    return [0.4 * math.cos(0.3), 0.4 * math.sin(0.3), 0.05], [0.0, 0.0, 0.0]
+
+
+def still(t: float) -> tuple[list[float], list[float]]:
+    return [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+
+
+def co_simulate(fmu, tau, steps=STEPS, max_substep=None, current=still) -> np.ndarray:
+    """The states at t_0 ... t_steps of a co-simulation plant stepped under ``tau`` (held) in
+    ``current`` (its value and rate at each t_k, held first-order)."""
     plant = Standalone(fmu, start_values={"max_substep": max_substep} if max_substep else None)
-    plant.initialize()
+    plant.initialize(dict(zip(V_C, current(0.0)[0])))
     states = [plant.get(STATE)]
     for k in range(steps):
-        plant.set(dict(zip(TAU, tau[k])))
+        v_c, v_c_dot = current(k * H)
+        plant.set(dict(zip(TAU + V_C + V_C_DOT, [*tau[k], *v_c, *v_c_dot])))
         plant.step(k * H, H)
         states.append(plant.get(STATE))
     plant.free()
     return np.array(states)
 
 
-def held(tau, steps=STEPS) -> np.ndarray:
-    """``tau`` as fmpy input signals, held over each step: a discontinuity at every t_k."""
-    t = np.arange(steps + 1) * H
-    rows = [row for k in range(steps) for row in ((t[k], *tau[k]), (t[k + 1], *tau[k]))]
-    return np.array(rows, dtype=[("time", float)] + [(name, float) for name in TAU])
+def held(tau, steps=STEPS, current=still) -> np.ndarray:
+    """``tau`` as fmpy input signals, held over each step (a discontinuity at every t_k), and the
+    current as the co-simulation plant sees it: v_c(t_k) + v_c_dot(t_k) (t - t_k) over each step."""
+    rows = []
+    for k in range(steps):
+        v_c, v_c_dot = current(k * H)
+        rows.append((k * H, *tau[k], *v_c, *v_c_dot))
+        rows.append(((k + 1) * H, *tau[k], *(c + a * H for c, a in zip(v_c, v_c_dot)), *v_c_dot))
+    return np.array(rows, dtype=[("time", float)] + [(name, float) for name in TAU + V_C + V_C_DOT])
 
 
-def integrate(fmu, tau, solver, steps=STEPS, **options) -> np.ndarray:
+def integrate(fmu, tau, solver, steps=STEPS, current=still, **options) -> np.ndarray:
     """The states at t_0 ... t_steps of the model-exchange plant integrated by FMPy's ``solver``."""
     result = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver=solver, stop_time=steps * H,
-                          input=held(tau, steps), output=list(STATE), **options)
+                          input=held(tau, steps, current), output=list(STATE), **options)
     at = [np.flatnonzero(np.abs(result["time"] - k * H) < 1e-9)[-1] for k in range(steps + 1)]
     return np.column_stack([result[name] for name in STATE])[at]
 
@@ -145,7 +160,10 @@ def test_the_model_exchange_plant_has_the_variables_of_the_co_simulation_plant_a
         assert [d.variable.derivative.name for d in me_md.derivatives] == list(STATE)
         assert (me["der(eta.x)"].unit, me["der(nu.u)"].unit, me["der(nu.r)"].unit) == ("m/s", "m/s2", "rad/s2")
         assert me_md.numberOfContinuousStates == 12 and me_md.numberOfEventIndicators == 0
-        assert all(u.dependencies == [] for u in me_md.outputs)
+        outputs = {u.variable.name: [d.name for d in u.dependencies] for u in me_md.outputs}
+        assert all(outputs[name] == [] for name in STATE)  # the states
+        # nu_r = nu_1 - R^T v_c of the states, in the current input as it is now
+        assert outputs["nu_r.v"] == ["eta.phi", "eta.theta", "eta.psi", "nu.v", "v_c.x", "v_c.y", "v_c.z"]
 
 
 # ------------------------------------------------------------------- model exchange
@@ -191,6 +209,9 @@ class ModelExchange:
         (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)([self.vr[n] for n in values],
                                                                   [float(v) for v in values.values()])
 
+    def get(self, names) -> list[float]:
+        return list((self.fmu.getFloat64 if self.fmi3 else self.fmu.getReal)([self.vr[n] for n in names]))
+
     def derivatives(self, x, tau) -> list[float]:
         self.fmu.setContinuousStates((c_double * 12)(*x), 12)
         self.set(dict(zip(TAU, tau)))
@@ -204,16 +225,25 @@ class ModelExchange:
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_the_derivatives_are_those_of_the_python_model_to_the_last_bit(plants, version):
+def test_the_derivatives_and_nu_r_are_those_of_the_python_model_to_the_last_bit(plants, version):
+    """At random states, inputs and currents (and in still water): der(x) is
+    AUVModel.derivative_list or derivative_in_current, nu_r is relative_velocity of the states in
+    the current input (model exchange: feedthrough)."""
     rng = np.random.default_rng(24)
     for params, five_dof in ((CANONICAL, False), (CANONICAL.with_couplings(), False), (CANONICAL, True)):
         model = AUVModel(params, five_dof=five_dof)
         plant = ModelExchange(plants[version, ME_MODEL_IDENTIFIER], params.as_dict(), five_dof)
         try:
-            for _ in range(50):
+            for k in range(60):
                 x = [*rng.uniform(-50, 50, 3), *rng.uniform(-1.2, 1.2, 3), *rng.uniform(-2, 2, 6)]
+                if five_dof:
+                    x[3] = x[9] = 0.0
                 tau = list(rng.uniform(-500, 500, 3))
-                assert plant.derivatives(x, tau) == model.derivative_list(x, tau)
+                v_c, a_c = (list(rng.uniform(-1, 1, 3)), list(rng.uniform(-0.1, 0.1, 3))) if k % 3 else ([0.0] * 3,) * 2
+                plant.set(dict(zip(V_C + V_C_DOT, v_c + a_c)))
+                expected = model.derivative_in_current(x, tau, v_c, a_c) if k % 3 else model.derivative_list(x, tau)
+                assert plant.derivatives(x, tau) == expected
+                assert plant.get(NU_R) == list(relative_velocity(x, x[6:], v_c))
         finally:
             plant.free()
 
@@ -232,6 +262,18 @@ def test_cvode_integrates_the_model_exchange_plant_to_its_tolerance(plants, reco
     assert 2e-6 < rk4 < 3e-5  # the co-simulation plant's own error
     assert abs(position_error(integrate(fmu, recorded_tau, "CVode", relative_tolerance=1e-12, output_interval=H),
                               references["cs"]) - rk4) < 1e-6
+
+
+def test_cvode_integrates_the_model_exchange_plant_in_a_current(plants, recorded_tau):
+    """The same in a constant current with a vertical part: at rtol 1e-12 within 5e-7 m of the
+    fine co-simulation solution (measured 6.0e-9 m), and the current moved the vehicle by metres.
+    (FMPy's CVode applies the inputs at the output points only, its right-hand side does not
+    interpolate them: a current that changes reaches the model-exchange plant as a staircase.)"""
+    fine = co_simulate(plants[2, MODEL_IDENTIFIER], recorded_tau, max_substep=0.0005, current=steady_current)
+    me = integrate(plants[2, ME_MODEL_IDENTIFIER], recorded_tau, "CVode", current=steady_current,
+                   relative_tolerance=1e-12, output_interval=H)
+    assert position_error(me, fine) < 5e-7
+    assert position_error(fine, co_simulate(plants[2, MODEL_IDENTIFIER], recorded_tau, max_substep=0.0005)) > 1.0
 
 
 def test_euler_converges_at_first_order_to_the_co_simulation_plant(plants, recorded_tau, references):

@@ -25,8 +25,8 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 
-from auv_model import CANONICAL, AUVModel, parameter_table, rk4_integrate, settings_table
-from fmu_src.interface import ETA, ETA0, NU, NU0, TAU
+from auv_model import CANONICAL, AUVModel, parameter_table, relative_velocity, rk4_integrate, settings_table
+from fmu_src.interface import ETA, ETA0, NU, NU0, NU_R, TAU, V_C, V_C_DOT
 from cosim.build.native_plant import (
     MODEL_IDENTIFIER,
     NativeBuildError,
@@ -186,11 +186,13 @@ def test_interface_matches_the_python_tables(fmu_path):
     assert (units["N.m"].kg, units["N.m"].m, units["N.m"].s) == (1, 2, -2)
     assert (units["kg.m2/s"].kg, units["kg.m2/s"].m, units["kg.m2/s"].s) == (1, 2, -1)
     # no direct feedthrough: every output depends on no input; at initialization on its x0 parameter
-    assert {u.variable.name for u in md.outputs} == set(STATE)
+    assert {u.variable.name for u in md.outputs} == set(STATE + NU_R)
     assert all(u.dependencies == [] for u in md.outputs)
-    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in md.initialUnknowns] == [
-        (name, [name0]) for name, name0 in zip(STATE, INITIAL_STATE)]
-    assert sorted(index[n] for n in STATE) == [index[u.variable.name] for u in md.initialUnknowns]
+    initial = [(u.variable.name, [d.name for d in u.dependencies]) for u in md.initialUnknowns]
+    assert initial[:12] == [(name, [name0]) for name, name0 in zip(STATE, INITIAL_STATE)]
+    # nu_r = nu_1 - R^T v_c, at the start in the current inputs of initialization
+    assert initial[12] == ("nu_r.u", ["eta0.theta", "eta0.psi", "nu0.u", "v_c.x", "v_c.y", "v_c.z"])
+    assert sorted(index[n] for n in STATE + NU_R) == [index[u.variable.name] for u in md.initialUnknowns]
 
 
 def test_interface_is_that_of_the_python_plant_fmu(fmu_path, tmp_path):
@@ -280,6 +282,129 @@ def test_substeps_follow_max_substep(unpacked):
         plant.free()
     assert np.abs(x - expected).max() <= 1e-14
     assert np.abs(x - one_substep).max() > 1e-9
+
+
+# -- in an ocean current ---------------------------------------------------------------------
+
+
+def current_at(t: float) -> tuple[list[float], list[float]]:
+    """A current that turns and changes speed: (v_c, v_c_dot) at t, NED, with a vertical part."""
+    speed, heading = 0.4 + 0.1 * math.sin(0.02 * t), 0.3 + 0.01 * t
+    v_c = [speed * math.cos(heading), speed * math.sin(heading), 0.05 * math.sin(0.05 * t)]
+    speed_dot = 0.002 * math.cos(0.02 * t)
+    v_c_dot = [speed_dot * math.cos(heading) - 0.01 * speed * math.sin(heading),
+               speed_dot * math.sin(heading) + 0.01 * speed * math.cos(heading), 0.0025 * math.cos(0.05 * t)]
+    return v_c, v_c_dot
+
+
+CURRENTS = {
+    "constant": lambda t: ([0.5, -0.2, 0.0], [0.0, 0.0, 0.0]),
+    "turning": current_at,
+    "rate-only": lambda t: ([0.0, 0.0, 0.0], [0.01, 0.0, -0.002]),
+}
+
+
+def python_in_current(params, five_dof, x0, steps, current, h=STEP):
+    """The pure plant in the current (AUVModel.advance, relative_velocity), stepped like the FMU."""
+    model = AUVModel(params, five_dof=five_dof)
+    x = list(map(float, x0))
+    v_c, _ = current(0.0)
+    states, inputs = [[*x, *relative_velocity(x, x[6:], v_c)]], []
+    for k in range(steps):
+        t = k * h
+        tau = stabilised_tau(t, x)
+        v_c, v_c_dot = current(t)
+        x = model.advance(x, tau, h, 0.05, t, v_c, v_c_dot)
+        held = v_c if not any(v_c_dot) else [c + a * h for c, a in zip(v_c, v_c_dot)]
+        states.append([*x, *relative_velocity(x, x[6:], held)])
+        inputs.append((tau, v_c, v_c_dot))
+    return np.array(states), inputs
+
+
+def native_in_current(unpacked, params, five_dof, x0, inputs, v_c0, h=STEP) -> np.ndarray:
+    plant = Plant(unpacked)
+    names = STATE + NU_R
+    try:
+        plant.fmu.setupExperiment(startTime=0.0)
+        plant.fmu.enterInitializationMode()
+        values = {**params.as_dict(), **dict(zip(INITIAL_STATE, x0)), **dict(zip(V_C, v_c0))}
+        plant.fmu.setReal([plant.vr[n] for n in values], list(values.values()))
+        plant.fmu.setBoolean([plant.vr["five_dof"]], [five_dof])
+        plant.fmu.exitInitializationMode()
+        states = [plant.fmu.getReal([plant.vr[n] for n in names])]
+        for k, (tau, v_c, v_c_dot) in enumerate(inputs):
+            plant.fmu.setReal([plant.vr[n] for n in TAU + V_C + V_C_DOT], [*tau, *v_c, *v_c_dot])
+            plant.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+            states.append(plant.fmu.getReal([plant.vr[n] for n in names]))
+    finally:
+        plant.free()
+    return np.array(states)
+
+
+@pytest.mark.parametrize("current", list(CURRENTS))
+@pytest.mark.parametrize(
+    "params, five_dof", [(CANONICAL, False), (CANONICAL.with_couplings(), False), (CANONICAL, True)],
+    ids=["6dof-diagonal", "6dof-couplings", "5dof"],
+)
+def test_in_a_current_the_native_plant_is_the_python_plant_to_the_last_bit(unpacked, params, five_dof, current):
+    """The state and nu_r over 300 s in a constant, a turning and a starting current (first-order
+    hold of v_c over each step): the C plant's operations are the Python plant's, in its order."""
+    steps = round(STOP_TIME / STEP)
+    x0 = X0_5DOF if five_dof else X0
+    reference, inputs = python_in_current(params, five_dof, x0, steps, CURRENTS[current])
+    native = native_in_current(unpacked, params, five_dof, x0, inputs, CURRENTS[current](0.0)[0])
+    assert native.shape == reference.shape == (steps + 1, 15)
+    assert np.array_equal(native, reference)
+    # the current moved the vehicle: the track differs from the still-water one by metres
+    still, _ = python_reference(params, five_dof, x0, steps)
+    assert np.abs(native[:, :2] - still[:, :2]).max() > 1.0
+    # nu_r differs from nu by the current (of the rate-only one: v_c_dot h after each step)
+    assert np.abs(native[:, 12:] - native[:, 6:9]).max() > (4e-4 if current == "rate-only" else 0.1)
+
+
+def test_the_current_is_part_of_the_fmu_state(unpacked):
+    """nu_r after restoring a state saved in another current is that state's (the current the
+    plant integrated with travels in the FMU state)."""
+    plant = Plant(unpacked)
+    vrs = [plant.vr[n] for n in TAU + V_C + V_C_DOT]
+    try:
+        plant.initialize()
+        plant.fmu.setReal(vrs, [66.2, 0.0, 0.0, 0.5, 0.0, 0.0, 0.01, 0.0, 0.0])
+        plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=STEP)
+        saved, at_save = plant.fmu.getFMUstate(), plant.fmu.getReal([plant.vr[n] for n in NU_R])
+        plant.fmu.setReal(vrs, [66.2, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        plant.fmu.doStep(currentCommunicationPoint=STEP, communicationStepSize=STEP)
+        assert plant.fmu.getReal([plant.vr[n] for n in NU_R]) != at_save
+        plant.fmu.setFMUstate(saved)
+        assert plant.fmu.getReal([plant.vr[n] for n in NU_R]) == at_save
+        assert at_save[0] == pytest.approx(plant.state()[6] - (0.5 + 0.01 * STEP), abs=1e-15)
+        plant.fmu.freeFMUstate(saved)
+    finally:
+        plant.free()
+
+
+def test_a_current_that_is_not_finite_is_an_error_naming_it(unpacked):
+    messages: list[tuple[int, str]] = []
+    plant = Plant(unpacked, messages)
+    try:
+        plant.fmu.setupExperiment(startTime=0.0)
+        plant.fmu.enterInitializationMode()
+        plant.fmu.setReal([plant.vr["v_c.y"]], [math.inf])
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+            plant.fmu.exitInitializationMode()
+        assert "input v_c.y is not finite at t = 0 s: got inf" in error_messages(messages)
+    finally:
+        plant.fmu.freeInstance()
+    plant = Plant(unpacked, messages)
+    try:
+        plant.initialize()
+        plant.fmu.setReal([plant.vr["v_c_dot.z"]], [math.nan])
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=STEP)
+        assert "input v_c_dot.z is not finite at t = 0 s: got nan" in error_messages(messages)
+        assert np.array_equal(plant.state(), np.zeros(12))
+    finally:
+        plant.fmu.freeInstance()
 
 
 # -- errors ---------------------------------------------------------------------------------

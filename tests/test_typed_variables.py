@@ -22,8 +22,8 @@ import auv_model
 import controller
 import fmu_src
 from fmu_src.adapters import START_VALUES_FILE
-from fmu_src.build import FMU_SRC_RUNTIME, AdapterSpec, BuildError, _checked_start_values, complete_fmu
-from fmu_src.native_layer import install_layer
+from cosim.build.python_fmus import FMU_SRC_RUNTIME, AdapterSpec, BuildError, _checked_start_values, complete_fmu
+from cosim.build.native_layer import install_layer
 
 FMUS = Path(__file__).parent / "fmus"
 SCRIPTS = {2: "typed_echo.py", 3: "typed_echo_fmi3.py"}
@@ -139,7 +139,7 @@ def typed_fmus(tmp_path_factory) -> dict[int, Path]:
         script = work / f"script{version}" / SCRIPTS[version]
         script.parent.mkdir()
         shutil.copy2(FMUS / SCRIPTS[version], script)
-        starts = script.parent / START_VALUES_FILE  # as fmu_src.build writes the defaults an FMU is built with
+        starts = script.parent / START_VALUES_FILE  # as cosim.build.python_fmus writes the defaults an FMU is built with
         starts.write_text(json.dumps(BUILT_STARTS))
         dest = tmp_path_factory.mktemp(f"typed{version}")
         if version == 2:

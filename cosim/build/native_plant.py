@@ -43,10 +43,11 @@ from auv_model import parameter_table, settings_table
 from auv_model import parameters as rules
 from auv_model.errors import AUVError
 import fmu_src
-from fmu_src.interface import ETA, ETA0, NU, NU0, TAU, UNITS, DESCRIPTIONS, described
+from fmu_src.interface import (ETA, ETA0, NU, NU0, NU_R, PLANT_ALL_OUTPUTS, PLANT_INPUTS, TAU, UNITS, V_C,
+                               V_C_DOT, DESCRIPTIONS, described)
 
 from . import compiler as compilers
-from .python_fmus import base_unit_exponents
+from .python_fmus import ADAPTERS, base_unit_exponents
 from .units import unit_name
 
 __all__ = [
@@ -131,21 +132,22 @@ def _check_interface(fmi_version: int, interface: str) -> None:
 def native_variables(fmi_version: int = 2, interface: str = "CoSimulation") -> tuple[NativeVariable, ...]:
     """Every variable of the native plant, in value-reference order.
 
-    Real value references are grouped so that the C code can classify them by range: the state
-    outputs ``eta.*``, ``nu.*``, (model exchange) their derivatives, the inputs ``tau.*``, the
-    vehicle parameters, the initial state ``eta0.*``, ``nu0.*`` and the Real plant settings;
-    then the Boolean settings; then (FMI 3.0) the independent variable ``time``.
+    Real value references are grouped so that the C code can classify them by range: the
+    outputs, the state ``eta.*``, ``nu.*`` and ``nu_r.*``, (model exchange) the state derivatives,
+    the inputs ``tau.*``, ``v_c.*``, ``v_c_dot.*``, the vehicle parameters, the initial state
+    ``eta0.*``, ``nu0.*`` and the Real plant settings; then the Boolean settings; then (FMI 3.0)
+    the independent variable ``time``.
     """
     _check_interface(fmi_version, interface)
     rows: list[tuple] = []
-    for name in ETA + NU:
+    for name in PLANT_ALL_OUTPUTS:
         rows.append((name, "Real", "output", "continuous", "calculated", 0.0, UNITS[name], described(name)))
     if interface == "ModelExchange":
         for name in ETA + NU:
             unit = _derivative_unit(UNITS[name])
             rows.append((f"der({name})", "Real", "local", "continuous", "calculated", 0.0, unit,
                          f"time derivative of the {DESCRIPTIONS[name]} [{unit}]", name))
-    for name in TAU:
+    for name in PLANT_INPUTS:
         rows.append((name, "Real", "input", "continuous", None, 0.0, UNITS[name], described(name)))
     for name, default, unit, description in parameter_table():
         rows.append((name, "Real", "parameter", "fixed", "exact", float(default), unit, _with_unit(description, unit)))
@@ -277,35 +279,49 @@ def _indices(variables: Sequence[NativeVariable]) -> dict[str, str]:
 
 def _model_structure(root: ET.Element, variables: Sequence[NativeVariable], refer: dict[str, str],
                      fmi_version: int) -> None:
-    """Outputs at t_k are the state at t_k: they depend on no input; in initialization mode each
-    is its initial-state parameter (eta.x = eta0.x, ...). A state derivative depends on the
-    states and the inputs; at initialization on every known (no ``dependencies``)."""
-    initial_state = dict(zip(ETA + NU, ETA0 + NU0))
+    """The co-simulation plant's is the pythonfmu plant's (the adapter spec of ``AUVPlant``): no
+    output depends on an input at communication points, at initialization each on its
+    initial-state parameters (and nu_r on the current inputs). In model exchange nu_r depends on
+    the states and the current input as it is now, a state derivative on the states and the
+    inputs, and at initialization on every known (no ``dependencies``)."""
+    spec = ADAPTERS["AUVPlant"]
+    states = dict(zip(ETA0 + NU0, ETA + NU))
     outputs = [v for v in variables if v.causality == "output"]
     derivatives = [v for v in variables if v.derivative_of]
-    sources = " ".join(refer[v.name] for v in variables if v.causality == "output" or v.causality == "input")
+    model_exchange = bool(derivatives)
+
+    def depends(names):
+        return " ".join(refer[n] for n in names)
+
+    def output_dependencies(name):  # model exchange: the initial ones, with the states for their parameters
+        if not model_exchange:
+            return depends(spec.output_dependencies[name])
+        return "" if name in states.values() else depends(states.get(n, n) for n in spec.initial_dependencies[name])
+
+    knowns = [v.name for v in variables if v.causality == "output" and v.name in states.values()] + list(PLANT_INPUTS)
     structure = ET.SubElement(root, "ModelStructure")
     if fmi_version == 2:
         outs = ET.SubElement(structure, "Outputs")
         for v in outputs:
-            ET.SubElement(outs, "Unknown", {"index": refer[v.name], "dependencies": ""})
+            ET.SubElement(outs, "Unknown", {"index": refer[v.name], "dependencies": output_dependencies(v.name)})
         if derivatives:
             ders = ET.SubElement(structure, "Derivatives")
             for v in derivatives:
-                ET.SubElement(ders, "Unknown", {"index": refer[v.name], "dependencies": sources})
+                ET.SubElement(ders, "Unknown", {"index": refer[v.name], "dependencies": depends(knowns)})
         initial = ET.SubElement(structure, "InitialUnknowns")
         for v in sorted(outputs + derivatives, key=lambda v: int(refer[v.name])):
             ET.SubElement(initial, "Unknown", {"index": refer[v.name]} if v.derivative_of else
-                          {"index": refer[v.name], "dependencies": refer[initial_state[v.name]]})
+                          {"index": refer[v.name], "dependencies": depends(spec.initial_dependencies[v.name])})
         return
     for v in outputs:
-        ET.SubElement(structure, "Output", {"valueReference": refer[v.name], "dependencies": ""})
+        ET.SubElement(structure, "Output", {"valueReference": refer[v.name],
+                                            "dependencies": output_dependencies(v.name)})
     for v in derivatives:
         ET.SubElement(structure, "ContinuousStateDerivative", {"valueReference": refer[v.name],
-                                                               "dependencies": sources})
+                                                               "dependencies": depends(knowns)})
     for v in outputs + derivatives:
         ET.SubElement(structure, "InitialUnknown", {"valueReference": refer[v.name]} if v.derivative_of else
-                      {"valueReference": refer[v.name], "dependencies": refer[initial_state[v.name]]})
+                      {"valueReference": refer[v.name], "dependencies": depends(spec.initial_dependencies[v.name])})
 
 
 def _build_description(fmi_version: int, interface: str) -> bytes:
@@ -378,9 +394,14 @@ def variables_header(variables: Sequence[NativeVariable], guid: str, interface: 
         f"#define AUV_VR_DERIVATIVE {_first(variables, derivatives) if derivatives else len(reals)}"
         " /* der(eta.x) ... der(nu.r) (model exchange) */",
         f"#define AUV_N_DERIVATIVE {len(derivatives)}",
+        f"#define AUV_VR_NU_R {_first(variables, NU_R)} /* outputs nu_r.u ... nu_r.w */",
+        f"#define AUV_N_NU_R {len(NU_R)}",
         f"#define AUV_VR_INPUT {first_input} /* the inputs; every Real before them is computed */",
+        f"#define AUV_N_INPUT {len(PLANT_INPUTS)}",
         f"#define AUV_VR_TAU {_first(variables, TAU)} /* inputs tau.X, tau.M, tau.N */",
         f"#define AUV_N_TAU {len(TAU)}",
+        f"#define AUV_VR_V_C {_first(variables, V_C)} /* inputs v_c.x ... v_c.z */",
+        f"#define AUV_VR_V_C_DOT {_first(variables, V_C_DOT)} /* inputs v_c_dot.x ... v_c_dot.z */",
         f"#define AUV_VR_PARAMETER {first_parameter} /* every Real from here on is a fixed parameter */",
         f"#define AUV_VR_VEHICLE {_first(variables, vehicle)} /* the vehicle parameters, in table order */",
         f"#define AUV_N_VEHICLE {len(vehicle)}",

@@ -11,6 +11,13 @@
  *   C(nu)nu = [nu2 x a; nu1 x a + nu2 x b],  [a; b] = M nu   (skew-symmetric form, Munk moments kept)
  *   D(nu)   = D_L + diag(d_i |nu_i|),  D_L = -[linear damping derivatives],  d_i = -[quadratic ones]
  *
+ * In an irrotational ocean current of NED velocity v_c and acceleration a_c (Fossen 2011, r_g = 0):
+ *
+ *   v_c^b = R^T v_c,  a_c^b = R^T a_c,  nu_r = nu - [v_c^b; 0],  eta_dot = J(eta) nu   (over ground)
+ *   nu_r_dot = M^-1 (f(nu_r) - [m a_c^b; 0] + tau),  nu_dot = nu_r_dot + [a_c^b - omega x v_c^b; 0]
+ *
+ * and with all six current components exactly 0 the still-water equations above.
+ *
  * M, M^-1 and D_L are block-diagonal under the DOF permutation (u), (p), (v, r), (w, q): the
  * couplings are the only off-diagonal entries a parameter set can hold. As in auv_model's hot
  * path, the products are spelled out on those blocks and M^-1 is the closed-form inverse of each
@@ -112,6 +119,7 @@ int plant_build(PlantModel *model, const double vehicle[], int five_dof) {
     mass_entries(vehicle, model->M);
     linear_damping_entries(vehicle, model->D_L);
     for (int i = 0; i < N_DOF; i++) model->d_quadratic[i] = -vehicle[QUADRATIC[i]];
+    model->m = vehicle[AUV_P_m];
     model->five_dof = five_dof != 0;
     return invert_blocks(model->M, model->M_inv);
 }
@@ -164,11 +172,18 @@ static void hydrodynamic_forces(const PlantModel *model, const double nu[N_DOF],
     f[5] = -(u * a1 - v * a0 + p * b1 - q * b0) - d[E51] * v - d[E55] * r - q_[5] * fabs(r) * r;
 }
 
-/* nu_dot = M^-1 (tau + f(nu)), tau = [X, 0, 0, 0, M, N] (AUVModel.acceleration) */
-static void acceleration(const PlantModel *model, const double nu[N_DOF], const double tau_a[3], double nu_dot[]) {
+/* nu_dot = M^-1 (f(nu) + tau), tau = [X, 0, 0, 0, M, N], with the body force `force` (or NULL)
+ * added to f(nu) before tau (AUVModel.acceleration) */
+static void acceleration(const PlantModel *model, const double nu[N_DOF], const double tau_a[3], const double *force,
+                         double nu_dot[]) {
     const double *i = model->M_inv;
     double f[N_DOF];
     hydrodynamic_forces(model, nu, f);
+    if (force) {
+        f[0] += force[0];
+        f[1] += force[1];
+        f[2] += force[2];
+    }
     f[0] += tau_a[0];
     f[4] += tau_a[1];
     f[5] += tau_a[2];
@@ -180,7 +195,25 @@ static void acceleration(const PlantModel *model, const double nu[N_DOF], const 
     nu_dot[5] = i[E51] * f[1] + i[E55] * f[5];
 }
 
-PlantResult plant_derivative(const PlantModel *model, const double x[N_X], const PlantInputs *in, double x_dot[N_X]) {
+/* R(Theta)^T v: a NED vector in the body frame (kinematics.ned_to_body) */
+static void ned_to_body(double phi, double theta, double psi, const double v[3], double out[3]) {
+    const double cphi = cos(phi), sphi = sin(phi), cth = cos(theta), sth = sin(theta);
+    const double cpsi = cos(psi), spsi = sin(psi);
+    const double x1 = cpsi * v[0] + spsi * v[1];
+    const double y1 = cpsi * v[1] - spsi * v[0];
+    const double x2 = cth * x1 - sth * v[2];
+    const double z2 = sth * x1 + cth * v[2];
+    out[0] = x2;
+    out[1] = cphi * y1 + sphi * z2;
+    out[2] = cphi * z2 - sphi * y1;
+}
+
+int plant_still(const double v_c[3], const double a_c[3]) {
+    return v_c[0] == 0.0 && v_c[1] == 0.0 && v_c[2] == 0.0 && a_c[0] == 0.0 && a_c[1] == 0.0 && a_c[2] == 0.0;
+}
+
+PlantResult plant_derivative(const PlantModel *model, const double x[N_X], const PlantInputs *in, double s,
+                             double x_dot[N_X]) {
     double eta[N_DOF], nu[N_DOF];
     memcpy(eta, x, sizeof eta);
     memcpy(nu, x + N_DOF, sizeof nu);
@@ -188,21 +221,40 @@ PlantResult plant_derivative(const PlantModel *model, const double x[N_X], const
         eta[X_PHI] = 0.0;
         nu[X_P - N_DOF] = 0.0;
     }
+    if (in->still) { /* AUVModel.derivative_list */
+        if (kinematics(eta, nu, x_dot) != PLANT_OK) return PLANT_SINGULAR;
+        if (model->five_dof) x_dot[X_PHI] = 0.0;
+        acceleration(model, nu, in->tau, NULL, x_dot + N_DOF);
+        return PLANT_OK;
+    }
+    /* AUVModel.derivative_in_current, the current at time s of the step */
+    const double v_c[3] = {in->v_c[0] + in->a_c[0] * s, in->v_c[1] + in->a_c[1] * s, in->v_c[2] + in->a_c[2] * s};
+    double c[3], a[3], dnu[N_DOF];
+    ned_to_body(eta[3], eta[4], eta[5], v_c, c);
+    ned_to_body(eta[3], eta[4], eta[5], in->a_c, a);
+    const double p = nu[3], q = nu[4], r = nu[5], m = model->m;
     if (kinematics(eta, nu, x_dot) != PLANT_OK) return PLANT_SINGULAR;
     if (model->five_dof) x_dot[X_PHI] = 0.0;
-    acceleration(model, nu, in->tau, x_dot + N_DOF);
+    const double nu_r[N_DOF] = {nu[0] - c[0], nu[1] - c[1], nu[2] - c[2], p, q, r};
+    const double force[3] = {-m * a[0], -m * a[1], -m * a[2]};
+    acceleration(model, nu_r, in->tau, force, dnu);
+    x_dot[6] = dnu[0] + (a[0] - (q * c[2] - r * c[1]));
+    x_dot[7] = dnu[1] + (a[1] - (r * c[0] - p * c[2]));
+    x_dot[8] = dnu[2] + (a[2] - (p * c[1] - q * c[0]));
+    x_dot[9] = dnu[3], x_dot[10] = dnu[4], x_dot[11] = dnu[5];
     return PLANT_OK;
 }
 
-PlantResult plant_rk4_step(const PlantModel *model, double x[N_X], const PlantInputs *in, double h, double *theta) {
+PlantResult plant_rk4_step(const PlantModel *model, double x[N_X], const PlantInputs *in, double s, double h,
+                           double *theta) {
     double k1[N_X], k2[N_X], k3[N_X], k4[N_X], stage[N_X];
     double *k[4] = {k1, k2, k3, k4};
-    const double hh = 0.5 * h, stage_factor[4] = {0.0, hh, hh, h};
+    const double hh = 0.5 * h, stage_factor[4] = {0.0, hh, hh, h}, stage_time[4] = {s, s + hh, s + hh, s + h};
     memcpy(stage, x, sizeof stage);
     for (int j = 0; j < 4; j++) {
         if (j > 0)
             for (int i = 0; i < N_X; i++) stage[i] = x[i] + stage_factor[j] * k[j - 1][i];
-        if (plant_derivative(model, stage, in, k[j]) != PLANT_OK) {
+        if (plant_derivative(model, stage, in, stage_time[j], k[j]) != PLANT_OK) {
             *theta = stage[X_THETA];
             return PLANT_SINGULAR;
         }
@@ -210,6 +262,16 @@ PlantResult plant_rk4_step(const PlantModel *model, double x[N_X], const PlantIn
     const double h6 = h / 6.0;
     for (int i = 0; i < N_X; i++) x[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     return PLANT_OK;
+}
+
+void plant_relative_velocity(const double x[N_X], const double v_c[3], double nu_r[3]) {
+    double c[3] = {0.0, 0.0, 0.0};
+    if (v_c[0] == 0.0 && v_c[1] == 0.0 && v_c[2] == 0.0) {
+        memcpy(nu_r, x + N_DOF, 3 * sizeof *nu_r);
+        return;
+    }
+    ned_to_body(x[3], x[4], x[5], v_c, c);
+    for (int i = 0; i < 3; i++) nu_r[i] = x[N_DOF + i] - c[i];
 }
 
 long plant_substep_count(double h, double max_substep) {

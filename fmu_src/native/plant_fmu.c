@@ -6,13 +6,17 @@
  * docs/cosimulation.md); which one, and the value references, come from the generated header
  * auv_plant_variables.h (written by cosim/build/native_plant.py from the Python tables).
  *
- * Co-simulation, a step from t to t + h: tau is held constant over the step (zero-order hold)
- * and the state is advanced by n = max(1, ceil(h / max_substep * (1 - 1e-9))) equal classical
- * RK4 substeps of h / n. The outputs at t_k are the state at t_k (no direct feedthrough).
+ * Co-simulation, a step from t to t + h: tau is held constant over the step (zero-order hold),
+ * the ocean current is v_c(t) + v_c_dot(t) (s - t) (first-order hold from the inputs at t), and
+ * the state is advanced by n = max(1, ceil(h / max_substep * (1 - 1e-9))) equal classical RK4
+ * substeps of h / n. The outputs at t_k are the state at t_k and the velocity through the water
+ * nu_r in the current the plant integrated with, at t_k (no direct feedthrough; at the start, in
+ * the current inputs of initialization).
  *
- * Model exchange: the continuous states are x = [eta, nu] (the outputs), their derivatives the
- * variables der(eta.x) ... der(nu.r), computed from the states and inputs last set; there are no
- * events and no event indicators.
+ * Model exchange: the continuous states are x = [eta, nu] (outputs), their derivatives the
+ * variables der(eta.x) ... der(nu.r), computed from the states and the inputs last set (the
+ * current as it is now); nu_r is that of the states in the current input. There are no events
+ * and no event indicators.
  *
  * Errors (an error status, with a message through the host's logger naming the variable):
  * invalid parameters at ExitInitializationMode (the rules of auv_model.parameters), non-finite
@@ -52,6 +56,7 @@ typedef struct {
     Mode mode;
     double time;
     double real[AUV_N_REAL];    /* every Real variable by value reference; the state outputs hold x */
+    double current[3];          /* co-simulation: the current (NED) the plant integrated with, at `time` */
     int boolean[AUV_N_BOOLEAN]; /* every Boolean variable, by value reference - AUV_VR_BOOLEAN */
     PlantModel model;           /* built at ExitInitializationMode */
 } PlantState;
@@ -128,6 +133,35 @@ static void set_defaults(PlantState *s) {
     s->mode = MODE_INSTANTIATED;
     memcpy(s->real, AUV_REAL_START, sizeof s->real);
     memcpy(s->boolean, AUV_BOOLEAN_START, sizeof s->boolean);
+}
+
+/* the inputs `first` ... `first + n - 1` checked to be finite; 0 after logging the first that is not */
+static int finite_inputs(const Plant *plant, unsigned int first, int n, const char *when) {
+    char a[40];
+    for (int j = 0; j < n; j++) {
+        const double value = plant->s.real[first + j];
+        if (!isfinite(value)) {
+            plant_format_double(a, sizeof a, value);
+            LOG_ERROR(plant, "input %s is not finite %s: got %s", AUV_REAL_NAMES[first + j], when, a);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* the inputs as set, checked to be finite; 0 after logging which is not */
+static int inputs(Plant *plant, PlantInputs *in, const char *when) {
+    if (!finite_inputs(plant, AUV_VR_INPUT, AUV_N_INPUT, when)) return 0;
+    memcpy(in->tau, &plant->s.real[AUV_VR_TAU], sizeof in->tau);
+    memcpy(in->v_c, &plant->s.real[AUV_VR_V_C], sizeof in->v_c);
+    memcpy(in->a_c, &plant->s.real[AUV_VR_V_C_DOT], sizeof in->a_c);
+    in->still = plant_still(in->v_c, in->a_c);
+    return 1;
+}
+
+/* nu_r of the co-simulation plant's state in the current it integrated with */
+static void publish(PlantState *s) {
+    plant_relative_velocity(&s->real[AUV_VR_STATE], s->current, &s->real[AUV_VR_NU_R]);
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -240,8 +274,17 @@ static FmuStatus exit_initialization_mode(void *instance) {
         s->mode = MODE_ERROR;
         return FMU_ERROR;
     }
-    /* x(t0) = [eta0, nu0] */
+    char a[40], when[80];
+    plant_format_double(a, sizeof a, s->time);
+    snprintf(when, sizeof when, "at t = %s s", a);
+    if (!finite_inputs(plant, AUV_VR_V_C, 3, when)) {
+        s->mode = MODE_ERROR;
+        return FMU_ERROR;
+    }
+    /* x(t0) = [eta0, nu0], in the current of the inputs of initialization */
     memcpy(&s->real[AUV_VR_STATE], &s->real[AUV_VR_STATE0], AUV_N_STATE * sizeof(double));
+    memcpy(s->current, &s->real[AUV_VR_V_C], sizeof s->current);
+    publish(s);
     s->mode = AUV_INTERFACE == FMU_MODEL_EXCHANGE ? MODE_EVENT : MODE_STEP_COMPLETE;
     return FMU_OK;
 }
@@ -260,20 +303,6 @@ static FmuStatus reset(void *instance) {
 /* Variables                                                                                   */
 /* ------------------------------------------------------------------------------------------ */
 
-/* the inputs as set, checked to be finite; 0 after logging which is not */
-static int inputs(Plant *plant, PlantInputs *in, const char *when) {
-    char a[40];
-    for (int j = 0; j < AUV_N_TAU; j++) {
-        in->tau[j] = plant->s.real[AUV_VR_TAU + j];
-        if (!isfinite(in->tau[j])) {
-            plant_format_double(a, sizeof a, in->tau[j]);
-            LOG_ERROR(plant, "input %s is not finite %s: got %s", AUV_REAL_NAMES[AUV_VR_TAU + j], when, a);
-            return 0;
-        }
-    }
-    return 1;
-}
-
 /* x_dot at the state and inputs as set (model exchange); the model is built on demand in
  * initialization mode. FMU_ERROR after logging why not. */
 static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *function) {
@@ -290,7 +319,7 @@ static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *functi
         model = &built;
     }
     if (!inputs(plant, &in, when)) return FMU_ERROR;
-    if (plant_derivative(model, x, &in, x_dot) != PLANT_OK) {
+    if (plant_derivative(model, x, &in, 0.0, x_dot) != PLANT_OK) {
         plant_format_double(b, sizeof b, x[X_THETA] * DEGREES);
         LOG_ERROR(plant, "%s: pitch angle theta = %s deg %s is at the +-90 deg singularity of the zyx Euler-angle "
                   "kinematics (T_Theta is undefined there)", function, b, when);
@@ -321,6 +350,13 @@ static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, 
         } else if (in_block(r, AUV_VR_STATE, AUV_N_STATE) && is_pre_initialization(plant)) {
             /* before initialization the outputs show the initial state [eta0, nu0] */
             values[i] = plant->s.real[AUV_VR_STATE0 + (r - AUV_VR_STATE)];
+        } else if (in_block(r, AUV_VR_NU_R, AUV_N_NU_R) && (is_pre_initialization(plant) ||
+                                                             AUV_INTERFACE == FMU_MODEL_EXCHANGE)) {
+            /* before initialization, and in model exchange: the state in the current input now */
+            double nu_r[3];
+            plant_relative_velocity(&plant->s.real[is_pre_initialization(plant) ? AUV_VR_STATE0 : AUV_VR_STATE],
+                                    &plant->s.real[AUV_VR_V_C], nu_r);
+            values[i] = nu_r[r - AUV_VR_NU_R];
         } else if (in_block(r, AUV_VR_DERIVATIVE, AUV_N_DERIVATIVE)) {
             if (!have_derivatives && derivatives(plant, x_dot, function) != FMU_OK) return FMU_ERROR;
             have_derivatives = 1;
@@ -344,7 +380,7 @@ static FmuStatus set_float64(void *instance, const unsigned int vr[], size_t n, 
         }
         if (r < AUV_VR_INPUT) {
             LOG_ERROR(plant, "%s: %s is %s and cannot be set", function, AUV_REAL_NAMES[r],
-                      r < AUV_VR_STATE + AUV_N_STATE ? "an output" : "a state derivative");
+                      in_block(r, AUV_VR_DERIVATIVE, AUV_N_DERIVATIVE) ? "a state derivative" : "an output");
             return FMU_ERROR;
         }
         if (r >= AUV_VR_PARAMETER && !is_pre_initialization(plant)) {
@@ -507,7 +543,7 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
         return fail(plant, "%s at t = %s s: the communication step size must be a finite number > 0, got %s",
                     function, a, b);
     snprintf(when, sizeof when, "at t = %s s", a);
-    if (!inputs(plant, &in, when)) { /* zero-order hold of tau = [X, 0, 0, 0, M, N] over the step */
+    if (!inputs(plant, &in, when)) { /* tau held, the current v_c + v_c_dot (s - t) over the step */
         s->mode = MODE_ERROR;
         return FMU_ERROR;
     }
@@ -519,7 +555,7 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
     memcpy(x, &s->real[AUV_VR_STATE], sizeof x);
     for (long i = 0; i < n; i++) {
         double theta = 0.0;
-        if (plant_rk4_step(&s->model, x, &in, dt, &theta) != PLANT_OK) {
+        if (plant_rk4_step(&s->model, x, &in, 0.0 + (double)i * dt, dt, &theta) != PLANT_OK) {
             plant_format_double(d, sizeof d, theta * DEGREES);
             plant_format_double(b, sizeof b, t + (double)i * dt);
             return fail(plant, "pitch angle theta = %s deg at t = %s s is at the +-90 deg singularity of the zyx "
@@ -532,6 +568,9 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
                         AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf");
     }
     memcpy(&s->real[AUV_VR_STATE], x, sizeof x);
+    const int held = in.a_c[0] == 0.0 && in.a_c[1] == 0.0 && in.a_c[2] == 0.0;
+    for (int j = 0; j < 3; j++) s->current[j] = held ? in.v_c[j] : in.v_c[j] + in.a_c[j] * h;
+    publish(s);
     s->time = t + h;
     return FMU_OK;
 }
