@@ -1,5 +1,5 @@
 """Cost per FMI call of a Python FMU: pythonfmu's binary against the project's native FMI
-layer (fmu_src/native/fmu_layer.c), measured side by side in one run.
+layer (fmu_src/native/python_bridge.c), measured side by side in one run.
 
 The FMUs are a pass-through Python FMU (``y = u``, pythonfmu's own variable getters and
 setters: the Python work per call is small, so the figures are the binary's overhead plus
