@@ -240,11 +240,16 @@ static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double
     return FMU_OK;
 }
 
-static FmuStatus enter_initialization_mode(void *instance) {
+/* the change of mode of `function`, allowed in the modes `allowed` */
+static FmuStatus transition(void *instance, const char *function, unsigned int allowed, Mode next) {
     Plant *plant = instance;
-    if (!check_mode(plant, fmi("EnterInitializationMode"), MODE_BIT(MODE_INSTANTIATED))) return FMU_ERROR;
-    plant->s.mode = MODE_INITIALIZATION;
+    if (!check_mode(plant, function, allowed)) return FMU_ERROR;
+    plant->s.mode = next;
     return FMU_OK;
+}
+
+static FmuStatus enter_initialization_mode(void *instance) {
+    return transition(instance, fmi("EnterInitializationMode"), MODE_BIT(MODE_INSTANTIATED), MODE_INITIALIZATION);
 }
 
 static void report_problem(void *context, const char *text) { LOG_ERROR((const Plant *)context, "%s", text); }
@@ -587,11 +592,7 @@ static FmuStatus last_successful_time(void *instance, double *time) {
 #define AFTER_INITIALIZATION (MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS) | MODE_BIT(MODE_TERMINATED))
 
 static FmuStatus enter_event_mode(void *instance) {
-    Plant *plant = instance;
-    if (!check_mode(plant, fmi("EnterEventMode"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS)))
-        return FMU_ERROR;
-    plant->s.mode = MODE_EVENT;
-    return FMU_OK;
+    return transition(instance, fmi("EnterEventMode"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS), MODE_EVENT);
 }
 
 /* no discrete states, no time events: nothing to update */
@@ -607,10 +608,7 @@ static FmuStatus update_discrete_states(void *instance, bool *update_again, bool
 }
 
 static FmuStatus enter_continuous_time_mode(void *instance) {
-    Plant *plant = instance;
-    if (!check_mode(plant, fmi("EnterContinuousTimeMode"), MODE_BIT(MODE_EVENT))) return FMU_ERROR;
-    plant->s.mode = MODE_CONTINUOUS;
-    return FMU_OK;
+    return transition(instance, fmi("EnterContinuousTimeMode"), MODE_BIT(MODE_EVENT), MODE_CONTINUOUS);
 }
 
 static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate_) {
