@@ -28,18 +28,19 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from auv_model import AUVModel, PlantSettings, VehicleParameters, settings_table
+from auv_model import AUVModel, PlantSettings, VehicleParameters, relative_velocity, settings_table
 from auv_model import parameter_table as vehicle_table
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.integrators import rk4_steps
+from auv_model.kinetics import ZERO3
+from auv_model.parameters import check_initial_state, initial_state_problems
 from auv_model.tables import from_values, names
 from controller import BacksteppingController, ControllerParameters
 from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_OUTPUTS,
-                        REFERENCE_OUTPUTS, TAU, described)
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_ALL_OUTPUTS, PLANT_INPUTS,
+                        REFERENCE_OUTPUTS, TAU, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
 START_VALUES_FILE = "start_values.json"
@@ -47,8 +48,40 @@ START_VALUES_FILE = "start_values.json"
 #: Causalities, as the names of pythonfmu's and pythonfmu3's causality enums.
 INPUT, OUTPUT, PARAMETER, INDEPENDENT = "input", "output", "parameter", "independent"
 
-#: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real).
-REAL, BOOLEAN = "Real", "Boolean"
+#: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real
+#: and Int32 for Integer). A variable's type is that of its start value: float, bool, int, str.
+REAL, BOOLEAN, INTEGER, STRING = "Real", "Boolean", "Integer", "String"
+
+#: The range of an FMI Integer (FMI 2.0 fmi2Integer, FMI 3.0 Int32: 32-bit signed).
+INTEGER_RANGE = (-2**31, 2**31 - 1)
+
+
+def variable_kind(start: Any) -> str:
+    """The variable type (:data:`REAL`, ...) of a variable whose start value is ``start``."""
+    if isinstance(start, bool):
+        return BOOLEAN
+    if isinstance(start, int):
+        return INTEGER
+    if isinstance(start, str):
+        return STRING
+    return REAL
+
+
+def typed_value(kind: str, value: Any) -> Any:
+    """``value`` as a value of a variable of type ``kind`` (bool, int or str), or ValueError saying
+    what was expected: an Integer takes a whole number in :data:`INTEGER_RANGE`, a String a str."""
+    if kind == BOOLEAN:
+        return bool(value)
+    if kind == INTEGER:
+        low, high = INTEGER_RANGE
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            raise ValueError(f"must be a whole number from {low} to {high}, got {value!r}")
+        return int(value)
+    if kind == STRING:
+        if not isinstance(value, str):
+            raise ValueError(f"must be a string, got {value!r}")
+        return value
+    return value
 
 #: Lifecycle phases of an instance.
 INSTANTIATED, INITIALIZING, STEPPING, FAILED = "instantiated", "initialization", "step", "failed"
@@ -60,7 +93,7 @@ class FmuCallError(ValueError):
 
 
 def _article(word: str) -> str:
-    return "an" if word[0].lower() in "aeiou" else "a"
+    return "an" if word[0].lower() in "aeiou" else "a"  # (Integer, Int32, input, output, ...)
 
 
 def _listed(vrs: list[Any]) -> str:
@@ -98,7 +131,7 @@ class AdapterCore:
         self._start_values: list[Any] = []  # by value reference, as registered (for reset_instance)
         self._vr: dict[str, int] = {}
         self._names: list[str] = []  # by value reference
-        self._kinds: list[str] = []  # REAL or BOOLEAN, by value reference
+        self._kinds: list[str] = []  # REAL, BOOLEAN, INTEGER or STRING, by value reference
         self._causalities: list[str] = []  # by value reference
         #: value reference -> the check of a value set for it (parameters and initial states):
         #: returns the value as stored, raises ParameterError naming the variable and its range
@@ -151,13 +184,14 @@ class AdapterCore:
         """Register one variable; ``causality`` is a name or a pythonfmu/pythonfmu3 enum member."""
         causality = causality_name(causality)
         if causality == PARAMETER and name in self._start_overrides:
-            start = type(start)(self._start_overrides[name])
+            override = self._start_overrides[name]
+            start = type(start)(override) if variable_kind(start) == REAL else typed_value(variable_kind(start), override)
         vr = len(self._values)
         self._values.append(start)
         self._start_values.append(start)
         self._vr[name] = vr
         self._names.append(name)
-        self._kinds.append(BOOLEAN if isinstance(start, bool) else REAL)
+        self._kinds.append(variable_kind(start))
         self._causalities.append(causality)
         if causality == INDEPENDENT:
             self._time_vr = vr
@@ -228,13 +262,27 @@ class AdapterCore:
         self._dirty = True
 
     def _get_typed(self, vrs: list[int], kind: str, function: str) -> list[Any]:
-        """A get of any type but Real (this FMU's other variables are Boolean parameters)."""
+        """A get of any type but Real (Boolean, Integer, String); outputs among them are
+        recomputed first if the inputs changed."""
         self._check_references(vrs, kind, function)
-        return [bool(self._values[vr]) for vr in vrs]
+        if (self._dirty and self._phase in (INITIALIZING, STEPPING)
+                and any(self._causalities[vr] == OUTPUT for vr in vrs)):
+            self._safe_refresh(function)
+        result = [self._values[vr] for vr in vrs]
+        self._check_available(vrs, result, function)
+        return result
 
     def _set_typed(self, vrs: list[int], values: list[Any], kind: str, function: str) -> None:
-        """A set of any type but Real."""
-        checked = self._checked_values(vrs, [bool(x) if kind == BOOLEAN else x for x in values], kind, function)
+        """A set of any type but Real: each value is converted (Boolean) or checked (Integer,
+        String) as its type requires, then against its variable's range."""
+        self._check_references(vrs, kind, function)
+        typed = []
+        for vr, x in zip(vrs, values):
+            try:
+                typed.append(typed_value(kind, x))
+            except ValueError as exc:
+                self._refuse(function, f"{self._names[vr]} (value reference {vr}) {exc}")
+        checked = self._checked_values(vrs, typed, kind, function)
         for vr, x in zip(vrs, checked):
             self._values[vr] = x
         self._dirty = True
@@ -249,7 +297,8 @@ class AdapterCore:
         wrong = [vr for vr in vrs if self._kinds[vr] != kind]
         if wrong:
             self._refuse(function, ", ".join(
-                f"value reference {vr} ({self._names[vr]}) is a {self._type_name(self._kinds[vr])} variable"
+                f"value reference {vr} ({self._names[vr]}) is {_article(self._type_name(self._kinds[vr]))} "
+                f"{self._type_name(self._kinds[vr])} variable"
                 for vr in wrong) + f", not {_article(self._type_name(kind))} {self._type_name(kind)}")
 
     def _checked_values(self, vrs: list[int], values: list[Any], kind: str, function: str) -> list[Any]:
@@ -405,29 +454,35 @@ SETTING_NAMES = tuple(row[0] for row in settings_table())
 
 
 class PlantAdapter(AdapterCore):
-    """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N; outputs eta and nu).
+    """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N and the ocean current;
+    outputs eta, nu and nu_r).
 
     No direct feedthrough: outputs at t_k are the state at t_k. A step integrates the 6-DOF
-    equations with tau held (zero-order hold) by the shared RK4 in ceil(h / max_substep)
-    substeps.
+    equations with tau held (zero-order hold) and the current v_c(t) = v_c(t_k) + v_c_dot(t_k)
+    (t - t_k) (first-order hold) by the shared RK4 in ceil(h / max_substep) substeps. The
+    velocity through the water nu_r at t_k is that of the state at t_k in the current the
+    plant integrated with, at t_k (at the start: the current inputs of initialization).
     """
 
-    description = "6-DOF underactuated AUV (Fossen model, Table 1 parameters), fixed-step RK4 over each step"
+    description = ("6-DOF underactuated AUV (Fossen model, Table 1 parameters) in an ocean current, "
+                   "fixed-step RK4 over each step")
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._in = self.register_ports(TAU, INPUT)
-        self._out = self.register_ports(PLANT_OUTPUTS, OUTPUT)
+        self._in = self.register_ports(PLANT_INPUTS, INPUT)
+        self._out = self.register_ports(PLANT_ALL_OUTPUTS, OUTPUT)
         self.register_table(vehicle_table(), VehicleParameters.check_value)
         self._x0 = [self._register(n, 0.0, PARAMETER, described(n)) for n in ETA0 + NU0]
-        for vr, name in zip(self._x0, ETA0 + NU0):
-            self._checks[vr] = functools.partial(_finite_initial_state, name)
+        for i, (vr, name) in enumerate(zip(self._x0, ETA0 + NU0)):
+            self._checks[vr] = functools.partial(check_initial_state, i, name)
         self.register_table(settings_table(), PlantSettings.check_value)
+        self._v_c = slice(self._in.start + len(TAU), self._in.start + len(TAU) + len(V_C))
 
     def _clear(self) -> None:
         super()._clear()
         self.model: AUVModel | None = None
         self.state = [0.0] * 12
+        self.current: Sequence[float] = ZERO3  # the current (NED) the plant integrated with, at the state's time
 
     def _initialize(self, keep_state: bool = False) -> None:
         params = VehicleParameters(**self.parameter_values(VEHICLE_NAMES))
@@ -436,42 +491,46 @@ class PlantAdapter(AdapterCore):
         self.max_substep = settings.max_substep
         if keep_state:
             return
-        x0 = [_finite_initial_state(n, self._values[vr]) for n, vr in zip(ETA0 + NU0, self._x0)]
-        if settings.five_dof and (x0[3] != 0.0 or x0[9] != 0.0):
-            raise ParameterError(
-                f"with five_dof = true, eta0.phi and nu0.p must be 0 (got {x0[3]} and {x0[9]})"
-            )
+        x0 = [check_initial_state(i, n, self._values[vr]) for i, (n, vr) in enumerate(zip(ETA0 + NU0, self._x0))]
+        problems = initial_state_problems(x0, {"five_dof": settings.five_dof}, ETA0 + NU0)
+        if problems:
+            raise ParameterError("; ".join(problems))
         self.state = x0
+        self.current = self._checked_inputs(self._v_c, self.start_time)
         self._publish()
 
     def _refresh(self) -> None:
-        if self.model is None:  # initialization mode: outputs are the initial-state parameters
-            self._values[self._out] = [self._values[vr] for vr in self._x0]
+        if self.model is None:  # initialization mode: the initial state, in the current inputs as set
+            x0 = [self._values[vr] for vr in self._x0]
+            self._values[self._out] = [*x0, *relative_velocity(x0[:6], x0[6:], self._values[self._v_c])]
 
     def _publish(self) -> None:
-        self._values[self._out] = self.state
+        x = self.state
+        self._values[self._out] = [*x, *relative_velocity(x, x[6:], self.current)]
+
+    def _checked_inputs(self, ports: slice, t: float) -> list[float]:
+        """The values of the inputs ``ports``, checked to be finite."""
+        inputs = self._values[ports]
+        if not math.isfinite(sum(inputs)):
+            names = self._names[ports]
+            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(names, inputs) if not math.isfinite(x))
+            raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
+        return inputs
 
     def _step(self, t: float, h: float) -> None:
-        tau = self._values[self._in]
-        if not math.isfinite(sum(tau)):
-            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(TAU, tau) if not math.isfinite(x))
-            raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
-        derivative = self.model.derivative_list
-        self.state = rk4_steps(lambda _t, x: derivative(x, tau), t, self.state, h, self.max_substep)
+        inputs = self._checked_inputs(self._in, t)
+        tau, v_c, a_c = inputs[0:3], inputs[3:6], inputs[6:9]
+        self.state = self.model.advance(self.state, tau, h, self.max_substep, t, v_c, a_c)
+        self.current = v_c if not any(a_c) else [c + a * h for c, a in zip(v_c, a_c)]
         self._publish()
 
     def _internal_state(self):
-        return list(self.state)
+        return {"state": list(self.state), "current": list(self.current)}
 
     def _restore_internal_state(self, state) -> None:
-        self.state = [float(x) for x in state]
+        self.state = [float(x) for x in state["state"]]
+        self.current = [float(x) for x in state["current"]]
         self._publish()
-
-
-def _finite_initial_state(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f"initial state {name} must be a finite number, got {value!r}")
-    return float(value)
 
 
 # =========================================================================== controller
