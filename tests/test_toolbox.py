@@ -31,8 +31,7 @@ def test_the_parallel_container_is_the_jacobi_master_to_the_last_bit(spiral_ssp)
     container = run_toolbox(spiral_ssp, H, 120.0)
     master = Master(read_system(spiral_ssp), RunSettings(step=H, stop_time=120.0, algorithm="jacobi")).run()
     assert master.completed and len(container) == len(master.result) == 2401
-    assert set(container.dtype.names) <= set(master.result.dtype.names)
-    assert len(container.dtype.names) == 1 + 12 + 11 + 9  # every output of the three components
+    assert set(container.dtype.names) == set(master.result.dtype.names)  # every output of every component
     differ = [n for n in container.dtype.names if not np.array_equal(container[n], master.result[n])]
     assert differ == []
     assert 1e-5 < error_norm(container)[-1] < 1e-3  # it did track: about 9.3e-5 m at h = 0.05 s
