@@ -47,8 +47,40 @@ START_VALUES_FILE = "start_values.json"
 #: Causalities, as the names of pythonfmu's and pythonfmu3's causality enums.
 INPUT, OUTPUT, PARAMETER, INDEPENDENT = "input", "output", "parameter", "independent"
 
-#: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real).
-REAL, BOOLEAN = "Real", "Boolean"
+#: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real
+#: and Int32 for Integer). A variable's type is that of its start value: float, bool, int, str.
+REAL, BOOLEAN, INTEGER, STRING = "Real", "Boolean", "Integer", "String"
+
+#: The range of an FMI Integer (FMI 2.0 fmi2Integer, FMI 3.0 Int32: 32-bit signed).
+INTEGER_RANGE = (-2**31, 2**31 - 1)
+
+
+def variable_kind(start: Any) -> str:
+    """The variable type (:data:`REAL`, ...) of a variable whose start value is ``start``."""
+    if isinstance(start, bool):
+        return BOOLEAN
+    if isinstance(start, int):
+        return INTEGER
+    if isinstance(start, str):
+        return STRING
+    return REAL
+
+
+def typed_value(kind: str, value: Any) -> Any:
+    """``value`` as a value of a variable of type ``kind`` (bool, int or str), or ValueError saying
+    what was expected: an Integer takes a whole number in :data:`INTEGER_RANGE`, a String a str."""
+    if kind == BOOLEAN:
+        return bool(value)
+    if kind == INTEGER:
+        low, high = INTEGER_RANGE
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            raise ValueError(f"must be a whole number from {low} to {high}, got {value!r}")
+        return int(value)
+    if kind == STRING:
+        if not isinstance(value, str):
+            raise ValueError(f"must be a string, got {value!r}")
+        return value
+    return value
 
 #: Lifecycle phases of an instance.
 INSTANTIATED, INITIALIZING, STEPPING, FAILED = "instantiated", "initialization", "step", "failed"
@@ -60,7 +92,7 @@ class FmuCallError(ValueError):
 
 
 def _article(word: str) -> str:
-    return "an" if word[0].lower() in "aeiou" else "a"
+    return "an" if word[0].lower() in "aeiou" else "a"  # (Integer, Int32, input, output, ...)
 
 
 def _listed(vrs: list[Any]) -> str:
@@ -98,7 +130,7 @@ class AdapterCore:
         self._start_values: list[Any] = []  # by value reference, as registered (for reset_instance)
         self._vr: dict[str, int] = {}
         self._names: list[str] = []  # by value reference
-        self._kinds: list[str] = []  # REAL or BOOLEAN, by value reference
+        self._kinds: list[str] = []  # REAL, BOOLEAN, INTEGER or STRING, by value reference
         self._causalities: list[str] = []  # by value reference
         #: value reference -> the check of a value set for it (parameters and initial states):
         #: returns the value as stored, raises ParameterError naming the variable and its range
@@ -151,13 +183,14 @@ class AdapterCore:
         """Register one variable; ``causality`` is a name or a pythonfmu/pythonfmu3 enum member."""
         causality = causality_name(causality)
         if causality == PARAMETER and name in self._start_overrides:
-            start = type(start)(self._start_overrides[name])
+            override = self._start_overrides[name]
+            start = type(start)(override) if variable_kind(start) == REAL else typed_value(variable_kind(start), override)
         vr = len(self._values)
         self._values.append(start)
         self._start_values.append(start)
         self._vr[name] = vr
         self._names.append(name)
-        self._kinds.append(BOOLEAN if isinstance(start, bool) else REAL)
+        self._kinds.append(variable_kind(start))
         self._causalities.append(causality)
         if causality == INDEPENDENT:
             self._time_vr = vr
@@ -228,13 +261,27 @@ class AdapterCore:
         self._dirty = True
 
     def _get_typed(self, vrs: list[int], kind: str, function: str) -> list[Any]:
-        """A get of any type but Real (this FMU's other variables are Boolean parameters)."""
+        """A get of any type but Real (Boolean, Integer, String); outputs among them are
+        recomputed first if the inputs changed."""
         self._check_references(vrs, kind, function)
-        return [bool(self._values[vr]) for vr in vrs]
+        if (self._dirty and self._phase in (INITIALIZING, STEPPING)
+                and any(self._causalities[vr] == OUTPUT for vr in vrs)):
+            self._safe_refresh(function)
+        result = [self._values[vr] for vr in vrs]
+        self._check_available(vrs, result, function)
+        return result
 
     def _set_typed(self, vrs: list[int], values: list[Any], kind: str, function: str) -> None:
-        """A set of any type but Real."""
-        checked = self._checked_values(vrs, [bool(x) if kind == BOOLEAN else x for x in values], kind, function)
+        """A set of any type but Real: each value is converted (Boolean) or checked (Integer,
+        String) as its type requires, then against its variable's range."""
+        self._check_references(vrs, kind, function)
+        typed = []
+        for vr, x in zip(vrs, values):
+            try:
+                typed.append(typed_value(kind, x))
+            except ValueError as exc:
+                self._refuse(function, f"{self._names[vr]} (value reference {vr}) {exc}")
+        checked = self._checked_values(vrs, typed, kind, function)
         for vr, x in zip(vrs, checked):
             self._values[vr] = x
         self._dirty = True
@@ -249,7 +296,8 @@ class AdapterCore:
         wrong = [vr for vr in vrs if self._kinds[vr] != kind]
         if wrong:
             self._refuse(function, ", ".join(
-                f"value reference {vr} ({self._names[vr]}) is a {self._type_name(self._kinds[vr])} variable"
+                f"value reference {vr} ({self._names[vr]}) is {_article(self._type_name(self._kinds[vr]))} "
+                f"{self._type_name(self._kinds[vr])} variable"
                 for vr in wrong) + f", not {_article(self._type_name(kind))} {self._type_name(kind)}")
 
     def _checked_values(self, vrs: list[int], values: list[Any], kind: str, function: str) -> list[Any]:

@@ -35,7 +35,7 @@ from controller import parameter_table as controller_table
 from controller.reference import reference_table
 
 from . import interface
-from .adapters import START_VALUES_FILE
+from .adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, typed_value, variable_kind
 from .native_layer import install_layer, unavailable_reason, warn_unavailable
 from .units import si_unit, unit_name
 
@@ -120,7 +120,23 @@ def base_unit_exponents(unit: str) -> dict[str, int]:
 
 
 def _format_start(value: object) -> str:
-    return "true" if value is True else "false" if value is False else repr(float(value))
+    """A start value as the model description writes it: exact for a Real (``repr``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, str)):
+        return str(value)
+    return repr(float(value))
+
+
+def _set_start(typed, value: object, fmi3: bool) -> None:
+    """Set the start value of a variable's typed element: an attribute, except an FMI 3.0
+    String's, which is a ``<Start value=.../>`` child."""
+    if fmi3 and typed.tag == "String":
+        for old in typed.findall("Start"):
+            typed.remove(old)
+        etree.SubElement(typed, "Start", value=_format_start(value))
+    else:
+        typed.set("start", _format_start(value))
 
 
 def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapping[str, object] | None = None) -> bytes:
@@ -153,7 +169,7 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
             typed.set("unit", unit_name(UNITS[name]))
             used_units.add(unit_name(UNITS[name]))
         if name in starts and v.get("causality") == "parameter":
-            typed.set("start", _format_start(starts[name]))
+            _set_start(typed, starts[name], fmi3)
 
     old_defs = root.find("UnitDefinitions")
     if old_defs is not None:
@@ -306,13 +322,27 @@ def _checked_start_values(model_name: str, values: Mapping[str, object]) -> dict
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise BuildError(f"{model_name} has no parameter(s) {unknown}; its parameters are {sorted(known)}")
-    out = {}
-    for name, value in values.items():
-        default = known[name]
-        if isinstance(default, bool) != isinstance(value, bool):
-            raise BuildError(f"{model_name} parameter {name} must be {'a Boolean' if isinstance(default, bool) else 'a number'}, got {value!r}")
-        out[name] = value if isinstance(value, bool) else float(value)
-    return out
+    return {name: _start_value(model_name, name, known[name], value) for name, value in values.items()}
+
+
+def _start_value(model_name: str, name: str, default: object, value: object) -> object:
+    """``value`` as a start value of the parameter ``name`` whose default is ``default``: of
+    the default's type (a whole float is taken for an Integer), or a :class:`BuildError`."""
+    kind = variable_kind(default)
+    if kind == REAL and not isinstance(value, bool):
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            pass
+    elif kind == BOOLEAN and isinstance(value, bool) or kind == STRING and isinstance(value, str):
+        return value
+    elif kind == INTEGER and not isinstance(value, bool) and isinstance(value, (int, float)):
+        try:
+            return typed_value(INTEGER, int(value) if isinstance(value, float) and value.is_integer() else value)
+        except ValueError as exc:
+            raise BuildError(f"{model_name} parameter {name} {exc}") from None
+    expected = {REAL: "a number", BOOLEAN: "a Boolean", INTEGER: "a whole number", STRING: "a string"}[kind]
+    raise BuildError(f"{model_name} parameter {name} must be {expected}, got {value!r}")
 
 
 def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | None = None,

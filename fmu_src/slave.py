@@ -1,8 +1,8 @@
 """The FMI 2.0 binding of the adapters: a pythonfmu slave over :class:`~fmu_src.adapters.AdapterCore`.
 
-:class:`Fmi2Slave` turns the version-neutral variable declarations into pythonfmu ``Real`` and
-``Boolean`` variables and routes pythonfmu's batched ``get_real``/``set_real`` calls to the
-adapter's value list. An FMI 2.0 slave class is an adapter combined with this binding, e.g.
+:class:`Fmi2Slave` turns the version-neutral variable declarations into pythonfmu ``Real``,
+``Boolean``, ``Integer`` and ``String`` variables and routes pythonfmu's batched get and set
+calls of each type (``get_real``, ``set_integer``, ...) to the adapter's value list. An FMI 2.0 slave class is an adapter combined with this binding, e.g.
 ``AUVPlant(PlantAdapter, Fmi2Slave)`` in ``fmu_src/auv_plant.py``.
 
 The class keeps pythonfmu's name ``Fmi2Slave``: pythonfmu finds the slave class of an FMU as
@@ -25,9 +25,12 @@ from typing import Any
 
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Real
+from pythonfmu.variables import Boolean, Integer, Real, String
 
-from .adapters import BOOLEAN, INPUT, OUTPUT, PARAMETER, AdapterCore
+from .adapters import BOOLEAN, INPUT, INTEGER, OUTPUT, PARAMETER, REAL, STRING, AdapterCore, variable_kind
+
+#: pythonfmu's variable class of each variable type of the adapters.
+_VARIABLE_CLASSES = {REAL: Real, BOOLEAN: Boolean, INTEGER: Integer, STRING: String}
 
 
 #: References to slave scripts' module dictionaries, one per class creation (see module doc).
@@ -45,13 +48,14 @@ class Fmi2Slave(AdapterCore, _PythonFmuSlave):
 
     def _declare(self, name: str, vr: int, start: Any, causality: str, description: str) -> None:
         values = self._values
-        kind = Boolean if isinstance(start, bool) else Real
+        kind = _VARIABLE_CLASSES[variable_kind(start)]
+        varying = Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete
         if causality == PARAMETER:
             kw = dict(variability=Fmi2Variability.fixed)
         elif causality == INPUT:
-            kw = dict(variability=Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete)
+            kw = dict(variability=varying)
         else:  # outputs are computed in initialization mode from parameters (and inputs)
-            kw = dict(variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated)
+            kw = dict(variability=varying, initial=Fmi2Initial.calculated)
         var = kind(
             name, causality=Fmi2Causality[causality], description=description,
             start=start if causality != OUTPUT else None,
@@ -73,16 +77,16 @@ class Fmi2Slave(AdapterCore, _PythonFmuSlave):
         self._set_typed(vrs, values, BOOLEAN, "fmi2SetBoolean")
 
     def get_integer(self, vrs: list[int]) -> list[int]:
-        return self._get_typed(vrs, "Integer", "fmi2GetInteger")
+        return self._get_typed(vrs, INTEGER, "fmi2GetInteger")
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        self._set_typed(vrs, values, "Integer", "fmi2SetInteger")
+        self._set_typed(vrs, values, INTEGER, "fmi2SetInteger")
 
     def get_string(self, vrs: list[int]) -> list[str]:
-        return self._get_typed(vrs, "String", "fmi2GetString")
+        return self._get_typed(vrs, STRING, "fmi2GetString")
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        self._set_typed(vrs, values, "String", "fmi2SetString")
+        self._set_typed(vrs, values, STRING, "fmi2SetString")
 
     def log_error(self, message: str) -> None:
         # FMI 2.0 log text is a printf format for the importer's logger: escape '%'

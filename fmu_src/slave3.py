@@ -1,8 +1,9 @@
 """The FMI 3.0 binding of the adapters: a pythonfmu3 slave over :class:`~fmu_src.adapters.AdapterCore`.
 
-:class:`Fmi3Slave` turns the version-neutral variable declarations into pythonfmu3 ``Float64``
-and ``Boolean`` variables, adds the independent variable ``time`` that FMI 3.0 requires, and
-routes pythonfmu3's batched ``get_float64``/``set_float64`` calls to the adapter's value list.
+:class:`Fmi3Slave` turns the version-neutral variable declarations into pythonfmu3 ``Float64``,
+``Boolean``, ``Int32`` (an adapter's Integer) and ``String`` variables, adds the independent
+variable ``time`` that FMI 3.0 requires, and routes pythonfmu3's batched get and set calls of
+each type (``get_float64``, ``set_int32``, ...) to the adapter's value list.
 An FMI 3.0 slave class is an adapter combined with this binding, e.g.
 ``AUVPlant(PlantAdapter, Fmi3Slave)`` in ``fmu_src/auv_plant_fmi3.py``.
 
@@ -24,9 +25,16 @@ from typing import Any
 
 from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
-from pythonfmu3.variables import Boolean, Float64
+from pythonfmu3.variables import Boolean, Float64, Int32, String
 
-from .adapters import BOOLEAN, INDEPENDENT, INPUT, OUTPUT, PARAMETER, REAL, AdapterCore
+from .adapters import (BOOLEAN, INDEPENDENT, INPUT, INTEGER, OUTPUT, PARAMETER, REAL, STRING, AdapterCore,
+                       variable_kind)
+
+#: pythonfmu3's variable class of each variable type of the adapters (an FMI 2.0 Integer is an Int32).
+_VARIABLE_CLASSES = {REAL: Float64, BOOLEAN: Boolean, INTEGER: Int32, STRING: String}
+
+#: The FMI 3.0 name of each variable type of the adapters.
+_TYPE_NAMES = {REAL: "Float64", INTEGER: "Int32"}
 
 _MODEL_ATTRIBUTES = ("description", "author", "license", "version", "copyright")
 
@@ -44,7 +52,8 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
 
     def _declare(self, name: str, vr: int, start: Any, causality: str, description: str) -> None:
         values = self._values
-        kind = Boolean if isinstance(start, bool) else Float64
+        kind = _VARIABLE_CLASSES[variable_kind(start)]
+        varying = Fmi3Variability.continuous if kind is Float64 else Fmi3Variability.discrete
         kw: dict[str, Any] = dict(causality=Fmi3Causality[causality], description=description,
                                   getter=lambda: values[vr], setter=lambda v: values.__setitem__(vr, v))
         if causality == INDEPENDENT:
@@ -52,11 +61,10 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
         elif causality == PARAMETER:
             kw.update(variability=Fmi3Variability.fixed, start=start)
         elif causality == INPUT:
-            kw.update(variability=Fmi3Variability.continuous if kind is Float64 else Fmi3Variability.discrete,
-                      start=start)
+            kw.update(variability=varying, start=start)
         else:  # outputs are computed in initialization mode from parameters (and inputs)
             assert causality == OUTPUT
-            kw.update(variability=Fmi3Variability.continuous, initial=Fmi3Initial.calculated)
+            kw.update(variability=varying, initial=Fmi3Initial.calculated)
         var = kind(name, **kw)
         self.register_variable(var, nested=False)
         assert var.value_reference == vr
@@ -73,12 +81,13 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         self._set_typed(vrs, values, BOOLEAN, "fmi3SetBoolean")
 
-    # pythonfmu3 routes these types to Python; the adapters have no variables of them
     def get_int32(self, vrs: list[int]) -> list[int]:
-        return self._get_typed(vrs, "Int32", "fmi3GetInt32")
+        return self._get_typed(vrs, INTEGER, "fmi3GetInt32")
 
     def set_int32(self, vrs: list[int], values: list[int]) -> None:
-        self._set_typed(vrs, values, "Int32", "fmi3SetInt32")
+        self._set_typed(vrs, values, INTEGER, "fmi3SetInt32")
+
+    # pythonfmu3 routes these types to Python; the adapters have no variables of them
 
     def get_int64(self, vrs: list[int]) -> list[int]:
         return self._get_typed(vrs, "Int64", "fmi3GetInt64")
@@ -93,13 +102,13 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
         self._set_typed(vrs, values, "UInt64", "fmi3SetUInt64")
 
     def get_string(self, vrs: list[int]) -> list[str]:
-        return self._get_typed(vrs, "String", "fmi3GetString")
+        return self._get_typed(vrs, STRING, "fmi3GetString")
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        self._set_typed(vrs, values, "String", "fmi3SetString")
+        self._set_typed(vrs, values, STRING, "fmi3SetString")
 
     def _type_name(self, kind: str) -> str:
-        return "Float64" if kind == REAL else kind
+        return _TYPE_NAMES.get(kind, kind)
 
     def log_error(self, message: str) -> None:
         self.log(message, status=Fmi3Status.error, category="logStatusError")
