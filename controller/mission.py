@@ -224,6 +224,32 @@ def settings_table() -> tuple[tuple[str, Any, str, str], ...]:
     return tables.table(MissionSettings)
 
 
+#: The controller parameters (FMU names) a mission is checked against: the actuator limits and
+#: the guidance's surge floor and pitch clip.
+LIMIT_PARAMETERS = ("tau_max.X", "tau_max.M", "tau_max.N", "u_min", "theta_max")
+
+#: The WaypointReference FMU's default table: the lawnmower survey of docs/missions.md (4 lines
+#: of 100 m, 20 m apart, at 10 m depth, as :class:`controller.survey.LawnmowerSurvey` makes it
+#: for the default settings).
+DEFAULT_WAYPOINTS = ("x,y,z\n0.0,0.0,10.0\n110.0,0.0,10.0\n110.0,20.0,10.0\n-10.0,20.0,10.0\n"
+                     "-10.0,40.0,10.0\n110.0,40.0,10.0\n110.0,60.0,10.0\n0.0,60.0,10.0\n")
+
+WAYPOINTS_PARAMETER = (
+    "waypoints", DEFAULT_WAYPOINTS, "",
+    "the waypoint table: CSV text with a header x,y,z[,speed], rows separated by newlines or ';' (NED, m, m/s)",
+)
+
+
+def mission_parameter_table() -> tuple[tuple[str, Any, str, str], ...]:
+    """(FMU name, default, unit, description) of the WaypointReference FMU's own parameters: the
+    mission settings, the limits it is checked against (defaults: the controller's) and the table.
+    The FMU also takes the vehicle's parameters (:func:`auv_model.parameter_table`)."""
+    from .parameters import parameter_table as controller_table
+
+    limits = {row[0]: row for row in controller_table()}
+    return settings_table() + tuple(limits[name] for name in LIMIT_PARAMETERS) + (WAYPOINTS_PARAMETER,)
+
+
 # ===================================================================== vehicle limits
 
 
@@ -602,9 +628,10 @@ def plan_path(waypoints: Sequence[Waypoint], settings: MissionSettings) -> tuple
     for k in range(n - 1):
         need = (corners[k].tangent if k in corners else 0.0) + (corners[k + 1].tangent if k + 1 in corners else 0.0)
         if need > ell[k] * (1.0 + _TOL):
-            turns = " and ".join(f"waypoint {i} ({_deg(corners[i].angle)})" for i in (k, k + 1) if i in corners)
+            at = [f"waypoint {i} ({_deg(corners[i].angle)})" for i in (k, k + 1) if i in corners]
+            turns = f"turns at {' and '.join(at)} need" if len(at) > 1 else f"turn at {at[0]} needs"
             problems.append(
-                f"leg {k} (waypoints {k} to {k + 1}) is {ell[k]:.6g} m long, but the turns at {turns} need "
+                f"leg {k} (waypoints {k} to {k + 1}) is {ell[k]:.6g} m long, but the {turns} "
                 f"{need:.6g} m of it with turn_radius = {R:g} m (turn_radius tan(delta/2) on each side): "
                 "move the waypoints apart or lower turn_radius")
     if problems:
@@ -875,10 +902,12 @@ def check_mission(
 def _build(waypoints, settings: MissionSettings, limits: VehicleLimits):
     """(plan, pieces, segments, end time), or the list of problems."""
     plan, problems = plan_path(waypoints, settings)
-    if plan is None:
+    if _check_table(waypoints):
         return problems
     speeds = [settings.speed if w.speed is None else float(w.speed) for w in waypoints]
     problems += _check_legs(waypoints, speeds, limits)
+    if plan is None:
+        return problems
     for turn in plan.turns:
         problems += _check_turn(turn, limits)
     if any(not v > 0.0 for v in speeds[:-1]):

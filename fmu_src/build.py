@@ -22,7 +22,7 @@ import json
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +32,7 @@ import auv_model
 import controller
 from auv_model import parameter_table, settings_table
 from controller import parameter_table as controller_table
+from controller.mission import mission_parameter_table
 from controller.reference import reference_table
 
 from . import interface
@@ -77,6 +78,7 @@ def _start_values(*tables) -> dict[str, object]:
 
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
+_MISSION_PARAMS = tuple(r[0] for r in mission_parameter_table()) + tuple(r[0] for r in parameter_table())
 
 ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
@@ -103,11 +105,23 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {name: _REFERENCE_PARAMS for name in interface.REFERENCE_OUTPUTS},
         HERE / "spiral_reference_fmi3.py",
     ),
+    "WaypointReference": AdapterSpec(
+        "WaypointReference",
+        HERE / "waypoint_reference.py",
+        {name: () for name in interface.WAYPOINT_REFERENCE_OUTPUTS},
+        {name: _MISSION_PARAMS for name in interface.WAYPOINT_REFERENCE_OUTPUTS},
+        HERE / "waypoint_reference_fmi3.py",
+    ),
 }
 
-UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table()),
+#: The FMUs of the spiral system, which :func:`build_all` builds.
+SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
+
+UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table(),
+                                                mission_parameter_table()),
          "time": "s"}
-STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table())
+STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(),
+                       mission_parameter_table())
 
 def base_unit_exponents(unit: str) -> dict[str, int]:
     """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
@@ -222,13 +236,13 @@ def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object
 #: What the FMUs need of fmu_src: the same files in every FMU of either FMI version, so that
 #: the one interpreter all pythonfmu and pythonfmu3 FMUs of a process share imports an
 #: identical ``fmu_src`` whichever loads first.
-FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "slave.py", "slave3.py"})
+FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "mission_adapter.py", "slave.py", "slave3.py"})
 
 
 def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object] | None = None,
               *, fmi_version: int = 2, native_layer: bool = True) -> Path:
-    """Build one of the three FMUs (``AUVPlant``, ``BacksteppingController``,
-    ``SpiralReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
+    """Build one of the FMUs of :data:`ADAPTERS` (``AUVPlant``, ``BacksteppingController``,
+    ``SpiralReference``, ``WaypointReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
     (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
     FMU with pythonfmu3.
 
@@ -346,8 +360,10 @@ def _start_value(model_name: str, name: str, default: object, value: object) -> 
 
 
 def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | None = None,
-              *, fmi_version: int = 2, native_layer: bool = True) -> dict[str, Path]:
-    """Build the plant, controller and reference FMUs of one FMI version; returns {model name: path}.
+              *, fmi_version: int = 2, native_layer: bool = True,
+              models: Sequence[str] = SPIRAL_MODELS) -> dict[str, Path]:
+    """Build the FMUs ``models`` (default: the plant, controller and reference of the spiral
+    system) of one FMI version; returns {model name: path}.
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
@@ -358,4 +374,4 @@ def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | 
             warn_unavailable(reason)
             native_layer = False
     return {name: build_fmu(name, out_dir, start_values.get(name), fmi_version=fmi_version, native_layer=native_layer)
-            for name in ADAPTERS}
+            for name in models}

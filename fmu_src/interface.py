@@ -17,6 +17,9 @@ PLANT_OUTPUTS = ETA + NU
 CONTROLLER_INPUTS = PLANT_OUTPUTS + REFERENCE_OUTPUTS
 CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
+#: WaypointReference's outputs besides the reference: where on the mission p_d is.
+MISSION_DIAGNOSTICS = ("mission.segment", "mission.waypoint", "mission.end_time")
+WAYPOINT_REFERENCE_OUTPUTS = REFERENCE_OUTPUTS + MISSION_DIAGNOSTICS
 
 ETA0 = ("eta0.x", "eta0.y", "eta0.z", "eta0.phi", "eta0.theta", "eta0.psi")
 NU0 = ("nu0.u", "nu0.v", "nu0.w", "nu0.p", "nu0.q", "nu0.r")
@@ -31,6 +34,7 @@ UNITS = {
     "p_d_ddot.x": "m/s2", "p_d_ddot.y": "m/s2", "p_d_ddot.z": "m/s2",
     "u_d": "m/s", "theta_d": "rad", "psi_d": "rad", "q_d": "rad/s", "r_d": "rad/s",
     "e.x": "m", "e.y": "m", "e.z": "m",
+    "mission.segment": "1", "mission.waypoint": "1", "mission.end_time": "s",
 }
 UNITS.update({n0: UNITS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -50,6 +54,9 @@ DESCRIPTIONS = {
     "psi_d": "desired yaw angle (guidance)", "q_d": "desired pitch rate (attitude backstepping)",
     "r_d": "desired yaw rate (attitude backstepping)",
     "e.x": "position error x - x_d", "e.y": "position error y - y_d", "e.z": "position error z - z_d",
+    "mission.segment": "what p_d is on: 0 a leg, 1 a turn, 2 the run-on past the last waypoint",
+    "mission.waypoint": "the leg's first waypoint, the turn's first waypoint, or the last waypoint (0-based)",
+    "mission.end_time": "the time p_d passes the last waypoint: the mission's duration",
 }
 DESCRIPTIONS.update({n0: "initial " + DESCRIPTIONS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -67,12 +74,14 @@ def initial_state_table() -> tuple[tuple[str, float, str, str], ...]:
 def _parameter_tables() -> dict[str, tuple[tuple[str, object, str, str], ...]]:
     from auv_model import parameter_table, settings_table
     from controller import parameter_table as controller_table
+    from controller.mission import mission_parameter_table
     from controller.reference import reference_table
 
     return {
         "AUVPlant": parameter_table() + initial_state_table() + settings_table(),
         "BacksteppingController": controller_table() + parameter_table(),
         "SpiralReference": reference_table(),
+        "WaypointReference": mission_parameter_table() + parameter_table(),
     }
 
 
