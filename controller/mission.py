@@ -365,7 +365,7 @@ class VehicleLimits:
 # (L = 1), whose first half is tabulated at _KNOTS + 1 knots (value, slope, curvature) and
 # interpolated by quintic Hermite polynomials; the second half is the first mirrored.
 
-_KNOTS = 32
+_KNOTS = 64
 
 # 8-point Gauss-Legendre nodes and weights on [-1, 1]
 _GL_X = (-0.9602898564975363, -0.7966664774136267, -0.5255324099163290, -0.1834346424956498,
@@ -905,12 +905,13 @@ def _build(waypoints, settings: MissionSettings, limits: VehicleLimits):
     if _check_table(waypoints):
         return problems
     speeds = [settings.speed if w.speed is None else float(w.speed) for w in waypoints]
-    problems += _check_legs(waypoints, speeds, limits)
+    leg_problems = _check_legs(waypoints, speeds, limits)
+    problems += leg_problems
     if plan is None:
         return problems
     for turn in plan.turns:
         problems += _check_turn(turn, limits)
-    if any(not v > 0.0 for v in speeds[:-1]):
+    if leg_problems:  # the speed profile of speeds or slopes that cannot be flown says nothing new
         return problems
     timed = _time(plan, speeds, settings.acceleration, limits)
     if isinstance(timed, list):
@@ -947,8 +948,9 @@ _TURN_SAMPLES = 17
 
 
 def _check_turn(turn: Turn, limits: VehicleLimits) -> list[str]:
-    """The turn's slope against theta_max and its pitch and yaw rates against the steady-turn
-    balances, at its speed, on :data:`_TURN_SAMPLES` points."""
+    """The turn's slope against theta_max (where it is steeper than the legs it joins, which
+    are checked on their own) and its pitch and yaw rates against the steady-turn balances, at
+    its speed, on :data:`_TURN_SAMPLES` points."""
     label = f"turn at waypoint {turn.first}" if turn.first == turn.last else f"turn at waypoints {turn.first} to {turn.last}"
     V = turn.speed
     steepest = 0.0
@@ -971,7 +973,8 @@ def _check_turn(turn: Turn, limits: VehicleLimits) -> list[str]:
             if ratio > 1.0 and (worst is None or ratio > worst[0]):
                 worst = (ratio, axis, rate, force, limit)
     problems = []
-    if not steepest < limits.theta_max:
+    legs = max(abs(math.asin(max(-1.0, min(1.0, -turn.local(s)[1][2])))) for s in (0.0, turn.length))
+    if not steepest < limits.theta_max and steepest > legs + 1e-9:
         problems.append(f"{label}: the path is {_deg(steepest)} steep in the turn, not less than the pitch limit "
                         f"theta_max = {_deg(limits.theta_max)}")
     if worst is not None:
@@ -1046,6 +1049,7 @@ def _time(plan: _Plan, speeds, acceleration: float, limits: VehicleLimits):
                 f"the change to {out:.4g} m/s before the next turn needs {d_out:.4g} m" if d_out else "")))
             problems.append(f"{label}: its straight part is {length:.6g} m long, but {what} at acceleration = "
                             f"{acceleration:.4g} m/s2: lengthen the leg, raise the acceleration or change the speeds")
+            v = out
             continue
         segments.append(Segment("leg", k, k, t, math.nan, s0, s0 + length))
         s = 0.0

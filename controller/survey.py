@@ -96,6 +96,9 @@ class LawnmowerSurvey:
         acceleration and, without ``speed``, the cruise speed). Raises :class:`MissionError`
         when the U-turns do not fit the spacing (the problems of the table, as the trajectory
         would report them)."""
+        if self.lines > 1 and self.spacing < 2.0 * settings.turn_radius:
+            raise MissionError([f"spacing {self.spacing:g} m is less than 2 turn_radius = {2 * settings.turn_radius:g} m: "
+                                "the U-turns between the lines do not fit: widen the spacing or lower turn_radius"], "survey")
         line_speed = settings.speed if self.speed is None else self.speed
         turn_speed = line_speed if self.turn_speed is None else self.turn_speed
         slow_down = speed_change_distance(line_speed, min(line_speed, turn_speed), settings.acceleration)
