@@ -88,7 +88,7 @@ def parse_waypoints(text: str, source: str = "waypoint table") -> tuple[Waypoint
     ``speed`` (any order, case-insensitive), then one row per waypoint. Rows are separated by
     newlines or by ``;`` (so that a table fits on one line, as an FMU String parameter or a
     ``--param`` value); blank rows and rows starting with ``#`` are skipped. A ``speed`` cell
-    may be empty (the cruise speed).
+    may be empty or, as the last column, left out (the cruise speed).
 
     Raises :class:`MissionError` listing every malformed row by its line number (row number
     in a one-line table).
@@ -113,6 +113,8 @@ def parse_waypoints(text: str, source: str = "waypoint table") -> tuple[Waypoint
     index = {c: names.index(c) for c in COLUMNS if c in names}
     waypoints = []
     for number, cells in body:
+        if len(cells) < len(names) and all(c == "speed" for c in names[len(cells):]):
+            cells = cells + [""] * (len(names) - len(cells))  # an optional last column left out
         if len(cells) != len(names):
             problems.append(f"line {number}: expected {len(names)} values ({','.join(names)}), got {len(cells)}")
             continue

@@ -75,6 +75,8 @@ def test_a_table_survives_writing_and_reading(tmp_path):
     assert format_waypoints(plain).splitlines()[0] == "x,y,z"  # no speed column when no row has a speed
     # columns in any order and case, comments and blank rows skipped
     assert parse_waypoints("Z, x ,y\n# a comment\n\n10,0,0\n10,5,0\n") == (Waypoint(0, 0, 10), Waypoint(5, 0, 10))
+    # a last speed column may be left out of a row
+    assert parse_waypoints("x,y,z,speed;0,0,5,1.5;9,0,5") == (Waypoint(0, 0, 5, 1.5), Waypoint(9, 0, 5, None))
 
 
 @pytest.mark.parametrize("text, match", [
