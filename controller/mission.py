@@ -33,7 +33,6 @@ Plain floats and the standard library only: this runs inside the WaypointReferen
 
 from __future__ import annotations
 
-import bisect
 import csv
 import dataclasses
 import io
@@ -41,6 +40,7 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from bisect import bisect_right
 from typing import Any, NamedTuple
 
 from auv_model import AUVModel, CANONICAL, VehicleParameters
@@ -490,32 +490,90 @@ class Turn:
     e1: Vector3 = field(repr=False)
     e2: Vector3 = field(repr=False)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_table", self._tabulate())
+
+    def _frame(self, u: float) -> tuple[float, float, float]:
+        """(heading theta, curvature kappa_u = L kappa) of the bump at u in [0, 2]."""
+        delta = self.bump.angle
+        if u <= 1.0:
+            return delta * smootherstep_integral(u), delta * smootherstep(u)
+        w = 2.0 - u
+        return delta - delta * smootherstep_integral(w), delta * smootherstep(w)
+
+    def _tabulate(self) -> tuple:
+        """What :meth:`state` reads, in one tuple: per interval of u (2 _KNOTS of them over
+        [0, 2]) the coefficients c_0..c_5 of the quintic in tau = (u - u_j) / h that takes each
+        coordinate's value, h dP/du and h^2 d2P/du2 at both ends (the quintic Hermite
+        interpolant, h = 1 / _KNOTS), in world coordinates; then _KNOTS / L, the angle, 1 / L and
+        the plane's axes e1, e2. The second half's knots are the first half's mirrored:
+        P(2 - w) = P(2) - e^{i delta} conj(P(w)) in the turn's plane."""
+        bump, L, n = self.bump, self.half_length, _KNOTS
+        h = 1.0 / n
+        c, sn = math.cos(bump.angle), math.sin(bump.angle)
+        ex, ey = bump.end
+        e1, e2, p0 = self.e1, self.e2, self.start
+        knots = []
+        for j in range(2 * n + 1):
+            if j <= n:
+                X, Y = bump.knots[j][:2]
+            else:
+                Xm, Ym = bump.knots[2 * n - j][:2]
+                X, Y = ex - (c * Xm + sn * Ym), ey - (sn * Xm - c * Ym)
+            th, k = self._frame(j * h)
+            ct, st = math.cos(th), math.sin(th)
+            knots.append(tuple(tuple(L * (a * e1[i] + b * e2[i]) + (p0[i] if m == 0 else 0.0) for i in range(3))
+                               for m, (a, b) in enumerate(((X, Y), (h * ct, h * st), (-h * h * k * st, h * h * k * ct)))))
+        rows = []
+        for j in range(2 * n):
+            (p_0, m_0, a_0), (p_1, m_1, a_1) = knots[j], knots[j + 1]
+            row = []
+            for i in range(3):
+                d = p_1[i] - p_0[i]
+                row += [p_0[i], m_0[i], 0.5 * a_0[i],
+                        10.0 * d - 6.0 * m_0[i] - 4.0 * m_1[i] - 1.5 * a_0[i] + 0.5 * a_1[i],
+                        -15.0 * d + 8.0 * m_0[i] + 7.0 * m_1[i] + 1.5 * a_0[i] - a_1[i],
+                        6.0 * d - 3.0 * (m_0[i] + m_1[i]) - 0.5 * a_0[i] + 0.5 * a_1[i]]
+            rows.append(tuple(row))
+        return (tuple(rows), n / L, bump.angle, 1.0 / L, *e1, *e2)
+
     def local(self, s: float) -> tuple[Vector3, Vector3, Vector3]:
         """(position, unit tangent, curvature vector kappa n) at arc length s from the start."""
-        bump, L = self.bump, self.half_length
-        u = s / L
-        delta = bump.angle
+        f = self.state(s, 1.0, 0.0)
+        return f[0:3], f[3:6], f[6:9]
+
+    def state(self, s: float, v: float, a: float) -> tuple[float, ...]:
+        """(p, v t, a t + v^2 kappa n) as nine floats, at arc length s from the start, for a speed
+        v and an acceleration a along the path (t the unit tangent, kappa n the curvature vector)."""
+        rows, scale, delta, inv_L, e1x, e1y, e1z, e2x, e2y, e2z = self._table
+        x = s * scale
+        j = int(x)
+        if j >= 2 * _KNOTS:
+            j = 2 * _KNOTS - 1
+        elif j < 0:
+            j = 0
+        t = x - j
+        (x0, x1, x2, x3, x4, x5, y0, y1, y2, y3, y4, y5, z0, z1, z2, z3, z4, z5) = rows[j]
+        u = s * inv_L
         if u <= 1.0:
-            X, Y = bump.position(u)
-            th = delta * smootherstep_integral(u)
-            k = delta * smootherstep(u) / L
+            u2 = u * u
+            th = delta * u2 * u2 * (2.5 + u * (-3.0 + u))
+            k = delta * u2 * u * (10.0 + u * (-15.0 + 6.0 * u)) * inv_L
         else:
             w = 2.0 - u
-            Xm, Ym = bump.position(w)
-            c, sn = math.cos(delta), math.sin(delta)
-            ex, ey = bump.end
-            X = ex - (c * Xm + sn * Ym)
-            Y = ey - (sn * Xm - c * Ym)
-            th = delta - delta * smootherstep_integral(w)
-            k = delta * smootherstep(w) / L
+            w2 = w * w
+            th = delta - delta * w2 * w2 * (2.5 + w * (-3.0 + w))
+            k = delta * w2 * w * (10.0 + w * (-15.0 + 6.0 * w)) * inv_L
         c, sn = math.cos(th), math.sin(th)
-        e1, e2, p0 = self.e1, self.e2, self.start
-        tx, ty = c, sn
-        nx, ny = -sn * k, c * k
+        tx, ty, tz = c * e1x + sn * e2x, c * e1y + sn * e2y, c * e1z + sn * e2z
+        vk = v * v * k
+        nx, ny = -sn * vk, c * vk
         return (
-            (p0[0] + L * (X * e1[0] + Y * e2[0]), p0[1] + L * (X * e1[1] + Y * e2[1]), p0[2] + L * (X * e1[2] + Y * e2[2])),
-            (tx * e1[0] + ty * e2[0], tx * e1[1] + ty * e2[1], tx * e1[2] + ty * e2[2]),
-            (nx * e1[0] + ny * e2[0], nx * e1[1] + ny * e2[1], nx * e1[2] + ny * e2[2]),
+            x0 + t * (x1 + t * (x2 + t * (x3 + t * (x4 + t * x5)))),
+            y0 + t * (y1 + t * (y2 + t * (y3 + t * (y4 + t * y5)))),
+            z0 + t * (z1 + t * (z2 + t * (z3 + t * (z4 + t * z5)))),
+            v * tx, v * ty, v * tz,
+            a * tx + nx * e1x + ny * e2x, a * ty + nx * e1y + ny * e2y, a * tz + nx * e1z + ny * e2z,
         )
 
     @property
@@ -830,38 +888,38 @@ class WaypointTrajectory:
         #: the time (s) at which p_d passes the last waypoint: the mission's duration
         self.end_time: float = end_time
         self.segments: tuple[Segment, ...] = segments
-        self._pieces = pieces
+        #: per piece: (t0, s0, v0, dv, T, turn, origin x, y, z, direction x, y, z, segment index)
+        self._pieces = tuple((p.t0, p.s0, p.v0, p.dv, p.T, p.turn, *(p.origin or (0.0,) * 3),
+                              *(p.direction or (0.0,) * 3), p.segment) for p in pieces)
         self._starts = [-math.inf] + [p.t0 for p in pieces[1:]]
         self._segment_starts = [seg.start_time for seg in segments]
 
     def evaluate(self, t: float) -> tuple[Vector3, Vector3, Vector3]:
         """(p_d, p_d_dot, p_d_ddot) at time t (NED; m, m/s, m/s^2)."""
-        piece = self._pieces[bisect.bisect_right(self._starts, t) - 1]
-        tau = t - piece.t0
-        T = piece.T
+        f = self.state(t)
+        return f[0:3], f[3:6], f[6:9]
+
+    def state(self, t: float) -> tuple:
+        """p_d, p_d_dot, p_d_ddot at time t as nine floats, then the index in :attr:`segments`
+        of the segment p_d is on: the form the FMU outputs it in, with one look-up."""
+        t0, s0, v0, dv, T, turn, ox, oy, oz, dx, dy, dz, segment = self._pieces[bisect_right(self._starts, t) - 1]
+        tau = t - t0
         if T == 0.0:
-            s = piece.s0 + piece.v0 * tau
-            v, a = piece.v0, 0.0
+            s = s0 + v0 * tau
+            v, a = v0, 0.0
         else:
             w = tau / T
-            dv = piece.dv
-            s = piece.s0 + piece.v0 * tau + dv * T * smootherstep_integral(w)
-            v = piece.v0 + dv * smootherstep(w)
-            a = dv / T * smootherstep_slope(w)
-        turn = piece.turn
+            w2 = w * w
+            s = s0 + v0 * tau + dv * T * w2 * w2 * (2.5 + w * (-3.0 + w))
+            v = v0 + dv * w2 * w * (10.0 + w * (-15.0 + 6.0 * w))
+            a = dv / T * 30.0 * w2 * (1.0 - w) * (1.0 - w)
         if turn is None:
-            o, d = piece.origin, piece.direction
-            return ((o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]),
-                    (v * d[0], v * d[1], v * d[2]),
-                    (a * d[0], a * d[1], a * d[2]))
-        p, tg, kn = turn.local(s)
-        v2 = v * v
-        return (p, (v * tg[0], v * tg[1], v * tg[2]),
-                (a * tg[0] + v2 * kn[0], a * tg[1] + v2 * kn[1], a * tg[2] + v2 * kn[2]))
+            return (ox + s * dx, oy + s * dy, oz + s * dz, v * dx, v * dy, v * dz, a * dx, a * dy, a * dz, segment)
+        return (*turn.state(s, v, a), segment)
 
     def segment_at(self, t: float) -> Segment:
         """The leg, turn or run-on the reference is on at time t (the first leg before t = 0)."""
-        return self.segments[max(bisect.bisect_right(self._segment_starts, t) - 1, 0)]
+        return self.segments[max(bisect_right(self._segment_starts, t) - 1, 0)]
 
     @property
     def start_heading(self) -> float:
@@ -1010,7 +1068,7 @@ def _time(plan: _Plan, speeds, acceleration: float, limits: VehicleLimits):
     def change(v0, v1, origin, direction, s0, label):
         nonlocal t
         T = speed_change_duration(v0, v1, acceleration)
-        pieces.append(_Piece(t, s0, v0, v1 - v0, T, origin=origin, direction=direction, segment=len(segments)))
+        pieces.append(_Piece(t, s0, v0, v1 - v0, T, origin=origin, direction=direction, segment=len(segments) - 1))
         # the surge force the change needs, on its way (m11 a - f_0 along a straight)
         worst = max((limits.steady_forces(v0 + (v1 - v0) * smootherstep(w / 8.0),
                                           a=(v1 - v0) / T * smootherstep_slope(w / 8.0))[0] for w in range(9)),

@@ -83,16 +83,14 @@ class WaypointReferenceAdapter(AdapterCore):
         except MissionError as exc:
             raise MissionError(exc.problems, "the mission cannot be flown") from None
         self._built_from = key
+        end = self.trajectory.end_time
+        self._segment_outputs = tuple((SEGMENT_CODES[s.kind], float(s.first), end) for s in self.trajectory.segments)
 
     def _refresh(self) -> None:
         if self.trajectory is None or self._phase == INITIALIZING:
             self._initialize()  # initialization mode: from the parameters as set so far
-        t = self.time
-        trajectory = self.trajectory
-        p, v, a = trajectory.evaluate(t)
-        segment = trajectory.segment_at(t)
-        self._values[self._out] = (*p, *v, *a, SEGMENT_CODES[segment.kind], float(segment.first),
-                                   trajectory.end_time)
+        state = self.trajectory.state(self.time)
+        self._values[self._out] = state[:9] + self._segment_outputs[state[9]]
 
     def _step(self, t: float, h: float) -> None:
         pass

@@ -52,8 +52,9 @@ def design_bounds(tr: WaypointTrajectory) -> tuple[float, float, float]:
     a_max = SETTINGS.acceleration
     j_max = 10.0 / math.sqrt(3.0) * SETTINGS.acceleration**2 / (1.875**2 * 1e-3)  # |dv| >= 1e-3 below
     for piece in tr._pieces:
-        if piece.T:
-            j_max = max(j_max, 10.0 / math.sqrt(3.0) * abs(piece.dv) / piece.T**2)
+        dv, T = piece[3], piece[4]
+        if T:
+            j_max = max(j_max, 10.0 / math.sqrt(3.0) * abs(dv) / T**2)
     for turn in tr.turns:
         V, k = turn.speed, turn.peak_curvature
         a_max = max(a_max, V * V * k)
@@ -191,6 +192,13 @@ def test_before_the_start_the_reference_rests_and_after_the_end_it_runs_on_along
     p, v, a = evaluate(tr, tr.end_time + 40.0)
     assert np.allclose(p, w6 + 40.0 * speed * direction, atol=1e-9)
     assert np.allclose(v, speed * direction, atol=1e-12) and np.allclose(a, 0.0, atol=1e-15)
+
+
+def test_the_state_is_the_reference_and_its_segment():
+    tr = trajectory("mixed")
+    for t in np.linspace(-3.0, tr.end_time + 5.0, 997):
+        state = tr.state(t)
+        assert state[:9] == sum(tr.evaluate(t), ()) and tr.segments[state[9]] == tr.segment_at(t)
 
 
 def test_segments_cover_the_mission_in_order():
