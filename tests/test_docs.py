@@ -25,6 +25,7 @@ import pytest
 
 import auv_model
 import controller
+from controller.mission import settings_table as mission_settings_table
 from controller.reference import reference_table
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -35,6 +36,7 @@ CODE_TABLES = {
     "auv_model.settings_table": auv_model.settings_table,
     "controller.parameter_table": controller.parameter_table,
     "controller.reference_table": reference_table,
+    "controller.mission.settings_table": mission_settings_table,
 }
 
 _TABLE = re.compile(r"<!-- table: (?P<name>[\w.]+) -->\n(?P<body>.*?)\n<!-- end table -->", re.S)
