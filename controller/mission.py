@@ -38,7 +38,7 @@ import dataclasses
 import io
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from bisect import bisect_right
 from typing import Any, NamedTuple
@@ -250,6 +250,32 @@ def mission_parameter_table() -> tuple[tuple[str, Any, str, str], ...]:
 
     limits = {row[0]: row for row in controller_table()}
     return settings_table() + tuple(limits[name] for name in LIMIT_PARAMETERS) + (WAYPOINTS_PARAMETER,)
+
+
+def trajectory_from_parameters(values: Mapping[str, Any]) -> "WaypointTrajectory":
+    """The trajectory the WaypointReference FMU flies for these parameter values (FMU names, as
+    in :func:`mission_parameter_table` and the vehicle's table; a name not given takes its
+    default): the table from ``waypoints`` (CSV text), the settings, and the limits and vehicle
+    it is checked against. Raises :class:`MissionError` with every problem, as the FMU's
+    initialization does, or :class:`ParameterError` for an unknown name or a value out of range."""
+    from auv_model import parameter_names as vehicle_names
+    from .parameters import parameter_table as controller_table
+
+    known = {row[0] for row in mission_parameter_table()} | set(vehicle_names())
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ParameterError(f"unknown WaypointReference parameter(s) {unknown}; valid names: {sorted(known)}")
+    settings = tables.from_values(MissionSettings, {n: values[n] for n in tables.names(MissionSettings) if n in values})
+    limits = {n: values[n] for n in LIMIT_PARAMETERS if n in values}
+    for name, value in limits.items():
+        ControllerParameters.check_value(name, value)
+    controller = tables.from_values(ControllerParameters, limits)
+    vehicle = VehicleParameters(**{n: values[n] for n in vehicle_names() if n in values})
+    rows = parse_waypoints(values.get(WAYPOINTS_PARAMETER[0], DEFAULT_WAYPOINTS), f"parameter {WAYPOINTS_PARAMETER[0]}")
+    try:
+        return WaypointTrajectory(rows, settings, vehicle=vehicle, controller=controller)
+    except MissionError as exc:
+        raise MissionError(exc.problems, "the mission cannot be flown") from None
 
 
 # ===================================================================== vehicle limits

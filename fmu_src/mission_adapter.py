@@ -20,9 +20,9 @@ from typing import Any
 from auv_model import VehicleParameters
 from auv_model import parameter_table as vehicle_table
 from auv_model.errors import ParameterError
-from auv_model.tables import from_values, names
-from controller.mission import (LIMIT_PARAMETERS, WAYPOINTS_PARAMETER, MissionError, MissionSettings,
-                                WaypointTrajectory, mission_parameter_table, parse_waypoints)
+from auv_model.tables import names
+from controller.mission import (WAYPOINTS_PARAMETER, MissionError, MissionSettings, WaypointTrajectory,
+                                mission_parameter_table, parse_waypoints, trajectory_from_parameters)
 from controller.parameters import ControllerParameters
 
 from .adapters import INITIALIZING, OUTPUT, VEHICLE_NAMES, AdapterCore
@@ -74,14 +74,7 @@ class WaypointReferenceAdapter(AdapterCore):
         key = tuple(values[n] for n in PARAMETER_NAMES)
         if key == self._built_from and self.trajectory is not None:
             return
-        settings = from_values(MissionSettings, {n: values[n] for n in SETTING_NAMES})
-        limits = from_values(ControllerParameters, {n: values[n] for n in LIMIT_PARAMETERS})
-        vehicle = VehicleParameters(**{n: values[n] for n in VEHICLE_NAMES})
-        table = parse_waypoints(values[TABLE], f"parameter {TABLE}")
-        try:
-            self.trajectory = WaypointTrajectory(table, settings, vehicle=vehicle, controller=limits)
-        except MissionError as exc:
-            raise MissionError(exc.problems, "the mission cannot be flown") from None
+        self.trajectory = trajectory_from_parameters(values)
         self._built_from = key
         end = self.trajectory.end_time
         self._segment_outputs = tuple((SEGMENT_CODES[s.kind], float(s.first), end) for s in self.trajectory.segments)

@@ -485,3 +485,20 @@ def test_a_slower_u_turn_brings_the_survey_within_1_cm_everywhere():
     rows = LawnmowerSurvey(lines=4, line_length=100.0, spacing=20.0, depth=10.0, speed=1.0, turn_speed=0.8).waypoints()
     worst, legs, _ = fly(rows)
     assert worst <= 0.01 and legs <= 0.005
+
+
+def test_the_fmus_parameters_make_the_same_trajectory():
+    """trajectory_from_parameters is what the WaypointReference FMU flies for its parameters."""
+    from controller.mission import trajectory_from_parameters
+
+    values = {"waypoints": format_waypoints(MIXED, separator=";"), "speed": 1.1, "turn_radius": 12.0, "tau_max.N": 90.0}
+    got = trajectory_from_parameters(values)
+    want = WaypointTrajectory(MIXED, MissionSettings(speed=1.1, turn_radius=12.0), controller=NOMINAL.replace(tau_max_N=90.0))
+    assert all(got.evaluate(t) == want.evaluate(t) for t in np.linspace(0.0, want.end_time, 501))
+    assert trajectory_from_parameters({}).end_time == WaypointTrajectory(SURVEY).end_time  # the default table
+    with pytest.raises(ParameterError, match=r"unknown WaypointReference parameter\(s\) \['radius'\]"):
+        trajectory_from_parameters({"radius": 3.0})
+    with pytest.raises(ParameterError, match="controller parameter u_min must be > 0"):
+        trajectory_from_parameters({"u_min": -1.0})
+    with pytest.raises(MissionError, match=r"^the mission cannot be flown: 3 problems\n  turn at waypoints 1 to 2"):
+        trajectory_from_parameters({"tau_max.N": 0.1})

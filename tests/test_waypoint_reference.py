@@ -215,3 +215,20 @@ def test_the_fmi3_reference_flies_the_survey_like_the_fmi2_one(fmu_dir, mission_
     columns = [c for c in runs[0].result.dtype.names if c.startswith(("plant.", "reference.p_d"))]
     assert all(np.array_equal(runs[0].result[c], runs[1].result[c]) for c in columns)
     assert pure.segment_at(150.0).kind == "turn"
+
+
+def test_the_table_reaches_the_fmu_as_a_string_binding_of_an_ssp(fmu_dir, mission_fmus, tmp_path):
+    """The mission system written to an .ssp (the table a String parameter binding) and read
+    back runs the mission of the table: the transect, not the FMU's default survey."""
+    from cosim.ssp.archive import read_system, write_ssp
+
+    pure = WaypointTrajectory(TRANSECT)
+    system, _ = mission_system(fmu_dir, mission_fmus[2], TRANSECT, 120.0)
+    write_ssp(system, tmp_path / "mission.ssp")
+    back = read_system(tmp_path / "mission.ssp")
+    assert back.component("reference").parameters["waypoints"] == format_waypoints(TRANSECT)
+    run = run_system(back, RunSettings(step=0.05, stop_time=120.0))
+    assert run.completed, run.error
+    p_d = np.column_stack([run.result[f"reference.p_d.{c}"] for c in "xyz"])
+    want = np.array([pure.evaluate(t)[0] for t in run.result["time"]])
+    assert np.abs(p_d - want).max() < 1e-9 and run.result["reference.mission.end_time"][0] == pure.end_time
