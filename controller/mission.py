@@ -48,6 +48,7 @@ from auv_model import tables
 from auv_model.errors import InfeasibleReferenceError, ParameterError
 
 from .parameters import NOMINAL, ControllerParameters
+from .reference import _finite_value
 
 Vector3 = tuple[float, float, float]
 
@@ -207,14 +208,12 @@ class MissionSettings:
     def check_value(name: str, value: Any) -> float:
         """``value`` for the setting ``name`` checked against its valid range; returns it as a
         float. Raises :class:`ParameterError` naming the setting and its range."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParameterError(f"mission setting {name} must be a finite number, got {value!r}")
-        value = float(value)
+        value = _finite_value("mission", name, value)
         if name == "transition_length":
             if value < 0.0:
-                raise ParameterError(f"mission setting transition_length must be >= 0 m, got {value}")
+                raise ParameterError(f"mission parameter transition_length must be >= 0 m, got {value}")
         elif value <= 0.0:
-            raise ParameterError(f"mission setting {name} must be > 0, got {value}")
+            raise ParameterError(f"mission parameter {name} must be > 0, got {value}")
         return value
 
     def replace(self, **changes: float) -> "MissionSettings":

@@ -15,23 +15,17 @@ from dataclasses import dataclass
 from auv_model.errors import ParameterError
 
 from .mission import (MissionError, MissionSettings, Waypoint, plan_path, speed_change_distance)
+from .reference import _finite_value as _finite
 
 #: Sides a survey's lines can advance to, relative to the first line's heading.
 SIDES = ("right", "left")
 
 
 def _positive(owner: str, name: str, value: float, *, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f"{owner} {name} must be a finite number, got {value!r}")
+    value = _finite(owner, name, value)
     if value < 0.0 or (value == 0.0 and not allow_zero):
-        raise ParameterError(f"{owner} {name} must be {'>= 0' if allow_zero else '> 0'}, got {value}")
-    return float(value)
-
-
-def _finite(owner: str, name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f"{owner} {name} must be a finite number, got {value!r}")
-    return float(value)
+        raise ParameterError(f"{owner} parameter {name} must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -63,17 +57,17 @@ class LawnmowerSurvey:
     def __post_init__(self) -> None:
         owner = "survey"
         if isinstance(self.lines, bool) or not isinstance(self.lines, int) or self.lines < 1:
-            raise ParameterError(f"survey lines must be a whole number >= 1, got {self.lines!r}")
+            raise ParameterError(f"survey parameter lines must be a whole number >= 1, got {self.lines!r}")
         for name in ("line_length", "spacing"):
             object.__setattr__(self, name, _positive(owner, name, getattr(self, name)))
         object.__setattr__(self, "run_in", _positive(owner, "run_in", self.run_in, allow_zero=True))
         object.__setattr__(self, "depth", _finite(owner, "depth", self.depth))
         object.__setattr__(self, "heading", _finite(owner, "heading", self.heading))
         if len(self.origin) != 2:
-            raise ParameterError(f"survey origin must be (x, y), got {self.origin!r}")
+            raise ParameterError(f"survey parameter origin must be (x, y), got {self.origin!r}")
         object.__setattr__(self, "origin", tuple(_finite(owner, f"origin {c}", v) for c, v in zip("xy", self.origin)))
         if self.side not in SIDES:
-            raise ParameterError(f"survey side must be one of {', '.join(SIDES)}, got {self.side!r}")
+            raise ParameterError(f"survey parameter side must be one of {', '.join(SIDES)}, got {self.side!r}")
         for name in ("speed", "turn_speed"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _positive(owner, name, getattr(self, name)))
@@ -153,7 +147,7 @@ def transect(
     length = _positive(owner, "length", length)
     gamma = _positive(owner, "flight_path_angle", flight_path_angle)
     if not gamma < 0.5 * math.pi:
-        raise ParameterError(f"transect flight_path_angle must be < pi/2 rad (90 deg), got {gamma}")
+        raise ParameterError(f"transect parameter flight_path_angle must be < pi/2 rad (90 deg), got {gamma}")
     z1 = _finite(owner, "depth", depth)
     z0 = _finite(owner, "surface_depth", surface_depth)
     z2 = z0 if end_depth is None else _finite(owner, "end_depth", end_depth)
@@ -177,7 +171,7 @@ def depth_profile(track: Sequence[Sequence[float]], flight_path_angle: float) ->
     that angle is a :class:`MissionError` naming it."""
     gamma = _positive("depth profile", "flight_path_angle", flight_path_angle)
     if not gamma < 0.5 * math.pi:
-        raise ParameterError(f"depth profile flight_path_angle must be < pi/2 rad (90 deg), got {gamma}")
+        raise ParameterError(f"depth profile parameter flight_path_angle must be < pi/2 rad (90 deg), got {gamma}")
     rows = [Waypoint(*w) for w in track]
     if len(rows) < 2:
         raise MissionError([f"a depth profile needs at least two waypoints, got {len(rows)}"], "depth profile")

@@ -106,7 +106,7 @@ def test_a_missing_file_is_named(tmp_path):
     ("speed", True, "speed must be a finite number, got True"),
 ])
 def test_settings_out_of_range_are_refused(name, value, match):
-    with pytest.raises(ParameterError, match=f"mission setting {match}"):
+    with pytest.raises(ParameterError, match=f"mission parameter {match}"):
         MissionSettings(**{name: value})
 
 
@@ -399,11 +399,11 @@ def test_a_survey_whose_u_turns_do_not_fit_is_refused():
     with pytest.raises(MissionError, match=r"survey: 1 problem\n  spacing 15 m is less than 2 turn_radius = 20 m: "
                                            r"the U-turns between the lines do not fit"):
         LawnmowerSurvey(lines=4, line_length=100.0, spacing=15.0, depth=10.0).waypoints()
-    with pytest.raises(ParameterError, match="survey spacing must be > 0"):
+    with pytest.raises(ParameterError, match="survey parameter spacing must be > 0"):
         LawnmowerSurvey(lines=4, line_length=100.0, spacing=0.0, depth=10.0)
-    with pytest.raises(ParameterError, match="survey lines must be a whole number >= 1"):
+    with pytest.raises(ParameterError, match="survey parameter lines must be a whole number >= 1"):
         LawnmowerSurvey(lines=2.5, line_length=100.0, spacing=20.0, depth=10.0)
-    with pytest.raises(ParameterError, match="survey side must be one of right, left"):
+    with pytest.raises(ParameterError, match="survey parameter side must be one of right, left"):
         LawnmowerSurvey(lines=2, line_length=100.0, spacing=20.0, depth=10.0, side="up")
 
 

@@ -122,7 +122,7 @@ def test_an_infeasible_mission_is_refused_at_initialization_naming_every_problem
 @pytest.mark.parametrize("start, match", [
     ({"waypoints": "x,y,z\n0,0,5\n1,abc,5\n"}, "parameter waypoints: 1 problem\n  line 3: column y: 'abc' is not a number"),
     ({"waypoints": "x,y\n0,0\n"}, "line 1: the header must name the columns x, y, z"),
-    ({"speed": -1.0}, "mission setting speed must be > 0, got -1.0"),
+    ({"speed": -1.0}, "mission parameter speed must be > 0, got -1.0"),
     ({"tau_max.N": 0.0}, "controller parameter tau_max.N must be > 0, got 0.0"),
     ({"m": -1.0}, "vehicle parameter m must be > 0, got -1.0"),
 ])
