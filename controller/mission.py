@@ -304,7 +304,8 @@ class VehicleLimits:
 
     def _balance(self, row: int, u: float, rate_index: int, rate: float) -> float:
         """The sway (row 1, rate r) or heave (row 2, rate q) velocity at which the force of that
-        row vanishes: f_row is strictly decreasing in it (damping), found by bisection."""
+        row vanishes: f_row is strictly decreasing in it (damping), found by regula falsi with
+        the Illinois step on a bracket that doubles until it holds the root."""
         f = self.model.hydrodynamic_forces
         nu = [u, 0.0, 0.0, 0.0, 0.0, 0.0]
         nu[rate_index] = rate
@@ -313,19 +314,35 @@ class VehicleLimits:
             nu[row] = x
             return f(nu)[row]
 
-        hi = 1.0
-        while force(hi) > 0.0 or force(-hi) < 0.0:
-            hi *= 2.0
-            if hi > 1e6:  # no damping in this direction: no steady motion
+        f0 = force(0.0)
+        if f0 == 0.0:
+            return 0.0
+        a, fa = 0.0, f0
+        b = 1.0 if f0 > 0.0 else -1.0  # the root lies on the side the force points to
+        fb = force(b)
+        while (fb > 0.0) == (f0 > 0.0):
+            a, fa = b, fb
+            b *= 2.0
+            if abs(b) > 1e6:  # no damping in this direction: no steady motion
                 return math.inf
-        lo, hi = -hi, hi
-        for _ in range(80):
-            mid = 0.5 * (lo + hi)
-            if force(mid) > 0.0:
-                lo = mid
+            fb = force(b)
+        side = 0
+        for _ in range(100):
+            x = b - fb * (b - a) / (fb - fa)
+            fx = force(x)
+            if fx == 0.0 or abs(x - b) <= 1e-15 * max(1.0, abs(x)):
+                return x
+            if (fx > 0.0) == (fb > 0.0):
+                b, fb = x, fx
+                if side == -1:
+                    fa *= 0.5
+                side = -1
             else:
-                hi = mid
-        return 0.5 * (lo + hi)
+                a, fa = x, fx
+                if side == 1:
+                    fb *= 0.5
+                side = 1
+        return x
 
     def steady_forces(self, u: float, q: float = 0.0, r: float = 0.0, a: float = 0.0) -> tuple[float, float, float]:
         """(X, M, N) that hold surge u (m/s), pitch rate q and yaw rate r (rad/s) with the sway

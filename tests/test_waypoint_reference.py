@@ -232,3 +232,45 @@ def test_the_table_reaches_the_fmu_as_a_string_binding_of_an_ssp(fmu_dir, missio
     p_d = np.column_stack([run.result[f"reference.p_d.{c}"] for c in "xyz"])
     want = np.array([pure.evaluate(t)[0] for t in run.result["time"]])
     assert np.abs(p_d - want).max() < 1e-9 and run.result["reference.mission.end_time"][0] == pure.end_time
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_state_round_trip_and_reset(mission_fmus, version):
+    """A state saved mid-mission (also serialized) steps on to the same outputs; after a reset
+    the table and settings are back at their start values and the next run is a new instance's."""
+    outputs = list(io.WAYPOINT_REFERENCE_OUTPUTS)
+    changed = {"waypoints": format_waypoints(TRANSECT), "speed": 1.3}
+
+    def run(fmu, values=None, steps=40, h=2.0):
+        if values:
+            fmu.inst.set_start_values(values)
+        fmu.inst.setup_experiment(0.0)
+        fmu.initialize()
+        trace = []
+        for k in range(steps):
+            fmu.step(k * h, h)
+            trace.append(fmu.get(outputs))
+        return np.array(trace)
+
+    fmu = Standalone(mission_fmus[version], "x")
+    changed_run = run(fmu, changed)
+    raw = fmu.inst.fmu
+    get, put, serialize, deserialize = (("getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate")
+                                        if version == 2 else
+                                        ("getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState"))
+    state = getattr(raw, get)()
+    serialized = getattr(raw, serialize)(state)
+    first = [fmu.step(80.0 + k, 1.0) or fmu.get(outputs) for k in range(3)]
+    getattr(raw, put)(state)
+    second = [fmu.step(80.0 + k, 1.0) or fmu.get(outputs) for k in range(3)]
+    getattr(raw, put)(getattr(raw, deserialize)(serialized))
+    third = [fmu.step(80.0 + k, 1.0) or fmu.get(outputs) for k in range(3)]
+    assert np.array_equal(first, second) and np.array_equal(first, third)
+    fmu.inst.reset()
+    default_run = run(fmu)
+    fmu.free()
+    fresh = Standalone(mission_fmus[version], "fresh")
+    fresh_run = run(fresh)
+    fresh.free()
+    assert np.array_equal(default_run, fresh_run) and not np.array_equal(default_run, changed_run)
+    assert changed_run[-1, 11] == WaypointTrajectory(TRANSECT, MissionSettings(speed=1.3)).end_time
