@@ -1050,12 +1050,11 @@ _TURN_SAMPLES = 17
 
 
 def _check_turn(turn: Turn, limits: VehicleLimits) -> list[str]:
-    """The turn's slope against theta_max (where it is steeper than the legs it joins, which
-    are checked on their own) and its pitch and yaw rates against the steady-turn balances, at
-    its speed, on :data:`_TURN_SAMPLES` points."""
+    """The turn's steepest slope against theta_max (where it is steeper than the legs it joins,
+    which are checked on their own) and its pitch and yaw rates against the steady-turn
+    balances, at its speed, on :data:`_TURN_SAMPLES` points."""
     label = f"turn at waypoint {turn.first}" if turn.first == turn.last else f"turn at waypoints {turn.first} to {turn.last}"
     V = turn.speed
-    steepest = 0.0
     worst = None  # (excess ratio, axis, rate, force, limit)
     X_max, M_max, N_max = limits.tau_max
     for j in range(_TURN_SAMPLES):
@@ -1063,7 +1062,6 @@ def _check_turn(turn: Turn, limits: VehicleLimits) -> list[str]:
         _, t, kn = turn.local(s)
         horizontal = t[0] * t[0] + t[1] * t[1]
         gamma = math.asin(max(-1.0, min(1.0, -t[2])))
-        steepest = max(steepest, abs(gamma))
         if horizontal <= 0.0:
             continue
         psi_rate = V * (t[0] * kn[1] - t[1] * kn[0]) / horizontal
@@ -1075,7 +1073,13 @@ def _check_turn(turn: Turn, limits: VehicleLimits) -> list[str]:
             if ratio > 1.0 and (worst is None or ratio > worst[0]):
                 worst = (ratio, axis, rate, force, limit)
     problems = []
-    legs = max(abs(math.asin(max(-1.0, min(1.0, -turn.local(s)[1][2])))) for s in (0.0, turn.length))
+    # exactly: the tangent's vertical part along the turn is t_z = e1_z cos(theta) + e2_z sin(theta)
+    e1z, e2z = turn.e1[2], turn.e2[2]
+    ends = [abs(e1z), abs(e1z * math.cos(turn.angle) + e2z * math.sin(turn.angle))]
+    peak = math.atan2(e2z, e1z)
+    inside = any(0.0 <= peak + k * math.pi <= turn.angle for k in (-2, -1, 0, 1, 2))
+    steepest = math.asin(min(1.0, math.hypot(e1z, e2z) if inside else max(ends)))
+    legs = math.asin(min(1.0, max(ends)))
     if not steepest < limits.theta_max and steepest > legs + 1e-9:
         problems.append(f"{label}: the path is {_deg(steepest)} steep in the turn, not less than the pitch limit "
                         f"theta_max = {_deg(limits.theta_max)}")

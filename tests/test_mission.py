@@ -311,6 +311,17 @@ def test_every_problem_is_one_line_naming_the_waypoint_or_leg_and_the_limit(rows
         assert re.fullmatch(pattern, line) or re.match(pattern + ".*", line), (line, pattern)
 
 
+def test_a_turn_steeper_than_its_legs_is_named():
+    """A climb at 50 deg to the north, then a climb at 50 deg back to the south: the turn between
+    them, in the vertical plane of the two legs, passes through straight up (90 deg), above
+    theta_max, while both legs are within it."""
+    rows = [(0, 0, 200), (100, 0, 200 - 100 * math.tan(math.radians(50))), (0, 0, 200 - 200 * math.tan(math.radians(50)))]
+    problems = check_mission(rows, SETTINGS.replace(turn_radius=5.0, transition_length=0.0))
+    assert any(re.match(r"turn at waypoint 1: the path is 90 deg steep in the turn, not less than the pitch limit "
+                        r"theta_max = 60 deg", p) for p in problems), problems
+    assert not any(p.startswith("leg") for p in problems), problems
+
+
 def test_all_problems_of_a_mission_come_in_one_error():
     rows = [(0, 0, 5, 0.01), (100, 0, 5, 5.0), (110, 2, 90), (200, 2, 90), (200, 2, 90)]
     problems = problems_of(rows)
