@@ -754,16 +754,29 @@ def plan_path(waypoints: Sequence[Waypoint], settings: MissionSettings) -> tuple
                 continue
         runs.append([i])
 
-    # the lead of each run (e cos(delta/2)), shared with the neighbours where the legs are short
+    # the lead of each run (e cos(delta/2)), shared with the neighbours where the legs are short,
+    # after the speed changes the legs' straights must hold (see _time)
     angle_of = [min(math.pi, sum(corners[j].angle for j in run)) for run in runs]
     want = [e * math.cos(0.5 * a) for a in angle_of]
     lead = list(want)
+    ending = {run[-1]: min(speeds[k] for k in range(run[0] - 1, run[-1] + 1)) for run in runs}
+    starting = {run[0]: min(speeds[k] for k in range(run[0] - 1, run[-1] + 1)) for run in runs}
+    reserve = []
+    for k in range(n - 1):
+        v_in = ending.get(k, 0.0 if k == 0 else min(speeds[k - 1], speeds[k]))
+        v_out = starting.get(k + 1, speeds[k] if k == n - 2 else min(speeds[k], speeds[k + 1]))
+        changes = 0.0
+        if speeds[k] > 0.0 and settings.acceleration > 0.0:
+            changes = (speed_change_distance(v_in, speeds[k], settings.acceleration)
+                       + speed_change_distance(speeds[k], v_out, settings.acceleration))
+        reserve.append(changes)
     for r in range(len(runs)):
         first, last = runs[r][0], runs[r][-1]
         # room on the leg before (leg first - 1) and after (leg last)
         for k, other in ((first - 1, want[r - 1] if r > 0 and runs[r - 1][-1] == first - 1 else 0.0),
                          (last, want[r + 1] if r + 1 < len(runs) and runs[r + 1][0] == last + 1 else 0.0)):
-            gap = ell[k] - (corners[k].tangent if k in corners else 0.0) - (corners[k + 1].tangent if k + 1 in corners else 0.0)
+            gap = (ell[k] - (corners[k].tangent if k in corners else 0.0)
+                   - (corners[k + 1].tangent if k + 1 in corners else 0.0) - reserve[k])
             gap = max(gap, 0.0)
             if want[r] + other > gap:
                 lead[r] = min(lead[r], gap * want[r] / (want[r] + other) if want[r] + other > 0.0 else 0.0)

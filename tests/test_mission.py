@@ -513,3 +513,11 @@ def test_the_fmus_parameters_make_the_same_trajectory():
         trajectory_from_parameters({"u_min": -1.0})
     with pytest.raises(MissionError, match=r"^the mission cannot be flown: 3 problems\n  turn at waypoints 1 to 2"):
         trajectory_from_parameters({"tau_max.N": 0.1})
+
+
+def test_a_lead_gives_way_to_the_start_from_rest():
+    """A first leg of 30 m holds the start from rest to 1 m/s (18.75 m) and the right angle's arc
+    (10 m) but not the full lead before the arc (10.6 m): the lead shrinks to the 1.25 m left."""
+    tr = WaypointTrajectory([(0, 0, 5), (30, 0, 5), (30, 100, 5)], SETTINGS)
+    assert tr.turns[0].lead == pytest.approx(1.25, abs=1e-9)
+    assert tr.segments[0].end_distance == pytest.approx(18.75, abs=1e-9)
