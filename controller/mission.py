@@ -857,8 +857,8 @@ def _place_turn(run, corners, P, d, ell, lead, speeds, R) -> tuple[Turn | None, 
         return None, f"turn at {label} does not fit: " + "; ".join(problems)
     speed = min(speeds[k] for k in range(first - 1, last + 1))
     turn = Turn(first, last, angle, L, angle / L, speed, start, end, lead - start_x, (), bump, e1, e2)
-    miss = tuple(_miss(turn, P[i]) for i in run)
-    return dataclasses.replace(turn, miss_distance=miss), None
+    object.__setattr__(turn, "miss_distance", tuple(_miss(turn, P[i]) for i in run))  # needs the turn's table
+    return turn, None
 
 
 def _miss(turn: Turn, point: Vector3, samples: int = 200) -> float:
