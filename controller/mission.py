@@ -533,7 +533,7 @@ class Turn:
     e2: Vector3 = field(repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_table", self._tabulate())
+        object.__setattr__(self, "state", _turn_state(*self._tabulate()))
 
     def _frame(self, u: float) -> tuple[float, float, float]:
         """(heading theta, curvature kappa_u = L kappa) of the bump at u in [0, 2]."""
@@ -584,29 +584,64 @@ class Turn:
         f = self.state(s, 1.0, 0.0)
         return f[0:3], f[3:6], f[6:9]
 
-    def state(self, s: float, v: float, a: float) -> tuple[float, ...]:
-        """(p, v t, a t + v^2 kappa n) as nine floats, at arc length s from the start, for a speed
-        v and an acceleration a along the path (t the unit tangent, kappa n the curvature vector)."""
-        rows, scale, delta, inv_L, e1x, e1y, e1z, e2x, e2y, e2z = self._table
+    def state(self, s: float, v: float, a: float, tag: Any = None) -> tuple:
+        """(p, v t, a t + v^2 kappa n) as nine floats, then ``tag``, at arc length s from the
+        start, for a speed v and an acceleration a along the path (t the unit tangent, kappa n
+        the curvature vector). Each turn replaces this by its own closure (:func:`_turn_state`)."""
+        raise NotImplementedError
+
+    @property
+    def length(self) -> float:
+        return 2.0 * self.half_length
+
+
+def _turn_state(rows, scale, delta, inv_L, e1x, e1y, e1z, e2x, e2y, e2z):
+    """A turn's :meth:`Turn.state`, its tables and constants bound as local names (the hot path
+    of the WaypointReference FMU): the knot interval's quintics by Horner for the position, the
+    heading and curvature from their polynomials. A turn in a horizontal plane (a survey's) gets
+    a variant without the vertical terms, which are all zero."""
+    last = 2 * _KNOTS - 1
+    cos, sin = math.cos, math.sin
+    dk = delta * inv_L
+
+    def frame(s):
+        """(interval, tau, heading, curvature) at arc length s."""
         x = s * scale
         j = int(x)
-        if j >= 2 * _KNOTS:
-            j = 2 * _KNOTS - 1
+        if j > last:
+            j = last
         elif j < 0:
             j = 0
-        t = x - j
-        (x0, x1, x2, x3, x4, x5, y0, y1, y2, y3, y4, y5, z0, z1, z2, z3, z4, z5) = rows[j]
         u = s * inv_L
         if u <= 1.0:
-            u2 = u * u
-            th = delta * u2 * u2 * (2.5 + u * (-3.0 + u))
-            k = delta * u2 * u * (10.0 + u * (-15.0 + 6.0 * u)) * inv_L
-        else:
-            w = 2.0 - u
-            w2 = w * w
-            th = delta - delta * w2 * w2 * (2.5 + w * (-3.0 + w))
-            k = delta * w2 * w * (10.0 + w * (-15.0 + 6.0 * w)) * inv_L
-        c, sn = math.cos(th), math.sin(th)
+            u3 = u * u * u
+            return j, x - j, delta * u3 * u * (2.5 + u * (-3.0 + u)), dk * u3 * (10.0 + u * (-15.0 + 6.0 * u))
+        w = 2.0 - u
+        w3 = w * w * w
+        return j, x - j, delta - delta * w3 * w * (2.5 + w * (-3.0 + w)), dk * w3 * (10.0 + w * (-15.0 + 6.0 * w))
+
+    if e1z == 0.0 and e2z == 0.0:
+        z = rows[0][12]
+
+        def state(s, v, a, tag=None):
+            j, t, th, k = frame(s)
+            (x0, x1, x2, x3, x4, x5, y0, y1, y2, y3, y4, y5) = rows[j][:12]
+            c, sn = cos(th), sin(th)
+            tx, ty = c * e1x + sn * e2x, c * e1y + sn * e2y
+            vk = v * v * k
+            nx, ny = -sn * vk, c * vk
+            return (
+                x0 + t * (x1 + t * (x2 + t * (x3 + t * (x4 + t * x5)))),
+                y0 + t * (y1 + t * (y2 + t * (y3 + t * (y4 + t * y5)))),
+                z, v * tx, v * ty, 0.0, a * tx + nx * e1x + ny * e2x, a * ty + nx * e1y + ny * e2y, 0.0, tag,
+            )
+
+        return state
+
+    def state(s, v, a, tag=None):
+        j, t, th, k = frame(s)
+        (x0, x1, x2, x3, x4, x5, y0, y1, y2, y3, y4, y5, z0, z1, z2, z3, z4, z5) = rows[j]
+        c, sn = cos(th), sin(th)
         tx, ty, tz = c * e1x + sn * e2x, c * e1y + sn * e2y, c * e1z + sn * e2z
         vk = v * v * k
         nx, ny = -sn * vk, c * vk
@@ -616,12 +651,10 @@ class Turn:
             z0 + t * (z1 + t * (z2 + t * (z3 + t * (z4 + t * z5)))),
             v * tx, v * ty, v * tz,
             a * tx + nx * e1x + ny * e2x, a * ty + nx * e1y + ny * e2y, a * tz + nx * e1z + ny * e2z,
+            tag,
         )
 
-    @property
-    def length(self) -> float:
-        return 2.0 * self.half_length
-
+    return state
 
 def _sub(a: Sequence[float], b: Sequence[float]) -> Vector3:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
@@ -911,6 +944,37 @@ class _Piece:
         return self.v0 * tau + self.dv * self.T * smootherstep_integral(tau / self.T)
 
 
+def _piece_state(piece: _Piece):
+    """The piece's state(t) -> (p, p_dot, p_ddot as nine floats, segment index), its constants
+    bound as local names."""
+    t0, s0, v0, dv, T, segment = piece.t0, piece.s0, piece.v0, piece.dv, piece.T, piece.segment
+    if piece.turn is not None:  # a turn, at constant speed
+        turn_state = piece.turn.state
+
+        def state(t):
+            return turn_state(s0 + v0 * (t - t0), v0, 0.0, segment)
+
+        return state
+    (ox, oy, oz), (dx, dy, dz) = piece.origin, piece.direction
+    vx, vy, vz = v0 * dx, v0 * dy, v0 * dz
+    if T == 0.0:
+        def state(t):
+            s = s0 + v0 * (t - t0)
+            return (ox + s * dx, oy + s * dy, oz + s * dz, vx, vy, vz, 0.0, 0.0, 0.0, segment)
+
+        return state
+
+    def state(t):
+        w = (t - t0) / T
+        w2 = w * w
+        s = s0 + v0 * (t - t0) + dv * T * w2 * w2 * (2.5 + w * (-3.0 + w))
+        v = v0 + dv * w2 * w * (10.0 + w * (-15.0 + 6.0 * w))
+        a = dv / T * 30.0 * w2 * (1.0 - w) * (1.0 - w)
+        return (ox + s * dx, oy + s * dy, oz + s * dz, v * dx, v * dy, v * dz, a * dx, a * dy, a * dz, segment)
+
+    return state
+
+
 # ======================================================================== trajectory
 
 
@@ -947,6 +1011,7 @@ class WaypointTrajectory:
         self._pieces = tuple((p.t0, p.s0, p.v0, p.dv, p.T, p.turn, *(p.origin or (0.0,) * 3),
                               *(p.direction or (0.0,) * 3), p.segment) for p in pieces)
         self._starts = [-math.inf] + [p.t0 for p in pieces[1:]]
+        self._states = tuple(_piece_state(p) for p in pieces)
         self._segment_starts = [seg.start_time for seg in segments]
 
     def evaluate(self, t: float) -> tuple[Vector3, Vector3, Vector3]:
@@ -957,20 +1022,7 @@ class WaypointTrajectory:
     def state(self, t: float) -> tuple:
         """p_d, p_d_dot, p_d_ddot at time t as nine floats, then the index in :attr:`segments`
         of the segment p_d is on: the form the FMU outputs it in, with one look-up."""
-        t0, s0, v0, dv, T, turn, ox, oy, oz, dx, dy, dz, segment = self._pieces[bisect_right(self._starts, t) - 1]
-        tau = t - t0
-        if T == 0.0:
-            s = s0 + v0 * tau
-            v, a = v0, 0.0
-        else:
-            w = tau / T
-            w2 = w * w
-            s = s0 + v0 * tau + dv * T * w2 * w2 * (2.5 + w * (-3.0 + w))
-            v = v0 + dv * w2 * w * (10.0 + w * (-15.0 + 6.0 * w))
-            a = dv / T * 30.0 * w2 * (1.0 - w) * (1.0 - w)
-        if turn is None:
-            return (ox + s * dx, oy + s * dy, oz + s * dz, v * dx, v * dy, v * dz, a * dx, a * dy, a * dz, segment)
-        return (*turn.state(s, v, a), segment)
+        return self._states[bisect_right(self._starts, t) - 1](t)
 
     def segment_at(self, t: float) -> Segment:
         """The leg, turn or run-on the reference is on at time t (the first leg before t = 0)."""

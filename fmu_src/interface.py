@@ -17,8 +17,8 @@ PLANT_OUTPUTS = ETA + NU
 CONTROLLER_INPUTS = PLANT_OUTPUTS + REFERENCE_OUTPUTS
 CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z")
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
-#: WaypointReference's outputs besides the reference: where on the mission p_d is.
-MISSION_DIAGNOSTICS = ("mission.segment", "mission.waypoint", "mission.end_time")
+#: WaypointReference's output besides the reference: what p_d is on (a leg, a turn, past the end).
+MISSION_DIAGNOSTICS = ("mission.segment",)
 WAYPOINT_REFERENCE_OUTPUTS = REFERENCE_OUTPUTS + MISSION_DIAGNOSTICS
 
 ETA0 = ("eta0.x", "eta0.y", "eta0.z", "eta0.phi", "eta0.theta", "eta0.psi")
@@ -34,7 +34,7 @@ UNITS = {
     "p_d_ddot.x": "m/s2", "p_d_ddot.y": "m/s2", "p_d_ddot.z": "m/s2",
     "u_d": "m/s", "theta_d": "rad", "psi_d": "rad", "q_d": "rad/s", "r_d": "rad/s",
     "e.x": "m", "e.y": "m", "e.z": "m",
-    "mission.segment": "1", "mission.waypoint": "1", "mission.end_time": "s",
+    "mission.segment": "1",
 }
 UNITS.update({n0: UNITS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -55,8 +55,6 @@ DESCRIPTIONS = {
     "r_d": "desired yaw rate (attitude backstepping)",
     "e.x": "position error x - x_d", "e.y": "position error y - y_d", "e.z": "position error z - z_d",
     "mission.segment": "what p_d is on: 0 a leg, 1 a turn, 2 the run-on past the last waypoint",
-    "mission.waypoint": "the leg's first waypoint, the turn's first waypoint, or the last waypoint (0-based)",
-    "mission.end_time": "the time p_d passes the last waypoint: the mission's duration",
 }
 DESCRIPTIONS.update({n0: "initial " + DESCRIPTIONS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 

@@ -9,8 +9,7 @@ was built with), the settings ``speed``, ``turn_radius``, ``transition_length`` 
 parameters (the canonical vehicle's). A table that is not valid CSV is refused when it is set;
 a mission the vehicle cannot fly is refused at the end of initialization, the log listing every
 problem (the waypoint or leg and the limit). No inputs: the outputs at t are p_d(t),
-p_d_dot(t), p_d_ddot(t) and where on the mission p_d is (``mission.segment``,
-``mission.waypoint``, ``mission.end_time``).
+p_d_dot(t), p_d_ddot(t) and what p_d is on (``mission.segment``: a leg, a turn, past the end).
 """
 
 from __future__ import annotations
@@ -76,8 +75,7 @@ class WaypointReferenceAdapter(AdapterCore):
             return
         self.trajectory = trajectory_from_parameters(values)
         self._built_from = key
-        end = self.trajectory.end_time
-        self._segment_outputs = tuple((SEGMENT_CODES[s.kind], float(s.first), end) for s in self.trajectory.segments)
+        self._segment_outputs = tuple((SEGMENT_CODES[s.kind],) for s in self.trajectory.segments)
 
     def _refresh(self) -> None:
         if self.trajectory is None or self._phase == INITIALIZING:

@@ -92,13 +92,12 @@ def test_the_fmu_outputs_the_pure_trajectory(mission_fmus, version, mission):
     for k in range(len(got)):
         t = k * h
         seg = pure.segment_at(t)
-        want.append([*np.concatenate(pure.evaluate(t)), {"leg": 0, "turn": 1, "after": 2}[seg.kind], seg.first,
-                     pure.end_time])
+        want.append([*np.concatenate(pure.evaluate(t)), {"leg": 0, "turn": 1, "after": 2}[seg.kind]])
     want = np.array(want)
     assert np.abs(got[:, :9] - want[:, :9]).max() < 1e-12
-    # the segment columns agree except where a junction falls between k h and the FMU's time
-    assert (got[:, 9:11] != want[:, 9:11]).any(axis=1).sum() <= 2 * len(pure.segments)
-    assert np.all(got[:, 11] == pure.end_time)
+    # the segment column agrees except where a junction falls between k h and the FMU's time
+    assert (got[:, 9] != want[:, 9]).sum() <= len(pure.segments)
+    assert set(got[:, 9]) == {0.0, 1.0, 2.0}
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -139,10 +138,11 @@ def test_a_table_bound_at_build_time_is_the_fmus_default(tmp_path):
     fmu = build_fmu("WaypointReference", tmp_path, {"waypoints": text, "speed": 1.2}, fmi_version=2)
     var = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
     assert var["waypoints"].start == text and float(var["speed"].start) == 1.2
-    result = simulate_fmu(str(fmu), stop_time=400.0, output_interval=0.5, output=["p_d.x", "p_d.z", "mission.end_time"])
+    result = simulate_fmu(str(fmu), stop_time=400.0, output_interval=0.5, output=["p_d.x", "p_d.z", "mission.segment"])
     pure = WaypointTrajectory(TRANSECT, MissionSettings(speed=1.2))
-    assert result["mission.end_time"][0] == pure.end_time
     assert result["p_d.x"][-1] == pytest.approx(pure.evaluate(400.0)[0][0], abs=1e-9)
+    past = result["time"] > pure.end_time + 0.5
+    assert np.all(result["mission.segment"][past] == 2.0) and np.all(result["mission.segment"][~past][:-1] < 2.0)
 
 
 # ------------------------------------------------------------ co-simulated missions
@@ -231,7 +231,7 @@ def test_the_table_reaches_the_fmu_as_a_string_binding_of_an_ssp(fmu_dir, missio
     assert run.completed, run.error
     p_d = np.column_stack([run.result[f"reference.p_d.{c}"] for c in "xyz"])
     want = np.array([pure.evaluate(t)[0] for t in run.result["time"]])
-    assert np.abs(p_d - want).max() < 1e-9 and run.result["reference.mission.end_time"][0] == pure.end_time
+    assert np.abs(p_d - want).max() < 1e-9
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -273,4 +273,5 @@ def test_state_round_trip_and_reset(mission_fmus, version):
     fresh_run = run(fresh)
     fresh.free()
     assert np.array_equal(default_run, fresh_run) and not np.array_equal(default_run, changed_run)
-    assert changed_run[-1, 11] == WaypointTrajectory(TRANSECT, MissionSettings(speed=1.3)).end_time
+    pure = WaypointTrajectory(TRANSECT, MissionSettings(speed=1.3))
+    assert np.allclose(changed_run[:, :3], [pure.evaluate(2.0 * (k + 1))[0] for k in range(40)], atol=1e-9)
