@@ -1,5 +1,5 @@
 """Cost per FMI call of a Python FMU: pythonfmu's binary against the project's native FMI
-layer (fmu_src/native/fmu_layer.c), measured side by side in one run.
+layer (fmu_src/native/python_bridge.c), measured side by side in one run.
 
 The FMUs are a pass-through Python FMU (``y = u``, pythonfmu's own variable getters and
 setters: the Python work per call is small, so the figures are the binary's overhead plus
@@ -31,9 +31,9 @@ from pathlib import Path
 from lxml import etree
 from pythonfmu.builder import FmuBuilder
 
-from fmu_src.build import build_fmu
-from fmu_src.compiler import compile_executable, compile_shared, fmi_headers
-from fmu_src.native_layer import install_layer
+from cosim.build.python_fmus import build_fmu
+from cosim.build.compiler import compile_executable, compile_shared, fmi_headers
+from cosim.build.native_layer import install_layer
 
 HERE = Path(__file__).parent
 

@@ -21,10 +21,15 @@ NU_R = ("nu_r.u", "nu_r.v", "nu_r.w")
 PLANT_INPUTS = TAU + CURRENT
 #: The plant's outputs, all read by the controller: its motion over ground and through the water.
 PLANT_OUTPUTS = ETA + NU + NU_R
+#: Every output of the plant (the same as PLANT_OUTPUTS, which the controller reads whole).
+PLANT_ALL_OUTPUTS = PLANT_OUTPUTS
 CONTROLLER_INPUTS = PLANT_OUTPUTS + REFERENCE_OUTPUTS
 V_C_HAT = ("v_c_hat.x", "v_c_hat.y", "v_c_hat.z")
 CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y", "e.z") + V_C_HAT
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
+#: WaypointReference's output besides the reference: what p_d is on (a leg, a turn, past the end).
+MISSION_DIAGNOSTICS = ("mission.segment",)
+WAYPOINT_REFERENCE_OUTPUTS = REFERENCE_OUTPUTS + MISSION_DIAGNOSTICS
 
 ETA0 = ("eta0.x", "eta0.y", "eta0.z", "eta0.phi", "eta0.theta", "eta0.psi")
 NU0 = ("nu0.u", "nu0.v", "nu0.w", "nu0.p", "nu0.q", "nu0.r")
@@ -42,6 +47,7 @@ UNITS = {
     "u_d": "m/s", "theta_d": "rad", "psi_d": "rad", "q_d": "rad/s", "r_d": "rad/s",
     "e.x": "m", "e.y": "m", "e.z": "m",
     "v_c_hat.x": "m/s", "v_c_hat.y": "m/s", "v_c_hat.z": "m/s",
+    "mission.segment": "1",
 }
 UNITS.update({n0: UNITS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -70,6 +76,7 @@ DESCRIPTIONS = {
     "e.x": "position error x - x_d", "e.y": "position error y - y_d", "e.z": "position error z - z_d",
     "v_c_hat.x": "estimated ocean current, north (NED)", "v_c_hat.y": "estimated ocean current, east (NED)",
     "v_c_hat.z": "estimated ocean current, down (NED)",
+    "mission.segment": "what p_d is on: 0 a leg, 1 a turn, 2 the run-on past the last waypoint",
 }
 DESCRIPTIONS.update({n0: "initial " + DESCRIPTIONS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
@@ -88,6 +95,7 @@ def _parameter_tables() -> dict[str, tuple[tuple[str, object, str, str], ...]]:
     from auv_model import parameter_table, settings_table
     from controller import parameter_table as controller_table
     from auv_model.current import current_table
+    from controller.mission import mission_parameter_table
     from controller.reference import reference_table
 
     return {
@@ -95,6 +103,7 @@ def _parameter_tables() -> dict[str, tuple[tuple[str, object, str, str], ...]]:
         "BacksteppingController": controller_table() + parameter_table(),
         "SpiralReference": reference_table(),
         "OceanCurrent": current_table(),
+        "WaypointReference": mission_parameter_table() + parameter_table(),
     }
 
 

@@ -75,7 +75,7 @@ def test_the_plant_in_a_varying_current_is_the_pure_model(request, version):
 @pytest.fixture(scope="module")
 def current_fmus(tmp_path_factory) -> dict[int, Path]:
     """OceanCurrent.fmu, FMI 2.0 and 3.0, with the native layer where gcc is present."""
-    from fmu_src.build import build_fmu
+    from cosim.build.python_fmus import build_fmu
 
     return {v: build_fmu("OceanCurrent", tmp_path_factory.mktemp(f"current{v}"), fmi_version=v) for v in (2, 3)}
 

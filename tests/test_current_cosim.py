@@ -23,7 +23,7 @@ from cosim.spiral.summary import error_norm
 from cosim.engine.system import Component, Connection
 from cosim.spiral.scenario import spiral_system
 from fmu_src import interface as io
-from fmu_src.build import build_fmu
+from cosim.build.python_fmus import build_fmu
 
 ETA0, NU0 = (-3.0, 17.0, 2.0, 0.0, 0.0, 0.0), (0.0,) * 6
 PAPER = {"controller.current_estimation": False, "controller.integral_action": False}

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import doctest
 import io
-import os
 import re
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import pytest
 
 import auv_model
 import controller
+from controller.mission import settings_table as mission_settings_table
 from controller.reference import reference_table
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -36,6 +36,7 @@ CODE_TABLES = {
     "auv_model.current_table": auv_model.current_table,
     "controller.parameter_table": controller.parameter_table,
     "controller.reference_table": reference_table,
+    "controller.mission.settings_table": mission_settings_table,
 }
 
 _TABLE = re.compile(r"<!-- table: (?P<name>[\w.]+) -->\n(?P<body>.*?)\n<!-- end table -->", re.S)

@@ -18,7 +18,8 @@ import cosim
 from cosim.engine.preflight import strongly_connected
 
 #: Third-party packages slow enough to import that a module may defer them.
-HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy")
+HEAVY = ("matplotlib", "scipy", "distributed", "dask", "pyarrow", "libcosimpy", "ecospy", "pythonfmu", "pythonfmu3",
+         "fmu_manipulation_toolbox")
 
 #: Packages the engine must not import, directly or through other modules.
 NOT_FROM_THE_ENGINE = ("cosim.spiral", "cosim.studies", "cosim.cli", "cosim.interop")
@@ -62,13 +63,14 @@ def _targets(module: str, node: ast.Import | ast.ImportFrom) -> list[str]:
     return [name if name in MODULES else base for name in names]
 
 
-def _imports(module: str) -> list[Import]:
+def _imports(module: str, type_checking: bool = False) -> list[Import]:
+    """The imports of ``module``; those under ``if TYPE_CHECKING:`` only with ``type_checking``."""
     tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
     found: list[Import] = []
 
     def visit(node: ast.AST, deferred: bool) -> None:
         for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child):
+            if isinstance(child, ast.If) and _is_type_checking(child) and not type_checking:
                 continue  # annotations only, never imported at run time
             if isinstance(child, (ast.Import, ast.ImportFrom)):
                 for target in _targets(module, child):
@@ -85,9 +87,9 @@ def _imports(module: str) -> list[Import]:
 IMPORTS = [i for module in MODULES for i in _imports(module)]
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(imports: list[Import] = IMPORTS) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {m: set() for m in MODULES}
-    for i in IMPORTS:
+    for i in imports:
         if i.target in MODULES and i.target != i.source:
             graph[i.source].add(i.target)
     return graph
@@ -117,6 +119,12 @@ def test_the_graph_is_read_from_every_module():
 def test_no_import_cycles():
     cycles = _cycles(_graph())
     assert cycles == [], f"import cycles: {cycles}"
+
+
+def test_no_import_cycles_also_for_type_checking():
+    every = [i for module in MODULES for i in _imports(module, type_checking=True)]
+    cycles = _cycles(_graph(every))
+    assert cycles == [], f"import cycles, counting imports for type checking: {cycles}"
 
 
 def test_the_cycle_finder_finds_a_cycle():
@@ -153,3 +161,58 @@ def test_imports_inside_functions_defer_heavy_dependencies_only():
 
 def test_the_command_line_starts_without_the_heavy_dependencies():
     assert _heavy_loaded("cosim.cli") == []
+
+
+#: The layers below cosim, each with the packages it may import of the project: what runs in
+#: an FMU never imports the tools that build it.
+LOWER_LAYERS = {"auv_model": ("auv_model",), "controller": ("controller", "auv_model"),
+                "fmu_src": ("fmu_src", "auv_model", "controller")}
+
+
+def _project_imports_below_cosim() -> list[tuple[str, int, str]]:
+    """(file, line, imported top-level project package) of every import in the lower layers,
+    at module level, inside functions and under TYPE_CHECKING alike."""
+    root = Path(cosim.__file__).parent.parent
+    found = []
+    for package in LOWER_LAYERS:
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Import):
+                    targets = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level:
+                    targets = [node.module or ""]
+                else:
+                    continue
+                for target in targets:
+                    top = target.partition(".")[0]
+                    if top in (*LOWER_LAYERS, "cosim"):
+                        found.append((str(path.relative_to(root)), node.lineno, top))
+    return found
+
+
+def test_the_fmu_layers_import_downwards_only():
+    found = _project_imports_below_cosim()
+    assert {("fmu_src/adapters.py", "auv_model"), ("fmu_src/adapters.py", "controller")} <= {
+        (f, top) for f, _, top in found}  # the scan sees the layers' imports
+    upward = [(f, line, top) for f, line, top in found if top not in LOWER_LAYERS[f.partition("/")[0]]]
+    assert upward == [], f"imports against the layers auv_model, controller <- fmu_src <- cosim: {upward}"
+
+
+def test_the_build_tools_live_outside_the_fmu_runtime():
+    from cosim.build import python_fmus
+
+    shipped = {p.name for p in Path(python_fmus.HERE).glob("*.py")}
+    assert {"compiler.py", "units.py", "build.py", "native_layer.py", "native_plant.py"}.isdisjoint(shipped)
+    assert python_fmus.FMU_SRC_RUNTIME <= shipped
+
+
+def test_the_engine_takes_nothing_of_the_vehicle_but_the_time_grid():
+    root = Path(cosim.__file__).parent / "engine"
+    found = set()
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [f"{node.module}.{a.name}" for a in node.names] if isinstance(node, ast.ImportFrom)
+                     and not node.level else [])
+            found |= {(path.name, n) for n in names if n.partition(".")[0] in ("auv_model", "controller", "fmu_src")}
+    assert {n for _, n in found} == {"auv_model.timegrid"}, sorted(found)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import gc
 import math
 import signal
@@ -14,28 +12,29 @@ import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from auv_model import timegrid
 from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
+from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
-from cosim.engine.master import Master, RunInterrupted, RunSettings, SimulationError
+from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system, with_interfaces
+from cosim.engine.preflight import check_system
 from cosim.engine.provenance import now, provenance
-from cosim.engine.results import plan_recording, write_csv
+from cosim.engine.results import write_csv
 from cosim.errors import CosimError
 from cosim.files import check_output_dir, remove_temporaries
-from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, build_project, cached_build
-from cosim.spiral.scenario import NOMINAL_BINDINGS
+from cosim.spiral.build import build_project
+from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.spiral.summary import (TRACKING_COLUMNS, TRANSIENT_END_S, summarize, summarize_csv, summary_record,
-                                  write_summary)
+from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous, simulate
+from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
 from cosim.ssp.archive import read_system
-from cosim.version import package_version
 
 # deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
-# cosim.spiral.reference (scipy)
+# cosim.spiral.continuous (scipy)
 
 SUMMARY_LINES = (
     ("final error", "final_error_m", "m"),
@@ -46,63 +45,15 @@ SUMMARY_LINES = (
 )
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="auv-cosim",
-        description="Co-simulation of 3-D trajectory tracking for an underactuated AUV "
-                    "(FMI 2.0 and 3.0 co-simulation, SSP 1.0).",
-    )
-    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    b = sub.add_parser("build", help="build the FMUs and spiral.ssp")
-    b.add_argument("--out", type=Path, default=Path("fmus"), help="output folder (default: ./fmus)")
-    b.add_argument("--no-native", action="store_true", help="skip the native C plant AUVPlantC.fmu")
-    b.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
-                   help="build with another parameter default, e.g. plant.m=250 (repeatable)")
-    b.add_argument("--fmi", choices=("2", "3"), default="2",
-                   help="3: also build the FMUs as FMI 3.0 (pythonfmu3) with their spiral.ssp into "
-                        "OUT/fmi3 (the FMI 2.0 FMUs are always built)")
-    b.add_argument("--cross-check", action="store_true",
-                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ of the three "
-                        "pythonfmu FMUs AUVPlant, BacksteppingController and SpiralReference (not "
-                        "AUVPlantC.fmu), and OUT/fmi3/cross-check/ with --fmi 3")
-
-    r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
-    r.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
-    r.add_argument("--step", type=float, default=0.05, help="communication step h in s (default 0.05)")
-    r.add_argument("--stop-time", type=float, default=None, help="stop time in s (default: the system's, or 300)")
-    r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    _common(r)
-    r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
-                   help="use another FMU with the same interface for a component")
-
-    f = sub.add_parser("reference", help="the spiral scenario as a continuous-time closed loop (no FMUs)")
-    f.add_argument("--step", type=float, default=0.05, help="output interval in s (default 0.05)")
-    f.add_argument("--stop-time", type=float, default=300.0, help="stop time in s (default 300)")
-    _common(f)
-
-    v = sub.add_parser("validate", help="check FMUs, SSP files and cross-check folders and print every problem")
-    v.add_argument("files", nargs="+", type=Path, metavar="FILE",
-                   help="an .fmu, an .ssp/.ssd, or a cross-check folder <ModelName>/ (simulated with FMPy)")
-    sweep_cli.add_parsers(sub)
-    return p
-
-
 def _check_seconds(args) -> None:
-    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0."""
-    for option, name in (("--step", "step"), ("--stop-time", "stop_time")):
+    """``--step`` and ``--stop-time`` are finite numbers of seconds > 0 (:func:`auv_model.timegrid.seconds`)."""
+    for option, name, what in (("--step", "step", "the step"), ("--stop-time", "stop_time", "the stop time")):
         value = getattr(args, name, None)
-        if value is not None and not (math.isfinite(value) and value > 0):
-            what = "the step" if name == "step" else "the stop time"
-            raise CosimError(f"{option} {value!r}: {what} must be a finite number > 0 s")
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
-                   help="set a parameter, e.g. plant.m=200 or controller.K.x=0.3 (repeatable)")
-    p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: ./results)")
-    p.add_argument("--no-plot", action="store_true", help="do not write the PNG figures")
+        if value is not None:
+            try:
+                timegrid.seconds(value, what)
+            except ValueError as exc:
+                raise CosimError(f"{option} {value!r}: {exc}") from None
 
 
 def _print_summary(summary) -> None:
@@ -175,7 +126,7 @@ class _Progress:
 
 
 def cmd_build(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS  # scipy
+    from cosim.spiral.continuous import PARAMETER_KINDS  # scipy
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
@@ -188,21 +139,10 @@ def cmd_build(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    _check_seconds(args)
-    started = now()
-    out = check_output_dir(args.out)
-    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    note = None
-    if args.system is None:
-        if not (build_cache_dir() / SPIRAL_SSP).is_file():
-            print(f"building the FMUs of this version into {build_cache_dir()} ...", file=sys.stderr)
-        system_path, note = cached_build() / SPIRAL_SSP, "the spiral system built by this version"
-    else:
-        system_path = args.system
-    system = read_system(system_path)
+def _replace(system, replacements: Sequence[str]):
+    """``system`` with every ``--replace COMP=FILE.fmu`` applied, and {component: file}."""
     replaced: dict[str, str] = {}
-    for item in args.replace:
+    for item in replacements:
         comp, path = next(iter(split_assignments([item], "--replace").items()))
         if not Path(path).is_file():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
@@ -212,101 +152,75 @@ def cmd_run(args) -> int:
             raise CosimError(f"--replace {comp}: {exc}") from None
         system = system.replace_component(comp, path)
         replaced[comp] = path
+    return system, replaced
+
+
+def cmd_run(args) -> int:
+    _check_seconds(args)
+    started = now()
+    out = check_output_dir(args.out)
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
+    system_path, note = sweep_cli.system_file(args.system)
+    system, replaced = _replace(read_system(system_path), args.replace)
     # every component's interface is read once here; --param, pre-flight and the master use it
-    system = with_interfaces(system)
+    system = system.with_interfaces()
     parameters: dict[str, object] = {}
     changed: dict[str, object] = {}
     if args.param:
         parameters = typed_parameters(split_assignments(args.param), settable_parameter_kinds(system))
         changed = _changed(parameters, {**_start_values(system), **system.parameters()})
         system = system.with_parameters(parameters)
-    stop = args.stop_time if args.stop_time is not None else (system.stop_time or 300.0)
-    settings = RunSettings(step=args.step, stop_time=stop, algorithm=args.algorithm)
+    step, stop = run_defaults(system, args.step, args.stop_time)
     progress = _Progress(system.start_time, stop)
-    master = Master(system, settings, progress=progress, stop=STOP)
-    columns = sum(1 for md in master.model_descriptions.values() for v in md.modelVariables
-                  if v.causality == "output" and v.type in ("Real", "Float64"))
-    plan = plan_recording(master.n + 1, columns, out, what=f"--step {args.step:g} s to {stop:g} s")
-    results_path = out / "results.csv"
-    if plan.stream:
-        print(f"streaming the results to {results_path} as the run goes: {plan.describe()}", file=sys.stderr)
-        settings = dataclasses.replace(settings, stream_to=results_path)
-        master = Master(system, settings, master.model_descriptions, check=False, progress=progress, stop=STOP)
-    status, error, signum = "completed", None, None
     try:
-        run = master.run()
-    except RunInterrupted as exc:
-        run, status, error, signum = exc.partial, "interrupted", str(exc), exc.signum
-    except SimulationError as exc:
-        run, status, error = exc.partial, "failed", str(exc)
-        if STOP.requested:  # a second Ctrl-C broke into an FMU call
-            status, signum = "interrupted", STOP.signum
-            error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
+        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
+                           stop=STOP, progress=progress, announce=_announce)
     finally:
         progress.close()
-    tracking = all(c in run.columns for c in TRACKING_COLUMNS)  # a spiral-like system
-    if not plan.stream:
-        write_csv(run.result, results_path)
-    metrics = None
-    if tracking:
-        measure = dict(stop_time=stop, step=args.step, algorithm=args.algorithm, wall_time_s=run.wall_time_s,
-                       steps=run.steps, completed=status == "completed", loop=run.loop)
-        metrics = summarize_csv(results_path, **measure) if plan.stream else summarize(run.result, **measure)
+    run, results_path = outcome.run, outcome.results_path
     record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
-                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=args.step,
+                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
                         stop_time=stop)
-    summary = summary_record(metrics, status=status, error=error, provenance=record)
-    if metrics is None:
-        summary["time_reached_s"] = _last_recorded_time(run, results_path)
-        summary["steps"], summary["wall_time_s"], summary["loop"] = run.steps, run.wall_time_s, run.loop
-    write_summary(summary, out / "summary.json")
-    if not args.no_plot and status == "completed" and tracking and not plan.stream and len(run.result) > 1:
+    write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
+                  out / "summary.json")
+    figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
+    if not args.no_plot and figures:
         from cosim.spiral.figures import plot_all
 
-        plot_all(run.result, out, title=_title(f"co-simulation, h = {args.step:g} s, {args.algorithm}",
-                                               changed, replaced))
-    if status == "interrupted":
-        raise Interrupted(f"{error}; results up to there in {results_path}, summary.json says "
-                          f"\"status\": \"interrupted\"", signum)
-    if status == "failed":
-        first, *more = error.splitlines()  # an FMU's log may hold a whole traceback
+        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced))
+    if outcome.status == INTERRUPTED:
+        raise Interrupted(f"{outcome.error}; results up to there in {results_path}, summary.json says "
+                          f"\"status\": \"interrupted\"", outcome.signum)
+    if outcome.status == FAILED:
+        first, *more = outcome.error.splitlines()  # an FMU's log may hold a whole traceback
         detail = "; the full message in summary.json" if more else ""
         raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
-    print(f"co-simulated {system.name}: {run.steps} steps of {args.step:g} s ({args.algorithm}); results in {out}")
-    if metrics is None:
-        missing = [c for c in TRACKING_COLUMNS if c not in run.columns]
-        print(f"  no metrics or figures: the system has no {', '.join(missing)}")
+    print(f"co-simulated {system.name}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
+    if not outcome.tracking:
+        print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
     else:
-        if plan.stream and not args.no_plot:
-            print(f"  no figures: the {plan.rows} rows were streamed to disk, not kept in memory")
-        _print_summary(metrics)
+        if outcome.streamed and not args.no_plot:
+            print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
+        _print_summary(outcome.summary)
     return 0
 
 
-def _last_recorded_time(run, results_path: Path) -> float | None:
-    """The time of the last row of a run's results (kept in memory, or streamed to the file)."""
-    if len(run.result):
-        return float(run.result["time"][-1])
-    if run.results_path is None:
-        return None
-    with open(results_path, "rb") as file:
-        file.seek(0, 2)
-        file.seek(max(0, file.tell() - 65536))
-        lines = file.read().splitlines()
-    try:
-        return float(lines[-1].split(b",")[0]) if len(lines) > 1 else None
-    except ValueError:  # only the header
-        return None
+def _announce(prepared: PreparedRun) -> None:
+    """Say on stderr, before the run, that its rows go to the disk as it runs."""
+    if prepared.plan.stream:
+        print(f"streaming the results to {prepared.results_path} as the run goes: {prepared.plan.describe()}",
+              file=sys.stderr)
 
 
 def _start_values(system) -> dict[str, object]:
     """{"component.variable": start value in the FMU} of every variable with one."""
-    return {f"{name}.{v.name}": v.start for name, interface in system.interfaces.items()
-            for v in interface.model_description.modelVariables if v.start is not None}
+    return {f"{name}.{variable}": value for name, interface in system.interfaces.items()
+            for variable, value in interface.start_values.items()}
 
 
-def cmd_reference(args) -> int:
-    from cosim.spiral.reference import PARAMETER_KINDS, PARAMETER_TABLES, run_reference  # scipy
+def cmd_continuous(args) -> int:
+    """``auv-cosim reference``: the continuous-time run."""
+    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
 
     _check_seconds(args)
     started = now()
@@ -315,16 +229,13 @@ def cmd_reference(args) -> int:
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
     changed = _changed(bindings, {**defaults, **NOMINAL_BINDINGS})
-    result, loop_record, wall = run_reference(bindings, stop_time=args.stop_time, output_step=args.step)
-    status = "completed" if loop_record.completed else "failed"
-    error = None if loop_record.completed else f"reference run failed: {loop_record.error}"
-    metrics = summarize(result, stop_time=args.stop_time, step=args.step, algorithm="reference",
-                        wall_time_s=wall, steps=len(result) - 1, completed=loop_record.completed)
-    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings, algorithm="reference",
-                        step=args.step, stop_time=args.stop_time)
-    write_csv(result, out / "results.csv")
-    write_summary(summary_record(metrics, status=status, error=error, provenance=record), out / "summary.json")
-    if not args.no_plot and loop_record.completed and len(result) > 1:
+    result, error, metrics = continuous(bindings, stop_time=args.stop_time, step=args.step)
+    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings,
+                        algorithm=metrics["algorithm"], step=args.step, stop_time=args.stop_time)
+    write_csv(result, out / RESULTS_FILE)
+    write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
+                                 provenance=record), out / "summary.json")
+    if not args.no_plot and error is None and len(result) > 1:
         from cosim.spiral.figures import plot_all
 
         plot_all(result, out, title=_title("continuous-time reference", changed))
@@ -363,7 +274,7 @@ def cmd_validate(args) -> int:
     return 1 if failed else 0
 
 
-COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_reference, "validate": cmd_validate,
+COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_continuous, "validate": cmd_validate,
             **sweep_cli.COMMANDS}
 
 
@@ -386,7 +297,7 @@ def _sigterm_as_keyboard_interrupt(signum, frame):
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = _parser().parse_args(argv)
+    args = parser().parse_args(argv)
     args.argv = argv
     command = args.command
     try:

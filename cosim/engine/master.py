@@ -1,30 +1,14 @@
-"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3`` (semantics: ``docs/cosimulation.md``).
+"""The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3``; its semantics: ``docs/cosimulation.md``.
 
-A system may mix FMI 2.0 and FMI 3.0 components: each gets the instance class of its model
-description's ``fmiVersion`` (:func:`cosim.engine.fmi.instance_for`), and Real (FMI 2.0) and
-Float64 (FMI 3.0) ports connect to each other.
-
-Time is an integer tick count: t_k = t0 + k h. Two algorithms:
-
-* ``gauss-seidel`` (default, feedthrough-ordered): at each t_k, the components with outputs
-  that depend on no input are read first, then the components with direct feedthrough get
-  their inputs and give their outputs in dependency order, then every input is final and
-  every FMU steps from t_k to t_{k+1}. A plant (no feedthrough) and a controller (feedthrough) thus form a
-  sampled-data loop with no extra delay.
-* ``jacobi``: read every output after the step, then set every input, then step (what
-  libcosim and ecos do): a feedthrough block's output lags its inputs by one step.
-
-The initialization exchange runs the Gauss-Seidel propagation in initialization mode, so
-the controller sees the true initial plant state at t0. Value references are resolved
-once; each step does one batched get and one batched set per FMU into preallocated buffers.
-Every output is recorded at t0 and after every step. On an FMU error the run stops, keeps
-what it recorded, and raises :class:`SimulationError` naming component, FMI function,
-status, time and the FMU's last log message. Instances are always terminated and freed.
+Time is an integer tick count, t_k = t0 + k h. ``gauss-seidel`` (the default) reads the outputs
+that depend on no input, then sets and reads the feedthrough components in dependency order,
+then steps every FMU; ``jacobi`` reads every output, sets every input, then steps (as libcosim
+and ecos do). Initialization runs the Gauss-Seidel exchange. An FMU error stops the run with a
+:class:`SimulationError` that keeps the rows recorded; instances are always freed.
 """
 
 from __future__ import annotations
 
-import math
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -32,14 +16,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from auv_model.integrators import step_count as whole_steps
+from auv_model import timegrid
 from fmpy.model_description import ModelDescription
 
 from cosim.errors import CosimError, FMUError, SystemCheckError
 from cosim.engine.interrupts import StopRequest, signal_name
-from cosim.engine.fmi import INSTANCE_CLASSES, FmiInstance, RealBuffer, instance_for
-from cosim.engine.loop import STEP, TERMINATED, NativeLoop, native_loop_library, unavailable_reason
-from cosim.engine.preflight import check_system, execution_order, with_interfaces
+from cosim.engine import preflight
+from cosim.engine.fmi import FmiInstance, RealBuffer, instance_for, unsupported_version
+from cosim.engine.interfaces import REAL_TYPES
+from cosim.engine.loop import STEP, TERMINATED, CompiledLoop, compiled_loop_library, unavailable_reason
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
@@ -48,9 +33,6 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 #: Communication points between two looks at the progress (and, in the compiled loop, between
 #: two returns to Python, where signal handlers run).
 PROGRESS_POINTS = 4096
-
-#: The variable types the master exchanges (float64 in both FMI versions).
-REAL_TYPES = ("Real", "Float64")
 
 #: The stepping loops a run may use (:attr:`RunResult.loop`).
 COMPILED_LOOP, PYTHON_LOOP = "compiled", "python"
@@ -104,8 +86,10 @@ class _Stopped(CosimError):
 
 @dataclass(frozen=True)
 class RunSettings:
-    step: float = 0.05
-    stop_time: float = 300.0
+    """How to run a system; ``step`` and ``stop_time`` default to the system's default experiment."""
+
+    step: float | None = None  # the communication step h (s); None: the system's
+    stop_time: float | None = None  # s; None: the system's
     algorithm: str = "gauss-seidel"
     start_time: float | None = None  # default: the system's start time
     stream_to: Path | None = None  # stream results to this CSV instead of keeping them in memory
@@ -115,16 +99,28 @@ class RunSettings:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise CosimError(f"unknown algorithm {self.algorithm!r}; valid: {', '.join(ALGORITHMS)}")
-        if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
-            raise CosimError(f"step must be a finite number > 0 s, got {self.step!r}")
-        if not (isinstance(self.stop_time, (int, float)) and math.isfinite(self.stop_time)):
-            raise CosimError(f"stop time must be a finite number of seconds, got {self.stop_time!r}")
+        if self.step is not None:
+            timegrid.seconds(self.step, "step", CosimError)
+
+    def resolved(self, system: System) -> RunSettings:
+        """These settings with the system's step and stop time where they leave them open; a
+        :class:`CosimError` if neither says."""
+        if self.step is not None and self.stop_time is not None:
+            return self
+        missing = [f"{name} (RunSettings({name}=...); the system's default experiment names none)"
+                   for name, mine, its in (("step", self.step, system.step), ("stop_time", self.stop_time,
+                                                                               system.stop_time))
+                   if mine is None and its is None]
+        if missing:
+            raise CosimError(f"system '{system.name}': no {' and no '.join(missing)}")
+        return replace(self, step=system.step if self.step is None else self.step,
+                       stop_time=system.stop_time if self.stop_time is None else self.stop_time)
 
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
-    """The number of steps n with t0 + n h = stop time; raises :class:`CosimError` if that is
-    not a whole number (:func:`auv_model.integrators.step_count`, the project's one check)."""
-    return whole_steps(start_time, stop_time, step, error=CosimError)
+    """The number of steps n with t0 + n h = stop time; a :class:`CosimError` if that is not a
+    whole number (:func:`auv_model.timegrid.step_count`)."""
+    return timegrid.step_count(start_time, stop_time, step, CosimError)
 
 
 @dataclass
@@ -138,6 +134,7 @@ class RunResult:
     columns: tuple[str, ...] = field(default=())
     results_path: Path | None = None  # the streamed CSV, when RunSettings.stream_to was given
     loop: str | None = None  # the stepping loop that ran: COMPILED_LOOP or PYTHON_LOOP (None: none ran)
+    time_reached: float | None = None  # the time of the last row recorded, in memory or streamed (None: no row)
 
 
 @dataclass(frozen=True)
@@ -175,7 +172,7 @@ class Master:
     def __init__(self, system: System, settings: RunSettings = RunSettings(),
                  model_descriptions: Mapping[str, ModelDescription] | None = None, *, check: bool = True,
                  validate_fmus: bool = False, instance_factory: InstanceFactory | None = None,
-                 native_loop: bool = True, order: Sequence[str] | None = None,
+                 compiled_loop: bool = True, order: Sequence[str] | None = None,
                  stop: StopRequest | None = None, progress: Callable[[float], None] | None = None) -> None:
         self.system = system
         # checked at every communication point: a set request ends the run there (RunInterrupted);
@@ -184,49 +181,54 @@ class Master:
         # called with the time reached every PROGRESS_POINTS communication points or so
         self.progress = progress
         # run the communication points in the compiled loop of cosim.engine.loop where it builds
-        self.use_native_loop = native_loop
+        self.use_compiled_loop = compiled_loop
         # how the instances of a run are made: a reusing cosim.studies.pool.InstancePool, say
         self.instance_factory = instance_factory or instance_for
-        self.settings = settings
+        self.settings = settings = settings.resolved(system)
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
-        self.n = step_count(self.t0, settings.stop_time, settings.step)
-        for c in system.components:
-            path = system.source_path(c.name)
-            if c.name not in system.interfaces and c.name not in (model_descriptions or {}) and not path.is_file():
-                raise SystemCheckError([f"component '{c.name}': FMU file {path} not found"], system.name)
+        self.n = timegrid.step_count(self.t0, settings.stop_time, settings.step, CosimError)
         # each component's interface is loaded once (or taken from the system) and handed down
-        system = self.system = with_interfaces(system, model_descriptions)
-        unreadable = [f"component '{c.name}': cannot read the model description of {system.source_path(c.name)}"
-                      for c in system.components if c.name not in system.interfaces]
-        if unreadable and not check:
-            raise SystemCheckError(unreadable, system.name)
-        mds = {name: interface.model_description for name, interface in system.interfaces.items()}
-        self.model_descriptions = mds
-        if check:
-            problems = check_system(system, validate_fmus=validate_fmus)
-            problems += self._unsupported(mds)
+        system = self.system = system.with_interfaces(model_descriptions)
+        if check or order is None:
+            # the execution order depends on the connections and the interfaces only: a caller
+            # running many parameter sets of one system (a sweep's worker) passes the first order
+            found = preflight.check(system, validate_fmus=validate_fmus, wiring=check)
+            problems = found.problems + (self._unsupported() if check else [])
             if problems:
                 raise SystemCheckError(problems, system.name)
-        # the execution order depends on the connections and the model descriptions only: a caller
-        # running many parameter sets of one system (a sweep's worker) passes the first run's order
-        self.order = list(order) if order is not None else execution_order(system)
+            order = found.order
+        elif len(system.interfaces) < len(system.components):
+            raise SystemCheckError(system.load_interfaces()[1], system.name)
+        self.order = list(order)
+        self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
+        self._outputs = {name: system.interfaces[name].real_outputs for name in self.order}
+        #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
+        self.columns = tuple(f"{name}.{v.name}" for name, outputs in self._outputs.items() for v in outputs)
 
-    def _unsupported(self, mds) -> list[str]:
+    def stream_to(self, path: Path | str) -> None:
+        """Record the rows of the coming run into the CSV file ``path`` as it goes, instead of
+        memory (as ``RunSettings(stream_to=path)``); for a caller that decides once it knows the
+        run's size (:attr:`n`, :attr:`columns`)."""
+        self.settings = replace(self.settings, stream_to=Path(path))
+
+    def _unsupported(self) -> list[str]:
+        """What this master cannot run although the system is valid."""
+        interfaces = self.system.interfaces
         problems = []
-        if self.t0 != 0.0:
-            for name, md in mds.items():
-                if (md.generationTool or "").startswith("PythonFMU3"):
-                    problems.append(
-                        f"component '{name}': start time {self.t0!r} s, but {md.generationTool} FMUs do not "
-                        "receive the start time (their outputs before the first step are those of t = 0); "
-                        "start at 0 s"
-                    )
-        for name, md in mds.items():
-            if md.fmiVersion.split(".")[0] not in INSTANCE_CLASSES:
-                problems.append(f"component '{name}': FMI {md.fmiVersion} FMUs are not supported (FMI 2.0 and 3.0 are)")
+        for name, interface in interfaces.items():
+            tool = interface.model_description.generationTool or ""
+            if self.t0 != 0.0 and tool.startswith("PythonFMU3"):
+                problems.append(
+                    f"component '{name}': start time {self.t0!r} s, but {tool} FMUs do not "
+                    "receive the start time (their outputs before the first step are those of t = 0); "
+                    "start at 0 s"
+                )
+            reason = unsupported_version(interface.model_description)
+            if reason is not None:
+                problems.append(f"component '{name}': {reason}")
         for c in self.system.connections:
-            md = mds.get(c.start_component)
-            v = next((v for v in md.modelVariables if v.name == c.start_variable), None) if md else None
+            interface = interfaces.get(c.start_component)
+            v = interface.variables.get(c.start_variable) if interface is not None else None
             if v is not None and v.type not in REAL_TYPES:
                 problems.append(f"connection {c}: only Real/Float64 connections are supported, "
                                 f"{c.start_variable} is {v.type}")
@@ -236,10 +238,7 @@ class Master:
 
     def _build_nodes(self) -> list[_Node]:
         index = {name: i for i, name in enumerate(self.order)}
-        outputs = {}
-        for name in self.order:
-            md = self.model_descriptions[name]
-            outputs[name] = [v for v in md.modelVariables if v.causality == "output" and v.type in REAL_TYPES]
+        outputs = self._outputs
         output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
         nodes: list[_Node] = []
         for name in self.order:
@@ -248,7 +247,7 @@ class Master:
             outs = outputs[name]
             into = [c for c in self.system.connections if c.end_component == name]
             deps = self.system.interfaces[name].dependencies
-            variables = {v.name: v for v in md.modelVariables}
+            variables = self.system.interfaces[name].variables
             nodes.append(_Node(
                 name, inst,
                 outputs=RealBuffer([v.valueReference for v in outs]), output_names=tuple(v.name for v in outs),
@@ -296,7 +295,7 @@ class Master:
         wall = 0.0
         try:
             nodes = self._build_nodes()
-            columns = tuple(f"{n.name}.{v}" for n in nodes for v in n.output_names)
+            columns = self.columns
             recorder = Recorder(columns, self.n + 1, stream_to=s.stream_to, chunk_rows=s.chunk_rows)
             for node in nodes:
                 node.inst.instantiate(logging_on=s.logging_on)
@@ -309,14 +308,14 @@ class Master:
             for node in nodes:
                 node.inst.exit_initialization_mode()
 
-            loop = self._compiled_loop(nodes)
+            loop = self._compiled_library(nodes)
             self.loop = PYTHON_LOOP if loop is None else COMPILED_LOOP
             started = _time.perf_counter()
             try:
                 if loop is not None:
-                    self._native_loop(loop, nodes, recorder)
+                    self._run_compiled(loop, nodes, recorder)
                 else:
-                    self._python_loop(nodes, recorder)
+                    self._run_python(nodes, recorder)
             finally:
                 wall = _time.perf_counter() - started
         except _Stopped as stopped:
@@ -338,22 +337,22 @@ class Master:
                 recorder.finish()
         return self._result(recorder, columns, self.steps_done, wall)
 
-    def _compiled_loop(self, nodes: Sequence[_Node]):
+    def _compiled_library(self, nodes: Sequence[_Node]):
         """The compiled loop library for this run, or None (saying why once, unless the caller
         asked for the Python loop)."""
-        if not self.use_native_loop:
+        if not self.use_compiled_loop:
             return None
-        lib = native_loop_library()
+        lib = compiled_loop_library()
         if lib is None:
             _warn_once(unavailable_reason() or "the compiled loop is unavailable")
             return None
-        lacking = [node.name for node in nodes if not hasattr(node.inst, "native_handles")]
+        lacking = [node.name for node in nodes if not hasattr(node.inst, "loop_handles")]
         if lacking:
-            _warn_once(f"the instances of {', '.join(lacking)} offer no native handles")
+            _warn_once(f"the instances of {', '.join(lacking)} offer no loop handles")
             return None
         return lib
 
-    def _python_loop(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
+    def _run_python(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
         """The communication points in Python, keeping ``self.steps_done`` current (also when an
         FMU error ends the run)."""
         s = self.settings
@@ -394,12 +393,12 @@ class Master:
                 inst.do_step(t, h)
             self.steps_done = k + 1
 
-    def _native_loop(self, lib, nodes: Sequence[_Node], recorder: Recorder) -> None:
+    def _run_compiled(self, lib, nodes: Sequence[_Node], recorder: Recorder) -> None:
         """The communication points in the compiled loop of :mod:`cosim.engine.loop`, writing the rows
         straight into the recorder's buffer, a block at a time; same semantics as
-        :meth:`_python_loop`."""
+        :meth:`_run_python`."""
         s = self.settings
-        loop = NativeLoop(lib, nodes, jacobi=s.algorithm == "jacobi")
+        loop = CompiledLoop(lib, nodes, jacobi=s.algorithm == "jacobi")
         stop = self.stop.flag if self.stop is not None else None
         k, last = 0, self.n
         while k <= last:
@@ -436,7 +435,8 @@ class Master:
         else:
             result = recorder.result()
         return RunResult(result, self.settings, steps, wall, error is None, error, columns,
-                         results_path=self.settings.stream_to, loop=self.loop)
+                         results_path=self.settings.stream_to, loop=self.loop,
+                         time_reached=recorder.last_time if recorder is not None else None)
 
 
 def _index(positions: list[int]) -> slice | np.ndarray:

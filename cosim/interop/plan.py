@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from auv_model.integrators import step_count
+from auv_model import timegrid
 
-from cosim.engine.preflight import value_kind, with_interfaces
+from cosim.engine.interfaces import value_kind
 from cosim.errors import CosimError, SSPError
 from cosim.ssp.archive import read_model
 
@@ -83,7 +83,7 @@ class Plan:
 
 def _grid(step: float, stop_time: float) -> int:
     """The number of steps from 0 to ``stop_time``; libcosim counts time in whole nanoseconds."""
-    steps = step_count(0.0, float(stop_time), float(step), error=InteropError)
+    steps = timegrid.step_count(0.0, float(stop_time), float(step), InteropError)
     if abs(round(step * NANOSECONDS) - step * NANOSECONDS) > 1e-6 * step * NANOSECONDS:
         raise InteropError(f"step must be a whole number of nanoseconds, got {step!r}")
     return steps
@@ -99,7 +99,7 @@ def make_plan(ssp_path: str | os.PathLike[str], step: float, stop_time: float,
         model = read_model(path)
     except SSPError as exc:
         raise InteropError(f"{path}: {exc}") from None
-    system = with_interfaces(model.system)
+    system = model.system.with_interfaces()
     if system.start_time != 0.0:
         raise InteropError(f"{path}: DefaultExperiment startTime must be 0, got {system.start_time:g}")
     unreadable = [c.name for c in system.components if c.name not in system.interfaces]

@@ -26,8 +26,9 @@ from pathlib import Path
 import auv_model
 import controller
 import fmu_src
-from fmu_src.build import FMI_VERSIONS, BuildError, build_all
-from fmu_src.native_plant import NativeBuildError, build_native_plant
+import cosim.build
+from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all
+from cosim.build.native_plant import NativeBuildError, build_native_plant_set
 
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
@@ -137,7 +138,7 @@ def build_project(out_dir: Path, *, native: bool = True,
     if native:
         try:
             with staged_files(out_dir) as staging:
-                native_fmu = out_dir / build_native_plant(staging).name
+                native_fmu = out_dir / build_native_plant_set(staging, tuple(sets), fmi3_folder=FMI3_DIR).name
         except NativeBuildError as exc:
             note = str(exc)
     return BuildReport(out_dir, fmus, ssp, native_fmu, note, sets)
@@ -146,7 +147,7 @@ def build_project(out_dir: Path, *, native: bool = True,
 def source_digest() -> str:
     """A digest of every source file the FMUs are built from, so a changed checkout rebuilds."""
     h = hashlib.sha256()
-    for pkg in (auv_model, controller, fmu_src):
+    for pkg in (auv_model, controller, fmu_src, cosim.build):
         root = Path(pkg.__file__).parent
         for f in sorted(root.rglob("*")):
             if f.is_file() and f.suffix in (".py", ".c", ".h"):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -71,10 +71,11 @@ RECORD_KEYS = ("status", "error", *SUMMARY_KEYS, "provenance")
 TRACKING_COLUMNS = POSITION_COLUMNS + REFERENCE_COLUMNS + TAU_COLUMNS
 
 
-def missing_columns(result: np.ndarray, names) -> list[str]:
-    """The names among ``names`` that ``result`` has no column for."""
-    present = set(result.dtype.names or ())
-    return [n for n in names if n not in present]
+def missing_tracking_columns(columns: Iterable[str]) -> list[str]:
+    """The :data:`TRACKING_COLUMNS` that a run with these columns lacks: the one rule of "a
+    tracking system" (none lacking), which decides whether a run gets metrics and figures."""
+    present = set(columns)
+    return [n for n in TRACKING_COLUMNS if n not in present]
 
 
 def position_error(result: np.ndarray) -> np.ndarray:
@@ -195,34 +196,36 @@ def summarize(
     completed: bool = True,
     loop: str | None = None,
 ) -> dict[str, Any]:
-    """The metrics of one run, as a dict with the keys :data:`SUMMARY_KEYS`.
+    """The metrics of one run, keys :data:`SUMMARY_KEYS` (their meaning: README, "Reading summary.json").
 
-    ``result`` needs the columns :data:`POSITION_COLUMNS`, :data:`REFERENCE_COLUMNS` and
-    :data:`TAU_COLUMNS` (a :class:`~cosim.engine.results.MissingColumnsError` names any that are absent).
-    ``stop_time`` (the one asked for), ``step``, ``algorithm`` (``"reference"`` for the
-    continuous-time reference run), ``wall_time_s`` (of the simulation loop alone), ``steps`` and
-    ``loop`` (the master's stepping loop, ``"compiled"`` or ``"python"``; None for the reference
-    run) are copied into the summary; ``time_reached_s`` is the last recorded time.
-
-    * ``final_error_m``: |e| at the stop time.
-    * ``max_error_after_100s_m``, ``rms_error_after_100s_m``, ``mean_tau_after_100s``: over the
-      samples with t ≥ 100 s, each sample weighted equally (the grids are uniform); None if the
-      run is shorter than 100 s (``mean_tau_after_100s`` is then ``{"X": None, "M": None, "N": None}``).
-    * ``settle_time_10cm_s``, ``settle_time_1cm_s``: see :func:`settle_time`; None if never settled.
-    * ``peak_abs_tau``: max |X|, |M|, |N| over the whole run (N, N m, N m).
-
-    A run that did not reach its stop time (``completed=False``: interrupted or failed) never
-    covered the windows these metrics are defined over, so all of them are None; only
-    ``time_reached_s``, ``steps`` and ``wall_time_s`` describe it.
-
-    Values are Python floats or None; a non-finite value (a diverged run) stays a float here and
-    becomes null in :func:`write_summary`.
+    ``result`` needs :data:`TRACKING_COLUMNS` (else :class:`~cosim.engine.results.MissingColumnsError`);
+    the other arguments are copied into the summary. A run that did not complete has no metrics
+    (None): it never covered the windows they are defined over. Values are floats or None; a
+    non-finite one stays a float here and becomes null in :func:`write_summary`.
     """
     require_columns(result, TRACKING_COLUMNS, "summarize")
     metrics = _Metrics()
     _add_rows(metrics, result)
     return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
                            steps=steps, completed=completed, loop=loop)
+
+
+def run_summary(columns: Iterable[str], rows: Callable[[Sequence[str]], Iterable[np.ndarray]], *, stop_time: float,
+                step: float, algorithm: str, wall_time_s: float, steps: int, completed: bool = True,
+                loop: str | None = None, time_reached: float | None = None) -> dict[str, Any]:
+    """The summary of one run with these result columns, keys :data:`SUMMARY_KEYS`: the metrics of
+    :func:`summarize` for a tracking system (``rows(TRACKING_COLUMNS)`` gives its rows, in blocks),
+    else the run's description with null metrics. Every kind of run is summarised here."""
+    if not missing_tracking_columns(columns):
+        metrics = _Metrics()
+        for block in rows(TRACKING_COLUMNS):
+            _add_rows(metrics, block)
+        return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
+                               steps=steps, completed=completed, loop=loop)
+    summary = _Metrics().summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
+                                 steps=steps, completed=False, loop=loop)
+    summary["time_reached_s"] = time_reached
+    return summary
 
 
 def summarize_csv(path: Path | str, *, block_rows: int = 1 << 20, **settings: Any) -> dict[str, Any]:
@@ -283,6 +286,7 @@ def _json_safe(value: Any) -> Any:
 __all__ = [
     "CONTROLLER", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
     "RECORD_KEYS", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
-    "position_error", "read_summary", "settle_time", "summarize", "summarize_csv", "summary_record",
+    "missing_tracking_columns", "position_error", "read_summary", "run_summary", "settle_time", "summarize",
+    "summarize_csv", "summary_record",
     "write_summary",
 ]

@@ -1,25 +1,12 @@
 """SSP 1.0 system files: read and write ``SystemStructure.ssd`` and ``.ssp`` archives.
 
-The writer writes one dialect that libcosim and ecos both run unchanged (namespace prefixes
-``ssd``/``ssc``/``ssv``, ``version="1.0"``, a typed connector for every input, output and
-parameter, one inline parameter set ``initialValues`` per component, a default experiment);
-``docs/ssp-notes.md`` says why each choice, and what each tool accepts.
-
-The reader accepts both binding forms (several bindings per component apply in order, later
-values win, as SSP specifies), any namespace prefixes, and relative or ``file:`` sources that
-resolve inside the archive (for an ``.ssd`` on disk: inside its folder); it raises
-:class:`~cosim.errors.SSPError` naming the file and line for malformed XML, a DOCTYPE or entity
-reference (SSP files have neither), a truncated, corrupt or oversized archive (more than
-``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked, see :mod:`cosim.archives`), a missing
-``SystemStructure.ssd``, a component or parameter ``source`` outside the archive (naming the
-element, the attribute and the path), a component whose FMU is missing, an empty system name,
-unknown or unsupported types and elements, and connections to undeclared connectors; then it
-validates the SSD and every ``.ssv`` file against the SSP 1.0 schemas that FMPy ships (as FMPy's
-own reader does) and reports every violation with its line. :func:`read_model` also keeps what
-the system model does not: each component's parameter sets by name, in binding order, and the
-components with ``proxyfmu://`` sources (the third-party runners need both).
-Connectors are not part of :class:`~cosim.engine.system.System`: the FMUs' model descriptions are the
-authority on ports, and the writer derives connectors from them.
+The writer writes one dialect that libcosim and ecos both run unchanged (``docs/ssp-notes.md``
+says why each choice); connectors come from the FMUs' interfaces, the authority on ports. The
+reader accepts both binding forms (later values win), any namespace prefixes and sources that
+resolve inside the archive or the ``.ssd``'s folder; it raises :class:`~cosim.errors.SSPError`
+naming the file and line for anything malformed, unsafe or unsupported (README, "The command
+line"), then validates against the SSP 1.0 schemas FMPy ships. :func:`read_model` also keeps
+each component's parameter sets and its ``proxyfmu://`` sources (the third-party runners need both).
 """
 
 from __future__ import annotations
@@ -32,7 +19,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import BinaryIO
@@ -41,7 +28,7 @@ from urllib.request import url2pathname
 
 import fmpy
 from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
-from fmu_src.units import BASE_UNITS, si_unit
+from cosim.build.units import BASE_UNITS, si_unit
 from lxml import etree
 
 from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, safe_parser,
@@ -49,8 +36,8 @@ from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, sa
 from cosim.errors import SSPError, SystemCheckError
 from cosim.files import atomic_write, scratch_dir
 from cosim.version import package_version
-from cosim.engine.preflight import (FMUInterface, check_system, load_interfaces, value_kind,
-                        variable_unit)
+from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
+from cosim.engine.preflight import check_system
 from cosim.engine.system import Component, Connection, ParameterValue, System
 
 __all__ = [
@@ -62,6 +49,12 @@ SSD_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 _NSMAP = {"ssd": SSD_NAMESPACE, "ssc": SSC_NAMESPACE, "ssv": SSV_NAMESPACE}
+
+#: The annotation of the default experiment that carries the system's communication step
+#: (:attr:`System.step`; SSP 1.0 has no attribute for it, and other tools ignore it):
+#: ``<ssc:Annotation type="...">`` holding ``<auv:FixedStep stepSize="0.05"/>``.
+STEP_ANNOTATION = "org.auv-cosim.experiment"
+STEP_NAMESPACE = "urn:auv-cosim:ssp:experiment"
 _PREFIXES = {uri: prefix for prefix, uri in _NSMAP.items()}
 
 SSD_FILE_NAME = "SystemStructure.ssd"
@@ -223,6 +216,11 @@ def _ssd_tree(system: System, interfaces: Mapping[str, FMUInterface],
                                   startTime=_format_real(system.start_time))
     if system.stop_time is not None:
         experiment.set("stopTime", _format_real(system.stop_time))
+    if system.step is not None:
+        annotation = etree.SubElement(etree.SubElement(experiment, _ssd("Annotations")), _ssc("Annotation"),
+                                      type=STEP_ANNOTATION)
+        etree.SubElement(annotation, f"{{{STEP_NAMESPACE}}}FixedStep", nsmap={"auv": STEP_NAMESPACE},
+                         stepSize=_format_real(system.step))
     return root
 
 
@@ -234,7 +232,7 @@ def _serialize(root: etree._Element) -> bytes:
 def _interfaces_for_writing(system: System,
                             model_descriptions: Mapping[str, ModelDescription] | None,
                             check: bool) -> dict[str, FMUInterface]:
-    interfaces, problems = load_interfaces(system, model_descriptions)
+    interfaces, problems = system.load_interfaces(model_descriptions)
     if problems:
         raise SystemCheckError(problems, system.name)
     if check:
@@ -331,8 +329,7 @@ def write_ssp(system: System, path: str | PathLike[str],
     paths = {c.name: Path(given[c.name]).resolve() if c.name in given
              else system.source_path(c.name) for c in system.components}
     components = tuple(Component(c.name, paths[c.name], c.parameters) for c in system.components)
-    packed = System(system.name, components, system.connections, system.start_time,
-                    system.stop_time, system.base_dir)
+    packed = replace(system, components=components, interfaces={})
     interfaces = _interfaces_for_writing(packed, None, check)
     members = _archive_members(paths)
     data = _serialize(_ssd_tree(packed, interfaces, members))
@@ -615,13 +612,17 @@ def _connections(doc: _Document, system: etree._Element,
     return connections
 
 
-def _default_experiment(doc: _Document, root: etree._Element) -> tuple[float, float | None]:
+def _default_experiment(doc: _Document, root: etree._Element) -> tuple[float, float | None, float | None]:
+    """Start time, stop time and the communication step of the project's annotation (if any)."""
     element = root.find(_ssd("DefaultExperiment"))
     if element is None:
-        return 0.0, None
+        return 0.0, None, None
     start, stop = element.get("startTime"), element.get("stopTime")
+    fixed = element.find(f"{_ssd('Annotations')}/{_ssc('Annotation')}[@type='{STEP_ANNOTATION}']/"
+                         f"{{{STEP_NAMESPACE}}}FixedStep")
+    step = None if fixed is None else _float(doc, fixed, "stepSize", doc.attribute(fixed, "stepSize"))
     return (0.0 if start is None else _float(doc, element, "startTime", start),
-            None if stop is None else _float(doc, element, "stopTime", stop))
+            None if stop is None else _float(doc, element, "stopTime", stop), step)
 
 
 def _check_fmus_exist(doc: _Document, components: list[Component]) -> None:
@@ -676,11 +677,11 @@ def _read_document(doc: _Document) -> SspModel:
     connections = _connections(doc, system, {c.name: names for c, names, _ in elements})
     components = [component for component, _, _ in elements]
     _check_fmus_exist(doc, components)
-    start, stop = _default_experiment(doc, root)
+    start, stop, step = _default_experiment(doc, root)
     # the project's own checks first (their messages name the element); then the schema
     _validate(doc, root, _SSD_SCHEMA)
     try:
-        model = System(name, tuple(components), tuple(connections), start, stop, base_dir=doc.directory)
+        model = System(name, tuple(components), tuple(connections), start, stop, base_dir=doc.directory, step=step)
     except SystemCheckError as error:
         raise doc.error("; ".join(error.problems), system) from None
     proxied = frozenset(doc.attribute(e, "name") for e in system.iterfind(f"{_ssd('Elements')}/{_ssd('Component')}")

@@ -13,12 +13,15 @@ import hashlib
 import itertools
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
 
+from cosim.spiral.scenario import CONTINUOUS_ALGORITHM, DEFAULT_STEP
+from cosim.engine.master import step_count
+from cosim.errors import CosimError
 from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
@@ -29,8 +32,20 @@ from cosim.engine.params import (
 #: The varied name that is the communication step (s), not an FMU variable.
 STEP = "step"
 
-#: Algorithm of a case run by the continuous-time reference instead of the FMUs.
-REFERENCE = "reference"
+#: The algorithm of a case that the continuous-time run makes instead of the FMUs.
+CONTINUOUS = CONTINUOUS_ALGORITHM
+
+
+def check_steps(start_time: float, stop_time: float, steps: Iterable[float]) -> None:
+    """Every one of ``steps`` must divide the run into whole steps; one error naming each that does not."""
+    problems = []
+    for h in sorted(set(steps)):
+        try:
+            step_count(start_time, stop_time, h)
+        except CosimError as exc:
+            problems.append(f"step {h:g} s: {exc}")
+    if problems:
+        raise CosimError("\n".join(problems))
 
 
 class SweepDefinitionError(ParameterArgumentError):
@@ -43,7 +58,7 @@ class SweepSettings:
 
     system_digest: str  # sha256 of the .ssp the cases run (the FMUs and their bindings)
     stop_time: float
-    step: float = 0.05  # when ``step`` is not varied
+    step: float = DEFAULT_STEP  # when ``step`` is not varied
     algorithm: str = "gauss-seidel"  # when a case does not say
     fixed: Mapping[str, ParameterValue] = field(default_factory=dict)  # --param bindings
 

@@ -1,49 +1,29 @@
-"""Built-in studies: sweeps with their own table and figure.
+"""The insensitivity study: off-diagonal plant couplings against a diagonal controller model.
 
-``insensitivity``: the off-diagonal mass and damping couplings (``docs/model.md``, "Couplings
-for the insensitivity study") are scaled by s (0 to 3) in the plant, while the controller's
-model stays diagonal (its couplings are bound to 0). Every scale runs twice: as the
-continuous-time reference (``run_reference`` with ``plant.<coupling>`` bindings), which
-isolates the bias the ignored couplings cause (3.3 mm at s = 1, 4.4 mm at s = 3 in an
-independent simulation, ``docs/control.md``, "Closed-loop results"), and
-as a co-simulation at the communication step h, which adds the sampled-data bias of the zero-
-order hold (0.0335 m at h = 0.05 s, ``docs/cosimulation.md``, "The sampled-data bias").
-
-How "the co-simulated error is the sampled-data bias plus the coupling bias" is checked:
-both biases are small perturbations of one exponentially stable loop, so their error
-*vectors* add. With e_c(s, t) the co-simulation's position error at scale s and e_r(s, t)
-the reference's, the table's ``superposition_residual_m`` is
-
-    max over t >= 100 s of | e_c(s, t) - e_c(0, t) - (e_r(s, t) - e_r(0, t)) |,
-
-the part of the co-simulated error that the sum of the two biases does not explain, and
-``predicted_cosim_max_error_m`` is max |e_c(0, t) + e_r(s, t) - e_r(0, t)| over t >= 100 s.
-(The *norms* add only where the two error vectors are aligned: at s = 1 the co-simulated
-maximum is within 0.3 % of the sum of the two maxima, at s = 3 it is below it.)
+The couplings (``docs/model.md``, "Couplings for the insensitivity study") are scaled by s in
+the plant while the controller's model stays diagonal; every scale runs as the continuous-time
+run (the bias of the ignored couplings) and as a co-simulation (which adds the sampled-data
+bias). The table's ``predicted_cosim_max_error_m`` and ``superposition_residual_m`` check that
+the two error vectors add (``docs/sweeps.md``, "The insensitivity study").
 """
 
 from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from auv_model.parameters import COUPLINGS
 
-from cosim.engine.master import step_count
-from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.engine.results import read_csv
 from cosim.errors import CosimError
-from cosim.files import AtomicFile, atomic_write
+from cosim.files import AtomicFile
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
-from cosim.ssp.archive import read_system
-from cosim.studies.cases import REFERENCE, Case, SweepSettings, kind_of
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "insensitivity.csv"
 STUDY_FIGURE = "insensitivity.png"
@@ -73,18 +53,9 @@ def insensitivity_cases(scales: Sequence[float]) -> list[Case]:
     cases = []
     for s in scales:
         values = coupling_bindings(s)
-        cases.append(Case(values, algorithm=REFERENCE, labels={SCALE: float(s)}))
+        cases.append(Case(values, algorithm=CONTINUOUS, labels={SCALE: float(s)}))
         cases.append(Case(values, labels={SCALE: float(s)}))
     return cases
-
-
-@dataclass
-class InsensitivityStudy:
-    report: Any  # the SweepReport of the cases
-    rows: list[dict[str, float | None]]  # the study table, one row per scale
-    text: str
-    table_path: Path
-    figure_path: Path | None
 
 
 def _error_vectors(folder: Path, case_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -96,9 +67,9 @@ def insensitivity_table(report, scales: Sequence[float]) -> list[dict[str, float
     """The study table from the cases of ``report`` (their results.csv are read for the
     superposition check)."""
     by = {(r[SCALE], r["algorithm"]): r for r in report.rows if r.get("status") == "ok"}
-    cosim_algorithms = {a for (_, a) in by if a != REFERENCE}
+    cosim_algorithms = {a for (_, a) in by if a != CONTINUOUS}
     algorithm = next(iter(cosim_algorithms), None)
-    base_ref, base_cosim = by.get((0.0, REFERENCE)), by.get((0.0, algorithm))
+    base_ref, base_cosim = by.get((0.0, CONTINUOUS)), by.get((0.0, algorithm))
     vectors = {}
 
     def errors(row):
@@ -108,7 +79,7 @@ def insensitivity_table(report, scales: Sequence[float]) -> list[dict[str, float
 
     table = []
     for s in scales:
-        ref, cosim = by.get((float(s), REFERENCE)), by.get((float(s), algorithm))
+        ref, cosim = by.get((float(s), CONTINUOUS)), by.get((float(s), algorithm))
         row: dict[str, float | None] = dict.fromkeys(COLUMNS)
         row[SCALE] = float(s)
         if ref:
@@ -170,13 +141,10 @@ def _mm(value: float | None) -> float:
 
 
 def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, step: float) -> Path:
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
-
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     s = [r[SCALE] for r in rows]
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(10.5, 4.2)
+    with styled_figure(10.5, 4.2) as figure:
         left, right = figure.subplots(1, 2)
         left.plot(s, [_mm(r["reference_max_error_m"]) for r in rows], marker="o",
                   label="continuous-time reference")
@@ -202,22 +170,14 @@ def insensitivity_figure(rows: Sequence[dict[str, float | None]], path: Path, st
 
 
 def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float] = (0, 0.5, 1, 1.5, 2, 2.5, 3),
-                      step: float = 0.05, stop_time: float = 300.0, workers: int | None = None,
+                      step: float = DEFAULT_STEP, stop_time: float = DEFAULT_STOP_TIME, workers: int | None = None,
                       scheduler: str | None = None, executor: str | None = None, progress: bool = True,
-                      plot: bool = True) -> InsensitivityStudy:
+                      plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     scales = sorted({0.0, *(float(s) for s in scales)})
-    if stop_time < TRANSIENT_END_S:
-        raise CosimError(f"the study measures the bias after {TRANSIENT_END_S:g} s: the stop time must be "
-                         f"at least that, got {stop_time:g} s")
-    system = with_interfaces(read_system(system_path))
-    step_count(system.start_time, stop_time, step)
-    kinds = settable_parameter_kinds(system)
     fixed = coupling_bindings(0.0, "controller")  # the controller's model stays diagonal
-    missing = [n for n in [*fixed, *coupling_bindings(1.0)] if n.partition(".")[2] not in
-               kinds.get(n.partition(".")[0], {})]
-    if missing:
-        raise CosimError(f"the system lacks the coupling parameters {', '.join(missing)}")
+    _, kinds = study_system(system_path, "insensitivity", stop_time=stop_time, steps=[step],
+                            needs=[*fixed, *coupling_bindings(1.0)], steady=True)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, "gauss-seidel", fixed)
     cases = insensitivity_cases(scales)
@@ -227,6 +187,4 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     rows = insensitivity_table(report, scales)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
     figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step) if plot else None
-    text = format_table(rows)
-    atomic_write(Path(folder) / "summary.txt", text + "\n")
-    return InsensitivityStudy(report, rows, text, table_path, figure)
+    return Study.written(report, rows, format_table(rows), table_path, figure)

@@ -1,27 +1,12 @@
 """Monte Carlo study: the spiral from uncertain start poses with an uncertain plant.
 
-Each sample draws, independently and uniformly,
-
-* the start pose: ``plant.eta0.x``, ``plant.eta0.y``, ``plant.eta0.z`` within
-  ``± position_spread_m`` of the system's start position and ``plant.eta0.psi`` within
-  ``± heading_spread_deg`` of its start heading;
-* the plant's parameters: each of :data:`UNCERTAIN_PARAMETERS` (mass, inertias, added mass and
-  damping) multiplied by a factor in ``[1 − parameter_spread, 1 + parameter_spread]``,
-
-while the controller keeps the nominal model (its own copies of the parameters are not
-touched): a study of the loop's robustness to the start and to model mismatch.
-
-The draws are one ``numpy.random.default_rng(seed)`` matrix of ``samples`` rows, filled row
-by row, so sample k is the same for every sample count: raising ``--samples`` with the same
-seed keeps the cases already run (a rerun runs only the new ones). A spread of 0 leaves that
-quantity at its nominal value.
-
-The study is a sweep (see :mod:`cosim.studies.sweep`), so it runs on a local or remote Dask
-cluster, is interruptible and resumable. It writes ``montecarlo.csv`` (percentiles of each
-metric), ``montecarlo.png`` (the empirical distribution functions of the final error, the
-maximum error after 100 s and the settle times) and ``summary.txt``. A case that never
-settles below a threshold counts as settling at +inf: a percentile that falls among those
-cases is "never".
+Each sample draws, uniformly, the plant's start position and heading around the system's
+(:data:`POSE`) and a factor in ``[1 - spread, 1 + spread]`` for each of
+:data:`UNCERTAIN_PARAMETERS`, while the controller keeps the nominal model. The draws are one
+seeded matrix filled row by row, so sample k is the same for every sample count and a larger
+``--samples`` keeps the cases already run. It writes ``montecarlo.csv`` (percentiles; a case
+that never settles counts as +inf, "never"), ``montecarlo.png`` and ``summary.txt``
+(``docs/sweeps.md``, "The Monte Carlo study").
 """
 
 from __future__ import annotations
@@ -36,14 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine.master import step_count
-from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
-from cosim.files import atomic_path, atomic_write
-from cosim.ssp.archive import read_system
+from cosim.files import atomic_write
 from cosim.studies.cases import Case, SweepSettings, kind_of
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.report import preload_figures
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 SAMPLE = "sample"
 STUDY_TABLE = "montecarlo.csv"
@@ -92,7 +75,7 @@ class Uncertainty:
 def nominal_values(system, names: Sequence[str]) -> dict[str, float]:
     """The nominal value of each ``component.variable`` of ``names``: the system's binding, else
     the FMU's start value. A name the system lacks is an error listing the missing ones."""
-    system = with_interfaces(system)
+    system = system.with_interfaces()
     bound = system.parameters()
     out, missing = {}, []
     for name in names:
@@ -214,13 +197,10 @@ def _ecdf(axis, values: np.ndarray, label: str, total: int, unit: str) -> None:
 
 def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str) -> Path:
     """Two panels: the distribution functions of the errors [mm] and of the settle times [s]."""
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
-
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     ok = [r for r in rows if r.get("status") == "ok"]
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(10.5, 4.2)
+    with styled_figure(10.5, 4.2) as figure:
         left, right = figure.subplots(1, 2)
         for metric, label in (("final_error_m", "|e| at the stop time"), ("max_error_after_100s_m", "max |e|, t >= 100 s")):
             _ecdf(left, _values(ok, metric) * 1e3, label, len(ok), "mm")
@@ -237,44 +217,24 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
         for axis in (left, right):
             axis.set_ylim(0.0, 1.02)
         figure.suptitle(title, fontsize=11)
-        with atomic_path(path) as temporary:
-            save_figure(figure, temporary)
-    return path
-
-
-def _import_figures() -> None:
-    """Import matplotlib while the cases run, not after them."""
-    import cosim.spiral.figures  # noqa: F401
-
-
-@dataclass
-class MonteCarloStudy:
-    report: Any  # the SweepReport of the cases
-    table: list[dict[str, Any]]  # the percentile table
-    text: str
-    table_path: Path
-    figure_path: Path | None
+        return save_figure(figure, path)
 
 
 def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int = 0,
-                   uncertainty: Uncertainty = Uncertainty(), step: float = 0.05, stop_time: float = 300.0,
-                   algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
-                   executor: str | None = None, progress: bool = True, plot: bool = True) -> MonteCarloStudy:
+                   uncertainty: Uncertainty = Uncertainty(), step: float = DEFAULT_STEP,
+                   stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
+                   scheduler: str | None = None, executor: str | None = None, progress: bool = True,
+                   plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
-    system = with_interfaces(read_system(system_path))
-    step_count(system.start_time, stop_time, step)
-    kinds = settable_parameter_kinds(system)
     wanted = [name for name, _ in POSE] + [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
-    absent = [n for n in wanted if n.partition(".")[2] not in kinds.get(n.partition(".")[0], {})]
-    if absent:
-        raise CosimError(f"the system lacks the parameters {', '.join(absent)} that the Monte Carlo study draws")
+    system, kinds = study_system(system_path, "Monte Carlo", stop_time=stop_time, steps=[step], needs=wanted)
     cases = montecarlo_cases(nominal_values(system, wanted), samples, seed, uncertainty)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, algorithm)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
                        workers=workers, scheduler=scheduler, executor=executor, progress=progress,
-                       background=_import_figures if plot else None)
+                       background=preload_figures if plot else None)
     table = percentile_table(report.rows)
     failed = sum(r.get("status") != "ok" for r in report.rows)
     heading = (f"Monte Carlo: {sum(r.get('status') == 'ok' for r in report.rows)} cases (seed {seed}), start "
@@ -283,5 +243,4 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     text = heading + "\n" + format_table(table, failed)
     table_path = write_table(table, Path(folder) / STUDY_TABLE)
     figure = montecarlo_figure(report.rows, Path(folder) / STUDY_FIGURE, title=heading) if plot else None
-    atomic_write(Path(folder) / "summary.txt", text + "\n")
-    return MonteCarloStudy(report, table, text, table_path, figure)
+    return Study.written(report, table, text, table_path, figure)

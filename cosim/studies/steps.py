@@ -1,5 +1,6 @@
-"""The sampling study: the tracking error against the controller's step, with and without the
-controller's sampling compensation (``controller.compensate_sampling``, docs/sampling.md).
+"""The step study (``auv-cosim study sampling``): the tracking error against the controller's step,
+with and without the controller's sampling compensation (``controller.compensate_sampling``,
+docs/sampling.md).
 
 Every communication step h runs twice as a co-simulation of the system, once with the
 compensation off (the continuous law evaluated at the sample instants, a steady error of
@@ -12,21 +13,16 @@ which is an ordinary sweep folder (rerunning the command recomputes nothing).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cosim.engine.master import step_count
-from cosim.engine.params import settable_parameter_kinds
-from cosim.engine.preflight import with_interfaces
 from cosim.errors import CosimError
 from cosim.files import atomic_path
-from cosim.spiral.summary import TRANSIENT_END_S
-from cosim.ssp.archive import read_system
-from cosim.studies.cases import REFERENCE, STEP, Case, SweepSettings, kind_of
-from cosim.studies.sweep import SystemPackage, run_sweep
+from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, kind_of
+from cosim.spiral.scenario import DEFAULT_STOP_TIME
+from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "sampling.parquet"
 STUDY_FIGURE = "sampling.png"
@@ -38,29 +34,20 @@ COLUMNS = ("step_s", "compensate_sampling", "algorithm", "status", "final_error_
            "error", "case_id")
 
 
-def sampling_cases(steps: Sequence[float]) -> list[Case]:
+def step_cases(steps: Sequence[float]) -> list[Case]:
     """For each step, the co-simulation with compensation off and on; and the reference."""
-    cases = [Case({}, algorithm=REFERENCE)]
+    cases = [Case({}, algorithm=CONTINUOUS)]
     for h in steps:
         for on in (False, True):
             cases.append(Case({STEP: float(h), COMPENSATE: on}))
     return cases
 
 
-@dataclass
-class SamplingStudy:
-    report: Any  # the SweepReport of the cases
-    rows: list[dict[str, Any]]  # the study table
-    text: str
-    table_path: Path
-    figure_path: Path | None
-
-
-def sampling_table(report) -> list[dict[str, Any]]:
+def step_table(report) -> list[dict[str, Any]]:
     """The study rows from the sweep's rows: the reference first, then by step and setting."""
     rows = []
     for r in report.rows:
-        reference = r["algorithm"] == REFERENCE
+        reference = r["algorithm"] == CONTINUOUS
         rows.append({
             "step_s": None if reference else float(r[STEP]),
             "compensate_sampling": None if reference else bool(r[COMPENSATE]),
@@ -119,13 +106,10 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
-    import matplotlib  # deferred with the figures module: matplotlib is slow to import
+def step_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
+    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
-    from cosim.spiral.figures import STYLE, new_figure, save_figure
-
-    with matplotlib.rc_context(STYLE):
-        figure = new_figure(6.8, 4.6)
+    with styled_figure(6.8, 4.6) as figure:
         ax = figure.subplots()
         for on, label, marker in ((False, "compensation off (law at the sample instants)", "s"),
                                   (True, "compensation on (controller.compensate_sampling)", "o")):
@@ -151,38 +135,21 @@ def sampling_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) 
         return save_figure(figure, path)
 
 
-def run_sampling(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
-                 stop_time: float = 300.0, algorithm: str = "gauss-seidel", workers: int | None = None,
+def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = DEFAULT_STEPS,
+                 stop_time: float = DEFAULT_STOP_TIME, algorithm: str = "gauss-seidel", workers: int | None = None,
                  scheduler: str | None = None, executor: str | None = None, progress: bool = True,
-                 plot: bool = True) -> SamplingStudy:
+                 plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
         raise CosimError(f"the study needs steps > 0 s, got {steps}")
-    if stop_time < TRANSIENT_END_S:
-        raise CosimError(f"the study measures the error after {TRANSIENT_END_S:g} s: the stop time must be "
-                         f"at least that, got {stop_time:g} s")
-    system = with_interfaces(read_system(system_path))
-    problems = []
-    for h in steps:
-        try:
-            step_count(system.start_time, stop_time, h)
-        except CosimError as exc:
-            problems.append(f"step {h:g} s: {exc}")
-    if problems:
-        raise CosimError("\n".join(problems))
-    kinds = settable_parameter_kinds(system)
-    if "compensate_sampling" not in kinds.get("controller", {}):
-        raise CosimError("the system's component 'controller' has no parameter compensate_sampling "
-                         "(a controller FMU built before the sampling compensation?)")
+    _, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE], steady=True)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
-    report = run_sweep(package, sampling_cases(steps), settings, Path(folder),
+    report = run_sweep(package, step_cases(steps), settings, Path(folder),
                        kinds={STEP: "Real", COMPENSATE: kind_of(COMPENSATE, kinds)}, workers=workers,
                        scheduler=scheduler, executor=executor, progress=progress)
-    rows = sampling_table(report)
+    rows = step_table(report)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
-    figure = sampling_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
-    text = format_table(rows)
-    (Path(folder) / "summary.txt").write_text(text + "\n", encoding="utf-8")
-    return SamplingStudy(report, rows, text, table_path, figure)
+    figure = step_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
+    return Study.written(report, rows, format_table(rows), table_path, figure)

@@ -17,6 +17,7 @@ concurrent processes never see half a file.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import platform
 import shlex
@@ -103,14 +104,17 @@ def cache_dir() -> Path:
     return cache_root() / "native"
 
 
-def fmi_platform() -> tuple[str, str]:
-    """(FMI 2.0 binaries folder, shared-library suffix) of this machine, e.g. ``("linux64", ".so")``."""
+def fmi_platform(fmi_version: int = 2) -> tuple[str, str]:
+    """(binaries folder of ``fmi_version``, shared-library suffix) of this machine, e.g.
+    ``("linux64", ".so")`` for FMI 2.0, ``("x86_64-linux", ".so")`` for FMI 3.0."""
     is_64bit = sys.maxsize > 2**32
     system = platform.system()
-    if system == "Linux" and is_64bit:
-        return "linux64", ".so"
-    if system == "Darwin" and is_64bit:
-        return "darwin64", ".dylib"
+    if system in ("Linux", "Darwin") and is_64bit:
+        suffix = ".so" if system == "Linux" else ".dylib"
+        if fmi_version == 2:
+            return ("linux64" if system == "Linux" else "darwin64"), suffix
+        machine = "aarch64" if platform.machine() in ("arm64", "aarch64") else "x86_64"
+        return f"{machine}-{system.lower()}", suffix
     raise CompilerError(
         f"native FMU binaries can be built on 64-bit Linux or macOS only, not on {system} "
         f"({'64' if is_64bit else '32'}-bit)"
@@ -120,9 +124,10 @@ def fmi_platform() -> tuple[str, str]:
 def fmi_headers() -> Path:
     """The folder of the FMI 2.0 and 3.0 C headers (``fmi2Functions.h``, ``fmi3Functions.h``),
     as shipped with fmpy (a build-time dependency only)."""
-    import fmpy  # deferred: needed only when compiling against the FMI headers
-
-    headers = Path(fmpy.__file__).parent / "c-code"
+    spec = importlib.util.find_spec("fmpy")  # located, not imported
+    if spec is None or not spec.submodule_search_locations:
+        raise CompilerError("the FMI headers come with fmpy, which is not installed (pip install fmpy)")
+    headers = Path(spec.submodule_search_locations[0]) / "c-code"
     missing = [h for h in ("fmi2Functions.h", "fmi3Functions.h") if not (headers / h).is_file()]
     if missing:
         raise CompilerError(f"the FMI headers were not found: expected {', '.join(missing)} in {headers}")

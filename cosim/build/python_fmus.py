@@ -22,7 +22,7 @@ import json
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,17 +30,21 @@ from lxml import etree
 
 import auv_model
 import controller
+import fmu_src
 from auv_model import parameter_table, settings_table
 from auv_model.current import current_table
 from controller import parameter_table as controller_table
+from controller.mission import mission_parameter_table
 from controller.reference import reference_table
 
-from . import interface
-from .adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, typed_value, variable_kind
+from fmu_src import interface
+from fmu_src.adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, typed_value, variable_kind
+
 from .native_layer import install_layer, unavailable_reason, warn_unavailable
 from .units import si_unit, unit_name
 
-HERE = Path(__file__).parent
+#: The folder of the slave scripts and of the runtime the FMUs bundle.
+HERE = Path(fmu_src.__file__).parent
 
 
 class BuildError(RuntimeError):
@@ -79,6 +83,7 @@ def _start_values(*tables) -> dict[str, object]:
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
 _CURRENT_PARAMS = tuple(r[0] for r in current_table())
+_MISSION_PARAMS = tuple(r[0] for r in mission_parameter_table()) + tuple(r[0] for r in parameter_table())
 
 ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
@@ -120,19 +125,28 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {name: _CURRENT_PARAMS for name in interface.CURRENT},
         HERE / "ocean_current_fmi3.py",
     ),
+    "WaypointReference": AdapterSpec(
+        "WaypointReference",
+        HERE / "waypoint_reference.py",
+        {name: () for name in interface.WAYPOINT_REFERENCE_OUTPUTS},
+        {name: _MISSION_PARAMS for name in interface.WAYPOINT_REFERENCE_OUTPUTS},
+        HERE / "waypoint_reference_fmi3.py",
+    ),
 }
 
 #: The FMUs of the spiral system, which :func:`build_all` builds.
 SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
 
 UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table(),
-                                                current_table()),
+                                                current_table(), mission_parameter_table()),
          "time": "s"}
-STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(), current_table())
+STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(), current_table(),
+                       mission_parameter_table())
+
 
 def base_unit_exponents(unit: str) -> dict[str, int]:
     """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
-    (parsed by :func:`fmu_src.units.si_unit`); a unit that is not a plain product of SI base
+    (parsed by :func:`cosim.build.units.si_unit`); a unit that is not a plain product of SI base
     units is a :class:`BuildError`."""
     parsed = si_unit(unit)
     if parsed is None or parsed.factor != 1.0:
@@ -243,13 +257,13 @@ def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object
 #: What the FMUs need of fmu_src: the same files in every FMU of either FMI version, so that
 #: the one interpreter all pythonfmu and pythonfmu3 FMUs of a process share imports an
 #: identical ``fmu_src`` whichever loads first.
-FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "slave.py", "slave3.py"})
+FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "mission_adapter.py", "slave.py", "slave3.py"})
 
 
 def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object] | None = None,
               *, fmi_version: int = 2, native_layer: bool = True) -> Path:
-    """Build one of the project's FMUs (``AUVPlant``, ``BacksteppingController``,
-    ``SpiralReference``, ``OceanCurrent``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
+    """Build one of the FMUs of :data:`ADAPTERS` (``AUVPlant``, ``BacksteppingController``,
+    ``SpiralReference``, ``OceanCurrent``, ``WaypointReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
     (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
     FMU with pythonfmu3.
 
@@ -258,7 +272,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
     and become the start values of its model description.
 
     ``native_layer`` (the default) replaces pythonfmu's binary by the project's native FMI
-    layer (:mod:`fmu_src.native_layer`), which runs the FMU in any host; ``False`` keeps
+    layer (:mod:`cosim.build.native_layer`), which runs the FMU in any host; ``False`` keeps
     pythonfmu's binary.
     """
     try:
@@ -279,7 +293,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
             dst = Path(tmp) / pkg.name
             shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
             staged.append(dst)
-        # of fmu_src, the FMU needs only the adapter runtime (not the build tooling)
+        # of fmu_src, the FMU needs only the adapter runtime (the script goes top level; no C sources)
         for extra in (Path(tmp) / "fmu_src").iterdir():
             if extra.name not in FMU_SRC_RUNTIME:
                 shutil.rmtree(extra) if extra.is_dir() else extra.unlink()
@@ -367,9 +381,10 @@ def _start_value(model_name: str, name: str, default: object, value: object) -> 
 
 
 def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | None = None,
-              *, fmi_version: int = 2, native_layer: bool = True) -> dict[str, Path]:
-    """Build the FMUs of the spiral system (:data:`SPIRAL_MODELS`: the plant, controller and
-    reference) of one FMI version; returns {model name: path}.
+              *, fmi_version: int = 2, native_layer: bool = True,
+              models: Sequence[str] = SPIRAL_MODELS) -> dict[str, Path]:
+    """Build the FMUs ``models`` (default: the plant, controller and reference of the spiral
+    system) of one FMI version; returns {model name: path}.
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
@@ -380,4 +395,4 @@ def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | 
             warn_unavailable(reason)
             native_layer = False
     return {name: build_fmu(name, out_dir, start_values.get(name), fmi_version=fmi_version, native_layer=native_layer)
-            for name in SPIRAL_MODELS}
+            for name in models}
