@@ -189,11 +189,11 @@ def test_a_wrong_surge_damping(fmus):
 @pytest.mark.slow
 def test_fifty_drawn_vehicles(fmus):
     """50 seeded draws, every damping coefficient +-30 % and every added mass +-20 % (the hull's
-    symmetry kept): the 95th percentile of the max error after 100 s <= 1 mm (measured 0.55 mm,
-    median 0.3 mm), the paper's law's median about 9 cm; the worst draw within 15 % of the
+    symmetry kept): the 95th percentile of the max error after 100 s <= 1 mm (measured 0.48 mm,
+    median 0.23 mm), the paper's law's median 9 cm; the worst draw within 15 % of the
     continuous-time loop. With the sway and heave added masses drawn apart the vehicle spins in
     roll (see drawn_plants), a disturbance that no integral removes: <= 3 cm at the 95th
-    percentile (measured 1.1 cm; median 3 mm)."""
+    percentile (measured 1.7 cm; median 3.6 mm)."""
     draws = drawn_plants(50, seed=0)
     new = [max_after(cosim(in_current(fmus, {}, {f"plant.{k}": v for k, v in d.items()}))) for d in draws]
     paper = [max_after(cosim(in_current(fmus, {}, {**{f"plant.{k}": v for k, v in d.items()}, **PAPER})))

@@ -477,11 +477,12 @@ def fly(rows, *, continuous=False, offset=(0.0, -3.0, 0.0), settings=SETTINGS):
 
 @pytest.mark.parametrize("continuous", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous):
-    """Measured: 1.70 cm (in the U-turns), 0.67 cm on the lines; the sampled loop at h = 0.05 s
-    and the continuous loop agree to 0.01 mm."""
+    """Measured: 1.67 cm (in the U-turns), 0.71 cm on the lines (the default controller; the
+    paper's law 1.70 and 0.67 cm); the sampled loop at h = 0.05 s and the continuous loop agree
+    to 0.01 mm."""
     worst, legs, turns = fly(SURVEY, continuous=continuous)
     assert worst <= 0.03 and legs <= 0.01
-    assert worst == pytest.approx(0.0170, abs=0.0005) and legs == pytest.approx(0.0067, abs=0.0005)
+    assert worst == pytest.approx(0.0167, abs=0.0005) and legs == pytest.approx(0.0071, abs=0.0005)
     assert turns == worst
 
 
@@ -489,7 +490,7 @@ def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous):
 def test_the_transect_is_flown_within_1_cm(continuous):
     worst, legs, turns = fly(TRANSECT, continuous=continuous)
     assert worst <= 0.01 and legs <= 0.01
-    assert worst == pytest.approx(0.0035, abs=0.0005) and legs == pytest.approx(0.0019, abs=0.0005)
+    assert worst == pytest.approx(0.0033, abs=0.0005) and legs == pytest.approx(0.0020, abs=0.0005)
 
 
 def test_a_slower_u_turn_brings_the_survey_within_1_cm_everywhere():

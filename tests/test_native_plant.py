@@ -654,4 +654,4 @@ def test_replaces_the_python_plant_in_the_spiral_system(tmp_path):
     rows, difference, final_error = map(float, lines[0].split()[1:])
     assert rows == round(STOP_TIME / STEP) + 1
     assert difference <= 1e-9
-    assert final_error == pytest.approx(4.0e-6, rel=0.05)  # compensated sampled-data bias at h = 0.05 s
+    assert final_error == pytest.approx(2.59e-6, rel=0.05)  # compensated, h = 0.05 s, the default controller

@@ -213,8 +213,8 @@ def test_spiral_ssp_in_libcosim_agrees_with_the_jacobi_master_at_every_point(lib
     # both are Jacobi: the Gauss-Seidel trajectory is 0.09 mm away, far beyond the tolerance
     assert max_difference(project_runs["gauss_seidel_python"], ours, POSITION) > 1e-5
     assert final_error(lc) == pytest.approx(final_error(ours), abs=POSITION_TOL)
-    # the controller detects the step of input delay and compensates it: 9.3e-5 m at h = 0.05 s
-    assert final_error(lc) == pytest.approx(9.26e-5, rel=0.02)
+    # the controller detects the step of input delay and compensates it: 2.6e-6 m at h = 0.05 s (the paper's law 9.3e-5 m)
+    assert final_error(lc) == pytest.approx(2.62e-6, rel=0.02)  # Jacobi, the default controller
 
 
 def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_python, project_runs):
@@ -260,7 +260,7 @@ def test_gauss_seidel_master_with_the_native_plant_equals_the_pythonfmu_plant(na
     assert len(native) == len(python) == ROWS
     for name in PLANT_OUTPUTS + CONTROLLER_TAU:
         np.testing.assert_allclose(native[name], python[name], rtol=0, atol=1e-9, err_msg=name)
-    assert final_error(native) == pytest.approx(4.0e-6, rel=0.05)  # compensated sampled-data bias, h = 0.05 s
+    assert final_error(native) == pytest.approx(2.59e-6, rel=0.05)  # compensated sampled-data bias, h = 0.05 s
 
 
 def test_native_plant_alone_matches_the_pythonfmu_plant_under_the_same_tau(native_plant, project_runs):
@@ -296,7 +296,7 @@ def test_run_with_the_native_plant_gives_the_pythonfmu_plants_final_error(spiral
     assert "6000 steps of 0.05 s (gauss-seidel)" in out
     python, native = (json.loads((tmp_path / p / "summary.json").read_text()) for p in ("python", "native"))
     assert native["final_error_m"] == pytest.approx(python["final_error_m"], abs=1e-6)
-    assert native["final_error_m"] == pytest.approx(4.0e-6, rel=0.05)
+    assert native["final_error_m"] == pytest.approx(2.59e-6, rel=0.05)
     rows = {p: read_csv(tmp_path / p / "results.csv", PLANT_OUTPUTS) for p in ("python", "native")}
     assert len(rows["native"]) == ROWS
     assert max_difference(rows["native"], rows["python"], PLANT_OUTPUTS) <= 1e-9

@@ -183,7 +183,11 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
     variable's attributes on its type element (``<Real>``); FMI 3.0 refers to them by value
     reference and keeps everything on the variable element (``<Float64>``).
     """
-    starts = {**STARTS, **(start_values or {})}
+    # the model's own tables where it has them: two FMUs may have parameters of one name (the
+    # current's and the mission's speed) with other defaults
+    table = interface.PARAMETER_TABLES.get(spec.model_name)
+    units = UNITS if table is None else {**interface.UNITS, **_units_of_tables(table), "time": "s"}
+    starts = {**(STARTS if table is None else _start_values(table)), **(start_values or {})}
     root = etree.fromstring(xml)
     fmi3 = root.get("fmiVersion", "").startswith("3.")
     variables = [v for v in root.find("ModelVariables") if isinstance(v.tag, str)]  # not comments
@@ -200,9 +204,9 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
     for v in variables:
         name = v.get("name")
         typed = typed_of[name]
-        if typed.tag == real_tag and UNITS.get(name):
-            typed.set("unit", unit_name(UNITS[name]))
-            used_units.add(unit_name(UNITS[name]))
+        if typed.tag == real_tag and units.get(name):
+            typed.set("unit", unit_name(units[name]))
+            used_units.add(unit_name(units[name]))
         if name in starts and v.get("causality") == "parameter":
             _set_start(typed, starts[name], fmi3)
 
