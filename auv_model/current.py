@@ -28,10 +28,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from . import tables
+from .tables import parameter
 from .errors import ParameterError
 
 Vector3 = tuple[float, float, float]
@@ -52,26 +53,22 @@ MAX_SEED = 2**31 - 1
 KNOT_WINDOW = 64
 
 
-def _c(default: Any, unit: str, description: str) -> Any:
-    return field(default=default, metadata={"unit": unit, "description": description})
-
-
 @dataclass(frozen=True)
 class CurrentParameters:
     """The ocean current's parameters (SI units; defaults: still water)."""
 
-    speed: float = _c(0.0, "m/s", "horizontal current speed (mean of the Gauss-Markov part)")
-    direction: float = _c(0.0, "rad", "direction the current flows toward at t = 0, from north toward east")
-    vertical: float = _c(0.0, "m/s", "vertical current velocity (NED: positive down)")
-    rotation_period: float = _c(
+    speed: float = parameter(0.0, "m/s", "horizontal current speed (mean of the Gauss-Markov part)")
+    direction: float = parameter(0.0, "rad", "direction the current flows toward at t = 0, from north toward east")
+    vertical: float = parameter(0.0, "m/s", "vertical current velocity (NED: positive down)")
+    rotation_period: float = parameter(
         0.0, "s", "time for the direction to turn once (0: fixed; > 0 from north toward east, < 0 the other way)")
-    speed_sigma: float = _c(0.0, "m/s", "standard deviation of the Gauss-Markov part of the speed")
-    direction_sigma: float = _c(0.0, "rad", "standard deviation of the Gauss-Markov part of the direction")
-    time_constant: float = _c(300.0, "s", "correlation time T of the Gauss-Markov parts")
-    knot_interval: float = _c(
+    speed_sigma: float = parameter(0.0, "m/s", "standard deviation of the Gauss-Markov part of the speed")
+    direction_sigma: float = parameter(0.0, "rad", "standard deviation of the Gauss-Markov part of the direction")
+    time_constant: float = parameter(300.0, "s", "correlation time T of the Gauss-Markov parts")
+    knot_interval: float = parameter(
         0.0, "s", "spacing of the knots the Gauss-Markov parts are drawn on (0: time_constant / 30; "
         "at most time_constant / 10)")
-    seed: int = _c(0, "", "seed of the Gauss-Markov parts' generator (0 to 2147483647)")
+    seed: int = parameter(0, "", "seed of the Gauss-Markov parts' generator (0 to 2147483647)")
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

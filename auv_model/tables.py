@@ -25,6 +25,15 @@ def parameter_field(default: Any, unit: str, description: str, name: str | None 
     return dataclasses.field(default=default, metadata=metadata)
 
 
+def parameter(default: Any, unit: str, description: str, name: str | None = None) -> Any:
+    """A dataclass field of a parameter table: its default, SI unit, description and, where it
+    differs from the field's name, its FMU name."""
+    metadata = {"unit": unit, "description": description}
+    if name:
+        metadata["name"] = name
+    return dataclasses.field(default=default, metadata=metadata)
+
+
 def fmu_name(f: dataclasses.Field) -> str:
     return f.metadata.get("name", f.name)
 
