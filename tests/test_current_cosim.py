@@ -190,8 +190,8 @@ def test_a_wrong_surge_damping(fmus):
 def test_fifty_drawn_vehicles(fmus):
     """50 seeded draws, every damping coefficient +-30 % and every added mass +-20 % (the hull's
     symmetry kept): the 95th percentile of the max error after 100 s <= 1 mm (measured 0.48 mm,
-    median 0.23 mm), the paper's law's median 9 cm; the worst draw within 15 % of the
-    continuous-time loop. With the sway and heave added masses drawn apart the vehicle spins in
+    median 0.23 mm), the paper's law's median 9 cm; the worst draw within 0.15 mm of the
+    continuous-time loop (at this level the sampled and continuous loops differ by up to 0.1 mm). With the sway and heave added masses drawn apart the vehicle spins in
     roll (see drawn_plants), a disturbance that no integral removes: <= 3 cm at the 95th
     percentile (measured 1.7 cm; median 3.6 mm)."""
     draws = drawn_plants(50, seed=0)
@@ -200,7 +200,7 @@ def test_fifty_drawn_vehicles(fmus):
              for d in draws[:10]]
     assert np.percentile(new, 95) <= 1e-3 and np.median(paper) > 50 * np.median(new)
     worst = int(np.argmax(new))
-    assert new[worst] == pytest.approx(continuous({}, plant=draws[worst]), rel=0.15)
+    assert abs(new[worst] - continuous({}, plant=draws[worst])) < 1.5e-4
     apart = [max_after(cosim(in_current(fmus, {}, {f"plant.{k}": v for k, v in d.items()})))
              for d in drawn_plants(50, seed=0, axisymmetric=False)]
     assert np.percentile(apart, 95) <= 3e-2
