@@ -158,7 +158,7 @@ def test_a_broken_runtime_fails_instead_of_skipping():
 def test_the_set_up_step_reports_a_machine_that_is_set_up():
     """``--check``: the test changes nothing, also on a machine that is not set up."""
     proc = subprocess.run([str(REPO / ".ci" / "setup"), "--check"], capture_output=True,
-                          text=True, timeout=900)
+                          text=True, timeout=900, env=dict(os.environ, PYTHON=sys.executable))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("auv-cosim test set-up:") and lines[0].endswith("(checking only)")
