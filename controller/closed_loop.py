@@ -41,7 +41,7 @@ class LoopRecord:
     ``filters``: n x 5. ``completed`` is False when the run stopped early on an error
     (``error`` holds the message); the rows up to the failure are kept. ``nu_r``: the
     water-relative velocity the controller was given (n x 3), ``v_c``: the current (n x 3),
-    ``integrals``: the controller's chi (n x 3, zeros without integral action).
+    ``v_c_dot``: its rate (n x 3), ``integrals``: the controller's chi (n x 3, zeros without integral action).
     """
 
     time: np.ndarray
@@ -58,6 +58,7 @@ class LoopRecord:
     nu_r: np.ndarray | None = None
     v_c: np.ndarray | None = None
     integrals: np.ndarray | None = None
+    v_c_dot: np.ndarray | None = None
 
     @property
     def position_error(self) -> np.ndarray:
@@ -142,10 +143,11 @@ class _Rows:
         self.diag = np.empty((n, len(DIAGNOSTICS)))
         self.nu_r = np.empty((n, 3))
         self.v_c = np.empty((n, 3))
+        self.v_c_dot = np.empty((n, 3))
         self.chi = np.empty((n, 3))
         self.n = 0
 
-    def add(self, t, x, ref, out, nu_r, v_c, chi) -> None:
+    def add(self, t, x, ref, out, nu_r, water, chi) -> None:
         i = self.n
         self.time[i] = t
         self.state[i] = x[:17]
@@ -153,7 +155,9 @@ class _Rows:
         self.tau[i] = out.tau
         self.diag[i] = (out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e, *out.v_c_hat)
         self.nu_r[i] = nu_r
+        v_c, v_c_dot = water
         self.v_c[i] = ZERO3 if v_c is None else v_c
+        self.v_c_dot[i] = ZERO3 if v_c_dot is None else v_c_dot
         self.chi[i] = ZERO3 if chi is None else chi
         self.n += 1
 
@@ -164,6 +168,7 @@ class _Rows:
             self.time[:n].copy(), s[:, :6].copy(), s[:, 6:12].copy(), self.ref[:n, :3].copy(),
             self.ref[:n, 3:6].copy(), self.ref[:n, 6:9].copy(), self.tau[:n].copy(), self.diag[:n].copy(),
             s[:, 12:17].copy(), completed, error, self.nu_r[:n].copy(), self.v_c[:n].copy(), self.chi[:n].copy(),
+            self.v_c_dot[:n].copy(),
         )
 
 
@@ -184,8 +189,8 @@ def simulate_continuous(
         error, ts, xs = str(exc), t_eval[:1], x0[None, :]
     rows = _Rows(len(ts))
     for t, x in zip(ts, xs):
-        ref, out, (v_c, _), nu_r = loop.control(t, x)
-        rows.add(t, x, ref, out, nu_r, v_c, None if loop.integrals is None else x[loop.integrals])
+        ref, out, water, nu_r = loop.control(t, x)
+        rows.add(t, x, ref, out, nu_r, water, None if loop.integrals is None else x[loop.integrals])
     return rows.record(error is None, error)
 
 
@@ -230,7 +235,7 @@ def simulate_sampled(
             return rows.record(False, f"t = {t:.9g} s: {exc}")
         z, out = given[:2]
         v_c, a_c = loop.water(t)
-        rows.add(t, xp + list(z), ref, out, nu_r, v_c, ctrl.chi)
+        rows.add(t, xp + list(z), ref, out, nu_r, (v_c, a_c), ctrl.chi)
         if k == n:
             break
         tau = out.tau

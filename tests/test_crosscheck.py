@@ -16,7 +16,7 @@ from cosim.spiral.crosscheck import MAX_CSV_BYTES, CrossCheckSettings, check_cro
 from cosim.engine.results import read_csv, write_csv
 from fmu_src import interface as io
 
-MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
+MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference", "OceanCurrent")
 VERSIONS = (2, 3)
 
 

@@ -45,7 +45,7 @@ from cosim.interop.runners import run_ecos, run_libcosim
 from cosim.engine.results import read_csv
 from cosim.spiral.scenario import spiral_system
 from cosim.ssp.archive import write_ssp
-from fmu_src.interface import ETA, NU, TAU
+from fmu_src.interface import ETA, NU, TAU, V_C
 from cosim.build.native_plant import build_native_plant, native_compiler_available
 
 STEP = 0.05
@@ -58,6 +58,7 @@ PLANT_INPUTS = tuple(f"plant.{n}" for n in TAU)
 CONTROLLER_TAU = tuple(f"controller.{n}" for n in TAU)
 P_D = ("reference.p_d.x", "reference.p_d.y", "reference.p_d.z")
 RECORD = PLANT_OUTPUTS + PLANT_INPUTS + CONTROLLER_TAU + P_D
+CURRENT = tuple(f"plant.{n}" for n in V_C)
 #: The agreement the issue asks for, in position (m).
 POSITION_TOL = 1e-6
 #: Standalone AUVPlantC against AUVPlant under the same tau(t), in position (m).
@@ -115,6 +116,17 @@ def native_ssp(fmu_dir, native_plant, tmp_path_factory) -> Path:
     return write_ssp(system, tmp_path_factory.mktemp("native-ssp") / "spiral_native.ssp")
 
 
+#: The run in a current that every master runs from the same file: 0.5 m/s toward the east.
+IN_CURRENT = {"current.speed": 0.5, "current.direction": 1.5707963267948966}
+
+
+@pytest.fixture(scope="module")
+def current_ssp(fmu_dir, tmp_path_factory) -> Path:
+    """The spiral system in a current of 0.5 m/s toward the east, packed like spiral.ssp."""
+    system = spiral_system(fmu_dir).with_parameters(IN_CURRENT)
+    return write_ssp(system, tmp_path_factory.mktemp("current-ssp") / "spiral_current.ssp")
+
+
 #: The project's side, in a process of its own: the master on each SSP file with both
 #: algorithms, then each plant FMU alone under the tau that the Gauss-Seidel run with the
 #: pythonfmu plant gave it (row k of controller.tau is the plant's input over [t_k, t_k+1]).
@@ -156,11 +168,13 @@ PROJECT_RUNS = textwrap.dedent("""
 
 @pytest.fixture(scope="module")
 def project_runs(request, fmu_dir, spiral_ssp, tmp_path_factory) -> dict[str, np.ndarray]:
-    """``{jacobi,gauss_seidel}_{python,native}``: master results; ``standalone_{python,native}``:
+    """``{jacobi,gauss_seidel}_{python,current,native}``: master results (``current``: the
+    pythonfmu plant in :data:`IN_CURRENT`); ``standalone_{python,current,native}``:
     (ROWS, 12) plant states; ``tau``: the (STEPS, 3) inputs of the standalone runs. The
     ``native`` ones only where AUVPlantC.fmu can be built (its tests need ``native_plant``)."""
     out = tmp_path_factory.mktemp("project-runs") / "runs.npz"
-    args = [STEP, STOP, out, "python", spiral_ssp, fmu_dir / "AUVPlant.fmu"]
+    args = [STEP, STOP, out, "python", spiral_ssp, fmu_dir / "AUVPlant.fmu",
+            "current", request.getfixturevalue("current_ssp"), fmu_dir / "AUVPlant.fmu"]
     if native_compiler_available():
         args += ["native", request.getfixturevalue("native_ssp"), request.getfixturevalue("native_plant")]
     proc = subprocess.run([sys.executable, "-c", PROJECT_RUNS, *map(str, args)], capture_output=True,
@@ -180,6 +194,16 @@ def ecos_python(ecos_runtime, spiral_ssp):
     # ecos applies the ParameterSet named at initialization: run_ecos passes the SSD's only
     # one, "initialValues"; run_ecos's check that every binding was applied guards that
     return run_ecos(spiral_ssp, STEP, STOP, RECORD)
+
+
+@pytest.fixture(scope="module")
+def libcosim_current(libcosim_runtime, current_ssp):
+    return run_libcosim(current_ssp, STEP, STOP, RECORD + CURRENT)
+
+
+@pytest.fixture(scope="module")
+def ecos_current(ecos_runtime, current_ssp):
+    return run_ecos(current_ssp, STEP, STOP, RECORD + CURRENT)
 
 
 @pytest.fixture(scope="module")
@@ -234,6 +258,22 @@ def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_py
     # output read before the inputs changed)
     assert np.abs(ec["controller.tau.X"] - ec["plant.tau.X"]).max() > 1e-3
     assert final_error(ec) == pytest.approx(final_error(ours), abs=POSITION_TOL)
+
+
+@pytest.mark.parametrize("tool", ["libcosim", "ecos"])
+def test_the_same_file_in_a_current_runs_in_both_tools_as_in_the_jacobi_master(tool, request, project_runs):
+    """The system in 0.5 m/s toward the east, from one SSP file: the current component's
+    bindings reach the tool's OceanCurrent, the plant receives the current (its v_c inputs),
+    and the track is the project's Jacobi master's at every point; the default controller
+    holds it within 5 mm after 100 s where the paper's law is a metre off."""
+    result, ours = request.getfixturevalue(f"{tool}_current"), project_runs["jacobi_current"]
+    assert_every_point_agrees(result, ours, f"{tool} in a current")
+    np.testing.assert_allclose(result["plant.v_c.y"], 0.5, rtol=0, atol=1e-15)
+    assert np.abs(result["plant.v_c.x"]).max() < 1e-15
+    e = np.sqrt(sum((result[p] - result[d]) ** 2 for p, d in zip(POSITION, P_D)))
+    late = e[np.arange(ROWS) * STEP >= 100.0].max()
+    assert 1e-3 < late < 5e-3  # measured 4.3 mm, the Gauss-Seidel master's too
+    assert final_error(result) == pytest.approx(final_error(ours), abs=POSITION_TOL)
 
 
 # ---------------------------------------------------------------------- the native C plant in the loop

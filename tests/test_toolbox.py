@@ -34,14 +34,14 @@ def test_the_parallel_container_is_the_jacobi_master_to_the_last_bit(spiral_ssp)
     assert set(container.dtype.names) == set(master.result.dtype.names)  # every output of every component
     differ = [n for n in container.dtype.names if not np.array_equal(container[n], master.result[n])]
     assert differ == []
-    assert 1e-5 < error_norm(container)[-1] < 1e-3  # it did track: about 9.3e-5 m at h = 0.05 s
+    assert 1e-6 < error_norm(container)[-1] < 1e-5  # it did track: about 2.7e-6 m at h = 0.05 s
 
 
 @pytest.mark.parametrize("order, shifted", [
-    (("plant", "reference", "controller"), False),
-    (("controller", "plant", "reference"), False),
-    (("reference", "controller", "plant"), True),
-    (("plant", "controller", "reference"), True),
+    (("current", "plant", "reference", "controller"), False),
+    (("controller", "plant", "current", "reference"), False),
+    (("reference", "controller", "current", "plant"), True),
+    (("current", "plant", "controller", "reference"), True),
 ])
 def test_the_sequential_container_shifts_the_track_when_the_controller_sits_between(spiral_ssp, order, shifted):
     result = run_toolbox(spiral_ssp, H, 150.0, ["plant.eta.x", "plant.eta.y", "plant.eta.z", "reference.p_d.x",
@@ -51,7 +51,7 @@ def test_the_sequential_container_shifts_the_track_when_the_controller_sits_betw
     if shifted:
         assert late == pytest.approx(Spiral().speed * H, rel=0.01)  # 5.0e-2 m: one step of the path
     else:
-        assert late < 1.2e-4  # Jacobi-like: about 9.4e-5 m
+        assert late < 1e-5  # Jacobi-like: about 2.7e-6 m
 
 
 def test_a_description_must_order_every_component_once(spiral_ssp):

@@ -135,7 +135,7 @@ ADAPTERS: dict[str, AdapterSpec] = {
 }
 
 #: The FMUs of the spiral system, which :func:`build_all` builds.
-SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
+SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference", "OceanCurrent")
 
 UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table(),
                                                 current_table(), mission_parameter_table()),

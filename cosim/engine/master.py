@@ -3,7 +3,9 @@
 Time is an integer tick count, t_k = t0 + k h. ``gauss-seidel`` (the default) reads the outputs
 that depend on no input, then sets and reads the feedthrough components in dependency order,
 then steps every FMU; ``jacobi`` reads every output, sets every input, then steps (as libcosim
-and ecos do). Initialization runs the Gauss-Seidel exchange. An FMU error stops the run with a
+and ecos do). Initialization runs the Gauss-Seidel exchange until the outputs stop changing (an
+output's initial value may depend on an input that the exchange sets after reading it: the
+plant's nu_r on the current's v_c, see :meth:`Master._initial_exchange`). An FMU error stops the run with a
 :class:`SimulationError` that keeps the rows recorded; instances are always freed.
 """
 
@@ -283,6 +285,23 @@ class Master:
                 gather(node)
                 node.inst.set(node.inputs)
 
+    def _initial_exchange(self, nodes: Sequence[_Node]) -> None:
+        """The Gauss-Seidel exchange in initialization mode, repeated until no output changes.
+
+        The order of the exchange is that of the communication points, where an output without
+        feedthrough depends on no input. In initialization mode such an output may still depend
+        on inputs (its InitialUnknown dependencies: the plant's nu_r on the current it is in), and
+        the exchange sets those inputs after it has read the output; a second pass reads it
+        anew. A chain of such dependencies through ``n`` components settles within ``n + 1``
+        passes; more than that is a loop the system does not resolve, and the last values stand.
+        """
+        self._propagate(nodes)
+        for _ in range(len(nodes)):
+            before = [node.outputs.values.copy() for node in nodes]
+            self._propagate(nodes)
+            if all(np.array_equal(b, node.outputs.values) for b, node in zip(before, nodes)):
+                return
+
     # -- run --------------------------------------------------------------------------
 
     def run(self) -> RunResult:
@@ -304,7 +323,7 @@ class Master:
                 node.inst.setup_experiment(self.t0, s.stop_time)
             for node in nodes:
                 node.inst.enter_initialization_mode()
-            self._propagate(nodes)
+            self._initial_exchange(nodes)
             for node in nodes:
                 node.inst.exit_initialization_mode()
 

@@ -1,7 +1,8 @@
 """The continuous-time run (``auv-cosim reference``): the spiral scenario as one closed loop, no FMUs.
 
-Plant, controller and reference are the pure objects the FMUs adapt, built from the same
-parameter names (``plant.m``, ``controller.K.x``, ``reference.radius``, ...), integrated
+Plant, controller, reference and ocean current are the pure objects the FMUs adapt, built from
+the same parameter names (``plant.m``, ``controller.K.x``, ``reference.radius``,
+``current.speed``, ...), integrated
 together by scipy ``solve_ivp`` (RK45, rtol 1e-8, atol 1e-9, max_step 0.05 s): the yardstick
 of the co-simulation. The result has the same columns as a co-simulation of the spiral system.
 """
@@ -13,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from auv_model import AUVModel, PlantSettings, VehicleParameters, parameter_table, settings_table
+from auv_model import AUVModel, CurrentParameters, OceanCurrent, PlantSettings, VehicleParameters, parameter_table, settings_table
 from auv_model.tables import from_values
 from controller import (
     DIAGNOSTICS, BacksteppingController, ClosedLoop, ControllerParameters, LoopRecord, Spiral, check_feasible,
@@ -49,7 +50,9 @@ def build_loop(bindings: Mapping[str, ParameterValue]) -> tuple[ClosedLoop, list
     gains = from_values(ControllerParameters, {k: v for k, v in ctrl.items() if k not in vehicle_names})
     model = VehicleParameters(**{k: v for k, v in ctrl.items() if k in vehicle_names})
     spiral = from_values(Spiral, per["reference"])
-    loop = ClosedLoop(AUVModel(vehicle, five_dof=settings.five_dof), BacksteppingController(gains, model), spiral)
+    current = OceanCurrent(from_values(CurrentParameters, per["current"]))
+    loop = ClosedLoop(AUVModel(vehicle, five_dof=settings.five_dof), BacksteppingController(gains, model), spiral,
+                      current)
     return loop, eta0, nu0
 
 
@@ -60,6 +63,8 @@ def record_to_result(record: LoopRecord) -> np.ndarray:
         columns[f"plant.{n}"] = record.eta[:, i]
     for i, n in enumerate(interface.NU):
         columns[f"plant.{n}"] = record.nu[:, i]
+    for i, n in enumerate(interface.NU_R):
+        columns[f"plant.{n}"] = record.nu_r[:, i]
     for i, n in enumerate(interface.TAU):
         columns[f"controller.{n}"] = record.tau[:, i]
     for i, n in enumerate(DIAGNOSTICS):
@@ -67,6 +72,9 @@ def record_to_result(record: LoopRecord) -> np.ndarray:
     for group, data in ((interface.P_D, record.p_d), (interface.P_D_DOT, record.p_d_dot), (interface.P_D_DDOT, record.p_d_ddot)):
         for i, n in enumerate(group):
             columns[f"reference.{n}"] = data[:, i]
+    for group, data in ((interface.V_C, record.v_c), (interface.V_C_DOT, record.v_c_dot)):
+        for i, n in enumerate(group):
+            columns[f"current.{n}"] = data[:, i]
     return from_arrays(record.time, columns)
 
 

@@ -1,10 +1,12 @@
-"""The spiral scenario (``docs/control.md``, "The nominal scenario") as a system of three FMUs.
+"""The spiral scenario (``docs/control.md``, "The nominal scenario") as a system of four FMUs.
 
-Components ``plant`` (AUVPlant), ``controller`` (BacksteppingController) and ``reference``
-(SpiralReference), wired by name: every plant output and every reference output drives the
-controller input of the same name, and the controller's tau drives the plant. The scenario's
-initial state p(0) = p_d(0) + [-3, -3, 2] m is bound as plant parameters; everything else
-keeps the FMUs' defaults, which come from the parameter tables of the pure packages.
+Components ``plant`` (AUVPlant), ``controller`` (BacksteppingController), ``reference``
+(SpiralReference) and ``current`` (OceanCurrent), wired by name: every plant output and every
+reference output drives the controller input of the same name, the controller's tau drives the
+plant, and the current's v_c.* and v_c_dot.* drive the plant's. The scenario's initial state
+p(0) = p_d(0) + [-3, -3, 2] m is bound as plant parameters; everything else keeps the FMUs'
+defaults, which come from the parameter tables of the pure packages (the current's: still
+water, so that ``--param current.speed=0.5`` is what puts the vehicle in a current).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from fmu_src import interface
 from cosim.engine.system import Component, Connection, System
 
 #: Model identifier of each component's FMU.
-FMU_NAMES = {"plant": "AUVPlant", "controller": "BacksteppingController", "reference": "SpiralReference"}
+FMU_NAMES = {"plant": "AUVPlant", "controller": "BacksteppingController", "reference": "SpiralReference",
+             "current": "OceanCurrent"}
 
 #: The nominal scenario's bindings (``component.variable``: value).
 NOMINAL_BINDINGS: dict[str, float] = {
@@ -44,6 +47,7 @@ def spiral_connections() -> tuple[Connection, ...]:
         tuple(Connection("plant", n, "controller", n) for n in interface.PLANT_OUTPUTS)
         + tuple(Connection("reference", n, "controller", n) for n in interface.REFERENCE_OUTPUTS)
         + tuple(Connection("controller", n, "plant", n) for n in interface.TAU)
+        + tuple(Connection("current", n, "plant", n) for n in interface.CURRENT)
     )
 
 
