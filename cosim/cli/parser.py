@@ -137,9 +137,54 @@ def _add_sweep_and_study(sub) -> None:
                    help="coupling scales (default 0,0.5,1,1.5,2,2.5,3; 0 is always added)")
     add_step(i)
     add_stop_time(i)
+    add_controllers(i)
     _study_options(i, algorithm=False)
     _add_montecarlo(studies)
     _add_step_study(studies)
+    _add_current_study(studies)
+
+
+def add_controllers(p: argparse.ArgumentParser) -> None:
+    """``--controllers``: the controller settings a study runs each case with."""
+    from cosim.studies.controllers import DEFAULT_CONTROLLERS, SETTINGS
+
+    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), metavar="NAME,...",
+                   help="controller settings to run every case with, side by side (default "
+                        f"{','.join(DEFAULT_CONTROLLERS)}): "
+                        + "; ".join(f"{s.name}: {s.description}" for s in SETTINGS.values()))
+
+
+def _add_current_study(studies) -> None:
+    from cosim.studies.current import DEFAULT_DIRECTIONS_DEG, DEFAULT_SPEEDS, GaussMarkov
+
+    gm = GaussMarkov()
+    c = studies.add_parser(
+        "current",
+        help="tracking error against the ocean current's speed and direction, for each controller setting",
+        description="Runs the system in a current of each speed flowing toward each direction (and, with --seeds, "
+                    "in a Gauss-Markov current of that mean speed for each seed), once with each controller "
+                    "setting; writes OUT/current.csv, OUT/current.png (the max error after 100 s against the "
+                    "speed) and the usual sweep files.",
+    )
+    c.add_argument("--speeds", default=",".join(f"{v:g}" for v in DEFAULT_SPEEDS), metavar="V1,V2,...",
+                   help=f"current speeds in m/s (default {','.join(f'{v:g}' for v in DEFAULT_SPEEDS)})")
+    c.add_argument("--directions", default=",".join(f"{v:g}" for v in DEFAULT_DIRECTIONS_DEG), metavar="D1,D2,...",
+                   help="directions the current flows toward, in degrees from north toward east (default "
+                        f"{','.join(f'{v:g}' for v in DEFAULT_DIRECTIONS_DEG)})")
+    c.add_argument("--seeds", type=int, default=gm.seeds, metavar="N",
+                   help="also run each speed and direction as a Gauss-Markov current with seeds 1 to N (default 0)")
+    c.add_argument("--speed-sigma", type=float, default=gm.speed_sigma, metavar="M/S",
+                   help=f"standard deviation of the Gauss-Markov speed (default {gm.speed_sigma:g} m/s)")
+    c.add_argument("--direction-sigma", type=float, default=gm.direction_sigma_deg, metavar="DEGREES",
+                   help=f"standard deviation of the Gauss-Markov direction (default {gm.direction_sigma_deg:g} deg)")
+    c.add_argument("--time-constant", type=float, default=gm.time_constant, metavar="SECONDS",
+                   help=f"correlation time of the Gauss-Markov parts (default {gm.time_constant:g} s)")
+    c.add_argument("--reference", action="store_true",
+                   help="also run every case as the continuous-time loop (the yardstick; slower)")
+    add_controllers(c)
+    add_step(c)
+    add_stop_time(c)
+    _study_options(c)
 
 
 def _study_options(p: argparse.ArgumentParser, algorithm: bool = True) -> None:
@@ -184,6 +229,17 @@ def _add_montecarlo(studies) -> None:
                    help="start heading uniform within +- this of the nominal, in degrees (default 10)")
     m.add_argument("--parameter-spread", type=float, default=0.1, metavar="FRACTION",
                    help="relative half-width of each plant parameter's uniform factor (default 0.1: +-10 %%)")
+    m.add_argument("--damping-spread", type=float, default=None, metavar="FRACTION",
+                   help="relative half-width for the damping coefficients alone (default: --parameter-spread)")
+    m.add_argument("--added-mass-spread", type=float, default=None, metavar="FRACTION",
+                   help="relative half-width for the added masses alone (default: --parameter-spread)")
+    m.add_argument("--hull", choices=("symmetric", "independent"), default="symmetric",
+                   help="symmetric (default): the hull is a body of revolution, so the sway and heave added masses "
+                        "(Y_vdot, Z_wdot), the pitch and yaw added inertias (M_qdot, N_rdot) and the pitch and yaw "
+                        "inertias (I_y, I_z) are drawn as pairs with one factor each; independent: every parameter "
+                        "has its own factor (a hull without that symmetry: m22 != m33 puts a Munk moment on the "
+                        "undamped roll)")
+    add_controllers(m)
     add_step(m)
     add_stop_time(m)
     _study_options(m)

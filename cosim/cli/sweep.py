@@ -16,6 +16,7 @@ from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.spiral.scenario import run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, check_steps, define_cases, kind_of
+from cosim.studies.controllers import parse_controllers
 from cosim.studies.report import parameter_units, preload_figures, summary_table, sweep_figures
 
 # deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
@@ -95,21 +96,41 @@ def _study_done(study) -> int:
 def cmd_montecarlo(args) -> int:
     from cosim.studies.montecarlo import Uncertainty, run_montecarlo
 
-    uncertainty = Uncertainty(args.position_spread, args.heading_spread, args.parameter_spread)
+    uncertainty = Uncertainty(args.position_spread, args.heading_spread, args.parameter_spread,
+                              damping_spread=args.damping_spread, added_mass_spread=args.added_mass_spread,
+                              symmetric_hull=args.hull == "symmetric")
     study = run_montecarlo(system_file(args.system)[0], args.out, samples=args.samples, seed=args.seed,
                            uncertainty=uncertainty, step=args.step, stop_time=args.stop_time,
-                           algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
+                           algorithm=args.algorithm, controllers=parse_controllers(args.controllers),
+                           workers=args.workers, scheduler=args.scheduler,
                            executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
+    return _study_done(study)
+
+
+def _numbers(text: str, option: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise CosimError(f"{option} {text!r}: expected comma-separated numbers") from None
+
+
+def cmd_current_study(args) -> int:
+    from cosim.studies.current import GaussMarkov, run_current_study
+
+    gauss_markov = GaussMarkov(args.seeds, args.speed_sigma, args.direction_sigma, args.time_constant)
+    study = run_current_study(system_file(args.system)[0], args.out, speeds=_numbers(args.speeds, "--speeds"),
+                              directions_deg=_numbers(args.directions, "--directions"), gauss_markov=gauss_markov,
+                              controllers=parse_controllers(args.controllers), reference=args.reference,
+                              step=args.step, stop_time=args.stop_time, algorithm=args.algorithm,
+                              workers=args.workers, scheduler=args.scheduler, executor=args.executor,
+                              progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 
 def cmd_step_study(args) -> int:
     from cosim.studies.steps import run_step_study
 
-    try:
-        steps = [float(v) for v in args.steps.split(",") if v.strip()]
-    except ValueError:
-        raise CosimError(f"--steps {args.steps!r}: expected comma-separated numbers") from None
+    steps = _numbers(args.steps, "--steps")
     study = run_step_study(system_file(args.system)[0], args.out, steps=steps, stop_time=args.stop_time,
                            algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
                            executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
@@ -118,16 +139,21 @@ def cmd_step_study(args) -> int:
 
 def cmd_study(args) -> int:
     _check_cluster_options(args)
+    if hasattr(args, "controllers"):
+        parse_controllers(args.controllers)  # a bad name leaves no folder behind
     check_output_dir(args.out)
     if args.study == "montecarlo":
         return cmd_montecarlo(args)
     if args.study == "sampling":
         return cmd_step_study(args)
+    if args.study == "current":
+        return cmd_current_study(args)
     from cosim.studies.insensitivity import run_insensitivity
 
-    scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})
+    scales = sorted({0.0, *_numbers(args.scales, "--scales")})
     study = run_insensitivity(system_file(args.system)[0], args.out, scales=scales, step=args.step,
-                              stop_time=args.stop_time, workers=args.workers, scheduler=args.scheduler,
+                              stop_time=args.stop_time, controllers=parse_controllers(args.controllers),
+                              workers=args.workers, scheduler=args.scheduler,
                               executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
