@@ -47,6 +47,18 @@ VEHICLE_COLOR = "#1f5fa8"
 REFERENCE_COLOR = "#555555"
 COMPONENT_COLORS = ("#1f5fa8", "#d1495b", "#2a9d4b")  # x, y, z
 THRESHOLD_COLOR = "#8c6d1f"
+CURRENT_COLOR = "#2a9d8f"  # the water's velocity
+ESTIMATE_COLOR = "#e76f51"  # the controller's estimate of it
+
+#: The current the plant is in (the current component's outputs, NED) and the controller's
+#: estimate of it, north and east: what the plan view draws as arrows when the result has them.
+CURRENT_COLUMNS = ("current.v_c.x", "current.v_c.y")
+ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
+
+#: The current's field in the plan view: arrows on a CURRENT_GRID x CURRENT_GRID grid, the
+#: longest one this share of the plan view's span.
+CURRENT_GRID = 4
+CURRENT_ARROW_SPAN = 0.12
 
 #: The matplotlib settings of every figure of the project (the studies' too).
 STYLE = {
@@ -107,7 +119,8 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
     north_d, east_d, down_d = (np.asarray(result[name], dtype=float) for name in REFERENCE_COLUMNS)
 
     with matplotlib.rc_context(STYLE):
-        figure = new_figure(11.0, 5.2)
+        water_drawn = all(c in (result.dtype.names or ()) for c in CURRENT_COLUMNS)
+        figure = new_figure(11.0, 6.2 if water_drawn else 5.2)
         grid = figure.add_gridspec(1, 2, width_ratios=(1.35, 1.0))
         ax3 = figure.add_subplot(grid[0], projection="3d")
         ax3.plot(east_d, north_d, down_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
@@ -134,6 +147,7 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
                 ax2.plot(xs[index], ys[index], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
                          markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
                          markeredgewidth=style["linewidth"])
+        water = _draw_current(ax2, result, north, east, np.concatenate([north, north_d, east, east_d]))
         ax2.set_aspect("equal", adjustable="datalim")
         ax2.set_xlabel(f"east y [{_unit('eta.y')}]")
         ax2.set_ylabel(f"north x [{_unit('eta.x')}]")
@@ -157,10 +171,63 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
         ]
         labels = ["vehicle p", "reference p_d", f"start (t = {result[TIME][0]:g} s)",
                   f"end (t = {result[TIME][-1]:g} s)"]
-        legend = ax2.legend(handles=handles, labels=labels, loc="best", handler_map={tuple: HandlerTuple(ndivide=None)})
+        for handle, label in water:
+            handles.append(handle)
+            labels.append(label)
+        # with the current's field drawn, the legend goes under the plan view, off the arrows
+        placement = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncol": 2, "fontsize": 7.5} if water \
+            else {"loc": "best"}
+        legend = ax2.legend(handles=handles, labels=labels, handler_map={tuple: HandlerTuple(ndivide=None)},
+                            **placement)
         legend.set_title("markers: vehicle filled, reference hollow", prop={"size": 7.5})
         _suptitle(figure, "Trajectory", title)
     return figure
+
+
+def _heading_text(v_n: float, v_e: float) -> str:
+    """``0.5 m/s toward 90 deg`` (from north toward east)."""
+    return f"{np.hypot(v_n, v_e):.3g} m/s toward {np.degrees(np.arctan2(v_e, v_n)) % 360.0:.0f} deg"
+
+
+def _draw_current(axis, result: np.ndarray, north: np.ndarray, east: np.ndarray,
+                  extent: np.ndarray) -> list[tuple[Line2D, str]]:
+    """The horizontal current as a field of arrows over the plan view (its mean over the run),
+    and on top of it, where recorded, the controller's estimate (its mean over t >= 100 s, or
+    over the run if shorter): equal arrows mean a true estimate. Returns the legend's (handle,
+    label) pairs; nothing for a result without the current, or in still water."""
+    names = result.dtype.names or ()
+    if not all(c in names for c in CURRENT_COLUMNS):
+        return []
+    v_n, v_e = (np.asarray(result[c], dtype=float) for c in CURRENT_COLUMNS)
+    speed = np.hypot(v_n, v_e)
+    finite = np.isfinite(speed)
+    if not finite.any() or not np.any(speed[finite] > 0.0):
+        return []
+    mean = (float(v_n[finite].mean()), float(v_e[finite].mean()))
+    label = f"current v_c: mean {_heading_text(*mean)}"
+    if np.ptp(speed[finite]) > 1e-9 * speed[finite].max() or np.ptp(v_n[finite]) > 1e-9 * speed[finite].max():
+        label += f" (speed {speed[finite].min():.3g} to {speed[finite].max():.3g} m/s)"
+    fields = [(mean, CURRENT_COLOR, 0.006, label)]
+    if all(c in names for c in ESTIMATE_COLUMNS):
+        time = np.asarray(result[TIME], dtype=float)
+        late = _steady(time) if np.any(_steady(time)) else np.ones(len(time), dtype=bool)
+        estimate = [np.asarray(result[c], dtype=float)[late] for c in ESTIMATE_COLUMNS]
+        if np.all(np.isfinite(estimate)) and np.any(np.hypot(*estimate) > 0.0):
+            mean_hat = (float(estimate[0].mean()), float(estimate[1].mean()))
+            since = "t >= 100 s" if late.sum() < len(time) else "the run"
+            fields.append((mean_hat, ESTIMATE_COLOR, 0.0025,
+                           f"controller's estimate v_c_hat: mean over {since} {_heading_text(*mean_hat)}"))
+    span = float(np.ptp(extent[np.isfinite(extent)])) or 1.0
+    metres_per_speed = CURRENT_ARROW_SPAN * span / max(np.hypot(*f[0]) for f in fields)
+    grid = np.linspace(0.0, 1.0, CURRENT_GRID + 2)[1:-1]
+    lo_e, lo_n = np.nanmin(east), np.nanmin(north)
+    e0, n0 = np.meshgrid(lo_e + grid * (np.nanmax(east) - lo_e), lo_n + grid * (np.nanmax(north) - lo_n))
+    legend = []
+    for index, ((m_n, m_e), color, width, text) in enumerate(fields):
+        axis.quiver(e0, n0, np.full_like(e0, m_e * metres_per_speed), np.full_like(n0, m_n * metres_per_speed),
+                    angles="xy", scale_units="xy", scale=1.0, color=color, width=width, alpha=0.75, zorder=1 + index)
+        legend.append((Line2D([], [], color=color, marker=r"$\rightarrow$", markersize=11, linestyle="none"), text))
+    return legend
 
 
 def _marker_style(marker: str, color: str) -> dict:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import math
-import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +28,7 @@ from cosim.files import AtomicFile
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
 from cosim.studies.controllers import CONTROLLER, DEFAULT_CONTROLLERS, describe, parse_controllers, with_controllers
-from cosim.studies.report import preload_figures
+from cosim.studies.report import preload_figures, wrapped_title
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "current.csv"
@@ -234,7 +233,7 @@ def current_figure(rows: Sequence[Mapping[str, Any]], path: Path, controllers: S
         ax.set_ylabel("max |e| for t >= 100 s [mm]")
         ax.set_title("Tracking error against the ocean current")
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
-        figure.suptitle("\n".join(textwrap.wrap(title.replace("\n", "; "), 140)), fontsize=8)
+        figure.suptitle(wrapped_title(title, 140), fontsize=8)
         return save_figure(figure, path)
 
 

@@ -28,6 +28,7 @@ from cosim.studies.controllers import (
     CONTROLLER, DEFAULT_CONTROLLERS, ESTIMATION, INTEGRAL, describe, parse_controllers, with_controllers,
 )
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.report import wrapped_title
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "insensitivity.csv"
@@ -200,8 +201,8 @@ def insensitivity_figure(rows: Sequence[dict[str, float | str | None]], path: Pa
         right.set_ylabel("max |e| for t >= 100 s [mm]")
         right.set_title("co-simulated error")
         right.legend(loc="best", fontsize=7)
-        figure.suptitle("Insensitivity to off-diagonal mass and damping terms" + (f"\n{title}" if title else ""),
-                        fontsize=9)
+        figure.suptitle("Insensitivity to off-diagonal mass and damping terms"
+                        + (f"\n{wrapped_title(title)}" if title else ""), fontsize=9)
         return save_figure(figure, path)
 
 

@@ -30,7 +30,7 @@ from cosim.studies.cases import Case, SweepSettings, kind_of
 from cosim.studies.controllers import (
     CONTROLLER, DEFAULT_CONTROLLERS, ESTIMATION, INTEGRAL, describe, parse_controllers, with_controllers,
 )
-from cosim.studies.report import preload_figures
+from cosim.studies.report import preload_figures, wrapped_title
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
@@ -151,9 +151,9 @@ def montecarlo_cases(nominal: Mapping[str, float], samples: int, seed: int, unce
             for first, second in SYMMETRIC_PAIRS:
                 factors[second] = factors[first]
         for parameter, name in zip(UNCERTAIN_PARAMETERS, parameters):
-            spread = uncertainty.spread_of(parameter)
-            if spread > 0:
-                values[name] = nominal[name] * (1.0 + spread * factors[parameter])
+            half_width = uncertainty.spread_of(parameter)
+            if half_width > 0:
+                values[name] = nominal[name] * (1.0 + half_width * factors[parameter])
         cases.append(Case(values, labels={SAMPLE: k}))
     return cases
 
@@ -314,7 +314,7 @@ def montecarlo_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: s
         right.legend(loc="lower right", fontsize=7)
         for axis in (left, right):
             axis.set_ylim(0.0, 1.02)
-        figure.suptitle(title, fontsize=8)
+        figure.suptitle(wrapped_title(title), fontsize=8)
         return save_figure(figure, path)
 
 

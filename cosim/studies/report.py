@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,11 @@ from cosim.engine.interfaces import variable_unit
 from cosim.engine.system import split_name
 
 # deferred, for the start-up of a sweep that draws no figure: matplotlib (and cosim.spiral.figures)
+
+
+def wrapped_title(text: str, width: int = 150) -> str:
+    """A study's heading as a figure's title: its lines joined with "; ", wrapped at ``width``."""
+    return "\n".join(textwrap.wrap(text.replace("\n", "; "), width))
 
 
 def preload_figures() -> None:
