@@ -4,7 +4,7 @@ Every figure is the median of several runs, each in a fresh process, of the step
 alone (loading and initialization excluded); comparisons are ratios of figures measured in
 the same invocation. Sections:
 
-1. The spiral (300 s, h = 0.05 s) through the project's master with the three pythonfmu FMUs,
+1. The spiral (300 s, h = 0.05 s) through the project's master with the spiral's pythonfmu FMUs,
    with the controller's sampling compensation on (the default) and off, against the direct
    loop over the same pure objects (no FMI: the limit for this Python code; without and with
    compensation), against libcosim and ecos running the same ``spiral.ssp``, and with the
@@ -17,6 +17,10 @@ the same invocation. Sections:
 4. Sweeps: the whole ``auv-cosim sweep`` command for 48 spiral cases on two worker processes
    against the loop bound of two single runs side by side, and 400 cases of 1 s (section 2 of
    ``benchmarks/sweeps.py``; 3 rounds, 1 with --quick).
+5. The controller's settings: the spiral through the project's master with the current
+   estimator on and off and the integral action on and off (the four combinations; both off is
+   the paper's law), in still water and in 0.5 m/s of current, each as a ratio to the paper's
+   law in the same water.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ def fmt(x: float | None, spec: str = ".3f") -> str:
 def spiral_section(fmus: Path, repeats: int, stop: float) -> dict:
     ssp, native_ssp = fmus / "spiral.ssp", fmus / "spiral_native.ssp"
     rows = {
-        "master (3 pythonfmu FMUs)": measure("master", ssp, 0.05, stop, repeats),
+        "master (pythonfmu FMUs)": measure("master", ssp, 0.05, stop, repeats),
         "master, compensation off": measure("master", ssp, 0.05, stop, repeats, "--uncompensated"),
         "direct loop, no FMI (limit)": measure("direct", ssp, 0.05, stop, repeats),
         "direct loop, compensated": measure("direct-compensated", ssp, 0.05, stop, repeats),
@@ -77,11 +81,45 @@ def spiral_section(fmus: Path, repeats: int, stop: float) -> dict:
     for name, data in rows.items():
         print(f"   {name:<30} {fmt(data and data['median_s']):>8} {fmt(data and data['per_step_us'], '.1f'):>8} "
               f"{fmt(ratio(data, base), '.2f'):>9}")
-    on_off = ratio(rows["master (3 pythonfmu FMUs)"], rows["master, compensation off"])
+    on_off = ratio(rows["master (pythonfmu FMUs)"], rows["master, compensation off"])
     direct_on_off = ratio(rows["direct loop, compensated"], base)
     print(f"   sampling compensation (controller.compensate_sampling, docs/sampling.md): master on / off "
           f"{fmt(on_off, '.2f')}, direct loop on / off {fmt(direct_on_off, '.2f')}")
     return {name: data for name, data in rows.items()}
+
+
+#: The controller settings of section 5: (label, current_estimation, integral_action).
+CONTROLLER_SETTINGS = (
+    ("paper's law (both off)", False, False),
+    ("estimator on", True, False),
+    ("integral action on", False, True),
+    ("both on (the default)", True, True),
+)
+#: The current of section 5's second column: 0.5 m/s toward the east.
+IN_CURRENT = ("current.speed=0.5", "current.direction=1.5707963267948966")
+
+
+def controller_section(fmus: Path, repeats: int, stop: float) -> dict:
+    ssp = fmus / "spiral.ssp"
+    rows: dict = {}
+    for label, estimation, integral in CONTROLLER_SETTINGS:
+        switches = ("--param", f"controller.current_estimation={str(estimation).lower()}",
+                    "--param", f"controller.integral_action={str(integral).lower()}")
+        rows[label] = {
+            "still water": measure("master", ssp, 0.05, stop, repeats, *switches),
+            "0.5 m/s current": measure("master", ssp, 0.05, stop, repeats, *switches,
+                                       *(a for binding in IN_CURRENT for a in ("--param", binding))),
+        }
+    paper = rows[CONTROLLER_SETTINGS[0][0]]
+    print(f"\n5. Controller settings, spiral {stop:g} s at h = 0.05 s through the master: loop wall time, "
+          f"median of {repeats}; ratio to the paper's law in the same water")
+    print(f"   {'controller':<26} {'still us/step':>13} {'ratio':>6} {'current us/step':>15} {'ratio':>6}")
+    for label, data in rows.items():
+        still, moving = data["still water"], data["0.5 m/s current"]
+        print(f"   {label:<26} {fmt(still and still['per_step_us'], '.1f'):>13} "
+              f"{fmt(ratio(still, paper['still water']), '.3f'):>6} {fmt(moving and moving['per_step_us'], '.1f'):>15} "
+              f"{fmt(ratio(moving, paper['0.5 m/s current']), '.3f'):>6}")
+    return rows
 
 
 def overhead_section(work: Path, repeats: int, steps: int) -> dict:
@@ -136,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs")
     p.add_argument("--json", type=Path, default=HERE / "results.json", help="where to write the figures")
-    p.add_argument("--sections", default="1,2,3,4", help="comma-separated sections to run")
+    p.add_argument("--sections", default="1,2,3,4,5", help="comma-separated sections to run")
     args = p.parse_args(argv)
     repeats = 3 if args.quick else 7
     sections = {int(s) for s in args.sections.split(",")}
@@ -162,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
             from sweeps import throughput_section
 
             results["sweeps"] = throughput_section(fmus / "spiral.ssp", work, 1 if args.quick else 3, number=4)
+        if 5 in sections:
+            results["controller"] = controller_section(fmus, repeats, 300.0)
     args.json.write_text(json.dumps(results, indent=1, default=str))
     print(f"\nfigures written to {args.json}")
     return 0

@@ -1,10 +1,12 @@
 """One timed co-simulation loop per call, run in a fresh process by ``benchmarks/run.py``.
 
-``python benchmarks/workers.py KIND SSP STEP STOP REPEATS [--stream FILE] [--uncompensated]``
+``python benchmarks/workers.py KIND SSP STEP STOP REPEATS [--stream FILE] [--uncompensated] [--param NAME=VALUE ...]``
 prints a JSON object ``{"loop_s": [...], "steps": n, "max_rss_kb": ...}``. KIND is ``master``,
 ``master-jacobi``, ``direct`` (the pure objects, no FMI, the law at the sample instants),
 ``direct-compensated`` (the same with the controller's sampling compensation), ``libcosim`` or
-``ecos``. ``--uncompensated`` runs the master with ``controller.compensate_sampling = false``.
+``ecos``. ``--uncompensated`` runs the master with ``controller.compensate_sampling = false``;
+``--param component.variable=VALUE`` (repeatable; ``true``/``false`` for a Boolean) binds a
+parameter of the master's system (``controller.current_estimation=false``, say).
 Only the stepping loop is timed: loading, instantiation and initialization are not.
 """
 
@@ -21,7 +23,7 @@ NANOSECONDS = 1_000_000_000
 
 
 def time_master(ssp: str, step: float, stop: float, algorithm: str, stream: str | None,
-                compensate: bool = True) -> tuple[float, int]:
+                compensate: bool = True, bindings: dict | None = None) -> tuple[float, int]:
     from cosim.engine.master import Master, RunSettings
     from cosim.ssp.archive import read_system
 
@@ -30,6 +32,8 @@ def time_master(ssp: str, step: float, stop: float, algorithm: str, stream: str 
     system = read_system(ssp)
     if not compensate:
         system = system.with_parameters({"controller.compensate_sampling": False})
+    if bindings:
+        system = system.with_parameters(bindings)
     run = Master(system, settings).run()
     return run.wall_time_s, run.steps
 
@@ -135,14 +139,23 @@ def time_ecos(ssp: str, step: float, stop: float) -> tuple[float, int]:
     return elapsed, n
 
 
+def _binding(text: str) -> tuple[str, object]:
+    """``controller.integral_action=false`` -> ("controller.integral_action", False); numbers as floats."""
+    name, _, value = text.partition("=")
+    if value.lower() in ("true", "false"):
+        return name, value.lower() == "true"
+    return name, float(value)
+
+
 def main(argv: list[str]) -> int:
     kind, ssp, step, stop, repeats = argv[0], argv[1], float(argv[2]), float(argv[3]), int(argv[4])
     stream = argv[argv.index("--stream") + 1] if "--stream" in argv else None
+    bindings = dict(_binding(argv[i + 1]) for i, a in enumerate(argv) if a == "--param")
     loops, steps = [], 0
     for _ in range(repeats):
         if kind in ("master", "master-jacobi"):
             elapsed, steps = time_master(ssp, step, stop, "jacobi" if kind == "master-jacobi" else "gauss-seidel", stream,
-                                         "--uncompensated" not in argv)
+                                         "--uncompensated" not in argv, bindings)
         elif kind == "direct":
             elapsed, steps = time_direct(ssp, step, stop)
         elif kind == "direct-compensated":
