@@ -1,7 +1,7 @@
 """The targets of the ocean current and of model error, co-simulated through the FMUs.
 
-A system of the spiral's three FMUs and the OceanCurrent FMU (``current``, driving the
-plant's current inputs), built here from the spiral system; h = 0.05 s, Gauss-Seidel unless
+The spiral system (its ``current`` component, the OceanCurrent FMU, drives the plant's current
+inputs) with the current's parameters bound; h = 0.05 s, Gauss-Seidel unless
 said otherwise, 300 s, max |e| after 100 s. Every case is checked against the continuous-time
 loop of the pure objects in the same current (``controller.simulate_continuous``), and the
 paper's law (``current_estimation`` and ``integral_action`` false) is run beside the default
@@ -20,9 +20,7 @@ from auv_model import CANONICAL, COUPLINGS, AUVModel, CurrentParameters, OceanCu
 from controller import NOMINAL, BacksteppingController, ClosedLoop, Spiral, simulate_continuous
 from cosim.engine.master import Master, RunSettings
 from cosim.spiral.summary import error_norm
-from cosim.engine.system import Component, Connection
 from cosim.spiral.scenario import spiral_system
-from fmu_src import interface as io
 from cosim.build.python_fmus import build_fmu
 
 ETA0, NU0 = (-3.0, 17.0, 2.0, 0.0, 0.0, 0.0), (0.0,) * 6
@@ -55,18 +53,23 @@ def drawn_plants(n: int, seed: int, damping: float = 0.3, added_mass: float = 0.
 
 
 @pytest.fixture(scope="module")
-def fmus(fmu_dir, tmp_path_factory):
-    """The spiral's FMUs and OceanCurrent.fmu."""
-    return fmu_dir, build_fmu("OceanCurrent", tmp_path_factory.mktemp("current"))
+def fmus(fmu_dir):
+    """The spiral's FMUs, the current's among them."""
+    return fmu_dir
 
 
 def in_current(fmus, current: dict, bindings: dict | None = None):
-    """The spiral system with the current component driving the plant's current inputs."""
-    fmu_dir, current_fmu = fmus
+    """The spiral system in the current ``current`` (the current component's parameters)."""
+    return spiral_system(fmus).with_parameters({**{f"current.{k}": v for k, v in current.items()},
+                                                **(bindings or {})})
+
+
+def without_current(fmu_dir):
+    """The spiral system without its current component: the plant's current inputs unconnected
+    (at their default, 0)."""
     base = spiral_system(fmu_dir)
-    system = replace(base, components=base.components + (Component("current", current_fmu, {}),),
-                     connections=base.connections + tuple(Connection("current", n, "plant", n) for n in io.CURRENT))
-    return system.with_parameters({**{f"current.{k}": v for k, v in current.items()}, **(bindings or {})})
+    return replace(base, components=tuple(c for c in base.components if c.name != "current"),
+                   connections=tuple(c for c in base.connections if c.start_component != "current"))
 
 
 def cosim(system, algorithm="gauss-seidel"):
@@ -100,7 +103,7 @@ def test_still_water_in_the_system_with_the_current_is_the_spiral_bit_for_bit(fm
     is within 1e-5 m of the paper's law's 4.0e-6 m and the settle times within 10 % of its
     20.55 s and 32.25 s."""
     with_current = cosim(in_current(fmus, {}))
-    without = cosim(spiral_system(fmu_dir))
+    without = cosim(without_current(fmu_dir))
     for name in without.dtype.names:
         assert np.array_equal(with_current[name], without[name]), name
     e, t = error_norm(with_current), with_current["time"]
