@@ -40,8 +40,8 @@ def parser() -> argparse.ArgumentParser:
                    help="3: also build the FMUs as FMI 3.0 (pythonfmu3) with their spiral.ssp into "
                         "OUT/fmi3 (the FMI 2.0 FMUs are always built)")
     b.add_argument("--cross-check", action="store_true",
-                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ of the three "
-                        "pythonfmu FMUs AUVPlant, BacksteppingController and SpiralReference (not "
+                   help="add the FMI cross-check folders OUT/cross-check/<ModelName>/ of the four "
+                        "pythonfmu FMUs AUVPlant, BacksteppingController, SpiralReference and OceanCurrent (not "
                         "AUVPlantC.fmu), and OUT/fmi3/cross-check/ with --fmi 3")
 
     r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
