@@ -265,3 +265,41 @@ def test_insensitivity_figure_labels_units_and_every_marker(tmp_path, monkeypatc
         # every drawn line and marker has a legend entry
         assert len(legend_labels(ax)) == len(ax.lines) and all(legend_labels(ax))
     assert "docs/control.md" in legend_labels(left)[1]
+
+
+def in_a_current(result: np.ndarray, v_n, v_e, estimate: bool = True) -> np.ndarray:
+    """``result`` with the current component's columns (north, east; arrays or numbers) and,
+    with ``estimate``, the controller's estimate lagging it by 10 %."""
+    t = result["time"]
+    columns = {name: result[name] for name in result.dtype.names[1:]}
+    north, east = np.broadcast_to(v_n, t.shape).astype(float), np.broadcast_to(v_e, t.shape).astype(float)
+    columns |= {"current.v_c.x": north, "current.v_c.y": east, "current.v_c.z": np.zeros_like(t)}
+    if estimate:
+        columns |= {"controller.v_c_hat.x": 0.9 * north, "controller.v_c_hat.y": 0.9 * east}
+    return from_arrays(t, columns)
+
+
+def test_the_plan_view_shows_the_current_and_its_estimate():
+    """A current of 0.5 m/s toward the east: a field of arrows of the current, the estimate's on
+    top, both pointing east with the estimate's 90 % as long, their speeds and headings in the
+    legend; in still water (zero current columns) neither, and the figure keeps its size."""
+    figure = trajectory_figure(in_a_current(spiral(), 0.0, 0.5))
+    plan = figure.axes[1]
+    current, estimate = plan.collections[-2:]
+    assert current.N == estimate.N == 16  # a 4 x 4 field
+    assert np.all(current.U > 0) and np.all(current.V == 0) and np.allclose(estimate.U, 0.9 * current.U)
+    labels = legend_labels(plan)
+    assert labels[-2] == "current v_c: mean 0.5 m/s toward 90 deg"
+    assert labels[-1] == "controller's estimate v_c_hat: mean over t >= 100 s 0.45 m/s toward 90 deg"
+    still = trajectory_figure(in_a_current(spiral(), 0.0, 0.0))
+    assert legend_labels(still.axes[1]) == ["vehicle p", "reference p_d", "start (t = 0 s)", "end (t = 300 s)"]
+    assert tuple(still.get_size_inches()) == (11.0, 5.2) and tuple(figure.get_size_inches()) == (11.0, 6.2)
+
+
+def test_a_varying_current_gives_its_range_of_speeds():
+    t = spiral()["time"]
+    speed = 0.3 + 0.1 * np.sin(2 * np.pi * t / 300.0)
+    figure = trajectory_figure(in_a_current(spiral(), speed * np.cos(t / 100.0), speed * np.sin(t / 100.0),
+                                            estimate=False))
+    (label,) = legend_labels(figure.axes[1])[-1:]
+    assert label.startswith("current v_c: mean ") and "(speed 0.2 to 0.4 m/s)" in label

@@ -119,8 +119,7 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
     north_d, east_d, down_d = (np.asarray(result[name], dtype=float) for name in REFERENCE_COLUMNS)
 
     with matplotlib.rc_context(STYLE):
-        water_drawn = all(c in (result.dtype.names or ()) for c in CURRENT_COLUMNS)
-        figure = new_figure(11.0, 6.2 if water_drawn else 5.2)
+        figure = new_figure(11.0, 6.2 if _in_a_current(result) else 5.2)
         grid = figure.add_gridspec(1, 2, width_ratios=(1.35, 1.0))
         ax3 = figure.add_subplot(grid[0], projection="3d")
         ax3.plot(east_d, north_d, down_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
@@ -189,20 +188,27 @@ def _heading_text(v_n: float, v_e: float) -> str:
     return f"{np.hypot(v_n, v_e):.3g} m/s toward {np.degrees(np.arctan2(v_e, v_n)) % 360.0:.0f} deg"
 
 
+def _in_a_current(result: np.ndarray) -> bool:
+    """The result has the current's columns and the water moves horizontally at some time."""
+    names = result.dtype.names or ()
+    if not all(c in names for c in CURRENT_COLUMNS):
+        return False
+    speed = np.hypot(*(np.asarray(result[c], dtype=float) for c in CURRENT_COLUMNS))
+    return bool(np.any(speed[np.isfinite(speed)] > 0.0))
+
+
 def _draw_current(axis, result: np.ndarray, north: np.ndarray, east: np.ndarray,
                   extent: np.ndarray) -> list[tuple[Line2D, str]]:
     """The horizontal current as a field of arrows over the plan view (its mean over the run),
     and on top of it, where recorded, the controller's estimate (its mean over t >= 100 s, or
     over the run if shorter): equal arrows mean a true estimate. Returns the legend's (handle,
     label) pairs; nothing for a result without the current, or in still water."""
-    names = result.dtype.names or ()
-    if not all(c in names for c in CURRENT_COLUMNS):
+    if not _in_a_current(result):
         return []
+    names = result.dtype.names
     v_n, v_e = (np.asarray(result[c], dtype=float) for c in CURRENT_COLUMNS)
     speed = np.hypot(v_n, v_e)
     finite = np.isfinite(speed)
-    if not finite.any() or not np.any(speed[finite] > 0.0):
-        return []
     mean = (float(v_n[finite].mean()), float(v_e[finite].mean()))
     label = f"current v_c: mean {_heading_text(*mean)}"
     if np.ptp(speed[finite]) > 1e-9 * speed[finite].max() or np.ptp(v_n[finite]) > 1e-9 * speed[finite].max():
