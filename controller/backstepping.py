@@ -12,9 +12,9 @@ from typing import NamedTuple
 
 from auv_model import ACTUATED, AUVModel, CANONICAL, VehicleParameters
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.kinematics import check_theta
+from auv_model.kinematics import body_to_ned, check_theta
 
-from .guidance import guidance, wrap
+from .guidance import command_rates, guidance, wrap
 from .parameters import NOMINAL, ControllerParameters
 
 ZERO3 = (0.0, 0.0, 0.0)
@@ -44,6 +44,9 @@ class ControlOutput(NamedTuple):
     demand: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: the current estimate the guidance used (NED, m/s; zeros without current estimation)
     v_c_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: the commands' analytic rates (u_d_dot, theta_d_dot, psi_d_dot) the filters were fed
+    #: (zeros without command_feedforward)
+    command_rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class BacksteppingController:
@@ -142,8 +145,11 @@ class BacksteppingController:
             cmd = self._guidance(eta, nu, p_d, p_d_dot, psi_f, v_c_hat)
         else:
             cmd = command
+        f = self.model.hydrodynamic_forces(nu)
+        rates = self._command_rates(eta, nu, p_d_dot, p_d_ddot, v_c_hat, a_c_hat, cmd, f) \
+            if c.command_feedforward else None
 
-        z_dot = self.filter_derivative(z, cmd.theta_d, cmd.psi_d, cmd.u_d)
+        z_dot = self.filter_derivative(z, cmd.theta_d, cmd.psi_d, cmd.u_d, rates)
         _, th_f_ddot, _, psi_f_ddot, u_f_dot = z_dot
         if c.command_filtered:
             th_r, psi_r, u_r = th_f, psi_f, u_f
@@ -187,7 +193,6 @@ class BacksteppingController:
             alpha_u -= ki_u * (chi_u + lead * e_u)
             alpha_q -= ki_q * (chi_q + lead * e_q)
             alpha_r -= ki_r * (chi_r + lead * e_r)
-        f = self.model.hydrodynamic_forces((u, v, w, p, q, r))
         if a_c_hat is not None and any(a_c_hat):  # the force of the water's acceleration, -m R^T a_c
             m = self.model.params.m
             x, y, z = a_c_hat
@@ -204,7 +209,31 @@ class BacksteppingController:
         return ControlOutput(
             tau, cmd.u_d, cmd.theta_d, cmd.psi_d, q_d, r_d, cmd.e,
             z_dot, (e_u, e_q, e_r), demand, ZERO3 if v_c_hat is None else tuple(v_c_hat),
+            ZERO3 if rates is None else rates,
         )
+
+    def _command_rates(self, eta, nu, p_d_dot, p_d_ddot, v_c_hat, a_c_hat, cmd, f) -> tuple[float, float, float]:
+        """(u_d_dot, theta_d_dot, psi_d_dot) of the guidance command ``cmd`` along the motion
+        (:func:`controller.guidance.command_rates`): the position moves with the law velocity
+        ``nu`` turned to NED plus the current estimate ``v_c_hat`` (what the controller knows of
+        the velocity over ground, also at a predicted state), the law velocity's sway and heave
+        with the model's accelerations M_hat^-1 f (the actuators' share of them, zero for a
+        diagonal model, is left out)."""
+        c = self.params
+        phi, theta, psi = eta[3], eta[4], eta[5]
+        p_rate, q, r = nu[3], nu[4], nu[5]
+        if c.five_dof:
+            phi, p_rate = 0.0, 0.0
+        p_dot = body_to_ned(phi, theta, psi, nu[0], nu[1], nu[2])
+        if v_c_hat is not None:
+            p_dot = (p_dot[0] + v_c_hat[0], p_dot[1] + v_c_hat[1], p_dot[2] + v_c_hat[2])
+        phi_dot = 0.0 if c.five_dof else p_rate + (math.sin(phi) * q + math.cos(phi) * r) * math.tan(theta)
+        W = self.model.M_inv_entries
+        v_dot = sum(W[1, k] * f[k] for k in (1, 5) if (1, k) in W)
+        w_dot = sum(W[2, k] * f[k] for k in (2, 4) if (2, k) in W)
+        return command_rates(cmd, p_dot, p_d_dot, p_d_ddot, ZERO3 if a_c_hat is None else a_c_hat, phi, phi_dot,
+                             nu[1], nu[2], v_dot, w_dot, K=c.K, u_min=c.u_min, h_min=c.h_min,
+                             theta_max=c.theta_max, e_sat=self._e_sat)
 
     def _attitude(self, phi: float, theta: float, psi: float, z, th_r: float, psi_r: float):
         """The attitude backstepping step: (cos theta, sin theta, cos phi, sin phi, e_theta, e_psi,
@@ -246,9 +275,14 @@ class BacksteppingController:
                 0.0 if M * eq < 0.0 and abs(M) >= c.tau_max_M else eq,
                 0.0 if N * er < 0.0 and abs(N) >= c.tau_max_N else er)
 
-    def advance_filters(self, z, theta_d: float, psi_d: float, u_d: float, h: float) -> tuple[float, float, float, float, float]:
+    def advance_filters(self, z, theta_d: float, psi_d: float, u_d: float, h: float,
+                        rates=None) -> tuple[float, float, float, float, float]:
         """z after h seconds with the raw commands held: the exact solution of the linear
-        filter equations of :meth:`filter_derivative` (a zero-order-hold discretization).
+        filter equations of :meth:`filter_derivative` (a zero-order-hold discretization). With
+        the commands' ``rates`` (u_d_dot, theta_d_dot, psi_d_dot; command feed-forward) the
+        commands move as ramps at those rates over the step instead (a first-order hold), which
+        the fed-forward filters follow without lag: their deviation from the ramp evolves by the
+        same transition.
 
         With e = theta_f - theta_d, [e, e_dot] evolves by Phi(h) = exp(A h), A = [[0, 1], [-w^2, -2 zeta w]]
         (:func:`filter_transition`); psi is filtered towards psi_f + wrap(psi_d - psi_f) (the nearest
@@ -258,6 +292,15 @@ class BacksteppingController:
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
         e = th_f - theta_d
         d = wrap(psi_d - psi_f)  # psi_f moves towards psi_f + d
+        if rates is not None:
+            du, dth, dpsi = rates
+            return (
+                theta_d + dth * h + a00 * e + a01 * (th_f_dot - dth),
+                dth + a10 * e + a11 * (th_f_dot - dth),
+                psi_f + d + dpsi * h - a00 * d + a01 * (psi_f_dot - dpsi),
+                dpsi - a10 * d + a11 * (psi_f_dot - dpsi),
+                u_d + du * h + decay * (u_f - u_d),
+            )
         return (
             theta_d + a00 * e + a01 * th_f_dot,
             a10 * e + a11 * th_f_dot,
@@ -282,21 +325,35 @@ class BacksteppingController:
             self._discrete[h] = entry
         return entry
 
-    def filter_derivative(self, z, theta_d: float, psi_d: float, u_d: float) -> tuple[float, float, float, float, float]:
+    def filter_derivative(self, z, theta_d: float, psi_d: float, u_d: float,
+                          rates=None) -> tuple[float, float, float, float, float]:
         """z_dot of the tracking differentiators driven by the raw commands.
 
         theta_f_ddot = w_f^2 (theta_d - theta_f) - 2 zeta w_f theta_f_dot, the same for psi with
-        wrap(psi_d - psi_f), and u_f_dot = w_u (u_d - u_f).
+        wrap(psi_d - psi_f), and u_f_dot = w_u (u_d - u_f). With the commands' rates ``rates`` =
+        (u_d_dot, theta_d_dot, psi_d_dot) (command feed-forward) the filters follow the rates too:
+        theta_f_ddot = w_f^2 (theta_d - theta_f) + 2 zeta w_f (theta_d_dot - theta_f_dot) and
+        u_f_dot = w_u (u_d - u_f) + u_d_dot, which follow a command moving at a steady rate
+        without lag.
         """
         c = self.params
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
         wf, zf = c.omega_f, c.zeta_f
+        if rates is None:
+            return (
+                th_f_dot,
+                wf * wf * (theta_d - th_f) - 2.0 * zf * wf * th_f_dot,
+                psi_f_dot,
+                wf * wf * wrap(psi_d - psi_f) - 2.0 * zf * wf * psi_f_dot,
+                c.omega_u * (u_d - u_f),
+            )
+        du, dth, dpsi = rates
         return (
             th_f_dot,
-            wf * wf * (theta_d - th_f) - 2.0 * zf * wf * th_f_dot,
+            wf * wf * (theta_d - th_f) + 2.0 * zf * wf * (dth - th_f_dot),
             psi_f_dot,
-            wf * wf * wrap(psi_d - psi_f) - 2.0 * zf * wf * psi_f_dot,
-            c.omega_u * (u_d - u_f),
+            wf * wf * wrap(psi_d - psi_f) + 2.0 * zf * wf * (dpsi - psi_f_dot),
+            c.omega_u * (u_d - u_f) + du,
         )
 
     def _general_law(self, alpha_u: float, alpha_q: float, alpha_r: float, f) -> tuple[float, float, float]:

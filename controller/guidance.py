@@ -69,3 +69,49 @@ def guidance(
     elif theta_d < -theta_max:
         theta_d = -theta_max
     return GuidanceCommand(u_d, theta_d, psi_d, (xi_x, xi_y, xi_z), (ex, ey, ez), heading_defined)
+
+
+def command_rates(
+    command: GuidanceCommand, p_dot, p_d_dot, p_d_ddot, a_c, phi: float, phi_dot: float, v: float, w: float,
+    v_dot: float, w_dot: float, *, K, u_min: float, h_min: float, theta_max: float, e_sat: float | None,
+) -> tuple[float, float, float]:
+    """(u_d_dot, theta_d_dot, psi_d_dot): the time derivative of :func:`guidance`'s command
+    along the motion, in closed form (docs/control.md, "Feed-forward of the command rates").
+
+    xi_dot = p_d_ddot - K sigma'(e) (p_dot - p_d_dot) - a_c with ``p_dot`` the measured velocity
+    over ground, ``p_d_dot`` the reference's (without the current), ``a_c`` the current's rate
+    (zeros in still water) and sigma' = 1 - tanh^2(e / e_sat) with error saturation; the roll-free
+    sway and heave move with ``v_dot``, ``w_dot`` (the model's) and the roll rate ``phi_dot``. A
+    command held at a floor or a clip has the rate 0, and so has the heading where it is not
+    defined (below h_min).
+    """
+    xi_x, xi_y, xi_z = command.xi
+    rates = []
+    for i in range(3):
+        slope = 1.0
+        if e_sat is not None:
+            t = math.tanh(command.e[i] / e_sat)
+            slope = 1.0 - t * t
+        rates.append(p_d_ddot[i] - K[i] * slope * (p_dot[i] - p_d_dot[i]) - a_c[i])
+    dx, dy, dz = rates
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    v1, w1 = cphi * v - sphi * w, sphi * v + cphi * w
+    v1_dot = cphi * v_dot - sphi * w_dot - phi_dot * w1
+    w1_dot = sphi * v_dot + cphi * w_dot + phi_dot * v1
+    rho2 = xi_x * xi_x + xi_y * xi_y
+    h2 = rho2 - v1 * v1
+    if h2 > h_min * h_min:
+        h = math.sqrt(h2)
+        h_dot = (xi_x * dx + xi_y * dy - v1 * v1_dot) / h
+    else:
+        h, h_dot = h_min, 0.0
+    psi_dot = 0.0
+    if command.heading_defined:
+        psi_dot = (xi_x * dy - xi_y * dx) / rho2 - (h * v1_dot - v1 * h_dot) / (h * h + v1 * v1)
+    u_d = command.u_d
+    u_dot = (h * h_dot + xi_z * dz - w1 * w1_dot) / u_d if u_d > u_min else 0.0
+    theta_dot = 0.0
+    if -theta_max < command.theta_d < theta_max:
+        theta_dot = ((u_d * w1_dot - w1 * u_dot) / (u_d * u_d + w1 * w1)
+                     - (h * dz - xi_z * h_dot) / (xi_z * xi_z + h * h))
+    return u_dot, theta_dot, psi_dot

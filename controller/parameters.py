@@ -47,6 +47,10 @@ class ControllerParameters:
     command_filtered: bool = _g(
         False, "", "use the filter outputs as references (command-filtered mode) instead of the raw commands"
     )
+    command_feedforward: bool = _g(
+        False, "", "feed the tracking differentiators the analytic rates of the guidance commands (no lag "
+        "behind a command that moves steadily; false: the filters alone)"
+    )
     cross_term: bool = _g(True, "", "include the -G^-T z1 Lyapunov cross term in the rate laws")
     five_dof: bool = _g(False, "", "5-DOF controller: read phi = p = 0")
     compensate_sampling: bool = _g(
