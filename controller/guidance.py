@@ -92,7 +92,8 @@ def command_rates(
         if e_sat is not None:
             t = math.tanh(command.e[i] / e_sat)
             slope = 1.0 - t * t
-        rates.append(p_d_ddot[i] - K[i] * slope * (p_dot[i] - p_d_dot[i]) - a_c[i])
+        sigma = command.e[i] if e_sat is None else e_sat * math.tanh(command.e[i] / e_sat)
+        rates.append(p_d_ddot[i] + K[i] * slope * K[i] * sigma - a_c[i])
     dx, dy, dz = rates
     cphi, sphi = math.cos(phi), math.sin(phi)
     v1, w1 = cphi * v - sphi * w, sphi * v + cphi * w
