@@ -112,14 +112,15 @@ class PreparedRun:
                        self.master.order, self.plan, self.results_path)
 
 
-def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float,
+def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float, mission: bool = False,
                ) -> tuple[np.ndarray, str | None, dict[str, Any]]:
     """The continuous-time run of the spiral scenario with these bindings, sampled every ``step``:
     its result, its error (None if it completed) and its summary, as ``auv-cosim reference``
-    and a sweep's continuous-time case make it."""
+    and a sweep's continuous-time case make it; with ``mission``, of the mission the bindings
+    give (:func:`cosim.spiral.continuous.run_continuous`)."""
     from cosim.spiral.continuous import run_continuous  # scipy
 
-    result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step)
+    result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step, mission=mission)
     error = None if record.completed else f"reference run failed: {record.error}"
     summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=stop_time, step=step,
                           algorithm=CONTINUOUS_ALGORITHM, wall_time_s=wall, steps=len(result) - 1,

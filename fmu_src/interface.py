@@ -28,6 +28,8 @@ CONTROLLER_DIAGNOSTICS = ("u_d", "theta_d", "psi_d", "q_d", "r_d", "e.x", "e.y",
 CONTROLLER_OUTPUTS = TAU + CONTROLLER_DIAGNOSTICS
 #: WaypointReference's output besides the reference: what p_d is on (a leg, a turn, past the end).
 MISSION_DIAGNOSTICS = ("mission.segment",)
+#: mission.segment's value for each kind of segment: the straight part of a leg, a turn, past the last waypoint.
+SEGMENT_CODES = {"leg": 0.0, "turn": 1.0, "after": 2.0}
 WAYPOINT_REFERENCE_OUTPUTS = REFERENCE_OUTPUTS + MISSION_DIAGNOSTICS
 
 ETA0 = ("eta0.x", "eta0.y", "eta0.z", "eta0.phi", "eta0.theta", "eta0.psi")

@@ -25,14 +25,11 @@ from controller.mission import (WAYPOINTS_PARAMETER, MissionError, MissionSettin
 from controller.parameters import ControllerParameters
 
 from .adapters import INITIALIZING, OUTPUT, VEHICLE_NAMES, AdapterCore
-from .interface import WAYPOINT_REFERENCE_OUTPUTS
+from .interface import SEGMENT_CODES, WAYPOINT_REFERENCE_OUTPUTS
 
 SETTING_NAMES = names(MissionSettings)
 TABLE = WAYPOINTS_PARAMETER[0]
 PARAMETER_NAMES = tuple(row[0] for row in mission_parameter_table()) + VEHICLE_NAMES
-
-#: mission.segment's value for each kind of segment
-SEGMENT_CODES = {"leg": 0.0, "turn": 1.0, "after": 2.0}
 
 
 def check_parameter(name: str, value: Any) -> Any:

@@ -16,6 +16,7 @@ from auv_model import timegrid
 from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
+from cosim.cli import mission as missions
 from cosim.cli import sweep as sweep_cli
 from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
@@ -27,7 +28,8 @@ from cosim.engine.results import write_csv
 from cosim.errors import CosimError
 from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
-from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
+from cosim.spiral.mission import default_stop_time, prepare_mission
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
 from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous, simulate
 from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
@@ -58,6 +60,7 @@ def _check_seconds(args) -> None:
 
 def _print_summary(summary) -> None:
     shorter = summary.get("time_reached_s") is not None and summary["time_reached_s"] < TRANSIENT_END_S
+    parts, end = missions.summary_lines(summary, 28)  # a mission's: legs and turns, its last waypoint
     for label, key, unit in SUMMARY_LINES:
         value = summary.get(key)
         if value is not None:
@@ -67,6 +70,8 @@ def _print_summary(summary) -> None:
         else:
             text = "never"
         print(f"  {label:<28} {text}")
+        for line in parts if key == "max_error_after_100s_m" else end if key == "settle_time_1cm_s" else ():
+            print(line)
     peak = summary["peak_abs_tau"]
     print(f"  {'peak |X|, |M|, |N|':<28} {peak['X']:.4g} N, {peak['M']:.4g} N m, {peak['N']:.4g} N m")
 
@@ -158,10 +163,12 @@ def _replace(system, replacements: Sequence[str]):
 def cmd_run(args) -> int:
     _check_seconds(args)
     started = now()
+    table = missions.read_table(args.waypoints)
     out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
+    system = missions.fly(system, table, replaced)  # with --waypoints, the reference flies the table
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = system.with_interfaces()
     parameters: dict[str, object] = {}
@@ -170,7 +177,13 @@ def cmd_run(args) -> int:
         parameters = typed_parameters(split_assignments(args.param), settable_parameter_kinds(system))
         changed = _changed(parameters, {**_start_values(system), **system.parameters()})
         system = system.with_parameters(parameters)
-    step, stop = run_defaults(system, args.step, args.stop_time)
+    # a mission is planned (and refused when infeasible) before anything runs
+    mission = prepare_mission(system, table, parameters)
+    if mission is not None:
+        system = mission.system
+        step, stop = mission.run_defaults(args.step, args.stop_time, DEFAULT_STEP)
+    else:
+        step, stop = run_defaults(system, args.step, args.stop_time)
     progress = _Progress(system.start_time, stop)
     try:
         outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
@@ -181,13 +194,16 @@ def cmd_run(args) -> int:
     record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
                         parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
                         stop_time=stop)
+    if mission is not None:
+        record["mission"] = mission.table.provenance(mission.trajectory)
     write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
                   out / "summary.json")
     figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
     if not args.no_plot and figures:
         from cosim.spiral.figures import plot_all
 
-        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced))
+        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced),
+                 waypoints=None if mission is None else mission.table.rows)
     if outcome.status == INTERRUPTED:
         raise Interrupted(f"{outcome.error}; results up to there in {results_path}, summary.json says "
                           f"\"status\": \"interrupted\"", outcome.signum)
@@ -195,7 +211,8 @@ def cmd_run(args) -> int:
         first, *more = outcome.error.splitlines()  # an FMU's log may hold a whole traceback
         detail = "; the full message in summary.json" if more else ""
         raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
-    print(f"co-simulated {system.name}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
+    what = system.name if table is None else f"the mission {args.waypoints}"
+    print(f"co-simulated {what}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
     if not outcome.tracking:
         print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
     else:
@@ -220,28 +237,41 @@ def _start_values(system) -> dict[str, object]:
 
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
-    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
+    from cosim.spiral.continuous import (MISSION_PARAMETER_KINDS, MISSION_PARAMETER_TABLES,  # scipy
+                                         PARAMETER_KINDS, PARAMETER_TABLES)
 
     _check_seconds(args)
     started = now()
+    table = missions.read_table(args.waypoints)
+    tables, kinds = (PARAMETER_TABLES, PARAMETER_KINDS) if table is None else \
+        (MISSION_PARAMETER_TABLES, MISSION_PARAMETER_KINDS)
+    bindings = typed_parameters(split_assignments(args.param), kinds)
+    defaults = {f"{component}.{row[0]}": row[1] for component, rows in tables.items() for row in rows}
+    changed = _changed(bindings, {**defaults, **(NOMINAL_BINDINGS if table is None else {})})
+    trajectory, stop = None, args.stop_time
+    if table is not None:  # planned, and refused when infeasible, before anything runs
+        bindings, trajectory = missions.continuous_mission(table, bindings, defaults)
+        stop = stop if stop is not None else default_stop_time(trajectory, args.step)
+    stop = stop if stop is not None else DEFAULT_STOP_TIME
     out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
-    defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
-    changed = _changed(bindings, {**defaults, **NOMINAL_BINDINGS})
-    result, error, metrics = continuous(bindings, stop_time=args.stop_time, step=args.step)
+    result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None)
     record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings,
-                        algorithm=metrics["algorithm"], step=args.step, stop_time=args.stop_time)
+                        algorithm=metrics["algorithm"], step=args.step, stop_time=stop)
+    if table is not None:
+        record["mission"] = table.provenance(trajectory)
     write_csv(result, out / RESULTS_FILE)
     write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
                                  provenance=record), out / "summary.json")
     if not args.no_plot and error is None and len(result) > 1:
         from cosim.spiral.figures import plot_all
 
-        plot_all(result, out, title=_title("continuous-time reference", changed))
+        plot_all(result, out, title=_title("continuous-time reference", changed),
+                 waypoints=None if table is None else table.rows)
     if error is not None:
         raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
-    print(f"continuous-time reference (solve_ivp RK45): results in {out}")
+    what = "" if table is None else f" of the mission {args.waypoints}"
+    print(f"continuous-time reference{what} (solve_ivp RK45): results in {out}")
     _print_summary(metrics)
     return 0
 
@@ -275,7 +305,7 @@ def cmd_validate(args) -> int:
 
 
 COMMANDS = {"build": cmd_build, "run": cmd_run, "reference": cmd_continuous, "validate": cmd_validate,
-            **sweep_cli.COMMANDS}
+            **sweep_cli.COMMANDS, **missions.COMMANDS}
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:

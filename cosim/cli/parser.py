@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from controller.mission import MissionSettings
+
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.version import package_version
 
@@ -46,25 +48,35 @@ def parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="co-simulate a system (default: the spiral scenario)")
     r.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
+    _add_waypoints(r, "fly a waypoint mission: the reference becomes the WaypointReference FMU with this "
+                      "table, the vehicle starts at rest 3 m to port of the first waypoint")
     r.add_argument("--step", type=float, default=None,
                    help=f"communication step h in s (default: the system's, or {DEFAULT_STEP:g})")
     r.add_argument("--stop-time", type=float, default=None,
-                   help=f"stop time in s (default: the system's, or {DEFAULT_STOP_TIME:g})")
+                   help=f"stop time in s (default: the mission's duration with --waypoints, else the "
+                        f"system's, or {DEFAULT_STOP_TIME:g})")
     r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     _common(r)
     r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
                    help="use another FMU with the same interface for a component")
 
-    f = sub.add_parser("reference", help="the spiral scenario as a continuous-time closed loop (no FMUs)")
+    f = sub.add_parser("reference", help="the spiral scenario (or a mission) as a continuous-time closed loop (no FMUs)")
+    _add_waypoints(f, "fly this waypoint mission, as run --waypoints does")
     add_step(f, "output interval in s")
-    add_stop_time(f)
+    add_stop_time(f, mission=True)
     _common(f)
 
     v = sub.add_parser("validate", help="check FMUs, SSP files and cross-check folders and print every problem")
     v.add_argument("files", nargs="+", type=Path, metavar="FILE",
                    help="an .fmu, an .ssp/.ssd, or a cross-check folder <ModelName>/ (simulated with FMPy)")
     _add_sweep_and_study(sub)
+    _add_mission(sub)
     return p
+
+
+def _add_waypoints(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--waypoints", type=Path, metavar="FILE.csv",
+                   help=f"{what} (CSV, columns x,y,z[,speed]: NED m, m/s; docs/missions.md)")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -91,10 +103,16 @@ def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") 
     p.add_argument("--step", type=float, default=DEFAULT_STEP, help=f"{what} (default {DEFAULT_STEP:g})")
 
 
-def add_stop_time(p: argparse.ArgumentParser) -> None:
-    """``--stop-time``, defaulting to the scenario's stop time."""
-    p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME,
-                   help=f"stop time in s (default {DEFAULT_STOP_TIME:g})")
+def add_stop_time(p: argparse.ArgumentParser, mission: bool = False) -> None:
+    """``--stop-time``, defaulting to the scenario's stop time; with ``mission`` to None (the
+    command takes the mission's duration with ``--waypoints``, else the scenario's stop time)."""
+    if mission:
+        p.add_argument("--stop-time", type=float, default=None,
+                       help=f"stop time in s (default: the mission's duration with --waypoints, else "
+                            f"{DEFAULT_STOP_TIME:g})")
+    else:
+        p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME,
+                       help=f"stop time in s (default {DEFAULT_STOP_TIME:g})")
 
 
 def _add_sweep_and_study(sub) -> None:
@@ -112,12 +130,14 @@ def _add_sweep_and_study(sub) -> None:
     s.add_argument("--uniform", action="append", default=[], metavar="NAME=LOW,HIGH",
                    help="sample a parameter uniformly in [LOW, HIGH] (repeatable; needs --samples)")
     s.add_argument("--system", type=Path, help="an .ssp archive or .ssd file (default: the built spiral.ssp)")
+    _add_waypoints(s, "every case flies this waypoint mission, as run --waypoints does")
     s.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="a parameter fixed for every case (repeatable)")
     s.add_argument("--step", type=float, default=None,
                    help=f"communication step in s when not varied (default: the system's, or {DEFAULT_STEP:g})")
     s.add_argument("--stop-time", type=float, default=None,
-                   help=f"stop time in s (default: the system's, or {DEFAULT_STOP_TIME:g})")
+                   help=f"stop time in s (default: the mission's duration with --waypoints, else the system's, "
+                        f"or {DEFAULT_STOP_TIME:g})")
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     s.add_argument("--keep-results", action="store_true", help="keep each case's results.csv in OUT/results/<case id>/")
     s.add_argument("--retry-failed", action="store_true", help="run the failed cases of an earlier run again")
@@ -184,8 +204,79 @@ def _add_montecarlo(studies) -> None:
                    help="start heading uniform within +- this of the nominal, in degrees (default 10)")
     m.add_argument("--parameter-spread", type=float, default=0.1, metavar="FRACTION",
                    help="relative half-width of each plant parameter's uniform factor (default 0.1: +-10 %%)")
+    _add_waypoints(m, "the cases fly this waypoint mission (the start drawn around its start)")
     add_step(m)
-    add_stop_time(m)
+    add_stop_time(m, mission=True)
     _study_options(m)
 
 
+
+
+def _add_mission(sub) -> None:
+    ms = sub.add_parser("mission", help="write the waypoint table of a survey, a transect or a depth profile",
+                        description="Writes a waypoint table (CSV x,y,z[,speed]) for 'auv-cosim run --waypoints', "
+                                    "after checking that the vehicle can fly it with the settings given "
+                                    "(docs/missions.md). Positions NED in m, angles in degrees, headings from "
+                                    "north toward east.")
+    kinds = ms.add_subparsers(dest="kind", required=True, metavar="KIND")
+    survey = kinds.add_parser(
+        "survey", help="a lawnmower survey: parallel lines flown in alternate directions",
+        description="Parallel lines of LENGTH m, SPACING m apart, at DEPTH, the first starting at ORIGIN along "
+                    "HEADING, the next to its SIDE; the U-turns are placed beyond the lines' ends so that every "
+                    "line is flown straight over its whole length.")
+    survey.add_argument("--lines", type=int, required=True, metavar="N", help="number of lines")
+    survey.add_argument("--length", type=float, required=True, metavar="L", help="line length in m")
+    survey.add_argument("--spacing", type=float, required=True, metavar="S",
+                        help="distance between the lines in m (at least 2 turn radii)")
+    survey.add_argument("--depth", type=float, required=True, metavar="Z", help="depth of the lines in m (down)")
+    survey.add_argument("--origin", default="0,0", metavar="X,Y", help="start of the first line, north and east "
+                                                                       "in m (default 0,0)")
+    survey.add_argument("--heading", type=float, default=0.0, metavar="DEG",
+                        help="heading of the first line in degrees (default 0: north)")
+    survey.add_argument("--side", choices=("right", "left"), default="right",
+                        help="the side of the first line the next lines lie on (default right)")
+    survey.add_argument("--speed", type=float, default=None, metavar="U",
+                        help="speed on the lines in m/s, written into the table (default: the reference's speed)")
+    survey.add_argument("--turn-speed", type=float, default=None, metavar="U",
+                        help="speed in the U-turns in m/s (default: the line speed)")
+    survey.add_argument("--run-in", type=float, default=0.0, metavar="M",
+                        help="start this far before the first line, so that the start from rest is done "
+                             "before it (m, default 0)")
+    _mission_settings(survey)
+    tr = kinds.add_parser(
+        "transect", help="a descent at a flight-path angle, a straight line at depth, an ascent",
+        description="From START at SURFACE_DEPTH a descent to DEPTH at ANGLE, LENGTH m at that depth along "
+                    "HEADING, and an ascent at the same angle to END_DEPTH (default: SURFACE_DEPTH).")
+    tr.add_argument("--length", type=float, required=True, metavar="L", help="length at depth in m")
+    tr.add_argument("--depth", type=float, required=True, metavar="Z", help="depth of the transect in m")
+    tr.add_argument("--surface-depth", type=float, required=True, metavar="Z0", help="depth it starts at in m")
+    tr.add_argument("--end-depth", type=float, default=None, metavar="Z2",
+                    help="depth it ends at in m (default: the surface depth)")
+    tr.add_argument("--angle", type=float, required=True, metavar="DEG",
+                    help="flight-path angle of the descent and the ascent in degrees")
+    tr.add_argument("--start", default="0,0", metavar="X,Y", help="where it starts, north and east in m (default 0,0)")
+    tr.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="heading in degrees (default 0: north)")
+    tr.add_argument("--speed", type=float, default=None, metavar="U",
+                    help="speed in m/s, written into the table (default: the reference's speed)")
+    _mission_settings(tr)
+    pr = kinds.add_parser(
+        "profile", help="a track with its depth changes flown at a flight-path angle",
+        description="Reads a track (a waypoint table) and flies each change of depth at ANGLE from the waypoint "
+                    "where it starts, then level: a waypoint is inserted where the new depth is reached.")
+    pr.add_argument("--waypoints", type=Path, required=True, metavar="FILE.csv", help="the track")
+    pr.add_argument("--angle", type=float, required=True, metavar="DEG", help="flight-path angle in degrees")
+    _mission_settings(pr)
+
+
+def _mission_settings(p: argparse.ArgumentParser) -> None:
+    """The mission settings a table is made and checked for, and the output file."""
+    default = MissionSettings()
+    p.add_argument("--turn-radius", type=float, default=None, metavar="R",
+                   help=f"turn radius in m the table is made for (default: the reference's, {default.turn_radius:g})")
+    p.add_argument("--transition-length", type=float, default=None, metavar="M",
+                   help=f"how far before the arc a turn starts, in m (default: the reference's, "
+                        f"{default.transition_length:g})")
+    p.add_argument("--acceleration", type=float, default=None, metavar="A",
+                   help=f"peak acceleration of the speed changes in m/s2 (default: the reference's, "
+                        f"{default.acceleration:g})")
+    p.add_argument("--out", type=Path, default=Path("mission.csv"), help="the table to write (default: ./mission.csv)")

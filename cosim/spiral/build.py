@@ -3,9 +3,10 @@
 Layout of a build folder ``DIR``::
 
     DIR/AUVPlant.fmu, BacksteppingController.fmu, SpiralReference.fmu   FMI 2.0 (pythonfmu)
+    DIR/WaypointReference.fmu             the reference of a mission (FMI 2.0; run --waypoints)
     DIR/spiral.ssp                        the spiral system over the FMI 2.0 FMUs
     DIR/AUVPlantC.fmu                     the native C plant (FMI 2.0), where a compiler exists
-    DIR/fmi3/<the same three FMUs>        FMI 3.0 (pythonfmu3), with ``--fmi 3``
+    DIR/fmi3/<the same four FMUs>         FMI 3.0 (pythonfmu3), with ``--fmi 3``
     DIR/fmi3/spiral.ssp                   the spiral system over the FMI 3.0 FMUs
     DIR/cross-check/<ModelName>/          FMI cross-check folders of the FMI 2.0 FMUs, with
     DIR/fmi3/cross-check/<ModelName>/     ``--cross-check`` (and of the FMI 3.0 ones with ``--fmi 3``)
@@ -27,18 +28,22 @@ import auv_model
 import controller
 import fmu_src
 import cosim.build
-from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all
+from cosim.build.python_fmus import FMI_VERSIONS, SPIRAL_MODELS, BuildError, build_all
 from cosim.build.native_plant import NativeBuildError, build_native_plant_set
 
 from cosim.cache import cache_dir
 from cosim.errors import CosimError
 from cosim.spiral.crosscheck import write_cross_check
 from cosim.files import check_output_dir, staged_files
+from cosim.spiral.mission import MISSION_MODEL
 from cosim.spiral.scenario import FMU_NAMES, spiral_system
 from cosim.ssp.archive import write_ssp
 from cosim.version import package_version
 
 SPIRAL_SSP = "spiral.ssp"
+
+#: The FMUs of a build: the spiral system's, and the reference of a mission.
+BUILT_MODELS = (*SPIRAL_MODELS, MISSION_MODEL)
 
 #: Subfolder of a build folder that holds the FMI 3.0 FMUs and their spiral.ssp.
 FMI3_DIR = "fmi3"
@@ -46,7 +51,7 @@ FMI3_DIR = "fmi3"
 
 @dataclass(frozen=True)
 class FmuSet:
-    """The three FMUs of one FMI version and the spiral system over them."""
+    """The FMUs of one FMI version (:data:`BUILT_MODELS`) and the spiral system over them."""
 
     fmi_version: int
     folder: Path
@@ -79,7 +84,7 @@ class BuildReport:
 def build_fmu_set(folder: Path, *, fmi_version: int = 2,
                   start_values: Mapping[str, Mapping[str, object]] | None = None,
                   cross_check: bool = False) -> FmuSet:
-    """The three FMUs of one FMI version and ``spiral.ssp`` in ``folder``; with
+    """The FMUs of one FMI version (:data:`BUILT_MODELS`) and ``spiral.ssp`` in ``folder``; with
     ``cross_check`` also ``folder/cross-check/`` (:func:`cosim.spiral.crosscheck.write_cross_check`).
 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
@@ -87,7 +92,7 @@ def build_fmu_set(folder: Path, *, fmi_version: int = 2,
     folder = Path(folder)
     try:
         with staged_files(folder) as staging:  # each FMU appears whole, or not at all
-            built = build_all(staging, start_values, fmi_version=fmi_version)
+            built = build_all(staging, start_values, fmi_version=fmi_version, models=BUILT_MODELS)
     except BuildError as exc:
         raise CosimError(str(exc)) from exc
     fmus = {model: folder / path.name for model, path in built.items()}
@@ -112,8 +117,8 @@ def _spiral_system_of_build(folder: Path, start_values: Mapping[str, Mapping[str
 def build_project(out_dir: Path, *, native: bool = True,
                   start_values: Mapping[str, object] | None = None,
                   fmi_versions: tuple[int, ...] = (2,), cross_check: bool = False) -> BuildReport:
-    """Build AUVPlant, BacksteppingController, SpiralReference, spiral.ssp and (where a C
-    compiler is present) the native plant AUVPlantC.fmu into ``out_dir``.
+    """Build AUVPlant, BacksteppingController, SpiralReference, WaypointReference, spiral.ssp and
+    (where a C compiler is present) the native plant AUVPlantC.fmu into ``out_dir``.
 
     ``start_values`` ({"plant.m": 250.0, ...}, component names of the spiral system) builds
     the pythonfmu FMUs with other parameter defaults. The FMI 2.0 FMUs are always built;

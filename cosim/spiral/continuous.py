@@ -4,6 +4,11 @@ Plant, controller and reference are the pure objects the FMUs adapt, built from 
 parameter names (``plant.m``, ``controller.K.x``, ``reference.radius``, ...), integrated
 together by scipy ``solve_ivp`` (RK45, rtol 1e-8, atol 1e-9, max_step 0.05 s): the yardstick
 of the co-simulation. The result has the same columns as a co-simulation of the spiral system.
+
+A mission (``mission=True``) is the same loop with the reference a
+:class:`controller.mission.WaypointTrajectory` built from the ``reference.*`` values as the
+WaypointReference FMU builds it (:data:`MISSION_PARAMETER_TABLES`); its result also has the
+FMU's ``reference.mission.segment`` column.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from controller import (
     DIAGNOSTICS, BacksteppingController, ClosedLoop, ControllerParameters, LoopRecord, Spiral, check_feasible,
     simulate_continuous,
 )
+from controller.mission import WaypointTrajectory, trajectory_from_parameters
 from fmu_src import interface
 
 from cosim.engine.params import ParameterValue, parameter_kinds_of_tables
@@ -30,11 +36,18 @@ from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, FMU_NAMES, NO
 PARAMETER_TABLES = {component: interface.PARAMETER_TABLES[model] for component, model in FMU_NAMES.items()}
 PARAMETER_KINDS = parameter_kinds_of_tables(PARAMETER_TABLES)
 
+#: The parameters of a mission's components: the reference is a WaypointReference.
+MISSION_PARAMETER_TABLES = {**PARAMETER_TABLES, "reference": interface.PARAMETER_TABLES["WaypointReference"]}
+MISSION_PARAMETER_KINDS = parameter_kinds_of_tables(MISSION_PARAMETER_TABLES)
 
-def build_loop(bindings: Mapping[str, ParameterValue]) -> tuple[ClosedLoop, list[float], list[float]]:
+
+def build_loop(bindings: Mapping[str, ParameterValue], mission: bool = False,
+               ) -> tuple[ClosedLoop, list[float], list[float]]:
     """The closed loop and initial state for ``{"component.variable": value}`` bindings
-    (on top of the defaults; names as in :data:`PARAMETER_TABLES`)."""
-    per: dict[str, dict[str, ParameterValue]] = {c: {} for c in PARAMETER_TABLES}
+    (on top of the defaults; names as in :data:`PARAMETER_TABLES`, or with ``mission`` as in
+    :data:`MISSION_PARAMETER_TABLES`: an infeasible mission raises
+    :class:`~controller.mission.MissionError`)."""
+    per: dict[str, dict[str, ParameterValue]] = {c: {} for c in MISSION_PARAMETER_TABLES}
     for key, value in bindings.items():
         comp, _, var = key.partition(".")
         per[comp][var] = value
@@ -48,13 +61,15 @@ def build_loop(bindings: Mapping[str, ParameterValue]) -> tuple[ClosedLoop, list
     ctrl = per["controller"]
     gains = from_values(ControllerParameters, {k: v for k, v in ctrl.items() if k not in vehicle_names})
     model = VehicleParameters(**{k: v for k, v in ctrl.items() if k in vehicle_names})
-    spiral = from_values(Spiral, per["reference"])
-    loop = ClosedLoop(AUVModel(vehicle, five_dof=settings.five_dof), BacksteppingController(gains, model), spiral)
+    reference = trajectory_from_parameters(per["reference"]) if mission else from_values(Spiral, per["reference"])
+    loop = ClosedLoop(AUVModel(vehicle, five_dof=settings.five_dof), BacksteppingController(gains, model), reference)
     return loop, eta0, nu0
 
 
-def record_to_result(record: LoopRecord) -> np.ndarray:
-    """A :class:`LoopRecord` as a result array with the spiral system's column names."""
+def record_to_result(record: LoopRecord, trajectory: object = None) -> np.ndarray:
+    """A :class:`LoopRecord` as a result array with the spiral system's column names; for a
+    mission's ``trajectory`` (a :class:`~controller.mission.WaypointTrajectory`) also
+    ``reference.mission.segment``, as the WaypointReference FMU outputs it."""
     columns: dict[str, np.ndarray] = {}
     for i, n in enumerate(interface.ETA):
         columns[f"plant.{n}"] = record.eta[:, i]
@@ -67,16 +82,26 @@ def record_to_result(record: LoopRecord) -> np.ndarray:
     for group, data in ((interface.P_D, record.p_d), (interface.P_D_DOT, record.p_d_dot), (interface.P_D_DDOT, record.p_d_ddot)):
         for i, n in enumerate(group):
             columns[f"reference.{n}"] = data[:, i]
+    if isinstance(trajectory, WaypointTrajectory):
+        codes = [interface.SEGMENT_CODES[s.kind] for s in trajectory.segments]
+        columns[f"reference.{interface.MISSION_DIAGNOSTICS[0]}"] = np.array(
+            [codes[trajectory.state(float(t))[9]] for t in record.time])
     return from_arrays(record.time, columns)
 
 
 def run_continuous(bindings: Mapping[str, ParameterValue] | None = None, *,
-                  stop_time: float = DEFAULT_STOP_TIME, output_step: float = DEFAULT_STEP) -> tuple[np.ndarray, LoopRecord, float]:
-    """(result, record, wall time of the integration) of the continuous-time spiral scenario."""
-    loop, eta0, nu0 = build_loop({**NOMINAL_BINDINGS, **(bindings or {})})
-    c = loop.controller.params
-    check_feasible(loop.trajectory, 0.0, stop_time, u_min=c.u_min, theta_max=c.theta_max)
+                   stop_time: float = DEFAULT_STOP_TIME, output_step: float = DEFAULT_STEP,
+                   mission: bool = False) -> tuple[np.ndarray, LoopRecord, float]:
+    """(result, record, wall time of the integration) of the continuous-time spiral scenario, or
+    with ``mission`` of the mission the ``reference.*`` bindings give (its plant start among the
+    bindings: :func:`cosim.spiral.mission.start_bindings`)."""
+    if mission:  # the mission's own checks (a start from rest, turns, slopes) replace check_feasible
+        loop, eta0, nu0 = build_loop(bindings or {}, mission=True)
+    else:
+        loop, eta0, nu0 = build_loop({**NOMINAL_BINDINGS, **(bindings or {})})
+        c = loop.controller.params
+        check_feasible(loop.trajectory, 0.0, stop_time, u_min=c.u_min, theta_max=c.theta_max)
     started = time.perf_counter()
     record = simulate_continuous(loop, eta0, nu0, stop_time=stop_time, output_step=output_step)
     wall = time.perf_counter() - started
-    return record_to_result(record), record, wall
+    return record_to_result(record, loop.trajectory), record, wall

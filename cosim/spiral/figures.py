@@ -6,6 +6,10 @@ of an interactive session alone.
 
 Axes follow NED: x north, y east, z down. The 3-D view puts east to the right and north into
 the page with z increasing downwards, so the picture is not mirrored and a descent goes down.
+
+A mission's run (its result has the reference's ``mission.segment`` column) gets a trajectory
+figure of its own, a plan view and a depth profile with the waypoints marked
+(:func:`mission_trajectory_figure`), and its error figure shades the turns.
 """
 
 from __future__ import annotations
@@ -22,18 +26,20 @@ from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from fmu_src.interface import UNITS
+from fmu_src.interface import SEGMENT_CODES, UNITS
 
 from cosim.engine.results import TIME, ResultsError, require_columns
 from cosim.files import atomic_path
 from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
+    SEGMENT_COLUMN,
     SETTLE_THRESHOLDS_M,
     TAU_COLUMNS,
     TRACKING_COLUMNS,
     TRANSIENT_END_S,
     error_norm,
+    has_segments,
     position_error,
     settle_time,
 )
@@ -47,6 +53,9 @@ VEHICLE_COLOR = "#1f5fa8"
 REFERENCE_COLOR = "#555555"
 COMPONENT_COLORS = ("#1f5fa8", "#d1495b", "#2a9d4b")  # x, y, z
 THRESHOLD_COLOR = "#8c6d1f"
+TURN_COLOR = "#f2c57c"  # a mission's turns, shaded
+AFTER_COLOR = "#d9d9d9"  # past a mission's last waypoint, shaded
+WAYPOINT_COLOR = "#b5651d"
 
 #: The matplotlib settings of every figure of the project (the studies' too).
 STYLE = {
@@ -129,37 +138,140 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
         ax2.plot(east_d, north_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
         ax2.plot(east, north, color=VEHICLE_COLOR)
         for xs, ys, color in ((east_d, north_d, REFERENCE_COLOR), (east, north, VEHICLE_COLOR)):
-            for index, marker in ((0, "o"), (-1, "s")):
-                style = _marker_style(marker, color)
-                ax2.plot(xs[index], ys[index], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
-                         markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
-                         markeredgewidth=style["linewidth"])
+            _plan_ends(ax2, xs, ys, color)
         ax2.set_aspect("equal", adjustable="datalim")
         ax2.set_xlabel(f"east y [{_unit('eta.y')}]")
         ax2.set_ylabel(f"north x [{_unit('eta.x')}]")
         ax2.set_title("plan view")
 
-        def ends(marker: str) -> tuple[Line2D, Line2D]:
-            """The vehicle's (filled) and the reference's (hollow) marker, shown side by side."""
-            pair = []
-            for color in (VEHICLE_COLOR, REFERENCE_COLOR):
-                style = _marker_style(marker, color)
-                pair.append(Line2D([], [], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
-                                   markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
-                                   markeredgewidth=style["linewidth"]))
-            return tuple(pair)
-
-        handles = [
-            Line2D([], [], color=VEHICLE_COLOR, label="vehicle p"),
-            Line2D([], [], color=REFERENCE_COLOR, linestyle="--", linewidth=1.1, label="reference p_d"),
-            ends("o"),
-            ends("s"),
-        ]
-        labels = ["vehicle p", "reference p_d", f"start (t = {result[TIME][0]:g} s)",
-                  f"end (t = {result[TIME][-1]:g} s)"]
-        legend = ax2.legend(handles=handles, labels=labels, loc="best", handler_map={tuple: HandlerTuple(ndivide=None)})
-        legend.set_title("markers: vehicle filled, reference hollow", prop={"size": 7.5})
+        _plan_legend(ax2, result)
         _suptitle(figure, "Trajectory", title)
+    return figure
+
+
+def _plan_ends(ax, xs: np.ndarray, ys: np.ndarray, color: str) -> None:
+    """The start (circle) and end (square) of a path in a 2-D view, styled by :func:`_marker_style`."""
+    for index, marker in ((0, "o"), (-1, "s")):
+        style = _marker_style(marker, color)
+        ax.plot(xs[index], ys[index], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
+                markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
+                markeredgewidth=style["linewidth"])
+
+
+def _plan_legend(ax, result: np.ndarray, extra: Sequence[tuple[object, str]] = (), below: bool = False) -> None:
+    """The legend of a plan view: vehicle, reference, the start and end markers, and ``extra``
+    (handle, label) pairs; inside the axes where it covers least, or ``below`` them."""
+    def ends(marker: str) -> tuple[Line2D, Line2D]:
+        """The vehicle's (filled) and the reference's (hollow) marker, shown side by side."""
+        pair = []
+        for color in (VEHICLE_COLOR, REFERENCE_COLOR):
+            style = _marker_style(marker, color)
+            pair.append(Line2D([], [], linestyle="none", marker=marker, markersize=np.sqrt(style["s"]),
+                               markerfacecolor=style["facecolor"], markeredgecolor=style["edgecolor"],
+                               markeredgewidth=style["linewidth"]))
+        return tuple(pair)
+
+    handles = [
+        Line2D([], [], color=VEHICLE_COLOR, label="vehicle p"),
+        Line2D([], [], color=REFERENCE_COLOR, linestyle="--", linewidth=1.1, label="reference p_d"),
+        ends("o"),
+        ends("s"),
+        *(handle for handle, _ in extra),
+    ]
+    labels = ["vehicle p", "reference p_d", f"start (t = {result[TIME][0]:g} s)",
+              f"end (t = {result[TIME][-1]:g} s)", *(label for _, label in extra)]
+    place = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncols": 2} if below else {"loc": "best"}
+    legend = ax.legend(handles=handles, labels=labels, handler_map={tuple: HandlerTuple(ndivide=None)}, **place)
+    legend.set_title("markers: vehicle filled, reference hollow", prop={"size": 7.5})
+
+
+def segment_spans(time: np.ndarray, segment: np.ndarray, kind: str) -> list[tuple[float, float]]:
+    """(first, last) time of each run of consecutive rows on a segment of ``kind`` ("leg",
+    "turn", "after"), extended to the next row so that the spans tile the time axis."""
+    on = np.asarray(segment) == SEGMENT_CODES[kind]
+    if not on.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+    last = len(time) - 1
+    return [(float(time[a]), float(time[min(b, last)])) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _shade_segments(axes: Sequence, time: np.ndarray, segment: np.ndarray) -> list[tuple[Patch, str]]:
+    """Shade a mission's turns (and the run past its last waypoint) on every axis; the legend
+    entries of what was shaded."""
+    entries = []
+    for kind, color, label in (("turn", TURN_COLOR, "turns"), ("after", AFTER_COLOR, "past the last waypoint")):
+        spans = [(a, b) for a, b in segment_spans(time, segment, kind) if b > a]
+        for ax in axes:
+            for a, b in spans:
+                ax.axvspan(a, b, color=color, alpha=0.45, linewidth=0, zorder=0)
+        if spans:
+            entries.append((Patch(color=color, alpha=0.45, linewidth=0), label))
+    return entries
+
+
+def _closest_times(time: np.ndarray, reference: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
+    """For each waypoint, the recorded time at which the reference passes closest to it."""
+    return np.array([time[int(np.argmin(np.sum((reference - w) ** 2, axis=1)))] for w in waypoints])
+
+
+def mission_trajectory_figure(result: np.ndarray, *, waypoints: Sequence[Sequence[float]] | None = None,
+                              title: str | None = None) -> Figure:
+    """A mission's path: the plan view (north up, east right) and the depth profile (depth,
+    down, against time) of the vehicle and the reference, with the ``waypoints`` ((x, y, z)
+    rows, numbered from 0) marked in both: in the depth profile at the time the reference
+    passes closest to each. A result with :data:`~cosim.spiral.summary.SEGMENT_COLUMN` has its
+    turns shaded in the depth profile."""
+    require_columns(result, POSITION_COLUMNS + REFERENCE_COLUMNS, "mission_trajectory_figure")
+    _check_rows(result, "mission_trajectory_figure")
+    time = np.asarray(result[TIME], dtype=float)
+    north, east, down = (np.asarray(result[name], dtype=float) for name in POSITION_COLUMNS)
+    north_d, east_d, down_d = (np.asarray(result[name], dtype=float) for name in REFERENCE_COLUMNS)
+    points = np.asarray([tuple(w)[:3] for w in waypoints or ()], dtype=float).reshape(-1, 3)
+
+    with matplotlib.rc_context(STYLE):
+        figure = new_figure(11.0, 6.0)
+        grid = figure.add_gridspec(1, 2, width_ratios=(1.0, 1.15))
+        plan = figure.add_subplot(grid[0])
+        plan.plot(east_d, north_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
+        plan.plot(east, north, color=VEHICLE_COLOR)
+        for xs, ys, color in ((east_d, north_d, REFERENCE_COLOR), (east, north, VEHICLE_COLOR)):
+            _plan_ends(plan, xs, ys, color)
+        extra: list[tuple[object, str]] = []
+        if len(points):
+            plan.plot(points[:, 1], points[:, 0], linestyle=":", linewidth=0.8, color=WAYPOINT_COLOR,
+                      marker="D", markersize=4.5, markerfacecolor="white", markeredgecolor=WAYPOINT_COLOR)
+            for i, (x, y, _) in enumerate(points):
+                plan.annotate(str(i), (y, x), xytext=(4, 4), textcoords="offset points", fontsize=7.5,
+                              color=WAYPOINT_COLOR)
+            extra.append((Line2D([], [], linestyle=":", linewidth=0.8, color=WAYPOINT_COLOR, marker="D",
+                                 markersize=4.5, markerfacecolor="white", markeredgecolor=WAYPOINT_COLOR),
+                          f"waypoints 0 to {len(points) - 1}, joined in order"))
+        plan.set_aspect("equal", adjustable="datalim")
+        plan.set_xlabel(f"east y [{_unit('eta.y')}]")
+        plan.set_ylabel(f"north x [{_unit('eta.x')}]")
+        plan.set_title("plan view")
+        _plan_legend(plan, result, extra, below=True)
+
+        depth = figure.add_subplot(grid[1])
+        shaded = []
+        if has_segments(result.dtype.names or ()):
+            shaded = _shade_segments([depth], time, np.asarray(result[SEGMENT_COLUMN]))
+        depth.plot(time, down_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1, label="reference p_d")
+        depth.plot(time, down, color=VEHICLE_COLOR, label="vehicle p")
+        if len(points):
+            passed = _closest_times(time, np.column_stack([north_d, east_d, down_d]), points)
+            depth.plot(passed, points[:, 2], linestyle="none", marker="D", markersize=4.5, markerfacecolor="white",
+                       markeredgecolor=WAYPOINT_COLOR, label="waypoint depth (where p_d passes closest)")
+        handles, labels = depth.get_legend_handles_labels()
+        depth.legend(handles=[*handles, *(h for h, _ in shaded)], labels=[*labels, *(l for _, l in shaded)],
+                     loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
+        depth.invert_yaxis()
+        depth.set_xlim(time[0], time[-1])
+        depth.set_xlabel("time t [s]")
+        depth.set_ylabel(f"depth z [{_unit('eta.z')}] (down)")
+        depth.set_title("depth profile")
+        _suptitle(figure, "Mission trajectory", title)
     return figure
 
 
@@ -179,7 +291,9 @@ def _equalish_aspect(*coordinates: np.ndarray, floor: float = 0.15) -> tuple[flo
 
 
 def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
-    """|e| on a log scale with the 10 cm and 1 cm thresholds, and the components of e."""
+    """|e| on a log scale with the 10 cm and 1 cm thresholds, and the components of e; for a
+    mission (a result with :data:`~cosim.spiral.summary.SEGMENT_COLUMN`) the turns are shaded
+    and the title gives the max |e| on the legs and in the turns after 100 s."""
     require_columns(result, POSITION_COLUMNS + REFERENCE_COLUMNS, "errors_figure")
     _check_rows(result, "errors_figure")
     time = np.asarray(result[TIME], dtype=float)
@@ -212,8 +326,20 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
                     textcoords="offset points", fontsize=7.5, color=THRESHOLD_COLOR,
                 )
         ax_norm.set_ylabel("|e| [m]")
-        ax_norm.set_title(f"position error e = p − p_d; final |e| = {norm[-1]:.3g} m")
-        ax_norm.legend(loc="upper right")
+        heading = f"position error e = p − p_d; final |e| = {norm[-1]:.3g} m"
+        shaded: list[tuple[Patch, str]] = []
+        if has_segments(result.dtype.names or ()):
+            segment = np.asarray(result[SEGMENT_COLUMN])
+            shaded = _shade_segments(axes, time, segment)
+            parts = [f"{label} {norm[steady & (segment == SEGMENT_CODES[kind])].max():.3g} m"
+                     for kind, label in (("leg", "legs"), ("turn", "turns"))
+                     if np.any(steady & (segment == SEGMENT_CODES[kind]))]
+            if parts:
+                heading += f"\nmax |e| for t ≥ {TRANSIENT_END_S:g} s: " + ", ".join(parts)
+        ax_norm.set_title(heading)
+        handles, labels = ax_norm.get_legend_handles_labels()
+        ax_norm.legend(handles=[*handles, *(h for h, _ in shaded)], labels=[*labels, *(l for _, l in shaded)],
+                       loc="upper right")
 
         for i, axis in enumerate("xyz"):
             ax_comp.plot(time, e[:, i], color=COMPONENT_COLORS[i], linewidth=1.2, label=f"e_{axis}")
@@ -360,21 +486,29 @@ def save_figure(figure: Figure, path: Path | str) -> Path:
     return path
 
 
-def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None) -> list[Path]:
+def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None,
+             waypoints: Sequence[Sequence[float]] | None = None) -> list[Path]:
     """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir``.
 
     ``title`` (e.g. ``"co-simulation, h = 0.05 s, gauss-seidel"``) is added under each heading.
+    A mission's result (with :data:`~cosim.spiral.summary.SEGMENT_COLUMN`) or one given its
+    ``waypoints`` gets :func:`mission_trajectory_figure` as its trajectory figure.
     The directory is created if needed. Returns the paths in the order of :data:`FIGURE_FILES`.
     """
     require_columns(result, TRACKING_COLUMNS, "plot_all")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    makers: Sequence = (trajectory_figure, errors_figure, controls_figure)
+    trajectory = trajectory_figure
+    if waypoints is not None or has_segments(result.dtype.names or ()):
+        def trajectory(result, *, title=None):
+            return mission_trajectory_figure(result, waypoints=waypoints, title=title)
+    makers: Sequence = (trajectory, errors_figure, controls_figure)
     return [
         save_figure(make(result, title=title), out_dir / name) for make, name in zip(makers, FIGURE_FILES)
     ]
 
 
 __all__ = [
-    "DPI", "FIGURE_FILES", "controls_figure", "errors_figure", "plot_all", "save_figure", "trajectory_figure",
+    "DPI", "FIGURE_FILES", "controls_figure", "errors_figure", "mission_trajectory_figure", "plot_all", "save_figure",
+    "segment_spans", "trajectory_figure",
 ]

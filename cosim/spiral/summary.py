@@ -3,10 +3,16 @@
 The position error is e = plant (x, y, z) − reference p_d at the same time row, i.e. the
 columns :data:`POSITION_COLUMNS` minus :data:`REFERENCE_COLUMNS`. Time means the recorded
 ``time`` column; "after 100 s" means t ≥ 100 s (:data:`TRANSIENT_END_S`).
+
+A mission run (the reference a WaypointReference, whose :data:`SEGMENT_COLUMN` says whether p_d
+is on the straight part of a leg, in a turn or past the last waypoint) also gets
+:data:`MISSION_KEY`: the errors on the legs and in the turns separately, and when the reference
+passed the last waypoint (:class:`_MissionMetrics`). A run without that column has none.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -15,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from fmu_src.interface import ETA, P_D, TAU
+from fmu_src.interface import ETA, MISSION_DIAGNOSTICS, P_D, SEGMENT_CODES, TAU
 
 from cosim.engine.results import TIME, column, read_csv_blocks, require_columns
 from cosim.files import atomic_write
@@ -70,6 +76,15 @@ RECORD_KEYS = ("status", "error", *SUMMARY_KEYS, "provenance")
 #: The columns a tracking summary and its figures need.
 TRACKING_COLUMNS = POSITION_COLUMNS + REFERENCE_COLUMNS + TAU_COLUMNS
 
+#: A mission's column: what the reference is on (:data:`fmu_src.interface.SEGMENT_CODES`).
+SEGMENT_COLUMN = column(REFERENCE, MISSION_DIAGNOSTICS[0])
+
+#: The summary key of a mission's metrics (present only for a run with :data:`SEGMENT_COLUMN`).
+MISSION_KEY = "mission"
+
+#: The parts of a mission the errors are split into: summary key and segment kind.
+MISSION_PARTS = (("legs", "leg"), ("turns", "turn"))
+
 
 def missing_tracking_columns(columns: Iterable[str]) -> list[str]:
     """The :data:`TRACKING_COLUMNS` that a run with these columns lacks: the one rule of "a
@@ -111,12 +126,55 @@ def settle_time(time: np.ndarray, error: np.ndarray, threshold: float) -> float 
     return float(time[last + 1])
 
 
+def has_segments(columns: Iterable[str]) -> bool:
+    """Whether a run with these columns is a mission's (it records :data:`SEGMENT_COLUMN`)."""
+    return SEGMENT_COLUMN in set(columns)
+
+
+class _MissionMetrics:
+    """A mission's metrics over the rows of a run in blocks: per part (legs, turns) the max and
+    RMS of |e| over t >= 100 s, and the first recorded time at which the reference is past the
+    last waypoint (within one step after it passed it) with |e| then."""
+
+    def __init__(self) -> None:
+        self.count = dict.fromkeys(dict(MISSION_PARTS), 0)
+        self.max = dict.fromkeys(dict(MISSION_PARTS), -math.inf)
+        self.square_sum = dict.fromkeys(dict(MISSION_PARTS), 0.0)
+        self.last_waypoint: tuple[float, float] | None = None
+
+    def add(self, time: np.ndarray, error: np.ndarray, segment: np.ndarray, steady: np.ndarray) -> None:
+        for part, kind in MISSION_PARTS:
+            on = steady & (segment == SEGMENT_CODES[kind])
+            n = int(np.count_nonzero(on))
+            if n:
+                self.count[part] += n
+                self.max[part] = max(self.max[part], float(np.max(error[on])))
+                self.square_sum[part] += float(np.sum(np.square(error[on])))
+        if self.last_waypoint is None:
+            past = np.flatnonzero(segment == SEGMENT_CODES["after"])
+            if past.size:
+                self.last_waypoint = (float(time[past[0]]), float(error[past[0]]))
+
+    def summary(self, reached: bool) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for part, _ in MISSION_PARTS:
+            n = self.count[part] if reached else 0
+            out[part] = {"max_error_after_100s_m": self.max[part] if n else None,
+                         "rms_error_after_100s_m": math.sqrt(self.square_sum[part] / n) if n else None}
+        time, error = self.last_waypoint if reached and self.last_waypoint else (None, None)
+        out["last_waypoint_time_s"] = time
+        out["last_waypoint_error_m"] = error
+        return out
+
+
 class _Metrics:
     """The summary metrics, accumulated over the rows of a run in blocks (so that a run
     streamed to disk is summarised without holding it in memory); one block gives exactly
-    what :func:`summarize` computes."""
+    what :func:`summarize` computes. With ``mission``, a mission's metrics too
+    (:class:`_MissionMetrics`, from each block's ``segment``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, mission: bool = False) -> None:
+        self.mission = _MissionMetrics() if mission else None
         self.rows = 0
         self.last_time: float | None = None
         self.last_error: float | None = None
@@ -129,10 +187,13 @@ class _Metrics:
         self.settle: dict[str, float | None] = dict.fromkeys(SETTLE_THRESHOLDS_M)
         self.pending = dict.fromkeys(SETTLE_THRESHOLDS_M, False)
 
-    def add(self, time: np.ndarray, error: np.ndarray, tau: dict[str, np.ndarray]) -> None:
+    def add(self, time: np.ndarray, error: np.ndarray, tau: dict[str, np.ndarray],
+            segment: np.ndarray | None = None) -> None:
         if time.size == 0:
             return
         steady = time >= TRANSIENT_END_S - _TIME_SLACK_S
+        if self.mission is not None:
+            self.mission.add(time, error, segment, steady)
         n_steady = int(np.count_nonzero(steady))
         if n_steady:
             self.steady += n_steady
@@ -176,13 +237,21 @@ class _Metrics:
         summary["steps"] = int(steps)
         summary["wall_time_s"] = float(wall_time_s)
         summary["loop"] = loop
+        if self.mission is not None:
+            summary[MISSION_KEY] = self.mission.summary(reached)
         return summary
 
 
 def _add_rows(metrics: _Metrics, result: np.ndarray) -> None:
+    segment = None if metrics.mission is None else np.asarray(result[SEGMENT_COLUMN], dtype=np.float64)
     metrics.add(np.asarray(result[TIME], dtype=np.float64), error_norm(result),
                 {key: np.asarray(result[column(CONTROLLER, "tau." + key)], dtype=np.float64)
-                 for key in TAU_KEYS})
+                 for key in TAU_KEYS}, segment)
+
+
+def _read_columns(mission: bool) -> tuple[str, ...]:
+    """The columns the metrics read: :data:`TRACKING_COLUMNS`, and a mission's segment."""
+    return TRACKING_COLUMNS + ((SEGMENT_COLUMN,) if mission else ())
 
 
 def summarize(
@@ -196,7 +265,8 @@ def summarize(
     completed: bool = True,
     loop: str | None = None,
 ) -> dict[str, Any]:
-    """The metrics of one run, keys :data:`SUMMARY_KEYS` (their meaning: README, "Reading summary.json").
+    """The metrics of one run, keys :data:`SUMMARY_KEYS` (their meaning: README, "Reading summary.json"),
+    and :data:`MISSION_KEY` for a result with :data:`SEGMENT_COLUMN`.
 
     ``result`` needs :data:`TRACKING_COLUMNS` (else :class:`~cosim.engine.results.MissingColumnsError`);
     the other arguments are copied into the summary. A run that did not complete has no metrics
@@ -204,7 +274,7 @@ def summarize(
     non-finite one stays a float here and becomes null in :func:`write_summary`.
     """
     require_columns(result, TRACKING_COLUMNS, "summarize")
-    metrics = _Metrics()
+    metrics = _Metrics(has_segments(result.dtype.names or ()))
     _add_rows(metrics, result)
     return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
                            steps=steps, completed=completed, loop=loop)
@@ -215,10 +285,13 @@ def run_summary(columns: Iterable[str], rows: Callable[[Sequence[str]], Iterable
                 loop: str | None = None, time_reached: float | None = None) -> dict[str, Any]:
     """The summary of one run with these result columns, keys :data:`SUMMARY_KEYS`: the metrics of
     :func:`summarize` for a tracking system (``rows(TRACKING_COLUMNS)`` gives its rows, in blocks),
-    else the run's description with null metrics. Every kind of run is summarised here."""
+    else the run's description with null metrics; a mission's metrics too when the run has
+    :data:`SEGMENT_COLUMN`. Every kind of run is summarised here."""
+    columns = tuple(columns)
     if not missing_tracking_columns(columns):
-        metrics = _Metrics()
-        for block in rows(TRACKING_COLUMNS):
+        mission = has_segments(columns)
+        metrics = _Metrics(mission)
+        for block in rows(_read_columns(mission)):
             _add_rows(metrics, block)
         return metrics.summary(stop_time=stop_time, step=step, algorithm=algorithm, wall_time_s=wall_time_s,
                                steps=steps, completed=completed, loop=loop)
@@ -231,8 +304,10 @@ def run_summary(columns: Iterable[str], rows: Callable[[Sequence[str]], Iterable
 def summarize_csv(path: Path | str, *, block_rows: int = 1 << 20, **settings: Any) -> dict[str, Any]:
     """:func:`summarize` of a results CSV, read a block of rows at a time, so that memory stays
     bounded however long the run (``settings`` as for :func:`summarize`)."""
-    metrics = _Metrics()
-    for block in read_csv_blocks(path, TRACKING_COLUMNS, block_rows):
+    with open(path, encoding="utf-8", newline="") as file:
+        mission = has_segments(next(csv.reader([file.readline()]), ()))
+    metrics = _Metrics(mission)
+    for block in read_csv_blocks(path, _read_columns(mission), block_rows):
         _add_rows(metrics, block)
     return metrics.summary(**settings)
 
@@ -284,9 +359,9 @@ def _json_safe(value: Any) -> Any:
 
 
 __all__ = [
-    "CONTROLLER", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
-    "RECORD_KEYS", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
-    "missing_tracking_columns", "position_error", "read_summary", "run_summary", "settle_time", "summarize",
+    "CONTROLLER", "MISSION_KEY", "MISSION_PARTS", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
+    "RECORD_KEYS", "SEGMENT_COLUMN", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
+    "has_segments", "missing_tracking_columns", "position_error", "read_summary", "run_summary", "settle_time", "summarize",
     "summarize_csv", "summary_record",
     "write_summary",
 ]
