@@ -164,8 +164,6 @@ def cmd_run(args) -> int:
     _check_seconds(args)
     started = now()
     table = missions.read_table(args.waypoints)
-    out = check_output_dir(args.out)
-    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
     system = missions.fly(system, table, replaced)  # with --waypoints, the reference flies the table
@@ -184,6 +182,8 @@ def cmd_run(args) -> int:
         step, stop = mission.run_defaults(args.step, args.stop_time, DEFAULT_STEP)
     else:
         step, stop = run_defaults(system, args.step, args.stop_time)
+    out = check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     progress = _Progress(system.start_time, stop)
     try:
         outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,

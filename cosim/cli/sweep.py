@@ -7,16 +7,22 @@ dispatches to them); their options are in :mod:`cosim.cli.parser`.
 from __future__ import annotations
 
 import sys
+from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 
+from cosim.cli.mission import fly, mission_system_file, read_table
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
-from cosim.spiral.scenario import run_defaults
+from cosim.spiral.mission import prepare_mission
+from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, check_steps, define_cases, kind_of
-from cosim.studies.report import parameter_units, preload_figures, summary_table, sweep_figures
+from cosim.studies.report import (MISSION_TABLE_METRICS, TABLE_METRICS, parameter_units, preload_figures,
+                                  summary_table, sweep_figures)
+from cosim.studies.shared import mission_metric_columns
 
 # deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
 # cosim.spiral.figures (matplotlib)
@@ -52,13 +58,20 @@ def _report_line(report) -> str:
 def cmd_sweep(args) -> int:
     from cosim.studies.sweep import SystemPackage, run_sweep
 
+    table = read_table(args.waypoints)
     path, _ = system_file(args.system)
-    system = read_system(path).with_interfaces()
+    system = fly(read_system(path), table).with_interfaces()
     kinds = settable_parameter_kinds(system)
     fixed = typed_parameters(split_assignments(args.param), kinds)
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)
-    step, stop = run_defaults(system, args.step, args.stop_time)
-    package = SystemPackage.from_path(path)
+    mission = prepare_mission(system.with_parameters(fixed), table, fixed)  # refused here when infeasible
+    if mission is None:
+        step, stop = run_defaults(system, args.step, args.stop_time)
+        package = SystemPackage.from_path(path)
+    else:  # the mission system, bound (the table, the start, the limits), is what every case runs
+        step, stop = mission.run_defaults(args.step, args.stop_time, DEFAULT_STEP)
+        with mission_system_file(replace(mission.system, stop_time=stop)) as packed:
+            package = SystemPackage.from_path(packed)
     settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
     check_steps(system.start_time, settings.stop_time, (c.step(settings) for c in cases))
     _check_cluster_options(args)
@@ -68,8 +81,10 @@ def cmd_sweep(args) -> int:
                        workers=args.workers, scheduler=args.scheduler, executor=args.executor,
                        keep_results=args.keep_results,
                        retry_failed=args.retry_failed, progress=not args.no_progress,
-                       background=None if args.no_plot else preload_figures)
-    table = summary_table(report.rows, names)
+                       background=None if args.no_plot else preload_figures,
+                       metrics=() if mission is None else mission_metric_columns())
+    table = summary_table(report.rows, names,
+                          metrics=TABLE_METRICS if mission is None else TABLE_METRICS + MISSION_TABLE_METRICS)
     atomic_write(args.out / "summary.txt", table + "\n")
     if not args.no_plot:
         sweep_figures(report.rows, names, args.out, parameter_units(system, names))
@@ -96,10 +111,19 @@ def cmd_montecarlo(args) -> int:
     from cosim.studies.montecarlo import Uncertainty, run_montecarlo
 
     uncertainty = Uncertainty(args.position_spread, args.heading_spread, args.parameter_spread)
-    study = run_montecarlo(system_file(args.system)[0], args.out, samples=args.samples, seed=args.seed,
-                           uncertainty=uncertainty, step=args.step, stop_time=args.stop_time,
-                           algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
-                           executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
+    path = system_file(args.system)[0]
+    table = read_table(args.waypoints)
+    mission = prepare_mission(fly(read_system(path), table), table)
+    with ExitStack() as stack:
+        stop = args.stop_time
+        if mission is not None:  # the cases draw their start around the mission's
+            stop = mission.run_defaults(args.step, stop, args.step)[1]
+            path = stack.enter_context(mission_system_file(replace(mission.system, stop_time=stop)))
+        study = run_montecarlo(path, args.out, samples=args.samples, seed=args.seed,
+                               uncertainty=uncertainty, step=args.step,
+                               stop_time=stop if stop is not None else DEFAULT_STOP_TIME,
+                               algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
+                               executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 

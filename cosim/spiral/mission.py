@@ -185,7 +185,7 @@ def default_stop_time(trajectory: WaypointTrajectory, step: float, start_time: f
     """The first time on the grid start_time + k step after the reference passes the last
     waypoint (so that the run records it past the end)."""
     steps = math.floor((trajectory.end_time - start_time) / step + 1e-9) + 1
-    return start_time + steps * step
+    return float(f"{start_time + steps * step:.12g}")  # 580.05, not 580.0500000000001
 
 
 def bind_mission(values: Mapping[str, Any], table: WaypointTable | None = None,

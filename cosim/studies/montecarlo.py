@@ -25,7 +25,9 @@ from cosim.errors import CosimError
 from cosim.files import atomic_write
 from cosim.studies.cases import Case, SweepSettings, kind_of
 from cosim.studies.report import preload_figures
+from cosim.spiral.mission import is_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.shared import mission_metric_columns
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 SAMPLE = "sample"
@@ -48,6 +50,13 @@ METRICS = (
     ("settle_time_10cm_s", "settled below 10 cm at", "s", 1.0),
     ("settle_time_1cm_s", "settled below 1 cm at", "s", 1.0),
     ("peak_abs_tau.X", "peak |X|", "N", 1.0),
+)
+
+#: What a mission's percentile table adds (its system's reference flies a waypoint table).
+MISSION_METRICS = (
+    ("mission.legs.max_error_after_100s_m", "max |e| on the legs, t >= 100 s", "mm", 1e3),
+    ("mission.turns.max_error_after_100s_m", "max |e| in the turns, t >= 100 s", "mm", 1e3),
+    ("mission.last_waypoint_error_m", "|e| at the last waypoint", "mm", 1e3),
 )
 
 #: Metrics where a missing value means "never" (+inf), not "unknown".
@@ -122,12 +131,13 @@ def _values(rows: Sequence[Mapping[str, Any]], metric: str) -> np.ndarray:
     return np.array([math.inf if (v is None and never) else v for v in out if v is not None or never], dtype=float)
 
 
-def percentile_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per metric: cases, never (settle times), min, the :data:`PERCENTILES`, max, mean,
-    in the metric's unit (None where undefined)."""
+def percentile_table(rows: Sequence[Mapping[str, Any]], metrics: Sequence[tuple[str, str, str, float]] = METRICS,
+                     ) -> list[dict[str, Any]]:
+    """One row per metric of ``metrics``: cases, never (settle times), min, the :data:`PERCENTILES`,
+    max, mean, in the metric's unit (None where undefined)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     table = []
-    for metric, label, unit, scale in METRICS:
+    for metric, label, unit, scale in metrics:
         values = _values(ok, metric)
         row: dict[str, Any] = {"metric": metric, "label": label, "unit": unit, "cases": int(values.size),
                                "never": int(np.isinf(values).sum()) if metric in NEVER_METRICS else 0}
@@ -232,10 +242,12 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, algorithm)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
+    mission = is_mission(system)
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
                        workers=workers, scheduler=scheduler, executor=executor, progress=progress,
-                       background=preload_figures if plot else None)
-    table = percentile_table(report.rows)
+                       background=preload_figures if plot else None,
+                       metrics=mission_metric_columns() if mission else ())
+    table = percentile_table(report.rows, METRICS + MISSION_METRICS if mission else METRICS)
     failed = sum(r.get("status") != "ok" for r in report.rows)
     heading = (f"Monte Carlo: {sum(r.get('status') == 'ok' for r in report.rows)} cases (seed {seed}), start "
                f"±{uncertainty.position_spread_m:g} m and ±{uncertainty.heading_spread_deg:g}°, plant parameters "

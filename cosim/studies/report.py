@@ -58,19 +58,25 @@ def _format(header: Sequence[str], lines: Sequence[Sequence[str]]) -> str:
     return "\n".join(out)
 
 
-def summary_table(rows: Sequence[Mapping[str, Any]], names: Sequence[str], *, max_rows: int = MAX_TABLE_ROWS) -> str:
-    """The sweep's results as text: every case (up to ``max_rows``) or statistics, then the
-    failed cases with their messages."""
+#: What a mission's table adds: the max |e| on the legs and in the turns, and the last waypoint.
+MISSION_TABLE_METRICS = ("mission.legs.max_error_after_100s_m", "mission.turns.max_error_after_100s_m",
+                         "mission.last_waypoint_time_s")
+
+
+def summary_table(rows: Sequence[Mapping[str, Any]], names: Sequence[str], *, max_rows: int = MAX_TABLE_ROWS,
+                  metrics: Sequence[str] = TABLE_METRICS) -> str:
+    """The sweep's results as text: every case (up to ``max_rows``) or statistics of ``metrics``,
+    then the failed cases with their messages."""
     ok = [r for r in rows if r.get("status") == "ok"]
     failed = [r for r in rows if r.get("status") != "ok"]
     parts = [f"{len(rows)} cases: {len(ok)} ok, {len(failed)} failed"]
     if rows and len(rows) <= max_rows:
-        header = [*names, "status", *TABLE_METRICS]
+        header = [*names, "status", *metrics]
         parts.append(_format(header, [[_text(r.get(c)) for c in header] for r in rows]))
     elif ok:
         header = ["metric", "cases", "min", "median", "max"]
         lines = []
-        for metric in TABLE_METRICS:
+        for metric in metrics:
             values = sorted(r[metric] for r in ok if isinstance(r.get(metric), (int, float)))
             if values:
                 lines.append([metric, str(len(values)), _text(values[0]), _text(values[len(values) // 2]),

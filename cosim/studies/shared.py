@@ -16,7 +16,7 @@ import numpy as np
 
 from cosim.engine.results import from_arrays
 from cosim.errors import CosimError
-from cosim.spiral.summary import TRACKING_COLUMNS, summarize
+from cosim.spiral.summary import SEGMENT_COLUMN, TRACKING_COLUMNS, summarize
 from cosim.ssp.archive import read_system, write_ssp
 
 OK, FAILED = "ok", "failed"
@@ -51,9 +51,11 @@ class SystemPackage:
             return cls(packed.read_bytes())
 
 
-def _metric_template() -> dict[str, Any]:
-    """The flattened summary of a run, every value None: the metric columns, in order."""
-    dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in TRACKING_COLUMNS})
+def _metric_template(mission: bool = False) -> dict[str, Any]:
+    """The flattened summary of a run, every value None: the metric columns, in order (with
+    ``mission``, of a mission's run)."""
+    columns = TRACKING_COLUMNS + ((SEGMENT_COLUMN,) if mission else ())
+    dummy = from_arrays(np.zeros(1), {n: np.zeros(1) for n in columns})
     flat = flatten(summarize(dummy, stop_time=0.0, step=1.0, algorithm="", wall_time_s=0.0, steps=0))
     return dict.fromkeys(flat)
 
@@ -76,3 +78,10 @@ def flatten(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def metric_columns() -> tuple[str, ...]:
     """The flattened keys of ``summary.json`` (``final_error_m``, ``peak_abs_tau.X``, ...)."""
     return tuple(_metric_template())
+
+
+@functools.cache
+def mission_metric_columns() -> tuple[str, ...]:
+    """The flattened keys a mission's ``summary.json`` has besides :func:`metric_columns`
+    (``mission.legs.max_error_after_100s_m``, ...)."""
+    return tuple(k for k in _metric_template(mission=True) if k not in metric_columns())

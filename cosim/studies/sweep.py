@@ -155,8 +155,9 @@ def _write_case_results(folder: Path, case_id: str, csv: bytes | None, summary: 
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def column_types(names: Sequence[str], kinds: Mapping[str, str]) -> dict[str, Any]:
-    """The Arrow type of each column of a sweep's table (varied names by their FMI type)."""
+def column_types(names: Sequence[str], kinds: Mapping[str, str], metrics: Sequence[str] = ()) -> dict[str, Any]:
+    """The Arrow type of each column of a sweep's table (varied names by their FMI type;
+    ``metrics``: further metric columns, floats)."""
     arrow = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_(),
              "String": pa.string()}
     types = {ID: pa.string(), "status": pa.string(), "error": pa.string(), "algorithm": pa.string(),
@@ -164,14 +165,14 @@ def column_types(names: Sequence[str], kinds: Mapping[str, str]) -> dict[str, An
     for name in names:
         if name in kinds:
             types[name] = arrow.get(kinds[name], pa.float64())
-    for name in metric_columns():
+    for name in (*metric_columns(), *metrics):
         types.setdefault(name, pa.float64())
     return types
 
 
-def table_columns(names: Sequence[str]) -> list[str]:
-    """The columns of a sweep's table, in order."""
-    return [ID, *names, "status", "error", *metric_columns(), "elapsed_s", "worker"]
+def table_columns(names: Sequence[str], metrics: Sequence[str] = ()) -> list[str]:
+    """The columns of a sweep's table, in order (``metrics``: further metric columns, after the others)."""
+    return [ID, *names, "status", "error", *metric_columns(), *metrics, "elapsed_s", "worker"]
 
 
 def resolve_executor(workers: int | None, scheduler: str | None, executor: str | None) -> str:
@@ -245,7 +246,8 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
               executor: str | None = None, keep_results: bool = False, retry_failed: bool = False,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
-              batch_steps: int = BATCH_STEPS, background: Callable[[], None] | None = None) -> SweepReport:
+              batch_steps: int = BATCH_STEPS, background: Callable[[], None] | None = None,
+              metrics: Sequence[str] = ()) -> SweepReport:
     """Run the ``cases`` of a sweep into ``folder`` (see the module doc); returns what it did.
 
     ``kinds`` gives the FMI type of each varied name (for the table's column types);
@@ -257,8 +259,10 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
     ``batch_steps`` sizes the batches; ``background`` is work of the caller's for the time the
     cases run (importing what its report needs, say): it runs in a thread started once the
     workers are up (so never while local workers are forked) and joined before a worker is
-    started anew and before this returns. A KeyboardInterrupt stops the sweep cleanly: finished
-    cases are kept, and the report says ``interrupted``.
+    started anew and before this returns. ``metrics``: metric columns the table keeps besides
+    :func:`metric_columns` (a mission's, :func:`cosim.studies.shared.mission_metric_columns`).
+    A KeyboardInterrupt stops the sweep cleanly: finished cases are kept, and the report says
+    ``interrupted``.
     """
     if settings.system_digest != package.digest:
         raise SweepError("the settings name another system than the package given")
@@ -273,7 +277,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
         _check_manifest(folder, settings, names)
         if not (folder / SYSTEM_FILE).is_file():
             atomic_write(folder / SYSTEM_FILE, package.data)
-        types = column_types(names, kinds or {})
+        types = column_types(names, kinds or {}, metrics)
         store = CaseStore(folder, types)
         store.load()
         order = list(by_id)
@@ -289,7 +293,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
         try:
             if todo:
                 sample = [dict(by_id[i].labels) | dict(by_id[i].values) for i in todo[:1000]]
-                schema = schema_for(table_columns(names), types, sample)
+                schema = schema_for(table_columns(names, metrics), types, sample)
                 _run_batches(package, settings, by_id, todo, schema, folder, store, tally, order=order, names=names,
                              executor=executor, workers=workers, scheduler=scheduler, keep_results=keep_results,
                              progress=progress, on_case=on_case, batch_steps=batch_steps, background=background)
