@@ -166,7 +166,7 @@ def cmd_run(args) -> int:
     table = missions.read_table(args.waypoints)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
-    system = missions.fly(system, table, replaced)  # with --waypoints, the reference flies the table
+    system = missions.fly(system, table, sweep_cli.mission_fmu, replaced)  # --waypoints: the reference flies it
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = system.with_interfaces()
     parameters: dict[str, object] = {}

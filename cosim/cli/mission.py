@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tempfile
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,8 @@ from controller.survey import LawnmowerSurvey, depth_profile, transect
 from cosim.engine.system import System
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.spiral.mission import MISSION_MODEL, WaypointTable, bind_mission, mission_system
+from cosim.spiral.mission import WaypointTable, bind_mission, mission_system
+from cosim.ssp.archive import write_ssp
 
 __all__ = ["COMMANDS", "cmd_mission", "continuous_mission", "fly", "mission_system_file", "read_table",
            "summary_lines"]
@@ -32,20 +33,14 @@ def read_table(path: Path | None) -> WaypointTable | None:
     return None if path is None else WaypointTable.read(path)
 
 
-def _mission_fmu() -> Path:
-    """The WaypointReference FMU of this version's build (built on first use)."""
-    from cosim.cli.sweep import system_file
-
-    return system_file(None)[0].parent / f"{MISSION_MODEL}.fmu"
-
-
-def fly(system: System, table: WaypointTable | None, replaced: Collection[str] = ()) -> System:
+def fly(system: System, table: WaypointTable | None, fmu: Callable[[], Path], replaced: Collection[str] = ()) -> System:
     """``system`` with its reference flying ``table`` (``--waypoints``; unchanged without one):
-    the reference becomes this version's WaypointReference FMU, unless it flies tables already
-    or was given with ``--replace`` (``replaced``: those components), when it must."""
+    the reference becomes the WaypointReference FMU ``fmu()`` (this version's build), unless it
+    flies tables already or was given with ``--replace`` (``replaced``: those components), when
+    it must."""
     if table is None:
         return system
-    return mission_system(system, table, None if "reference" in replaced else _mission_fmu())
+    return mission_system(system, table, None if "reference" in replaced else fmu())
 
 
 def continuous_mission(table: WaypointTable, bindings: Mapping[str, Any], defaults: Mapping[str, Any],
@@ -61,8 +56,6 @@ def continuous_mission(table: WaypointTable, bindings: Mapping[str, Any], defaul
 def mission_system_file(system: System) -> Iterator[Path]:
     """``system`` written as a temporary ``.ssp`` (the FMUs inside, the bindings with them), for
     the studies that take a system file; removed afterwards."""
-    from cosim.ssp.archive import write_ssp
-
     with tempfile.TemporaryDirectory(prefix="auv_cosim_mission_") as folder:
         yield write_ssp(system, Path(folder) / "mission.ssp")
 

@@ -16,7 +16,7 @@ from cosim.engine.params import settable_parameter_kinds, split_assignments, typ
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
-from cosim.spiral.mission import prepare_mission
+from cosim.spiral.mission import MISSION_MODEL, prepare_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import SweepSettings, check_steps, define_cases, kind_of
@@ -46,6 +46,11 @@ def system_file(path: Path | None) -> tuple[Path, str | None]:
     return cached_build() / SPIRAL_SSP, "the spiral system built by this version"
 
 
+def mission_fmu() -> Path:
+    """The WaypointReference FMU of this version's build (built on first use)."""
+    return system_file(None)[0].parent / f"{MISSION_MODEL}.fmu"
+
+
 def _report_line(report) -> str:
     rate = ""
     if report.ran:
@@ -60,7 +65,7 @@ def cmd_sweep(args) -> int:
 
     table = read_table(args.waypoints)
     path, _ = system_file(args.system)
-    system = fly(read_system(path), table).with_interfaces()
+    system = fly(read_system(path), table, mission_fmu).with_interfaces()
     kinds = settable_parameter_kinds(system)
     fixed = typed_parameters(split_assignments(args.param), kinds)
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)
@@ -113,7 +118,7 @@ def cmd_montecarlo(args) -> int:
     uncertainty = Uncertainty(args.position_spread, args.heading_spread, args.parameter_spread)
     path = system_file(args.system)[0]
     table = read_table(args.waypoints)
-    mission = prepare_mission(fly(read_system(path), table), table)
+    mission = prepare_mission(fly(read_system(path), table, mission_fmu), table)
     with ExitStack() as stack:
         stop = args.stop_time
         if mission is not None:  # the cases draw their start around the mission's
