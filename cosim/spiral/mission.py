@@ -124,6 +124,7 @@ def mission_system(system: System, table: WaypointTable, fmu: Path | None) -> Sy
     if REFERENCE not in system.component_names:
         raise CosimError(f"--waypoints: the system {system.name!r} has no component {REFERENCE!r} to fly the mission "
                          f"(components: {', '.join(system.component_names)})")
+    system = system.with_interfaces()
     if not is_mission(system):
         if fmu is None:
             raise CosimError(f"--waypoints: the FMU of component {REFERENCE!r} ({system.component(REFERENCE).fmu_name}) "
