@@ -266,6 +266,7 @@ def readme_summary_keys() -> set[str]:
 
 
 def test_readme_explains_every_key_of_summary_json(fmu_dir, tmp_path):
+    """Every key a spiral run writes, and the one a mission run adds."""
     import json
 
     from cosim.cli import main
@@ -274,7 +275,13 @@ def test_readme_explains_every_key_of_summary_json(fmu_dir, tmp_path):
     assert main(["run", "--system", str(fmu_dir / "spiral.ssp"), "--stop-time", "1", "--no-plot",
                  "--out", str(out)]) == 0
     written = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert readme_summary_keys() == set(written)
+    (tmp_path / "m.csv").write_text("x,y,z\n0,0,5\n100,0,5\n")
+    assert main(["run", "--system", str(fmu_dir / "spiral.ssp"), "--replace",
+                 f"reference={fmu_dir / 'WaypointReference.fmu'}", "--waypoints", str(tmp_path / "m.csv"),
+                 "--stop-time", "1", "--no-plot", "--out", str(tmp_path / "mission")]) == 0
+    mission = json.loads((tmp_path / "mission" / "summary.json").read_text(encoding="utf-8"))
+    assert set(mission) - set(written) == {"mission"}
+    assert readme_summary_keys() == set(written) | set(mission)
 
 
 def test_every_name_of_the_api_table_is_where_the_page_says():
