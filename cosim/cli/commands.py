@@ -248,7 +248,7 @@ def cmd_continuous(args) -> int:
     bindings = typed_parameters(split_assignments(args.param), kinds)
     defaults = {f"{component}.{row[0]}": row[1] for component, rows in tables.items() for row in rows}
     changed = _changed(bindings, {**defaults, **(NOMINAL_BINDINGS if table is None else {})})
-    trajectory, stop = None, args.stop_time
+    trajectory, stop, given = None, args.stop_time, bindings
     if table is not None:  # planned, and refused when infeasible, before anything runs
         bindings, trajectory = missions.continuous_mission(table, bindings, defaults)
         stop = stop if stop is not None else default_stop_time(trajectory, args.step)
@@ -256,7 +256,7 @@ def cmd_continuous(args) -> int:
     out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None)
-    record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings,
+    record = provenance(argv=args.argv, started=started, ended=now(), parameters=given,
                         algorithm=metrics["algorithm"], step=args.step, stop_time=stop)
     if table is not None:
         record["mission"] = table.provenance(trajectory)
