@@ -372,3 +372,18 @@ def test_the_mission_metrics_split_legs_and_turns_after_100_s(tmp_path):
     spiral = summarize(result[[n for n in result.dtype.names if n != SEGMENT_COLUMN]], stop_time=200.0, step=0.5,
                        algorithm="gauss-seidel", wall_time_s=0.0, steps=400)
     assert MISSION_KEY not in spiral and {k: v for k, v in s.items() if k != MISSION_KEY} == spiral
+
+
+def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tmp_path, monkeypatch, capsys):
+    """A run whose rows go to the disk as it runs is summarised from the file a block at a time,
+    the segment column with it: the same metrics as in memory."""
+    base = ["run", "--system", fmu_dir / "spiral.ssp", "--replace", f"reference={fmu_dir / 'WaypointReference.fmu'}",
+            "--waypoints", tables["survey"], "--stop-time", 200, "--no-plot"]
+    code, _, err = run_cli([*base, "--out", tmp_path / "memory"], capsys)
+    assert code == 0, err
+    monkeypatch.setenv("AUV_COSIM_MAX_MEMORY_MB", "0.5")
+    code, out, err = run_cli([*base, "--out", tmp_path / "streamed"], capsys)
+    assert code == 0 and "streaming the results" in err, err
+    memory, streamed = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("memory", "streamed"))
+    assert streamed[MISSION_KEY] == memory[MISSION_KEY]
+    assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.01704, abs=5e-5)
