@@ -110,7 +110,11 @@ def test_mission_transect_and_profile_write_their_tables(tables, tmp_path, capsy
       "leg 0 (waypoints 0 to 1) dives at 65 deg, not less than the pitch limit theta_max = 60 deg",
       "leg 2 (waypoints 2 to 3) climbs at 65 deg, not less than the pitch limit theta_max = 60 deg"]),
     (["survey", *SURVEY, "--origin", "1,x"], ["--origin '1,x': expected two numbers X,Y (m)"]),
-    (["survey", *SURVEY, "--turn-radius", -1], ["mission parameter turn_radius must be > 0, got -1.0"]),
+    (["survey", *SURVEY, "--turn-radius", -1], ["--turn-radius: mission parameter turn_radius must be > 0, got -1.0"]),
+    (["survey", "--lines", 4, "--length", -5, "--spacing", 20, "--depth", 10],
+     ["--length: survey parameter line_length must be > 0, got -5.0"]),
+    (["transect", "--length", 200, "--depth", 20, "--surface-depth", 2, "--angle", 90],
+     ["--angle: transect parameter flight_path_angle must be < pi/2 rad (90 deg)"]),
 ])
 def test_a_table_that_cannot_be_flown_is_not_written(args, lines, tmp_path, capsys):
     code, out, err = run_cli(["mission", *args, "--out", tmp_path / "m.csv"], capsys)

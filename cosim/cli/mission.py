@@ -8,12 +8,14 @@ tables; ``run``, ``reference``, ``sweep`` and ``study montecarlo`` fly one with 
 from __future__ import annotations
 
 import math
+import re
 import tempfile
 from collections.abc import Callable, Collection, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from auv_model.errors import ParameterError
 from controller.mission import MissionError, MissionSettings, Waypoint, WaypointTrajectory, format_waypoints
 from controller.survey import LawnmowerSurvey, depth_profile, transect
 
@@ -123,6 +125,13 @@ def _profile(args, settings: MissionSettings) -> tuple[Waypoint, ...]:
 
 MAKERS = {"survey": _survey, "transect": _transect, "profile": _profile}
 
+#: The option of each parameter of the generators and settings, for their messages.
+OPTIONS = {"lines": "--lines", "line_length": "--length", "length": "--length", "spacing": "--spacing",
+           "depth": "--depth", "heading": "--heading", "speed": "--speed", "turn_speed": "--turn-speed",
+           "run_in": "--run-in", "surface_depth": "--surface-depth", "end_depth": "--end-depth",
+           "flight_path_angle": "--angle", "turn_radius": "--turn-radius",
+           "transition_length": "--transition-length", "acceleration": "--acceleration"}
+
 
 def _reference_options(settings: MissionSettings) -> list[str]:
     """The ``--param reference.NAME=VALUE`` options that fly a table with ``settings`` (those
@@ -136,12 +145,16 @@ def _reference_options(settings: MissionSettings) -> list[str]:
 def cmd_mission(args) -> int:
     """``auv-cosim mission KIND``: write the waypoint table of a survey, a transect or a depth
     profile, after checking that the default vehicle can fly it with the settings given."""
-    settings = _settings(args)
     try:
+        settings = _settings(args)
         rows = MAKERS[args.kind](args, settings)
         trajectory = WaypointTrajectory(rows, settings)
     except MissionError as exc:
         raise MissionError(exc.problems, f"the {args.kind} cannot be flown") from None
+    except ParameterError as exc:  # a value out of its range: name the option too
+        found = re.search(r"parameter (\w+)", str(exc))
+        option = OPTIONS.get(found.group(1)) if found else None
+        raise CosimError(f"{option}: {exc}" if option else str(exc)) from None
     out = Path(args.out)
     atomic_write(out, format_waypoints(rows))
     print(f"wrote {out}: {len(rows)} waypoints, {trajectory.length:.6g} m of path, "

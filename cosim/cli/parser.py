@@ -279,4 +279,5 @@ def _mission_settings(p: argparse.ArgumentParser) -> None:
     p.add_argument("--acceleration", type=float, default=None, metavar="A",
                    help=f"peak acceleration of the speed changes in m/s2 (default: the reference's, "
                         f"{default.acceleration:g})")
-    p.add_argument("--out", type=Path, default=Path("mission.csv"), help="the table to write (default: ./mission.csv)")
+    p.add_argument("--out", type=Path, default=Path("mission.csv"), metavar="FILE.csv",
+                   help="the table to write (default: ./mission.csv)")
