@@ -260,6 +260,7 @@ def test_reference_parameters_and_the_stop_time_change_the_run(fmu_dir, tables, 
     ("x,y,z\n0,0,5\n1,abc,5\n", ["m.csv: 1 problem", "    line 3: column y: 'abc' is not a number"]),
     ("x,y,z\n0,0,5\n", ["the mission cannot be flown: 1 problem", "    a mission needs at least two waypoints, got 1"]),
     (b"x,y,z\n0,0,\xff\n", ["not UTF-8 text (byte 10)"]),
+    (b"x,y,z\n" + b"0,0,0\n" * (3 << 20), ["m.csv: 1 problem", "the waypoint table is larger than 16 MB"]),
 ])
 def test_a_mission_that_cannot_be_flown_is_refused_before_anything_runs(table, lines, cache, tmp_path, capsys):
     path = tmp_path / "m.csv"

@@ -54,6 +54,10 @@ TABLE = WAYPOINTS_PARAMETER[0]
 #: waypoint (to the left of the first leg's heading), heading along the first leg (m).
 START_OFFSET_M = 3.0
 
+#: The largest waypoint table read (bytes): some 300 000 waypoints, far more than a mission
+#: flies; a larger file (or a device that never ends) is refused, not read into memory.
+MAX_TABLE_BYTES = 16 << 20
+
 #: What the reference knows: the names :func:`controller.mission.trajectory_from_parameters` takes.
 REFERENCE_PARAMETERS = tuple(row[0] for row in mission_parameter_table()) + tuple(vehicle_names())
 
@@ -82,9 +86,13 @@ class WaypointTable:
         :class:`~controller.mission.MissionError` naming the file and every bad line."""
         path = Path(path)
         try:
-            data = path.read_bytes()
+            with open(path, "rb") as file:
+                data = file.read(MAX_TABLE_BYTES + 1)
         except OSError as exc:
             raise MissionError([f"cannot read the waypoint table: {exc.strerror or exc}"], str(path)) from None
+        if len(data) > MAX_TABLE_BYTES:
+            raise MissionError([f"the waypoint table is larger than {MAX_TABLE_BYTES >> 20} MB: not a table "
+                                f"of waypoints"], str(path))
         try:
             text = data.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
