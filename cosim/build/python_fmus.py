@@ -1,4 +1,4 @@
-"""Build the three FMUs, as FMI 2.0 (pythonfmu) or FMI 3.0 (pythonfmu3) co-simulation FMUs,
+"""Build the project's FMUs, as FMI 2.0 (pythonfmu) or FMI 3.0 (pythonfmu3) co-simulation FMUs,
 and complete their modelDescription.xml.
 
 Both flavours are built from the same adapters (:mod:`fmu_src.adapters`), bound to pythonfmu
@@ -32,6 +32,7 @@ import auv_model
 import controller
 import fmu_src
 from auv_model import parameter_table, settings_table
+from auv_model.current import current_table
 from controller import parameter_table as controller_table
 from controller.mission import mission_parameter_table
 from controller.reference import reference_table
@@ -81,15 +82,16 @@ def _start_values(*tables) -> dict[str, object]:
 
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
+_CURRENT_PARAMS = tuple(r[0] for r in current_table())
 _MISSION_PARAMS = tuple(r[0] for r in mission_parameter_table()) + tuple(r[0] for r in parameter_table())
 
 ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
         "AUVPlant",
         HERE / "auv_plant.py",
-        {name: () for name in interface.PLANT_ALL_OUTPUTS},
+        {name: () for name in interface.PLANT_OUTPUTS},
         {
-            **{name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
+            **{name: (name0,) for name, name0 in zip(interface.ETA + interface.NU, interface.ETA0 + interface.NU0)},
             # nu_r = nu_1 - R(phi, theta, psi)^T v_c; surge does not depend on the roll angle
             "nu_r.u": ("eta0.theta", "eta0.psi", "nu0.u", *interface.V_C),
             "nu_r.v": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *interface.V_C),
@@ -103,6 +105,8 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {
             **{name: interface.CONTROLLER_INPUTS for name in interface.CONTROLLER_OUTPUTS},
             **{f"e.{c}": (f"eta.{c}", f"p_d.{c}") for c in "xyz"},
+            # the current observer: position, attitude and the water-relative velocity
+            **{name: interface.ETA + interface.NU_R for name in interface.V_C_HAT},
         },
         {name: interface.CONTROLLER_INPUTS + _ALL_CONTROLLER_PARAMS for name in interface.CONTROLLER_OUTPUTS},
         HERE / "backstepping_controller_fmi3.py",
@@ -113,6 +117,13 @@ ADAPTERS: dict[str, AdapterSpec] = {
         {name: () for name in interface.REFERENCE_OUTPUTS},
         {name: _REFERENCE_PARAMS for name in interface.REFERENCE_OUTPUTS},
         HERE / "spiral_reference_fmi3.py",
+    ),
+    "OceanCurrent": AdapterSpec(
+        "OceanCurrent",
+        HERE / "ocean_current.py",
+        {name: () for name in interface.CURRENT},
+        {name: _CURRENT_PARAMS for name in interface.CURRENT},
+        HERE / "ocean_current_fmi3.py",
     ),
     "WaypointReference": AdapterSpec(
         "WaypointReference",
@@ -127,10 +138,11 @@ ADAPTERS: dict[str, AdapterSpec] = {
 SPIRAL_MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
 
 UNITS = {**interface.UNITS, **_units_of_tables(parameter_table(), settings_table(), controller_table(), reference_table(),
-                                                mission_parameter_table()),
+                                                current_table(), mission_parameter_table()),
          "time": "s"}
-STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(),
+STARTS = _start_values(parameter_table(), settings_table(), controller_table(), reference_table(), current_table(),
                        mission_parameter_table())
+
 
 def base_unit_exponents(unit: str) -> dict[str, int]:
     """The non-zero SI base-unit exponents of a unit such as 'kg.m2/s', 'N.m' or '1/s'
@@ -171,7 +183,11 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
     variable's attributes on its type element (``<Real>``); FMI 3.0 refers to them by value
     reference and keeps everything on the variable element (``<Float64>``).
     """
-    starts = {**STARTS, **(start_values or {})}
+    # the model's own tables where it has them: two FMUs may have parameters of one name (the
+    # current's and the mission's speed) with other defaults
+    table = interface.PARAMETER_TABLES.get(spec.model_name)
+    units = UNITS if table is None else {**interface.UNITS, **_units_of_tables(table), "time": "s"}
+    starts = {**(STARTS if table is None else _start_values(table)), **(start_values or {})}
     root = etree.fromstring(xml)
     fmi3 = root.get("fmiVersion", "").startswith("3.")
     variables = [v for v in root.find("ModelVariables") if isinstance(v.tag, str)]  # not comments
@@ -188,9 +204,9 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
     for v in variables:
         name = v.get("name")
         typed = typed_of[name]
-        if typed.tag == real_tag and UNITS.get(name):
-            typed.set("unit", unit_name(UNITS[name]))
-            used_units.add(unit_name(UNITS[name]))
+        if typed.tag == real_tag and units.get(name):
+            typed.set("unit", unit_name(units[name]))
+            used_units.add(unit_name(units[name]))
         if name in starts and v.get("causality") == "parameter":
             _set_start(typed, starts[name], fmi3)
 
@@ -251,7 +267,7 @@ FMU_SRC_RUNTIME = frozenset({"__init__.py", "interface.py", "adapters.py", "miss
 def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object] | None = None,
               *, fmi_version: int = 2, native_layer: bool = True) -> Path:
     """Build one of the FMUs of :data:`ADAPTERS` (``AUVPlant``, ``BacksteppingController``,
-    ``SpiralReference``, ``WaypointReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
+    ``SpiralReference``, ``OceanCurrent``, ``WaypointReference``) into ``out_dir/<model_name>.fmu``, bundling the pure packages
     (unique module names, all in resources/): an FMI 2.0 FMU with pythonfmu, or with ``fmi_version=3`` an FMI 3.0
     FMU with pythonfmu3.
 
@@ -377,7 +393,7 @@ def build_all(out_dir: Path, start_values: Mapping[str, Mapping[str, object]] | 
     ``start_values`` maps model names to the parameter defaults to build that FMU with.
     """
     start_values = start_values or {}
-    if native_layer:  # without a compiler, say so once for the three FMUs
+    if native_layer:  # without a compiler, say so once for all the FMUs
         reason = unavailable_reason(fmi_version)
         if reason is not None:
             warn_unavailable(reason)
