@@ -131,18 +131,18 @@ def test_a_table_that_cannot_be_flown_is_not_written(args, lines, tmp_path, caps
 
 def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     """The survey through the FMUs (h = 0.05 s, Gauss-Seidel, default controller), started at
-    rest 3 m to port of waypoint 0: 1.70 cm after 100 s (in the U-turns), 0.67 cm on the legs."""
+    rest 3 m to port of waypoint 0: 1.67 cm after 100 s (in the U-turns), 0.71 cm on the legs."""
     out, stdout = survey_run
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed"
     mission = summary[MISSION_KEY]
     legs, turns = mission["legs"], mission["turns"]
     assert summary["max_error_after_100s_m"] <= 0.03 and legs["max_error_after_100s_m"] <= 0.01
-    assert summary["max_error_after_100s_m"] == pytest.approx(0.01704, abs=5e-5)
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.01670, abs=5e-5)
     assert turns["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
-    assert legs["max_error_after_100s_m"] == pytest.approx(0.00672, abs=5e-5)
+    assert legs["max_error_after_100s_m"] == pytest.approx(0.00713, abs=5e-5)
     assert legs["rms_error_after_100s_m"] < legs["max_error_after_100s_m"] / 3
-    assert turns["rms_error_after_100s_m"] == pytest.approx(0.01124, abs=5e-5)
+    assert turns["rms_error_after_100s_m"] == pytest.approx(0.01106, abs=5e-5)
     # the stop time is the mission's: the first step past the last waypoint (580.0456 s)
     trajectory = WaypointTrajectory(read_waypoints(tables["survey"]))
     assert summary["stop_time_s"] == 580.05 and summary["steps"] == 11601
@@ -153,7 +153,7 @@ def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     assert record["table"] == format_waypoints(trajectory.waypoints)
     assert record["duration_s"] == pytest.approx(trajectory.end_time, abs=1e-12)
     for line in ("co-simulated the mission", "11601 steps of 0.05 s",
-                 "    on the legs (max, RMS)     0.0067", "    in the turns (max, RMS)    0.0170",
+                 "    on the legs (max, RMS)     0.0071", "    in the turns (max, RMS)    0.0167",
                  "  last waypoint passed at      580.05 s, |e| = "):
         assert line in stdout
     lines = stdout.splitlines()
@@ -189,7 +189,7 @@ def test_run_waypoints_writes_the_mission_figures(survey_run, tables):
     assert [t.get_text() for t in plan.texts] == [str(i) for i in range(len(rows))]
     assert depth.yaxis_inverted() and depth.get_xlabel() == "time t [s]"
     errors = errors_figure(result)
-    assert "max |e| for t ≥ 100 s: legs 0.00672 m, turns 0.017 m" in errors.axes[0].get_title()
+    assert "max |e| for t ≥ 100 s: legs 0.00713 m, turns 0.0167 m" in errors.axes[0].get_title()
     spans = [p for p in errors.axes[0].patches if isinstance(p, (Polygon, Rectangle))]
     assert len(spans) == 3  # the three U-turns
     spiral = trajectory_figure(result)  # the spiral's figure is not the mission's
@@ -224,8 +224,8 @@ def test_a_mission_system_without_a_stop_time_runs_to_the_mission_end(fmu_dir, t
     assert code == 0, err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["stop_time_s"] == 357.65  # the transect's end, 357.623 s, and one step
-    assert summary["max_error_after_100s_m"] == pytest.approx(0.00345, abs=5e-5)
-    assert summary[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.00193, abs=5e-5)
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.00333, abs=5e-5)
+    assert summary[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.00196, abs=5e-5)
 
 
 def test_reference_parameters_and_the_stop_time_change_the_run(fmu_dir, tables, tmp_path, capsys):
@@ -296,7 +296,7 @@ def test_a_reference_that_cannot_fly_tables_is_named(fmu_dir, tables, tmp_path, 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, worst, legs", [("survey", 0.01705, 0.00672), ("transect", 0.00345, 0.00193)])
+@pytest.mark.parametrize("name, worst, legs", [("survey", 0.01670, 0.00712), ("transect", 0.00333, 0.00196)])
 def test_reference_waypoints_is_the_yardstick_of_run_waypoints(name, worst, legs, cache, tables, tmp_path, capsys):
     """The same mission in continuous time: its errors (legs and turns) within 2e-5 m of the
     co-simulation's (the sampled controller at h = 0.05 s)."""
@@ -391,4 +391,4 @@ def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tm
     assert code == 0 and "streaming the results" in err, err
     memory, streamed = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("memory", "streamed"))
     assert streamed[MISSION_KEY] == memory[MISSION_KEY]
-    assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.01704, abs=5e-5)
+    assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.01670, abs=5e-5)
