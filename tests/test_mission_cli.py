@@ -392,3 +392,73 @@ def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tm
     memory, streamed = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("memory", "streamed"))
     assert streamed[MISSION_KEY] == memory[MISSION_KEY]
     assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.01670, abs=5e-5)
+
+
+# ------------------------------------------------------------------ in a current
+
+
+EAST = math.pi / 2  # the survey's lines run north and south: a current toward the east crosses them
+
+
+@pytest.fixture(scope="module")
+def survey_in_current(fmu_dir, tables, tmp_path_factory):
+    """The survey's mission system with an OceanCurrent component driving the plant's current
+    inputs, as a system file; and the mission planned."""
+    from dataclasses import replace
+
+    from cosim.build.python_fmus import build_fmu
+    from cosim.engine.system import Component, Connection
+    from fmu_src import interface as io
+
+    folder = tmp_path_factory.mktemp("current")
+    current = build_fmu("OceanCurrent", folder).resolve()
+    mission = prepare_mission(spiral_system(fmu_dir), WaypointTable.read(tables["survey"]), (),
+                              fmu_dir / "WaypointReference.fmu")
+    system = replace(mission.system, stop_time=None,  # run to the mission's end
+                     components=mission.system.components + (Component("current", current, {}),),
+                     connections=mission.system.connections
+                     + tuple(Connection("current", n, "plant", n) for n in io.CURRENT))
+    return write_ssp(system, folder / "survey_current.ssp"), mission
+
+
+def test_the_survey_in_a_cross_current_stays_within_5_cm(survey_in_current, tmp_path, capsys):
+    """0.3 m/s across the lines (toward the east), the default controller (current estimation,
+    integral action): 1.95 cm after 100 s, in the U-turns; 0.74 cm on the legs."""
+    ssp, _ = survey_in_current
+    code, out, err = run_cli(["run", "--system", ssp, "--param", "current.speed=0.3", "--param",
+                              f"current.direction={EAST!r}", "--out", tmp_path / "r", "--no-plot"], capsys)
+    assert code == 0, err
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    mission = summary[MISSION_KEY]
+    assert summary["stop_time_s"] == 580.05 and summary["max_error_after_100s_m"] <= 0.05
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.01955, abs=5e-5)
+    assert mission["legs"]["max_error_after_100s_m"] == pytest.approx(0.00744, abs=5e-5)
+    assert mission["turns"]["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
+    assert mission["last_waypoint_time_s"] == pytest.approx(580.05)
+
+
+@pytest.mark.slow
+def test_the_survey_in_a_cross_current_is_its_continuous_time_loops(survey_in_current, tmp_path, capsys):
+    """The same mission in the same current as one continuous-time loop (the pure trajectory,
+    plant, controller and current): its errors within 0.1 % of the co-simulation's."""
+    from auv_model import CANONICAL, AUVModel, CurrentParameters, OceanCurrent
+    from controller import NOMINAL, BacksteppingController, ClosedLoop, simulate_continuous
+
+    ssp, mission = survey_in_current
+    code, _, err = run_cli(["run", "--system", ssp, "--param", "current.speed=0.3", "--param",
+                            f"current.direction={EAST!r}", "--out", tmp_path / "r", "--no-plot"], capsys)
+    assert code == 0, err
+    cosim = json.loads((tmp_path / "r" / "summary.json").read_text())
+    trajectory = mission.trajectory
+    loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(NOMINAL), trajectory,
+                      OceanCurrent(CurrentParameters(speed=0.3, direction=EAST)))
+    bound = mission.system.parameters()
+    eta0 = [bound["plant.eta0.x"], bound["plant.eta0.y"], bound["plant.eta0.z"], 0.0, 0.0, bound["plant.eta0.psi"]]
+    record = simulate_continuous(loop, eta0, [0.0] * 6, stop_time=580.05, output_step=0.05)
+    assert record.completed, record.error
+    late = record.time >= 100.0
+    kinds = np.array([trajectory.segment_at(t).kind for t in record.time])
+    e = record.position_error
+    assert cosim["max_error_after_100s_m"] == pytest.approx(e[late].max(), rel=1e-3)  # 1.954 cm
+    assert cosim[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(
+        e[late & (kinds == "leg")].max(), rel=3e-3)  # 0.743 cm
