@@ -398,35 +398,14 @@ def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tm
 
 
 EAST = math.pi / 2  # the survey's lines run north and south: a current toward the east crosses them
+IN_CURRENT = ["--param", "current.speed=0.3", "--param", f"current.direction={EAST!r}"]
 
 
-@pytest.fixture(scope="module")
-def survey_in_current(fmu_dir, tables, tmp_path_factory):
-    """The survey's mission system with an OceanCurrent component driving the plant's current
-    inputs, as a system file; and the mission planned."""
-    from dataclasses import replace
-
-    from cosim.build.python_fmus import build_fmu
-    from cosim.engine.system import Component, Connection
-    from fmu_src import interface as io
-
-    folder = tmp_path_factory.mktemp("current")
-    current = build_fmu("OceanCurrent", folder).resolve()
-    mission = prepare_mission(spiral_system(fmu_dir), WaypointTable.read(tables["survey"]), (),
-                              fmu_dir / "WaypointReference.fmu")
-    system = replace(mission.system, stop_time=None,  # run to the mission's end
-                     components=mission.system.components + (Component("current", current, {}),),
-                     connections=mission.system.connections
-                     + tuple(Connection("current", n, "plant", n) for n in io.CURRENT))
-    return write_ssp(system, folder / "survey_current.ssp"), mission
-
-
-def test_the_survey_in_a_cross_current_stays_within_5_cm(survey_in_current, tmp_path, capsys):
+def test_the_survey_in_a_cross_current_stays_within_5_cm(cache, tables, tmp_path, capsys):
     """0.3 m/s across the lines (toward the east), the default controller (current estimation,
     integral action): 1.95 cm after 100 s, in the U-turns; 0.74 cm on the legs."""
-    ssp, _ = survey_in_current
-    code, out, err = run_cli(["run", "--system", ssp, "--param", "current.speed=0.3", "--param",
-                              f"current.direction={EAST!r}", "--out", tmp_path / "r", "--no-plot"], capsys)
+    code, out, err = run_cli(["run", "--waypoints", tables["survey"], *IN_CURRENT, "--out", tmp_path / "r",
+                              "--no-plot"], capsys)
     assert code == 0, err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     mission = summary[MISSION_KEY]
@@ -435,30 +414,23 @@ def test_the_survey_in_a_cross_current_stays_within_5_cm(survey_in_current, tmp_
     assert mission["legs"]["max_error_after_100s_m"] == pytest.approx(0.00744, abs=5e-5)
     assert mission["turns"]["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
     assert mission["last_waypoint_time_s"] == pytest.approx(580.05)
+    result = read_csv(tmp_path / "r" / "results.csv", ["current.v_c.x", "current.v_c.y"])
+    assert np.all(result["current.v_c.y"] == 0.3) and np.all(np.abs(result["current.v_c.x"]) < 1e-15)
 
 
 @pytest.mark.slow
-def test_the_survey_in_a_cross_current_is_its_continuous_time_loops(survey_in_current, tmp_path, capsys):
-    """The same mission in the same current as one continuous-time loop (the pure trajectory,
-    plant, controller and current): its errors within 0.1 % of the co-simulation's."""
-    from auv_model import CANONICAL, AUVModel, CurrentParameters, OceanCurrent
-    from controller import NOMINAL, BacksteppingController, ClosedLoop, simulate_continuous
-
-    ssp, mission = survey_in_current
-    code, _, err = run_cli(["run", "--system", ssp, "--param", "current.speed=0.3", "--param",
-                            f"current.direction={EAST!r}", "--out", tmp_path / "r", "--no-plot"], capsys)
-    assert code == 0, err
-    cosim = json.loads((tmp_path / "r" / "summary.json").read_text())
-    trajectory = mission.trajectory
-    loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(NOMINAL), trajectory,
-                      OceanCurrent(CurrentParameters(speed=0.3, direction=EAST)))
-    bound = mission.system.parameters()
-    eta0 = [bound["plant.eta0.x"], bound["plant.eta0.y"], bound["plant.eta0.z"], 0.0, 0.0, bound["plant.eta0.psi"]]
-    record = simulate_continuous(loop, eta0, [0.0] * 6, stop_time=580.05, output_step=0.05)
-    assert record.completed, record.error
-    late = record.time >= 100.0
-    kinds = np.array([trajectory.segment_at(t).kind for t in record.time])
-    e = record.position_error
-    assert cosim["max_error_after_100s_m"] == pytest.approx(e[late].max(), rel=1e-3)  # 1.954 cm
-    assert cosim[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(
-        e[late & (kinds == "leg")].max(), rel=3e-3)  # 0.743 cm
+def test_the_survey_in_a_cross_current_is_its_continuous_time_loops(cache, tables, tmp_path, capsys):
+    """reference --waypoints in the same current: the errors of the co-simulation within 0.1 %
+    (overall, in the turns) and 0.3 % (on the legs) of the continuous-time loop's."""
+    summaries = {}
+    for command in ("run", "reference"):
+        code, _, err = run_cli([command, "--waypoints", tables["survey"], *IN_CURRENT, "--out", tmp_path / command,
+                                "--no-plot"], capsys)
+        assert code == 0, err
+        summaries[command] = json.loads((tmp_path / command / "summary.json").read_text())
+    run, ref = summaries["run"], summaries["reference"]
+    assert ref["max_error_after_100s_m"] == pytest.approx(0.01954, abs=5e-5)
+    assert run["max_error_after_100s_m"] == pytest.approx(ref["max_error_after_100s_m"], rel=1e-3)
+    for part, rel in (("legs", 3e-3), ("turns", 1e-3)):
+        assert run[MISSION_KEY][part]["max_error_after_100s_m"] == pytest.approx(
+            ref[MISSION_KEY][part]["max_error_after_100s_m"], rel=rel)
