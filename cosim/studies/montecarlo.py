@@ -31,7 +31,9 @@ from cosim.studies.controllers import (
     CONTROLLER, DEFAULT_CONTROLLERS, ESTIMATION, INTEGRAL, describe, parse_controllers, with_controllers,
 )
 from cosim.studies.report import preload_figures, wrapped_title
+from cosim.spiral.mission import is_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.shared import mission_metric_columns
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 SAMPLE = "sample"
@@ -61,6 +63,13 @@ METRICS = (
     ("settle_time_10cm_s", "settled below 10 cm at", "s", 1.0),
     ("settle_time_1cm_s", "settled below 1 cm at", "s", 1.0),
     ("peak_abs_tau.X", "peak |X|", "N", 1.0),
+)
+
+#: What a mission's percentile table adds (its system's reference flies a waypoint table).
+MISSION_METRICS = (
+    ("mission.legs.max_error_after_100s_m", "max |e| on the legs, t >= 100 s", "mm", 1e3),
+    ("mission.turns.max_error_after_100s_m", "max |e| in the turns, t >= 100 s", "mm", 1e3),
+    ("mission.last_waypoint_error_m", "|e| at the last waypoint", "mm", 1e3),
 )
 
 #: Metrics where a missing value means "never" (+inf), not "unknown".
@@ -165,12 +174,13 @@ def _values(rows: Sequence[Mapping[str, Any]], metric: str) -> np.ndarray:
     return np.array([math.inf if (v is None and never) else v for v in out if v is not None or never], dtype=float)
 
 
-def percentile_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per metric: cases, never (settle times), min, the :data:`PERCENTILES`, max, mean,
-    in the metric's unit (None where undefined)."""
+def percentile_table(rows: Sequence[Mapping[str, Any]], metrics: Sequence[tuple[str, str, str, float]] = METRICS,
+                     ) -> list[dict[str, Any]]:
+    """One row per metric of ``metrics``: cases, never (settle times), min, the :data:`PERCENTILES`,
+    max, mean, in the metric's unit (None where undefined)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     table = []
-    for metric, label, unit, scale in METRICS:
+    for metric, label, unit, scale in metrics:
         values = _values(ok, metric)
         row: dict[str, Any] = {"metric": metric, "label": label, "unit": unit, "cases": int(values.size),
                                "never": int(np.isinf(values).sum()) if metric in NEVER_METRICS else 0}
@@ -216,11 +226,12 @@ def _aligned(header: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]
     return out
 
 
-def settings_table(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:
-    """:func:`percentile_table` of each controller setting's cases, each row with its setting
-    in :data:`~cosim.studies.controllers.CONTROLLER`, the settings in the given order."""
+def settings_table(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
+                   metrics: Sequence[tuple[str, str, str, float]] = METRICS) -> list[dict[str, Any]]:
+    """:func:`percentile_table` of ``metrics`` over each controller setting's cases, each row with
+    its setting in :data:`~cosim.studies.controllers.CONTROLLER`, the settings in the given order."""
     return [{CONTROLLER: c, **row} for c in controllers
-            for row in percentile_table([r for r in rows if r.get(CONTROLLER) == c])]
+            for row in percentile_table([r for r in rows if r.get(CONTROLLER) == c], metrics)]
 
 
 #: The metrics the side-by-side block compares, and the statistics it shows of each.
@@ -333,10 +344,12 @@ def run_montecarlo(system_path: Path, folder: Path, *, samples: int, seed: int =
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, algorithm)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
+    mission = is_mission(system)
     report = run_sweep(package, cases, settings, Path(folder), kinds={n: kind_of(n, kinds) for n in names},
                        workers=workers, scheduler=scheduler, executor=executor, progress=progress,
-                       background=preload_figures if plot else None)
-    table = settings_table(report.rows, controllers)
+                       background=preload_figures if plot else None,
+                       metrics=mission_metric_columns() if mission else ())
+    table = settings_table(report.rows, controllers, METRICS + MISSION_METRICS if mission else METRICS)
     failed = sum(r.get("status") != "ok" for r in report.rows)
     done = sum(r.get("status") == "ok" for r in report.rows)
     heading = (f"Monte Carlo: {samples} samples (seed {seed}) x {len(controllers)} controller settings, {done} cases "
