@@ -275,7 +275,13 @@ VEHICLE_RULES = (
 SETTING_RULES = (
     Rule(BOOLEAN, ("five_dof",), "plant setting {name} must be a Boolean, got {value}"),
     Rule(FINITE_POSITIVE, ("max_substep",), "plant setting {name} must be a finite number > 0 s, got {value}"),
+    Rule(FINITE_POSITIVE, ("max_substeps",), "plant setting {name} must be a finite number > 0, got {value}"),
 )
+
+#: The refusal of a step that needs more RK4 substeps than the plant setting ``max_substeps``
+#: allows (the Python and the C plant; the fields are filled with numbers as text).
+SUBSTEP_LIMIT_MESSAGE = ("a step of h = {h} s needs {n} RK4 substeps of max_substep = {max_substep} s, more than "
+                         "max_substeps = {limit} (raise the plant setting max_substeps, or max_substep, to take it)")
 
 #: The rules of the plant's initial state x0 = [eta0, nu0], by index into x0 (their names
 #: are the interface's); ``condition`` names a plant setting.
@@ -385,10 +391,12 @@ def vehicle_variant(name: str) -> VehicleParameters:
 
 @dataclass(frozen=True)
 class PlantSettings:
-    """How the plant is simulated: the 5-DOF switch (phi = p = 0) and the internal RK4 substep."""
+    """How the plant is simulated: the 5-DOF switch (phi = p = 0), the internal RK4 substep and the
+    most substeps a step may take (a bound on the work of one step: ``SUBSTEP_LIMIT_MESSAGE``)."""
 
     five_dof: bool = _p(False, "", "5-DOF reduction: impose phi = p = 0")
     max_substep: float = _p(0.05, "s", "longest internal RK4 substep; a step h uses ceil(h/max_substep) equal substeps")
+    max_substeps: float = _p(100000.0, "", "most RK4 substeps one step may take (a step needing more is refused)")
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -98,7 +98,10 @@ class Plant:
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
     def free(self) -> None:
-        self.fmu.terminate()
+        try:  # after a call that returned an error, only freeing is allowed
+            self.fmu.terminate()
+        except FMICallException:
+            pass
         self.fmu.freeInstance()
 
 
@@ -185,14 +188,18 @@ def test_interface_matches_the_python_tables(fmu_path):
     units = {u.name: u.baseUnit for u in md.unitDefinitions}
     assert (units["N.m"].kg, units["N.m"].m, units["N.m"].s) == (1, 2, -2)
     assert (units["kg.m2/s"].kg, units["kg.m2/s"].m, units["kg.m2/s"].s) == (1, 2, -1)
-    # no direct feedthrough: every output depends on no input; at initialization on its x0 parameter
+    # the state outputs depend on no input; nu_r = nu_1 - R^T v_c on the current input (in model
+    # exchange; conservative for a co-simulation step) and the states it takes; at initialization each
+    # state output on its x0 parameter, nu_r on its x0 parameters and the current inputs of initialization
     assert {u.variable.name for u in md.outputs} == set(STATE + NU_R)
-    assert all(u.dependencies == [] for u in md.outputs)
-    initial = [(u.variable.name, [d.name for d in u.dependencies]) for u in md.initialUnknowns]
+    dependencies = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert all(dependencies[name] == [] for name in STATE)
+    assert dependencies["nu_r.u"] == ["eta.theta", "eta.psi", "nu.u", "v_c.x", "v_c.y", "v_c.z"]
+    initial = [(u.variable.name, [d.name for d in u.dependencies or ()]) for u in md.initialUnknowns]
     assert initial[:12] == [(name, [name0]) for name, name0 in zip(STATE, INITIAL_STATE)]
-    # nu_r = nu_1 - R^T v_c, at the start in the current inputs of initialization
     assert initial[12] == ("nu_r.u", ["eta0.theta", "eta0.psi", "nu0.u", "v_c.x", "v_c.y", "v_c.z"])
-    assert sorted(index[n] for n in STATE + NU_R) == [index[u.variable.name] for u in md.initialUnknowns]
+    derivatives = [f"der({name})" for name in STATE]
+    assert sorted(index[n] for n in [*STATE, *NU_R, *derivatives]) == [index[u.variable.name] for u in md.initialUnknowns]
 
 
 def test_interface_is_that_of_the_python_plant_fmu(fmu_path, tmp_path):
@@ -212,7 +219,8 @@ def test_interface_is_that_of_the_python_plant_fmu(fmu_path, tmp_path):
             for v in md.modelVariables
         }
         structure = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
-        initial = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+        initial = {u.variable.name: None if u.dependencies is None else [d.name for d in u.dependencies]
+                   for u in md.initialUnknowns}
         return table, structure, initial
 
     native, python = interface(fmu_path), interface(build_fmu("AUVPlant", tmp_path))
@@ -555,7 +563,10 @@ def test_reset_restores_the_defaults(unpacked):
         plant.initialize({"m": 250.0}, x0=X0)
         plant.step(0.0, STEP, (66.2, 0.0, 0.0))
         plant.fmu.reset()
+        plant.fmu.setupExperiment(startTime=0.0)
+        plant.fmu.enterInitializationMode()
         assert plant.fmu.getReal([plant.vr["m"]]) == [183.0]
+        plant.fmu.reset()
         plant.initialize()
         assert np.array_equal(plant.state(), np.zeros(12))
         plant.step(0.0, STEP, (66.2, 0.0, 0.0))

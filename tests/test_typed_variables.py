@@ -22,7 +22,7 @@ import auv_model
 import controller
 import fmu_src
 from fmu_src.adapters import START_VALUES_FILE
-from cosim.build.python_fmus import FMU_SRC_RUNTIME, AdapterSpec, BuildError, _checked_start_values, complete_fmu
+from cosim.build.python_fmus import FMU_SRC_RUNTIME, AdapterSpec, BuildError, checked_start_values, complete_fmu
 from cosim.build.native_layer import install_layer
 
 FMUS = Path(__file__).parent / "fmus"
@@ -217,7 +217,7 @@ def test_the_built_fmu_refuses_a_bad_value_naming_it(typed_fmus, version, name, 
 
 def test_build_start_values_are_checked_by_type():
     with pytest.raises(BuildError, match="AUVPlant parameter m must be a number, got True"):
-        _checked_start_values("AUVPlant", {"m": True})
+        checked_start_values("AUVPlant", {"m": True})
     with pytest.raises(BuildError, match="AUVPlant parameter five_dof must be a Boolean, got 1.0"):
-        _checked_start_values("AUVPlant", {"five_dof": 1.0})
-    assert _checked_start_values("AUVPlant", {"m": 250}) == {"m": 250.0}
+        checked_start_values("AUVPlant", {"five_dof": 1.0})
+    assert checked_start_values("AUVPlant", {"m": 250}) == {"m": 250.0}

@@ -1,14 +1,14 @@
-"""Build the native C plant: the plant of :mod:`auv_model` as FMI 2.0 or 3.0 FMUs that need
-no Python at run time, ``AUVPlantC`` (co-simulation) and ``AUVPlantC_ME`` (model exchange).
+"""Build the native C plant: the plant of :mod:`auv_model` as an FMI 2.0 or 3.0 FMU that needs
+no Python at run time, ``AUVPlantC``, offering co-simulation and model exchange.
 
 ``AUVPlantC`` is a drop-in replacement for the pythonfmu plant ``AUVPlant``: the same variable
-names, causalities, types, parameters and step semantics (docs/cosimulation.md). ``AUVPlantC_ME``
-has the same parameters, inputs and outputs, the continuous states x = [eta, nu] (the outputs)
-and their derivatives ``der(eta.x)`` ... ``der(nu.r)``, and no events: an importer integrates it
-with its own solver. They are two FMUs because one model description holds one model structure:
-a model-exchange plant has derivative variables the co-simulation plant does not, and an output
-of the current-relative velocity depends on the current input directly in model exchange, but
-not at the communication points of a co-simulation step.
+names, causalities, types, parameters and step semantics (docs/cosimulation.md), and, like it,
+both interfaces. In model exchange its continuous states are x = [eta, nu] (the outputs) with the
+derivatives ``der(eta.x)`` ... ``der(nu.r)``, and it has no events: an importer integrates it with
+its own solver. The one model structure serves both interfaces: the velocity through the water
+``nu_r`` depends on the current input ``v_c`` in model exchange, so it is declared to (a
+dependency a co-simulation importer may take as conservative: at a communication point it does
+not, docs/fmi-notes.md).
 
 Nothing is typed twice: the variable list, units, descriptions and start values come from
 :func:`auv_model.parameter_table`, :func:`auv_model.settings_table` and :mod:`fmu_src.interface`
@@ -22,7 +22,7 @@ start values) and ``auv_plant_rules.h`` (the rules), and compiles the C sources 
 
 >>> from pathlib import Path
 >>> fmu = build_native_plant(Path("build"))     # doctest: +SKIP
->>> fmus = build_native_plants(Path("build/fmi3"), fmi_version=3)     # doctest: +SKIP
+>>> fmu = build_native_plant(Path("build/fmi3"), fmi_version=3, start_values={"m": 250.0})     # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,18 +47,17 @@ from fmu_src.interface import (ETA, ETA0, NU, NU0, NU_R, PLANT_ALL_OUTPUTS, PLAN
                                V_C_DOT, DESCRIPTIONS, described)
 
 from . import compiler as compilers
+from . import python_fmus
 from .python_fmus import ADAPTERS, base_unit_exponents
 from .units import unit_name
 
 __all__ = [
     "INTERFACES",
-    "ME_MODEL_IDENTIFIER",
     "MODEL_IDENTIFIER",
     "NativeBuildError",
     "NativeVariable",
     "build_native_plant",
     "build_native_plant_set",
-    "build_native_plants",
     "compiler_command",
     "model_description_xml",
     "native_compiler_available",
@@ -67,13 +66,11 @@ __all__ = [
     "variables_header",
 ]
 
-#: The model identifier of the co-simulation plant (its library is ``binaries/<platform>/AUVPlantC.so``).
+#: The model identifier of the plant (its library is ``binaries/<platform>/AUVPlantC.so``).
 MODEL_IDENTIFIER = "AUVPlantC"
-#: ... and of the model-exchange plant.
-ME_MODEL_IDENTIFIER = "AUVPlantC_ME"
 
-#: The interfaces: FMI's element name -> the model identifier of the plant offering it.
-INTERFACES = {"CoSimulation": MODEL_IDENTIFIER, "ModelExchange": ME_MODEL_IDENTIFIER}
+#: The interfaces the plant offers, by FMI's element name (in the schema's order).
+INTERFACES = ("ModelExchange", "CoSimulation")
 
 NATIVE = Path(fmu_src.__file__).parent / "native"
 
@@ -122,44 +119,48 @@ def _derivative_unit(unit: str) -> str:
     return unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
 
 
-def _check_interface(fmi_version: int, interface: str) -> None:
+def _check_version(fmi_version: int) -> None:
     if fmi_version not in FMI_HEADERS:
         raise NativeBuildError(f"FMI version {fmi_version!r}: the native plant is built for FMI 2.0 and 3.0")
-    if interface not in INTERFACES:
-        raise NativeBuildError(f"interface {interface!r}: the native plant offers {' and '.join(INTERFACES)}")
 
 
-def native_variables(fmi_version: int = 2, interface: str = "CoSimulation") -> tuple[NativeVariable, ...]:
-    """Every variable of the native plant, in value-reference order.
+def native_variables(fmi_version: int = 2, start_values: Mapping[str, object] | None = None,
+                     ) -> tuple[NativeVariable, ...]:
+    """Every variable of the native plant, in value-reference order; ``start_values`` ({parameter:
+    value}) are other defaults of its parameters (checked by :func:`checked_start_values`).
 
     Real value references are grouped so that the C code can classify them by range: the
-    outputs, the state ``eta.*``, ``nu.*`` and ``nu_r.*``, (model exchange) the state derivatives,
-    the inputs ``tau.*``, ``v_c.*``, ``v_c_dot.*``, the vehicle parameters, the initial state
-    ``eta0.*``, ``nu0.*`` and the Real plant settings; then the Boolean settings; then (FMI 3.0)
-    the independent variable ``time``.
+    outputs, the state ``eta.*``, ``nu.*`` and ``nu_r.*``, the state derivatives (of model
+    exchange), the inputs ``tau.*``, ``v_c.*``, ``v_c_dot.*``, the vehicle parameters, the initial
+    state ``eta0.*``, ``nu0.*`` and the Real plant settings; then the Boolean settings; then (FMI
+    3.0) the independent variable ``time``.
     """
-    _check_interface(fmi_version, interface)
+    _check_version(fmi_version)
+    starts = checked_start_values(start_values or {})
     rows: list[tuple] = []
     for name in PLANT_ALL_OUTPUTS:
         rows.append((name, "Real", "output", "continuous", "calculated", 0.0, UNITS[name], described(name)))
-    if interface == "ModelExchange":
-        for name in ETA + NU:
-            unit = _derivative_unit(UNITS[name])
-            rows.append((f"der({name})", "Real", "local", "continuous", "calculated", 0.0, unit,
-                         f"time derivative of the {DESCRIPTIONS[name]} [{unit}]", name))
+    for name in ETA + NU:
+        unit = _derivative_unit(UNITS[name])
+        rows.append((f"der({name})", "Real", "local", "continuous", "calculated", 0.0, unit,
+                     f"time derivative of the {DESCRIPTIONS[name]} [{unit}]", name))
     for name in PLANT_INPUTS:
         rows.append((name, "Real", "input", "continuous", None, 0.0, UNITS[name], described(name)))
     for name, default, unit, description in parameter_table():
-        rows.append((name, "Real", "parameter", "fixed", "exact", float(default), unit, _with_unit(description, unit)))
+        rows.append((name, "Real", "parameter", "fixed", "exact", float(starts.get(name, default)), unit,
+                     _with_unit(description, unit)))
     for name in ETA0 + NU0:
-        rows.append((name, "Real", "parameter", "fixed", "exact", 0.0, UNITS[name], described(name)))
+        rows.append((name, "Real", "parameter", "fixed", "exact", float(starts.get(name, 0.0)), UNITS[name],
+                     described(name)))
     settings = settings_table()
     for name, default, unit, description in settings:
         if isinstance(default, float):
-            rows.append((name, "Real", "parameter", "fixed", "exact", default, unit, _with_unit(description, unit)))
+            rows.append((name, "Real", "parameter", "fixed", "exact", float(starts.get(name, default)), unit,
+                         _with_unit(description, unit)))
     for name, default, unit, description in settings:
         if isinstance(default, bool):
-            rows.append((name, "Boolean", "parameter", "fixed", "exact", default, unit, _with_unit(description, unit)))
+            rows.append((name, "Boolean", "parameter", "fixed", "exact", bool(starts.get(name, default)), unit,
+                         _with_unit(description, unit)))
         elif not isinstance(default, float):
             raise NativeBuildError(
                 f"plant setting {name} has a default of type {type(default).__name__}; "
@@ -172,6 +173,18 @@ def native_variables(fmi_version: int = 2, interface: str = "CoSimulation") -> t
 
 def _with_unit(description: str, unit: str) -> str:
     return f"{description} [{unit}]" if unit else description
+
+
+def checked_start_values(values: Mapping[str, object]) -> dict[str, object]:
+    """``values`` ({parameter: value}) as defaults of the native plant's parameters: the same
+    parameters and checks as the pythonfmu plant's (:func:`cosim.build.python_fmus.checked_start_values`,
+    whose message a :class:`NativeBuildError` carries)."""
+    if not values:
+        return {}
+    try:
+        return python_fmus.checked_start_values("AUVPlant", values)
+    except python_fmus.BuildError as exc:
+        raise NativeBuildError(str(exc)) from None
 
 
 # -- modelDescription.xml -------------------------------------------------------------------
@@ -191,16 +204,13 @@ def _start_text(value: float | bool) -> str:
     return repr(float(value))
 
 
-_DESCRIPTION = {
-    "CoSimulation": "6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters), native C; "
-                    "fixed-step RK4 with tau held over each communication step",
-    "ModelExchange": "6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters), native C; "
-                     "model exchange: continuous states eta, nu and their derivatives, no events",
-}
+_DESCRIPTION = ("6-DOF underactuated AUV plant (Fossen 2011 model, Table 1 parameters) in an ocean current, native C; "
+                "co-simulation: fixed-step RK4 with tau held over each step; model exchange: continuous states eta, nu "
+                "and their derivatives, no events")
 
 
 def _interface_attributes(fmi_version: int, interface: str) -> dict[str, str]:
-    identifier = INTERFACES[interface]
+    identifier = MODEL_IDENTIFIER
     if fmi_version == 2:
         common = {"modelIdentifier": identifier, "needsExecutionTool": "false",
                   "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
@@ -219,25 +229,25 @@ def _interface_attributes(fmi_version: int, interface: str) -> dict[str, str]:
             "hasEventMode": "false"}
 
 
-def model_description_xml(variables: Sequence[NativeVariable], guid: str, fmi_version: int = 2,
-                          interface: str = "CoSimulation") -> bytes:
-    """The ``modelDescription.xml`` of the native plant (FMI 2.0 or 3.0, co-simulation or
-    model exchange)."""
-    _check_interface(fmi_version, interface)
+def model_description_xml(variables: Sequence[NativeVariable], guid: str, fmi_version: int = 2) -> bytes:
+    """The ``modelDescription.xml`` of the native plant (FMI 2.0 or 3.0, model exchange and
+    co-simulation)."""
+    _check_version(fmi_version)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0" if fmi_version == 2 else "3.0",
-        "modelName": INTERFACES[interface],
+        "modelName": MODEL_IDENTIFIER,
         "guid" if fmi_version == 2 else "instantiationToken": guid,
-        "description": _DESCRIPTION[interface],
+        "description": _DESCRIPTION,
         "generationTool": "auv-cosim cosim.build.native_plant",
         "variableNamingConvention": "structured",
         **({"numberOfEventIndicators": "0"} if fmi_version == 2 else {}),
     })
-    element = ET.SubElement(root, interface, _interface_attributes(fmi_version, interface))
-    if fmi_version == 2:
-        source_files = ET.SubElement(element, "SourceFiles")
-        for path in _c_files(fmi_version):
-            ET.SubElement(source_files, "File", {"name": path.name})
+    for interface in INTERFACES:
+        element = ET.SubElement(root, interface, _interface_attributes(fmi_version, interface))
+        if fmi_version == 2:
+            source_files = ET.SubElement(element, "SourceFiles")
+            for path in _c_files(fmi_version):
+                ET.SubElement(source_files, "File", {"name": path.name})
     units = ET.SubElement(root, "UnitDefinitions")
     for unit in sorted({unit_name(v.unit) for v in variables if v.unit}):
         ET.SubElement(ET.SubElement(units, "Unit", {"name": unit}), "BaseUnit",
@@ -279,55 +289,38 @@ def _indices(variables: Sequence[NativeVariable]) -> dict[str, str]:
 
 def _model_structure(root: ET.Element, variables: Sequence[NativeVariable], refer: dict[str, str],
                      fmi_version: int) -> None:
-    """The co-simulation plant's is the pythonfmu plant's (the adapter spec of ``AUVPlant``): no
-    output depends on an input at communication points, at initialization each on its
-    initial-state parameters (and nu_r on the current inputs). In model exchange nu_r depends on
-    the states and the current input as it is now, a state derivative on the states and the
-    inputs, and at initialization on every known (no ``dependencies``)."""
-    spec = ADAPTERS["AUVPlant"]
-    states = dict(zip(ETA0 + NU0, ETA + NU))
-    outputs = [v for v in variables if v.causality == "output"]
-    derivatives = [v for v in variables if v.derivative_of]
-    model_exchange = bool(derivatives)
+    """The pythonfmu plant's (:func:`cosim.build.python_fmus.model_structure` of the adapter spec of
+    ``AUVPlant`` with model exchange): the state outputs depend on no input, nu_r on the current
+    input and the states it takes, a state derivative on every state and input; at initialization
+    each output on its initial-state parameters (and nu_r on the current inputs), a derivative on
+    every known (no ``dependencies``)."""
+    shape = python_fmus.model_structure(ADAPTERS["AUVPlant"], [v.name for v in variables if v.causality == "output"],
+                                        [v.name for v in variables if v.causality == "input"], model_exchange=True)
 
-    def depends(names):
-        return " ".join(refer[n] for n in names)
+    def unknown(name, on, reference):
+        attributes = {reference: refer[name]}
+        if on is not None:
+            attributes["dependencies"] = " ".join(refer[n] for n in on)
+        return attributes
 
-    def output_dependencies(name):  # model exchange: the initial ones, with the states for their parameters
-        if not model_exchange:
-            return depends(spec.output_dependencies[name])
-        return "" if name in states.values() else depends(states.get(n, n) for n in spec.initial_dependencies[name])
-
-    knowns = [v.name for v in variables if v.causality == "output" and v.name in states.values()] + list(PLANT_INPUTS)
     structure = ET.SubElement(root, "ModelStructure")
     if fmi_version == 2:
-        outs = ET.SubElement(structure, "Outputs")
-        for v in outputs:
-            ET.SubElement(outs, "Unknown", {"index": refer[v.name], "dependencies": output_dependencies(v.name)})
-        if derivatives:
-            ders = ET.SubElement(structure, "Derivatives")
-            for v in derivatives:
-                ET.SubElement(ders, "Unknown", {"index": refer[v.name], "dependencies": depends(knowns)})
-        initial = ET.SubElement(structure, "InitialUnknowns")
-        for v in sorted(outputs + derivatives, key=lambda v: int(refer[v.name])):
-            ET.SubElement(initial, "Unknown", {"index": refer[v.name]} if v.derivative_of else
-                          {"index": refer[v.name], "dependencies": depends(spec.initial_dependencies[v.name])})
+        for tag, unknowns in (("Outputs", shape.outputs), ("Derivatives", shape.derivatives),
+                              ("InitialUnknowns", sorted(shape.initial_unknowns, key=lambda u: int(refer[u[0]])))):
+            group = ET.SubElement(structure, tag)
+            for name, on in unknowns:
+                ET.SubElement(group, "Unknown", unknown(name, on, "index"))
         return
-    for v in outputs:
-        ET.SubElement(structure, "Output", {"valueReference": refer[v.name],
-                                            "dependencies": output_dependencies(v.name)})
-    for v in derivatives:
-        ET.SubElement(structure, "ContinuousStateDerivative", {"valueReference": refer[v.name],
-                                                               "dependencies": depends(knowns)})
-    for v in outputs + derivatives:
-        ET.SubElement(structure, "InitialUnknown", {"valueReference": refer[v.name]} if v.derivative_of else
-                      {"valueReference": refer[v.name], "dependencies": depends(spec.initial_dependencies[v.name])})
+    for tag, unknowns in (("Output", shape.outputs), ("ContinuousStateDerivative", shape.derivatives),
+                          ("InitialUnknown", shape.initial_unknowns)):
+        for name, on in unknowns:
+            ET.SubElement(structure, tag, unknown(name, on, "valueReference"))
 
 
-def _build_description(fmi_version: int, interface: str) -> bytes:
+def _build_description(fmi_version: int) -> bytes:
     """``sources/buildDescription.xml`` of an FMI 3.0 source FMU."""
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
-    configuration = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": INTERFACES[interface]})
+    configuration = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": MODEL_IDENTIFIER})
     source_set = ET.SubElement(configuration, "SourceFileSet", {"language": "C99"})
     for path in _c_files(fmi_version):
         ET.SubElement(source_set, "SourceFile", {"name": path.name})
@@ -367,7 +360,7 @@ def _first(variables: Iterable[NativeVariable], names: Sequence[str]) -> int:
     return refs[0]
 
 
-def variables_header(variables: Sequence[NativeVariable], guid: str, interface: str = "CoSimulation") -> str:
+def variables_header(variables: Sequence[NativeVariable], guid: str) -> str:
     """``auv_plant_variables.h``: value references, names and start values for the C sources."""
     reals = [v for v in variables if v.type == "Real" and v.causality != "independent"]
     booleans = [v for v in variables if v.type == "Boolean"]
@@ -384,15 +377,13 @@ def variables_header(variables: Sequence[NativeVariable], guid: str, interface: 
         "#ifndef AUV_PLANT_VARIABLES_H",
         "#define AUV_PLANT_VARIABLES_H",
         "",
-        f"#define AUV_MODEL_IDENTIFIER {_c_string(INTERFACES[interface])}",
+        f"#define AUV_MODEL_IDENTIFIER {_c_string(MODEL_IDENTIFIER)}",
         f"#define AUV_GUID {_c_string(guid)}",
-        f"#define AUV_INTERFACE {'FMU_MODEL_EXCHANGE' if interface == 'ModelExchange' else 'FMU_CO_SIMULATION'}",
         "",
         "/* Real value references, by group */",
         f"#define AUV_VR_STATE {_first(variables, ETA + NU)} /* outputs eta.x ... nu.r: the state x = [eta, nu] */",
         f"#define AUV_N_STATE {len(ETA + NU)}",
-        f"#define AUV_VR_DERIVATIVE {_first(variables, derivatives) if derivatives else len(reals)}"
-        " /* der(eta.x) ... der(nu.r) (model exchange) */",
+        f"#define AUV_VR_DERIVATIVE {_first(variables, derivatives)} /* der(eta.x) ... der(nu.r) (model exchange) */",
         f"#define AUV_N_DERIVATIVE {len(derivatives)}",
         f"#define AUV_VR_NU_R {_first(variables, NU_R)} /* outputs nu_r.u ... nu_r.w */",
         f"#define AUV_N_NU_R {len(NU_R)}",
@@ -441,20 +432,25 @@ _FIELDS = {rules.SYMMETRIC: ["values"], rules.POSITIVE_DEFINITE: ["smallest"],
            rules.POSITIVE_SEMIDEFINITE: ["smallest"], rules.ZERO_WHEN: ["names", "values"]}
 
 
-def _c_format(rule: rules.Rule) -> str:
-    """The rule's message as a printf format of string arguments ("{name}" -> "%s", "%" -> "%%")."""
+def _c_format(message: str, expected: Sequence[str], conversions: Mapping[str, str] | None = None) -> str:
+    """``message`` as a printf format ("{name}" -> "%s", or its ``conversions`` entry; "%" -> "%%"),
+    whose fields must be ``expected``, in that order (the order the C code passes them)."""
     out, fields = [], []
-    for literal, field, spec, conversion in string.Formatter().parse(rule.message):
+    for literal, field, spec, conversion in string.Formatter().parse(message):
         out.append(literal.replace("%", "%%"))
         if field is not None:
             if spec or conversion:
-                raise NativeBuildError(f"rule message {rule.message!r}: {{{field}}} must be plain for the C plant")
-            out.append("%s")
+                raise NativeBuildError(f"message {message!r}: {{{field}}} must be plain for the C plant")
+            out.append((conversions or {}).get(field, "%s"))
             fields.append(field)
-    expected = _FIELDS.get(rule.kind, ["name", "value"])
-    if fields != expected:
-        raise NativeBuildError(f"rule message {rule.message!r} fills {fields}; the C plant fills {expected}")
+    if fields != list(expected):
+        raise NativeBuildError(f"message {message!r} fills {fields}; the C plant fills {list(expected)}")
     return "".join(out)
+
+
+def _rule_format(rule: rules.Rule) -> str:
+    """The rule's message as a printf format of string arguments."""
+    return _c_format(rule.message, _FIELDS.get(rule.kind, ["name", "value"]))
 
 
 def rules_header(variables: Sequence[NativeVariable]) -> str:
@@ -500,9 +496,13 @@ def rules_header(variables: Sequence[NativeVariable]) -> str:
             condition = by_name[rule.condition] if rule.condition else -1
             entries.append(f"    {{{group}, AUV_RULE_{rule.kind.upper()}, {_C_MATRICES[rule.matrix]}, "
                            f"{rule.tolerance!r}, {condition}, {len(refs)}, {array},\n"
-                           f"     {_c_text(_c_format(rule), '     ')}}},")
+                           f"     {_c_text(_rule_format(rule), '     ')}}},")
+    substep_limit = _c_format(rules.SUBSTEP_LIMIT_MESSAGE, ("h", "n", "max_substep", "limit"), {"n": "%.0f"})
     lines += ["", "static const AuvRule AUV_RULES[] = {", *entries, "};",
-              "#define AUV_N_RULES (sizeof AUV_RULES / sizeof AUV_RULES[0])", "", "#endif /* AUV_PLANT_RULES_H */", ""]
+              "#define AUV_N_RULES (sizeof AUV_RULES / sizeof AUV_RULES[0])", "",
+              "/* auv_model.parameters.SUBSTEP_LIMIT_MESSAGE: h, n (a double), max_substep, limit */",
+              "#define AUV_SUBSTEP_LIMIT_FORMAT \\", "    " + " \\\n".join(_c_text(substep_limit, "    ").split("\n")),
+              "", "#endif /* AUV_PLANT_RULES_H */", ""]
     return "\n".join(lines)
 
 
@@ -524,62 +524,59 @@ def _c_files(fmi_version: int) -> tuple[Path, ...]:
 
 
 def build_native_plant(out_dir: Path, compiler: str | None = None, *, fmi_version: int = 2,
-                       interface: str = "CoSimulation") -> Path:
-    """Build ``out_dir/AUVPlantC.fmu`` (or with ``interface="ModelExchange"``
-    ``out_dir/AUVPlantC_ME.fmu``) for ``fmi_version`` 2 or 3 and return its path.
+                       start_values: Mapping[str, object] | None = None) -> Path:
+    """Build ``out_dir/AUVPlantC.fmu`` for ``fmi_version`` 2 or 3 and return its path.
 
-    ``compiler`` is the C compiler command (default ``$CC`` or ``gcc``). Raises
-    :class:`NativeBuildError` if the compiler is missing or the compilation fails.
+    ``start_values`` ({parameter: value}, e.g. ``{"m": 250.0}``) are other parameter defaults, as
+    ``auv-cosim build --param plant.m=250`` gives them to the pythonfmu plant: checked the same way
+    (an invalid one is a :class:`NativeBuildError` with the plant's message), they become the start
+    values of the model description and of the compiled plant. ``compiler`` is the C compiler
+    command (default ``$CC`` or ``gcc``). Raises :class:`NativeBuildError` if the compiler is
+    missing or the compilation fails.
     """
-    _check_interface(fmi_version, interface)
+    _check_version(fmi_version)
+    variables = native_variables(fmi_version, start_values)
     try:
         binaries, suffix = compilers.fmi_platform(fmi_version)
         headers = compilers.fmi_headers()
     except compilers.CompilerError as exc:
         raise NativeBuildError(str(exc)) from None
-    identifier = INTERFACES[interface]
     sources = _c_files(fmi_version)
-    variables = native_variables(fmi_version, interface)
     guid = _guid(variables, (*sources, *HEADERS))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fmu_path = out_dir / f"{identifier}.fmu"
+    fmu_path = out_dir / f"{MODEL_IDENTIFIER}.fmu"
 
     with tempfile.TemporaryDirectory(prefix="auv_plant_c_") as tmp:
         work = Path(tmp)
         generated = [work / HEADER_NAME, work / RULES_HEADER_NAME]
-        generated[0].write_text(variables_header(variables, guid, interface), encoding="utf-8")
+        generated[0].write_text(variables_header(variables, guid), encoding="utf-8")
         generated[1].write_text(rules_header(variables), encoding="utf-8")
         try:
             library = compilers.compile_shared(
-                identifier, sources, flags=COMPILE_FLAGS, include_dirs=[headers, work, NATIVE], libraries=["-lm"],
-                depends=[*generated, *HEADERS, *(headers / h for h in FMI_HEADERS[fmi_version])], compiler=compiler,
+                MODEL_IDENTIFIER, sources, flags=COMPILE_FLAGS, include_dirs=[headers, work, NATIVE],
+                libraries=["-lm"], depends=[*generated, *HEADERS, *(headers / h for h in FMI_HEADERS[fmi_version])],
+                compiler=compiler,
             )
         except compilers.CompilerError as exc:
             raise NativeBuildError(str(exc)) from None
         with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as fmu:
-            fmu.writestr("modelDescription.xml", model_description_xml(variables, guid, fmi_version, interface))
-            fmu.write(library, f"binaries/{binaries}/{identifier}{suffix}")
+            fmu.writestr("modelDescription.xml", model_description_xml(variables, guid, fmi_version))
+            fmu.write(library, f"binaries/{binaries}/{MODEL_IDENTIFIER}{suffix}")
             for path in (*sources, *HEADERS, *generated):
                 fmu.write(path, f"sources/{path.name}")
             if fmi_version == 3:
-                fmu.writestr("sources/buildDescription.xml", _build_description(fmi_version, interface))
+                fmu.writestr("sources/buildDescription.xml", _build_description(fmi_version))
     return fmu_path
 
 
-def build_native_plants(out_dir: Path, compiler: str | None = None, *, fmi_version: int = 2) -> dict[str, Path]:
-    """Build both native plants of ``fmi_version`` into ``out_dir``: {model identifier: FMU}
-    (``AUVPlantC.fmu``, co-simulation, and ``AUVPlantC_ME.fmu``, model exchange)."""
-    return {identifier: build_native_plant(out_dir, compiler, fmi_version=fmi_version, interface=interface)
-            for interface, identifier in INTERFACES.items()}
-
-
 def build_native_plant_set(folder: Path, fmi_versions: Iterable[int] = (2,), *, fmi3_folder: str = "fmi3",
-                           compiler: str | None = None) -> Path:
-    """Both native plants of each of ``fmi_versions`` in the layout of a build folder: the FMI 2.0
-    ones in ``folder``, the FMI 3.0 ones in ``folder/<fmi3_folder>``. Returns the FMI 2.0
-    ``AUVPlantC.fmu`` (it is always built)."""
+                           compiler: str | None = None, start_values: Mapping[str, object] | None = None) -> Path:
+    """The native plant of each of ``fmi_versions`` in the layout of a build folder: the FMI 2.0
+    one in ``folder``, the FMI 3.0 one in ``folder/<fmi3_folder>``, with the parameter defaults
+    ``start_values``. Returns the FMI 2.0 ``AUVPlantC.fmu`` (it is always built)."""
     folder = Path(folder)
     for fmi_version in sorted({2, *fmi_versions}):
-        build_native_plants(folder if fmi_version == 2 else folder / fmi3_folder, compiler, fmi_version=fmi_version)
+        build_native_plant(folder if fmi_version == 2 else folder / fmi3_folder, compiler, fmi_version=fmi_version,
+                           start_values=start_values)
     return folder / f"{MODEL_IDENTIFIER}.fmu"

@@ -57,11 +57,22 @@ FMI_VERSIONS = (2, 3)
 class AdapterSpec:
     model_name: str
     script: Path  # the FMI 2.0 (pythonfmu) slave script
-    #: output name -> names of the inputs it depends on at communication points
+    #: output name -> names of the inputs it depends on directly (in model exchange, at any time; in
+    #: co-simulation at communication points, where a dependency may be conservative)
     output_dependencies: Mapping[str, tuple[str, ...]]
     #: output name -> names of the knowns (inputs, parameters) it depends on at initialization
     initial_dependencies: Mapping[str, tuple[str, ...]]
     fmi3_script: Path | None = None  # the FMI 3.0 (pythonfmu3) slave script
+    #: model exchange (an FMU that offers it): output name -> the continuous states (outputs
+    #: themselves) it depends on; the states are the keys mapped to themselves, and each has a
+    #: derivative ``der(<state>)``, which depends on every state and input
+    state_dependencies: Mapping[str, tuple[str, ...]] | None = None
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        """The continuous states of model exchange ((): co-simulation only)."""
+        deps = self.state_dependencies or {}
+        return tuple(name for name, on in deps.items() if on == (name,))
 
     def script_for(self, fmi_version: int) -> Path:
         script = self.script if fmi_version == 2 else self.fmi3_script
@@ -81,19 +92,25 @@ def _start_values(*tables) -> dict[str, object]:
 _ALL_CONTROLLER_PARAMS = tuple(r[0] for r in controller_table()) + tuple(r[0] for r in parameter_table())
 _REFERENCE_PARAMS = tuple(r[0] for r in reference_table())
 
+#: nu_r = nu_1 - R(phi, theta, psi)^T v_c: the attitude and the body velocity it takes (surge does
+#: not depend on the roll angle)
+_NU_R_STATES = {"nu_r.u": ("eta.theta", "eta.psi", "nu.u"), "nu_r.v": ("eta.phi", "eta.theta", "eta.psi", "nu.v"),
+                "nu_r.w": ("eta.phi", "eta.theta", "eta.psi", "nu.w")}
+_INITIAL_STATES = dict(zip(interface.ETA + interface.NU, interface.ETA0 + interface.NU0))
+
 ADAPTERS: dict[str, AdapterSpec] = {
     "AUVPlant": AdapterSpec(
         "AUVPlant",
         HERE / "auv_plant.py",
-        {name: () for name in interface.PLANT_ALL_OUTPUTS},
+        # the state outputs depend on no input; nu_r on the current input v_c (in model exchange; at a
+        # communication point of co-simulation it is that of the current the step integrated with)
+        {**{name: () for name in interface.PLANT_OUTPUTS}, **{name: interface.V_C for name in interface.NU_R}},
         {
-            **{name: (name0,) for name, name0 in zip(interface.PLANT_OUTPUTS, interface.ETA0 + interface.NU0)},
-            # nu_r = nu_1 - R(phi, theta, psi)^T v_c; surge does not depend on the roll angle
-            "nu_r.u": ("eta0.theta", "eta0.psi", "nu0.u", *interface.V_C),
-            "nu_r.v": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *interface.V_C),
-            "nu_r.w": ("eta0.phi", "eta0.theta", "eta0.psi", "nu0.w", *interface.V_C),
+            **{name: (_INITIAL_STATES[name],) for name in interface.PLANT_OUTPUTS},
+            **{name: (*(_INITIAL_STATES[x] for x in on), *interface.V_C) for name, on in _NU_R_STATES.items()},
         },
         HERE / "auv_plant_fmi3.py",
+        {**{name: (name,) for name in interface.PLANT_OUTPUTS}, **_NU_R_STATES},
     ),
     "BacksteppingController": AdapterSpec(
         "BacksteppingController",
@@ -148,10 +165,47 @@ def _set_start(typed, value: object, fmi3: bool) -> None:
         typed.set("start", _format_start(value))
 
 
-def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapping[str, object] | None = None) -> bytes:
+def derivative_name(state: str) -> str:
+    """The name of the derivative variable of a continuous state: ``der(eta.x)``."""
+    return f"der({state})"
+
+
+@dataclass(frozen=True)
+class ModelStructure:
+    """An FMU's ``<ModelStructure>`` by variable name, for either FMI version: (unknown,
+    dependencies) pairs, ``None`` for "depends on every known"."""
+
+    outputs: tuple[tuple[str, tuple[str, ...]], ...]
+    derivatives: tuple[tuple[str, tuple[str, ...]], ...]
+    initial_unknowns: tuple[tuple[str, tuple[str, ...] | None], ...]
+
+
+def model_structure(spec: AdapterSpec, outputs: Iterable[str], inputs: Iterable[str],
+                    model_exchange: bool = False) -> ModelStructure:
+    """The model structure of an FMU of ``spec`` with these outputs and inputs (in declaration
+    order); with ``model_exchange`` also its continuous states' derivatives, which depend on every
+    state and input, and the outputs' dependencies on the states (an output that is a state depends
+    on nothing: it is the state)."""
+    outputs, inputs = list(outputs), list(inputs)
+    states = spec.states if model_exchange else ()
+
+    def depends(name: str) -> tuple[str, ...]:
+        on_states = () if not model_exchange or name in states else (spec.state_dependencies or {}).get(name, ())
+        return (*on_states, *spec.output_dependencies[name])
+
+    derivatives = tuple((derivative_name(x), (*states, *inputs)) for x in states)
+    initial = [(name, tuple(spec.initial_dependencies[name])) for name in outputs]
+    initial += [(name, None) for name, _ in derivatives]
+    return ModelStructure(tuple((name, depends(name)) for name in outputs), derivatives, tuple(initial))
+
+
+def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapping[str, object] | None = None,
+                               *, model_exchange: bool = False) -> bytes:
     """Add ModelStructure dependencies, InitialUnknowns, units and exact start values
     (the tables' defaults, or ``start_values`` where given) to an FMI 2.0 or 3.0 model
-    description.
+    description; with ``model_exchange`` (an FMU whose binary has the native layer and whose
+    adapter has the model-exchange protocol) also ``<ModelExchange>``, the ``derivative``
+    attributes of the derivative variables and their ``<Derivatives>``.
 
     FMI 2.0 refers to variables by their 1-based index in ``<ModelVariables>`` and keeps a
     variable's attributes on its type element (``<Real>``); FMI 3.0 refers to them by value
@@ -195,26 +249,68 @@ def complete_model_description(xml: bytes, spec: AdapterSpec, start_values: Mapp
         return " ".join(ref_of[n] for n in names)
 
     outputs = [v.get("name") for v in variables if v.get("causality") == "output"]
+    inputs = [v.get("name") for v in variables if v.get("causality") == "input"]
+    if model_exchange:
+        _add_model_exchange(root, spec, ref_of, typed_of)
+    shape = model_structure(spec, outputs, inputs, model_exchange)
     old = root.find("ModelStructure")
     structure = etree.Element("ModelStructure")
-    if fmi3:  # <Output>..., then <InitialUnknown>... (FMI 3.0 schema order)
-        for name in outputs:
-            etree.SubElement(structure, "Output", valueReference=ref_of[name],
-                             dependencies=ref(spec.output_dependencies[name]))
-        for name in outputs:
-            etree.SubElement(structure, "InitialUnknown", valueReference=ref_of[name],
-                             dependencies=ref(spec.initial_dependencies[name]))
+    if fmi3:  # <Output>..., <ContinuousStateDerivative>..., then <InitialUnknown>... (FMI 3.0 schema order)
+        for tag, unknowns in (("Output", shape.outputs), ("ContinuousStateDerivative", shape.derivatives),
+                              ("InitialUnknown", shape.initial_unknowns)):
+            for name, on in unknowns:
+                attributes = {"valueReference": ref_of[name]}
+                if on is not None:
+                    attributes["dependencies"] = ref(on)
+                etree.SubElement(structure, tag, attributes)
     else:
-        out_el = etree.SubElement(structure, "Outputs")
-        initial = etree.SubElement(structure, "InitialUnknowns")
-        for name in outputs:
-            etree.SubElement(out_el, "Unknown", index=ref_of[name], dependencies=ref(spec.output_dependencies[name]))
-            etree.SubElement(initial, "Unknown", index=ref_of[name], dependencies=ref(spec.initial_dependencies[name]))
+        for tag, unknowns in (("Outputs", shape.outputs), ("Derivatives", shape.derivatives),
+                              ("InitialUnknowns", sorted(shape.initial_unknowns, key=lambda u: int(ref_of[u[0]])))):
+            if not unknowns:
+                continue
+            group = etree.SubElement(structure, tag)
+            for name, on in unknowns:
+                attributes = {"index": ref_of[name]}
+                if on is not None:
+                    attributes["dependencies"] = ref(on)
+                etree.SubElement(group, "Unknown", attributes)
     old.getparent().replace(old, structure)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
-def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object] | None = None) -> None:
+#: The capabilities of model exchange of the project's Python FMUs (with the native layer), per FMI version.
+_MODEL_EXCHANGE_ATTRIBUTES = {
+    2: {"needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false",
+        "completedIntegratorStepNotNeeded": "true"},
+    3: {"needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": "true", "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+        "needsCompletedIntegratorStep": "false"},
+}
+
+
+def _add_model_exchange(root, spec: AdapterSpec, ref_of: Mapping[str, str], typed_of) -> None:
+    """``<ModelExchange>`` (before ``<CoSimulation>``, the same binary) and the ``derivative``
+    attribute of each state's derivative variable."""
+    fmi3 = root.get("fmiVersion", "").startswith("3.")
+    co_simulation = root.find("CoSimulation")
+    for old in root.findall("ModelExchange"):
+        root.remove(old)
+    element = etree.Element("ModelExchange", modelIdentifier=co_simulation.get("modelIdentifier"),
+                            **_MODEL_EXCHANGE_ATTRIBUTES[3 if fmi3 else 2])
+    co_simulation.addprevious(element)
+    if not fmi3:
+        root.set("numberOfEventIndicators", "0")
+    for state in spec.states:
+        name = derivative_name(state)
+        if name not in typed_of:
+            raise BuildError(f"{spec.model_name} has no variable {name} for the derivative of its state {state}")
+        typed_of[name].set("derivative", ref_of[state])
+
+
+def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object] | None = None,
+                 *, model_exchange: bool = False) -> None:
     """Rewrite a pythonfmu or pythonfmu3 FMU's modelDescription.xml in place (see
     :func:`complete_model_description`), compressing every member."""
     tmp = fmu.with_suffix(".tmp")
@@ -222,7 +318,7 @@ def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = complete_model_description(data, spec, start_values)
+                data = complete_model_description(data, spec, start_values, model_exchange=model_exchange)
             item.compress_type = zipfile.ZIP_DEFLATED
             dst.writestr(item, data)
     tmp.replace(fmu)
@@ -274,7 +370,7 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
         script = Path(tmp) / "script" / source.name  # the slave module, top level in resources/
         script.parent.mkdir()
         shutil.copy2(source, script)
-        start_values = _checked_start_values(model_name, start_values or {})
+        start_values = checked_start_values(model_name, start_values or {})
         if start_values:
             overrides = Path(tmp) / "script" / START_VALUES_FILE
             overrides.write_text(json.dumps(start_values, indent=1))
@@ -326,12 +422,54 @@ def built_start_values(fmu: Path) -> dict[str, object]:
 PARAMETERS = {model: _start_values(rows) for model, rows in interface.PARAMETER_TABLES.items()}
 
 
-def _checked_start_values(model_name: str, values: Mapping[str, object]) -> dict[str, object]:
+def checked_start_values(model_name: str, values: Mapping[str, object]) -> dict[str, object]:
+    """``values`` ({parameter: value}) as the parameter defaults of the FMU ``model_name``: each of
+    its parameters and of the type of its default, and the whole set valid for the FMU, as an
+    instance of its slave class takes them when an importer sets them and initializes it
+    (:func:`parameter_problem`); a :class:`BuildError` with the FMU's own message otherwise."""
     known = PARAMETERS[model_name]
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise BuildError(f"{model_name} has no parameter(s) {unknown}; its parameters are {sorted(known)}")
-    return {name: _start_value(model_name, name, known[name], value) for name, value in values.items()}
+    typed = {name: _start_value(model_name, name, known[name], value) for name, value in values.items()}
+    problem = parameter_problem(model_name, typed)
+    if problem is not None:
+        raise BuildError(f"{model_name}: {problem}")
+    return typed
+
+
+def parameter_problem(model_name: str, values: Mapping[str, object]) -> str | None:
+    """Why the FMU ``model_name`` would refuse these parameter values, or None: an instance of
+    its slave class (in this process, no FMU) is given them as an importer sets them, then
+    initialized; its message is the one a run gets (``vehicle parameter m must be > 0, got -1.0``)."""
+    slave = _slave_class(model_name)(instance_name="build", resources=None)
+    slave.log = lambda *args, **kwargs: None  # the message is raised as well as logged
+    setters = {REAL: slave.set_real, BOOLEAN: slave.set_boolean, INTEGER: slave.set_integer,
+               STRING: slave.set_string}
+    try:
+        for name, value in values.items():
+            vr = slave._vr[name]
+            setters[slave._kinds[vr]]([vr], [value])
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+    except (ValueError, ArithmeticError) as exc:  # FmuCallError, ParameterError: the FMU's refusal
+        return str(exc)
+    return None
+
+
+def _slave_class(model_name: str) -> type:
+    """The FMI 2.0 slave class of an FMU of the project (its script's, imported as a module of fmu_src)."""
+    import importlib
+    import inspect
+
+    from fmu_src.slave import Fmi2Slave
+
+    module = importlib.import_module(f"fmu_src.{ADAPTERS[model_name].script.stem}")
+    classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
+               if issubclass(c, Fmi2Slave) and c is not Fmi2Slave and c.__module__ == module.__name__]
+    if len(classes) != 1:
+        raise BuildError(f"{ADAPTERS[model_name].script} defines {len(classes)} slave classes, not one")
+    return classes[0]
 
 
 def _start_value(model_name: str, name: str, default: object, value: object) -> object:

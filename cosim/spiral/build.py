@@ -138,7 +138,8 @@ def build_project(out_dir: Path, *, native: bool = True,
     if native:
         try:
             with staged_files(out_dir) as staging:
-                native_fmu = out_dir / build_native_plant_set(staging, tuple(sets), fmi3_folder=FMI3_DIR).name
+                native_fmu = out_dir / build_native_plant_set(staging, tuple(sets), fmi3_folder=FMI3_DIR,
+                                                              start_values=per_fmu.get("AUVPlant")).name
         except NativeBuildError as exc:
             note = str(exc)
     return BuildReport(out_dir, fmus, ssp, native_fmu, note, sets)

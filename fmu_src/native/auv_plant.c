@@ -40,6 +40,7 @@
 #include <string.h>
 
 #include "auv_plant_rules.h"
+#include "fmu_core.h" /* fmu_format_double */
 #include "auv_plant_variables.h"
 
 /* |cos(theta)| below this is the theta = +-90 deg singularity of T_Theta (kinematics.COS_THETA_MIN). */
@@ -274,33 +275,9 @@ void plant_relative_velocity(const double x[N_X], const double v_c[3], double nu
     for (int i = 0; i < 3; i++) nu_r[i] = x[N_DOF + i] - c[i];
 }
 
-long plant_substep_count(double h, double max_substep) {
-    double n = ceil(h / max_substep * (1.0 - SUBSTEP_SLACK));
-    if (!(n < 2147483647.0)) return 0;
-    return n < 1.0 ? 1 : (long)n;
-}
-
-void plant_format_double(char *buf, size_t size, double x) {
-    int digits;
-    if (isnan(x)) {
-        snprintf(buf, size, "nan");
-        return;
-    }
-    if (isinf(x)) {
-        snprintf(buf, size, x > 0 ? "inf" : "-inf");
-        return;
-    }
-    for (digits = 1; digits < 17; digits++) {
-        snprintf(buf, size, "%.*e", digits - 1, x);
-        if (strtod(buf, NULL) == x) break;
-    }
-    snprintf(buf, size, "%.*e", digits - 1, x);
-    const char *e = strchr(buf, 'e');
-    const int exponent = e != NULL ? (int)strtol(e + 1, NULL, 10) : 0;
-    if (exponent >= -5 && exponent < 16) {
-        const int decimals = digits - 1 - exponent;
-        snprintf(buf, size, "%.*f", decimals > 0 ? decimals : 0, x);
-    }
+double plant_substeps_needed(double h, double max_substep) {
+    const double n = ceil(h / max_substep * (1.0 - SUBSTEP_SLACK));
+    return n < 1.0 ? 1.0 : n;
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -327,7 +304,7 @@ static void joined(const AuvRule *rule, const double real[], int names, int valu
     out[0] = '\0';
     for (int k = 0; k < rule->n && used < size; k++) {
         char number[40] = "";
-        if (values) plant_format_double(number, sizeof number, real[rule->refs[k]]);
+        if (values) fmu_format_double(number, sizeof number, real[rule->refs[k]]);
         used += (size_t)snprintf(out + used, size - used, "%s%s%s%s", k ? separator : "",
                                  names ? AUV_REAL_NAMES[rule->refs[k]] : "", names && values ? "=" : "", number);
     }
@@ -387,7 +364,7 @@ int plant_check_parameters(const double real[], const int boolean[], void (*repo
         for (int k = 0; k < rule->n; k++) {
             const double value = real[rule->refs[k]];
             if (broken_value(rule->kind, value)) {
-                plant_format_double(b, sizeof b, value);
+                fmu_format_double(b, sizeof b, value);
                 problem(&problems, rule->format, AUV_REAL_NAMES[rule->refs[k]], b);
                 value_problems[rule->group]++;
             }

@@ -59,12 +59,9 @@ PlantResult plant_rk4_step(const PlantModel *model, double x[N_X], const PlantIn
  * (kinetics.relative_velocity): nu_1 itself, exactly, in still water. */
 void plant_relative_velocity(const double x[N_X], const double v_c[3], double nu_r[3]);
 
-/* n = max(1, ceil(h / max_substep * (1 - 1e-9))) (integrators.substep_count); 0 if too many. */
-long plant_substep_count(double h, double max_substep);
-
-/* The shortest text that reads back as x: fixed notation for 1e-5 <= |x| < 1e16, else an
- * exponent (like Python's repr, without a trailing ".0"). */
-void plant_format_double(char *buf, size_t size, double x);
+/* n = max(1, ceil(h / max_substep * (1 - 1e-9))) (integrators.substep_count), as a double: the
+ * caller compares it with its limit (plant setting max_substeps) before it takes the steps. */
+double plant_substeps_needed(double h, double max_substep);
 
 /* Check the parameters against the rules of auv_model.parameters (auv_plant_rules.h, generated
  * from its tables): `real` and `boolean` hold every variable by value reference (booleans from

@@ -1,6 +1,7 @@
 /* fmi2_functions.c: the FMI 2.0 functions (co-simulation and model exchange) of a model of the
  * version-neutral core (fmu_core.h): each turns the standard's types into the core's and calls
- * FMU_MODEL. A function the model lacks is refused with an error naming it. */
+ * FMU_MODEL. A call is refused with an error naming it if the standard's state machine does not
+ * allow it in the instance's state (the table below), or if the model lacks the function. */
 #include <stdlib.h>
 
 #include "fmi2Functions.h"
@@ -8,17 +9,42 @@
 
 const int FMU_FMI_VERSION = 2;
 
-#define I ((const FmuHost *)c)
+#define I ((FmuHost *)c)
 
-/* refuse the call without an instance, or if the model lacks the function */
-#define DISPATCH(function, name)                                                                \
+/* The FMI 2.0 state machine: the states each function may be called in (co-simulation and model
+ * exchange; a function of the other interface is refused as such). */
+#define INSTANTIATED FMU_IN(FMU_STATE_INSTANTIATED)
+#define INITIALIZATION FMU_IN(FMU_STATE_INITIALIZATION)
+#define STEP FMU_IN(FMU_STATE_STEP)
+#define STEP_FAILED FMU_IN(FMU_STATE_STEP_FAILED)
+#define EVENT FMU_IN(FMU_STATE_EVENT)
+#define CONTINUOUS FMU_IN(FMU_STATE_CONTINUOUS)
+#define TERMINATED FMU_IN(FMU_STATE_TERMINATED)
+#define ERROR_STATE FMU_IN(FMU_STATE_ERROR)
+#define ALLOWED_GET (INITIALIZATION | EVENT | CONTINUOUS | STEP | STEP_FAILED | TERMINATED | ERROR_STATE)
+#define ALLOWED_SET_REAL (INSTANTIATED | INITIALIZATION | EVENT | CONTINUOUS | STEP)
+#define ALLOWED_SET_DISCRETE (INSTANTIATED | INITIALIZATION | EVENT | STEP)
+#define ALLOWED_TERMINATE (EVENT | CONTINUOUS | STEP | STEP_FAILED)
+#define ALLOWED_GET_STATE (FMU_ANY_STATE & ~ERROR_STATE)
+#define ALLOWED_STATUS (STEP | STEP_FAILED | TERMINATED)
+#define ALLOWED_MODEL_EVALUATION (INITIALIZATION | EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
+#define ALLOWED_DERIVATIVES (EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
+#define ALLOWED_NOMINALS (INSTANTIATED | EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
+
+/* refuse the call without an instance, in a state that does not allow it, or if the model lacks the
+ * function */
+#define DISPATCH(function, name, allowed)                                                       \
     if (!c) return fmi2Error;                                                                   \
+    if (!fmu_allowed(I, name, allowed)) return fmi2Error;                                       \
     if (!FMU_MODEL.function) return (fmi2Status)fmu_unsupported(I, name)
 
 /* ... and an array argument that is NULL while values are asked for */
-#define DISPATCH_ARRAYS(function, name, n, a, b)                                                \
-    DISPATCH(function, name);                                                                   \
+#define DISPATCH_ARRAYS(function, name, allowed, n, a, b)                                       \
+    DISPATCH(function, name, allowed);                                                          \
     if ((n) > 0 && (!(a) || !(b))) return null_argument(c, name)
+
+/* the model's status, the instance moved on to `next` (FMU_SAME_STATE: kept) */
+#define AFTER(status, next) ((fmi2Status)fmu_after(I, (status), (next), false))
 
 static fmi2Status null_argument(fmi2Component c, const char *function) {
     fmu_logf(I, FMU_ERROR, "%s: an array or pointer argument is NULL", function);
@@ -44,13 +70,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     host.instance_name = (char *)(instanceName ? instanceName : "");
     host.logging_on = loggingOn != fmi2False;
+    host.interface = fmuType == fmi2ModelExchange ? FMU_MODEL_EXCHANGE : FMU_CO_SIMULATION;
+    host.state = FMU_STATE_INSTANTIATED;
     if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
         fmu_logf(&host, FMU_ERROR, "fmi2Instantiate: unknown FMU type %d", (int)fmuType);
         return NULL;
     }
     char *resources = fmu_path_of_uri(fmuResourceLocation);
-    void *instance = FMU_MODEL.instantiate(&host, fmuType == fmi2ModelExchange ? FMU_MODEL_EXCHANGE : FMU_CO_SIMULATION,
-                                           fmuGUID, resources, visible != fmi2False);
+    void *instance = FMU_MODEL.instantiate(&host, host.interface, fmuGUID, resources, visible != fmi2False);
     free(resources);
     return instance;
 }
@@ -60,51 +87,56 @@ void fmi2FreeInstance(fmi2Component c) {
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String categories[]) {
-    DISPATCH(set_debug_logging, "fmi2SetDebugLogging");
-    return (fmi2Status)FMU_MODEL.set_debug_logging(c, loggingOn != fmi2False, categories ? n : 0, categories);
+    DISPATCH(set_debug_logging, "fmi2SetDebugLogging", FMU_ANY_STATE);
+    return AFTER(FMU_MODEL.set_debug_logging(c, loggingOn != fmi2False, categories ? n : 0, categories), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    DISPATCH(setup_experiment, "fmi2SetupExperiment");
-    return (fmi2Status)FMU_MODEL.setup_experiment(c, toleranceDefined != fmi2False, tolerance, startTime,
-                                                   stopTimeDefined != fmi2False, stopTime);
+    DISPATCH(setup_experiment, "fmi2SetupExperiment", INSTANTIATED);
+    FmuStatus status = FMU_MODEL.setup_experiment(c, toleranceDefined != fmi2False, tolerance, startTime,
+                                                  stopTimeDefined != fmi2False, stopTime);
+    if (status <= FMU_WARNING) I->time = startTime;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    DISPATCH(enter_initialization_mode, "fmi2EnterInitializationMode");
-    return (fmi2Status)FMU_MODEL.enter_initialization_mode(c);
+    DISPATCH(enter_initialization_mode, "fmi2EnterInitializationMode", INSTANTIATED);
+    return AFTER(FMU_MODEL.enter_initialization_mode(c), FMU_STATE_INITIALIZATION);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    DISPATCH(exit_initialization_mode, "fmi2ExitInitializationMode");
-    return (fmi2Status)FMU_MODEL.exit_initialization_mode(c);
+    DISPATCH(exit_initialization_mode, "fmi2ExitInitializationMode", INITIALIZATION);
+    return AFTER(FMU_MODEL.exit_initialization_mode(c),
+                 I->interface == FMU_MODEL_EXCHANGE ? FMU_STATE_EVENT : FMU_STATE_STEP);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    DISPATCH(terminate, "fmi2Terminate");
-    return (fmi2Status)FMU_MODEL.terminate(c);
+    DISPATCH(terminate, "fmi2Terminate", ALLOWED_TERMINATE);
+    return AFTER(FMU_MODEL.terminate(c), FMU_STATE_TERMINATED);
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
-    DISPATCH(reset, "fmi2Reset");
-    return (fmi2Status)FMU_MODEL.reset(c);
+    DISPATCH(reset, "fmi2Reset", FMU_ANY_STATE);
+    FmuStatus status = FMU_MODEL.reset(c);
+    if (status <= FMU_WARNING) I->time = 0.0;
+    return AFTER(status, FMU_STATE_INSTANTIATED);
 }
 
 /* ------------------------------------------------------------------------------ variables */
 
-#define ACCESSORS(Name, ctype, get, set)                                                                            \
+#define ACCESSORS(Name, ctype, get, set, settable)                                                                  \
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, ctype value[]) {           \
-        DISPATCH_ARRAYS(get, "fmi2Get" #Name, nvr, vr, value);                                                      \
-        return (fmi2Status)FMU_MODEL.get(c, vr, nvr, value);                                                        \
+        DISPATCH_ARRAYS(get, "fmi2Get" #Name, ALLOWED_GET, nvr, vr, value);                                         \
+        return AFTER(FMU_MODEL.get(c, vr, nvr, value), FMU_SAME_STATE);                                             \
     }                                                                                                               \
     fmi2Status fmi2Set##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const ctype value[]) {     \
-        DISPATCH_ARRAYS(set, "fmi2Set" #Name, nvr, vr, value);                                                      \
-        return (fmi2Status)FMU_MODEL.set(c, vr, nvr, value);                                                        \
+        DISPATCH_ARRAYS(set, "fmi2Set" #Name, settable, nvr, vr, value);                                            \
+        return AFTER(FMU_MODEL.set(c, vr, nvr, value), FMU_SAME_STATE);                                             \
     }
-ACCESSORS(Real, fmi2Real, get_float64, set_float64)
-ACCESSORS(Integer, fmi2Integer, get_int32, set_int32)
-ACCESSORS(String, fmi2String, get_string, set_string)
+ACCESSORS(Real, fmi2Real, get_float64, set_float64, ALLOWED_SET_REAL)
+ACCESSORS(Integer, fmi2Integer, get_int32, set_int32, ALLOWED_SET_DISCRETE)
+ACCESSORS(String, fmi2String, get_string, set_string, ALLOWED_SET_DISCRETE)
 
 /* fmi2Boolean is an int, the core's Boolean a bool: converted through a buffer */
 enum { SMALL = 64 };
@@ -115,56 +147,56 @@ static fmi2Status out_of_memory(fmi2Component c, const char *function) {
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    DISPATCH_ARRAYS(get_boolean, "fmi2GetBoolean", nvr, vr, value);
+    DISPATCH_ARRAYS(get_boolean, "fmi2GetBoolean", ALLOWED_GET, nvr, vr, value);
     bool small[SMALL], *b = nvr <= SMALL ? small : malloc(nvr * sizeof *b);
     if (!b) return out_of_memory(c, "fmi2GetBoolean");
     FmuStatus status = FMU_MODEL.get_boolean(c, vr, nvr, b);
     if (status <= FMU_WARNING)
         for (size_t i = 0; i < nvr; i++) value[i] = b[i] ? fmi2True : fmi2False;
     if (b != small) free(b);
-    return (fmi2Status)status;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    DISPATCH_ARRAYS(set_boolean, "fmi2SetBoolean", nvr, vr, value);
+    DISPATCH_ARRAYS(set_boolean, "fmi2SetBoolean", ALLOWED_SET_DISCRETE, nvr, vr, value);
     bool small[SMALL] = {false}, *b = nvr <= SMALL ? small : malloc(nvr * sizeof *b);
     if (!b) return out_of_memory(c, "fmi2SetBoolean");
     for (size_t i = 0; i < nvr; i++) b[i] = value[i] != fmi2False;
     FmuStatus status = FMU_MODEL.set_boolean(c, vr, nvr, b);
     if (b != small) free(b);
-    return (fmi2Status)status;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 /* ------------------------------------------------------------------------------ FMU state */
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    DISPATCH_ARRAYS(get_state, "fmi2GetFMUstate", 1, state, state);
-    return (fmi2Status)FMU_MODEL.get_state(c, state);
+    DISPATCH_ARRAYS(get_state, "fmi2GetFMUstate", ALLOWED_GET_STATE, 1, state, state);
+    return AFTER(fmu_get_state(I, state), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    DISPATCH(set_state, "fmi2SetFMUstate");
-    return (fmi2Status)FMU_MODEL.set_state(c, state);
+    DISPATCH(set_state, "fmi2SetFMUstate", FMU_ANY_STATE);
+    return AFTER(fmu_set_state(I, state), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    DISPATCH_ARRAYS(free_state, "fmi2FreeFMUstate", 1, state, state);
-    return (fmi2Status)FMU_MODEL.free_state(c, state);
+    DISPATCH_ARRAYS(free_state, "fmi2FreeFMUstate", FMU_ANY_STATE, 1, state, state);
+    return AFTER(fmu_free_state(I, state), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    DISPATCH_ARRAYS(serialized_size, "fmi2SerializedFMUstateSize", 1, size, size);
-    return (fmi2Status)FMU_MODEL.serialized_size(c, state, size);
+    DISPATCH_ARRAYS(serialized_size, "fmi2SerializedFMUstateSize", FMU_ANY_STATE, 1, size, size);
+    return AFTER(fmu_serialized_size(I, state, size), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    DISPATCH_ARRAYS(serialize, "fmi2SerializeFMUstate", size, bytes, bytes);
-    return (fmi2Status)FMU_MODEL.serialize(c, state, (unsigned char *)bytes, size);
+    DISPATCH_ARRAYS(serialize, "fmi2SerializeFMUstate", FMU_ANY_STATE, size, bytes, bytes);
+    return AFTER(fmu_serialize(I, state, (unsigned char *)bytes, size), FMU_SAME_STATE);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    DISPATCH_ARRAYS(deserialize, "fmi2DeSerializeFMUstate", 1, state, size == 0 || bytes);
-    return (fmi2Status)FMU_MODEL.deserialize(c, (const unsigned char *)bytes, size, state);
+    DISPATCH_ARRAYS(deserialize, "fmi2DeSerializeFMUstate", FMU_ANY_STATE, 1, state, size == 0 || bytes);
+    return AFTER(fmu_deserialize(I, (const unsigned char *)bytes, size, state), FMU_SAME_STATE);
 }
 
 /* --------------------------------------------------------------------------- co-simulation */
@@ -172,14 +204,18 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH(do_step, "fmi2DoStep");
-    return (fmi2Status)FMU_MODEL.do_step(c, currentCommunicationPoint, communicationStepSize, NULL, NULL, NULL);
+    DISPATCH(do_step, "fmi2DoStep", STEP);
+    if (!fmu_step_starts(I, "fmi2DoStep", currentCommunicationPoint, communicationStepSize)) return fmi2Error;
+    FmuStatus status = FMU_MODEL.do_step(c, currentCommunicationPoint, communicationStepSize, NULL, NULL, NULL);
+    if (status <= FMU_WARNING) I->time = currentCommunicationPoint + communicationStepSize;
+    return (fmi2Status)fmu_after(I, status, FMU_SAME_STATE, true);
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
     if (!c) return fmi2Error;
+    if (!fmu_allowed(I, "fmi2SetRealInputDerivatives", INSTANTIATED | INITIALIZATION | STEP)) return fmi2Error;
     if (nvr == 0) return fmi2OK;
     fmu_logf(I, FMU_ERROR, "fmi2SetRealInputDerivatives: the inputs are held constant over a step "
              "(canInterpolateInputs=\"false\")");
@@ -190,6 +226,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
     if (!c) return fmi2Error;
+    if (!fmu_allowed(I, "fmi2GetRealOutputDerivatives", STEP | STEP_FAILED | TERMINATED | ERROR_STATE)) return fmi2Error;
     if (nvr == 0) return fmi2OK;
     fmu_logf(I, FMU_ERROR, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder=\"0\")");
     return fmi2Error;
@@ -198,22 +235,25 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 /* a step never returns fmi2Pending: there is no asynchronous status to tell */
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     (void)s, (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    if (!c || !fmu_allowed(I, "fmi2GetStatus", ALLOWED_STATUS)) return fmi2Error;
+    return fmi2Discard;
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    if (!c || !value) return fmi2Error;
-    if (s != fmi2LastSuccessfulTime || !FMU_MODEL.last_successful_time) return fmi2Discard;
-    return (fmi2Status)FMU_MODEL.last_successful_time(c, value);
+    if (!c || !value || !fmu_allowed(I, "fmi2GetRealStatus", ALLOWED_STATUS)) return fmi2Error;
+    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
+    *value = I->time; /* the end of the last successful step */
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)s, (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    if (!c || !fmu_allowed(I, "fmi2GetIntegerStatus", ALLOWED_STATUS)) return fmi2Error;
+    return fmi2Discard;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    if (!c || !value) return fmi2Error;
+    if (!c || !value || !fmu_allowed(I, "fmi2GetBooleanStatus", ALLOWED_STATUS)) return fmi2Error;
     if (s != fmi2Terminated) return fmi2Discard;
     *value = fmi2False; /* the FMU never asks to end the simulation */
     return fmi2OK;
@@ -221,18 +261,19 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)s, (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    if (!c || !fmu_allowed(I, "fmi2GetStringStatus", ALLOWED_STATUS)) return fmi2Error;
+    return fmi2Discard;
 }
 
 /* -------------------------------------------------------------------------- model exchange */
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    DISPATCH(enter_event_mode, "fmi2EnterEventMode");
-    return (fmi2Status)FMU_MODEL.enter_event_mode(c);
+    DISPATCH(enter_event_mode, "fmi2EnterEventMode", EVENT | CONTINUOUS);
+    return AFTER(FMU_MODEL.enter_event_mode(c), FMU_STATE_EVENT);
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-    DISPATCH_ARRAYS(update_discrete_states, "fmi2NewDiscreteStates", 1, info, info);
+    DISPATCH_ARRAYS(update_discrete_states, "fmi2NewDiscreteStates", EVENT, 1, info, info);
     bool again = false, terminate = false, nominals = false, values = false, defined = false;
     double next = 0.0;
     FmuStatus status = FMU_MODEL.update_discrete_states(c, &again, &terminate, &nominals, &values, &defined, &next);
@@ -242,41 +283,43 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
     info->valuesOfContinuousStatesChanged = values;
     info->nextEventTimeDefined = defined;
     info->nextEventTime = next;
-    return (fmi2Status)status;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    DISPATCH(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode");
-    return (fmi2Status)FMU_MODEL.enter_continuous_time_mode(c);
+    DISPATCH(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode", EVENT);
+    return AFTER(FMU_MODEL.enter_continuous_time_mode(c), FMU_STATE_CONTINUOUS);
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH_ARRAYS(completed_integrator_step, "fmi2CompletedIntegratorStep", 1, enterEventMode,
+    DISPATCH_ARRAYS(completed_integrator_step, "fmi2CompletedIntegratorStep", CONTINUOUS, 1, enterEventMode,
                     terminateSimulation);
     bool event = false, terminate = false;
     FmuStatus status = FMU_MODEL.completed_integrator_step(c, &event, &terminate);
     *enterEventMode = event;
     *terminateSimulation = terminate;
-    return (fmi2Status)status;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    DISPATCH(set_time, "fmi2SetTime");
-    return (fmi2Status)FMU_MODEL.set_time(c, time);
+    DISPATCH(set_time, "fmi2SetTime", EVENT | CONTINUOUS);
+    FmuStatus status = FMU_MODEL.set_time(c, time);
+    if (status <= FMU_WARNING) I->time = time;
+    return AFTER(status, FMU_SAME_STATE);
 }
 
-#define STATE_ARRAY(Name, function, qualifier)                                                       \
+#define STATE_ARRAY(Name, function, qualifier, allowed)                                              \
     fmi2Status fmi2##Name(fmi2Component c, qualifier fmi2Real x[], size_t nx) {                    \
-        DISPATCH_ARRAYS(function, "fmi2" #Name, nx, x, x);                                           \
-        return (fmi2Status)FMU_MODEL.function(c, x, nx);                                             \
+        DISPATCH_ARRAYS(function, "fmi2" #Name, allowed, nx, x, x);                                  \
+        return AFTER(FMU_MODEL.function(c, x, nx), FMU_SAME_STATE);                                  \
     }
-STATE_ARRAY(SetContinuousStates, set_continuous_states, const)
-STATE_ARRAY(GetContinuousStates, get_continuous_states, )
-STATE_ARRAY(GetDerivatives, get_derivatives, )
-STATE_ARRAY(GetEventIndicators, get_event_indicators, )
-STATE_ARRAY(GetNominalsOfContinuousStates, get_nominals, )
+STATE_ARRAY(SetContinuousStates, set_continuous_states, const, CONTINUOUS)
+STATE_ARRAY(GetContinuousStates, get_continuous_states, , ALLOWED_MODEL_EVALUATION)
+STATE_ARRAY(GetDerivatives, get_derivatives, , ALLOWED_DERIVATIVES)
+STATE_ARRAY(GetEventIndicators, get_event_indicators, , ALLOWED_MODEL_EVALUATION)
+STATE_ARRAY(GetNominalsOfContinuousStates, get_nominals, , ALLOWED_NOMINALS)
 
 /* ---------------------------------------------------------------- what no model provides */
 

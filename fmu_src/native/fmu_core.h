@@ -9,7 +9,11 @@
  * list in fmi_unsupported.h.
  *
  * A model instance begins with its FmuHost (the first member of its struct), so that the
- * per-standard files can log for any instance.
+ * per-standard files can log for any instance and keep its place in the FMI state machine: the
+ * core, not the model, decides whether a call is allowed in the instance's state (the tables of
+ * allowed states are the standards', in each per-standard file), moves the instance on after a
+ * call, checks that a co-simulation step starts at the instance's own time, and keeps the state
+ * and time with every saved FMU state. A model sees only calls the standard allows.
  */
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
@@ -24,6 +28,27 @@ typedef enum { FMU_OK, FMU_WARNING, FMU_DISCARD, FMU_ERROR, FMU_FATAL } FmuStatu
 
 typedef enum { FMU_CO_SIMULATION, FMU_MODEL_EXCHANGE } FmuInterface;
 
+/* The states of both standards' state machines (co-simulation and model exchange). A call of an
+ * FMI function is allowed in a set of them: FMU_IN(a) | FMU_IN(b) | ... */
+typedef enum {
+    FMU_STATE_INSTANTIATED,   /* after instantiation or reset */
+    FMU_STATE_INITIALIZATION, /* between Enter- and ExitInitializationMode */
+    FMU_STATE_STEP,           /* co-simulation: a step is complete (FMI 2.0 stepComplete, FMI 3.0 Step Mode) */
+    FMU_STATE_STEP_FAILED,    /* co-simulation: a step was discarded */
+    FMU_STATE_EVENT,          /* model exchange: Event Mode */
+    FMU_STATE_CONTINUOUS,     /* model exchange: Continuous-Time Mode */
+    FMU_STATE_TERMINATED,     /* after Terminate */
+    FMU_STATE_ERROR,          /* a call returned an error: only free, reset or a saved FMU state may follow */
+    FMU_STATE_FATAL,          /* a call returned fatal: only free may follow */
+    FMU_STATES
+} FmuState;
+
+#define FMU_IN(state) (1u << (state))
+/* every state but fatal */
+#define FMU_ANY_STATE ((1u << FMU_STATES) - 1u - FMU_IN(FMU_STATE_FATAL))
+/* the state is not changed by a call */
+#define FMU_SAME_STATE FMU_STATES
+
 typedef struct FmuHost FmuHost;
 
 /* The host's logger, as the per-standard file calls it: the message is plain text. */
@@ -35,6 +60,11 @@ struct FmuHost {
     void *environment;   /* the host's pointer, given back to its logger */
     char *instance_name; /* owned: fmu_host_free releases it */
     bool logging_on;     /* debug logging, as set by the host */
+    /* kept by the per-standard files and the core, read by the model */
+    FmuInterface interface; /* what the instance was instantiated for */
+    FmuState state;         /* its place in the FMI state machine */
+    double time;            /* co-simulation: the instance's own time (a step must start there); model exchange:
+                             * the time last set */
 };
 
 /* The FMI version the library implements (2 or 3): defined by the per-standard file. */
@@ -78,10 +108,10 @@ typedef struct {
     FmuStatus (*serialize)(void *instance, void *state, unsigned char bytes[], size_t size);
     FmuStatus (*deserialize)(void *instance, const unsigned char bytes[], size_t size, void **state);
 
-    /* co-simulation; the flags may be NULL (FMI 2.0 has none) */
+    /* co-simulation (the core has checked that t is the instance's time and h > 0); the flags may be
+     * NULL (FMI 2.0 has none) */
     FmuStatus (*do_step)(void *instance, double t, double h, bool *event_needed, bool *terminate,
                          bool *early_return);
-    FmuStatus (*last_successful_time)(void *instance, double *time);
 
     /* model exchange */
     FmuStatus (*enter_event_mode)(void *instance);
@@ -103,6 +133,30 @@ typedef struct {
 /* The model of the library (python_bridge.c or plant_fmu.c). */
 extern const FmuModel FMU_MODEL;
 
+/* ------------------------------------------------------------------------- the state machine */
+
+/* "instantiated", "initialization mode", ... */
+const char *fmu_state_name(FmuState state);
+/* 1 if `function` may be called in the instance's state, one of `allowed` (FMU_IN bits); else 0 after
+ * logging an error naming the function, the state and the states it is allowed in (the state is kept) */
+int fmu_allowed(FmuHost *host, const char *function, unsigned int allowed);
+/* the instance's state after a call that returned `status`: an error or fatal status leads to the
+ * error or fatal state, a discarded step (`step` true) to the failed step, otherwise `next` (or the
+ * state is kept, FMU_SAME_STATE); returns `status` */
+FmuStatus fmu_after(FmuHost *host, FmuStatus status, FmuState next, bool step);
+/* 1 if a co-simulation step from `t` over `h` may start: h a finite number > 0 and t the instance's own
+ * time (to within the rounding of t0 + k h against t_k + h); else 0 after logging why */
+int fmu_step_starts(FmuHost *host, const char *function, double t, double h);
+
+/* The FMU state as the host sees it: the core's part (state and time) and the model's. The per-standard
+ * files call these in place of the model's functions of the same names. */
+FmuStatus fmu_get_state(FmuHost *host, void **state);
+FmuStatus fmu_set_state(FmuHost *host, void *state);
+FmuStatus fmu_free_state(FmuHost *host, void **state);
+FmuStatus fmu_serialized_size(FmuHost *host, void *state, size_t *size);
+FmuStatus fmu_serialize(FmuHost *host, void *state, unsigned char bytes[], size_t size);
+FmuStatus fmu_deserialize(FmuHost *host, const unsigned char bytes[], size_t size, void **state);
+
 /* ------------------------------------------------------------------------------ helpers */
 
 /* "logAll", "logStatusWarning", ... for a status */
@@ -118,6 +172,10 @@ FmuStatus fmu_unsupported(const FmuHost *host, const char *function);
 /* a copy of the host's description with its own instance name; 0 when out of memory */
 int fmu_host_copy(FmuHost *to, const FmuHost *from);
 void fmu_host_free(FmuHost *host);
+/* The shortest text that reads back as x: fixed notation for 1e-5 <= |x| < 1e16, else an
+ * exponent (like Python's repr, without a trailing ".0"). */
+void fmu_format_double(char *buf, size_t size, double x);
+
 /* a malloc'd copy of s ("" for NULL) */
 char *fmu_copy_text(const char *s);
 /* "file:///a/b%20c/" or "file:/a/b" -> "/a/b c"; a plain path stays as it is; no trailing '/' */

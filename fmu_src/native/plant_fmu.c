@@ -1,10 +1,11 @@
 /*
  * plant_fmu.c: the FMU side of the native plant: the model of the version-neutral core
  * (fmu_core.h) over the mathematics of auv_plant.c. With fmi2_functions.c or fmi3_functions.c it
- * is AUVPlantC, the co-simulation plant, or AUVPlantC_ME, the model-exchange plant: the same
- * variables, parameters and checks as the pythonfmu plant AUVPlant (docs/model.md,
- * docs/cosimulation.md); which one, and the value references, come from the generated header
- * auv_plant_variables.h (written by cosim/build/native_plant.py from the Python tables).
+ * is AUVPlantC, which offers co-simulation and model exchange: the same variables, parameters
+ * and checks as the pythonfmu plant AUVPlant (docs/model.md, docs/cosimulation.md); the value
+ * references come from the generated header auv_plant_variables.h (written by
+ * cosim/build/native_plant.py from the Python tables). The core keeps the FMI state machine: a
+ * function here is only called in a state the standard allows it in.
  *
  * Co-simulation, a step from t to t + h: tau is held constant over the step (zero-order hold),
  * the ocean current is v_c(t) + v_c_dot(t) (s - t) (first-order hold from the inputs at t), and
@@ -20,7 +21,8 @@
  *
  * Errors (an error status, with a message through the host's logger naming the variable):
  * invalid parameters at ExitInitializationMode (the rules of auv_model.parameters), non-finite
- * inputs, a non-finite state and the theta = +-90 deg singularity in a step or a derivative. A
+ * inputs, a step that needs more substeps than max_substeps, a non-finite state (naming the
+ * inputs that drove it there) and the theta = +-90 deg singularity in a step or a derivative. A
  * failed step leaves the state and the outputs at their last valid values.
  */
 
@@ -30,30 +32,17 @@
 #include <string.h>
 
 #include "auv_plant.h"
+#include "auv_plant_rules.h"
 #include "auv_plant_variables.h"
 #include "fmu_core.h"
 
 #define STATE_MAGIC 0x43565541u /* "AUVC" */
-#define STATE_VERSION 2u
+#define STATE_VERSION 3u
 #define DEGREES (180.0 / 3.14159265358979323846)
 
-typedef enum {
-    MODE_INSTANTIATED,
-    MODE_INITIALIZATION,
-    MODE_STEP_COMPLETE, /* co-simulation, after initialization */
-    MODE_EVENT,         /* model exchange */
-    MODE_CONTINUOUS,    /* model exchange */
-    MODE_TERMINATED,
-    MODE_ERROR
-} Mode;
-
-#define MODE_BIT(mode) (1u << (mode))
-#define RUNNING (MODE_BIT(MODE_STEP_COMPLETE) | MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))
-#define SETTABLE (MODE_BIT(MODE_INSTANTIATED) | MODE_BIT(MODE_INITIALIZATION) | RUNNING)
-
-/* Everything that makes up the FMU state: copied by GetFMUState, serialized as bytes. */
+/* Everything of the model that makes up the FMU state (the core keeps its state and time beside
+ * it): copied by GetFMUState, serialized as bytes. */
 typedef struct {
-    Mode mode;
     double time;
     double real[AUV_N_REAL];    /* every Real variable by value reference; the state outputs hold x */
     double current[3];          /* co-simulation: the current (NED) the plant integrated with, at `time` */
@@ -89,34 +78,14 @@ static void log_message(const Plant *plant, FmuStatus status, const char *format
 
 #define LOG_ERROR(plant, ...) log_message((plant), FMU_ERROR, __VA_ARGS__)
 
-/* Log an error, put the instance into the error state and return FMU_ERROR. */
+/* Log an error and return FMU_ERROR (the core then puts the instance into the error state). */
 __attribute__((format(printf, 2, 3)))
 static FmuStatus fail(Plant *plant, const char *format, ...) {
     va_list args;
     va_start(args, format);
     fmu_vlogf(&plant->host, FMU_ERROR, format, args);
     va_end(args);
-    plant->s.mode = MODE_ERROR;
     return FMU_ERROR;
-}
-
-static const char *mode_name(Mode mode) {
-    switch (mode) {
-    case MODE_INSTANTIATED: return "instantiated";
-    case MODE_INITIALIZATION: return "initialization mode";
-    case MODE_STEP_COMPLETE: return "step mode";
-    case MODE_EVENT: return "event mode";
-    case MODE_CONTINUOUS: return "continuous-time mode";
-    case MODE_TERMINATED: return "terminated";
-    default: return "error state";
-    }
-}
-
-/* 1 if the instance is in a mode of `allowed`, else 0 after an error message (the mode kept) */
-static int check_mode(const Plant *plant, const char *function, unsigned int allowed) {
-    if (allowed & MODE_BIT(plant->s.mode)) return 1;
-    LOG_ERROR(plant, "%s is not allowed in %s", function, mode_name(plant->s.mode));
-    return 0;
 }
 
 static int in_block(unsigned int r, unsigned int first, unsigned int count) { return r >= first && r - first < count; }
@@ -125,12 +94,13 @@ static int in_block(unsigned int r, unsigned int first, unsigned int count) { re
 static int is_time(unsigned int r) { return AUV_VR_TIME >= 0 && r == (unsigned int)(AUV_VR_TIME + 0); }
 
 static int is_pre_initialization(const Plant *plant) {
-    return plant->s.mode == MODE_INSTANTIATED || plant->s.mode == MODE_INITIALIZATION;
+    return plant->host.state == FMU_STATE_INSTANTIATED || plant->host.state == FMU_STATE_INITIALIZATION;
 }
+
+static int is_model_exchange(const Plant *plant) { return plant->host.interface == FMU_MODEL_EXCHANGE; }
 
 static void set_defaults(PlantState *s) {
     memset(s, 0, sizeof *s);
-    s->mode = MODE_INSTANTIATED;
     memcpy(s->real, AUV_REAL_START, sizeof s->real);
     memcpy(s->boolean, AUV_BOOLEAN_START, sizeof s->boolean);
 }
@@ -141,7 +111,7 @@ static int finite_inputs(const Plant *plant, unsigned int first, int n, const ch
     for (int j = 0; j < n; j++) {
         const double value = plant->s.real[first + j];
         if (!isfinite(value)) {
-            plant_format_double(a, sizeof a, value);
+            fmu_format_double(a, sizeof a, value);
             LOG_ERROR(plant, "input %s is not finite %s: got %s", AUV_REAL_NAMES[first + j], when, a);
             return 0;
         }
@@ -176,11 +146,6 @@ static void *instantiate(const FmuHost *host, FmuInterface interface, const char
                                                              : "fmi3InstantiateCoSimulation";
     if (!host->instance_name[0]) {
         fmu_logf(host, FMU_ERROR, "%s: the instance name must not be empty", function);
-        return NULL;
-    }
-    if (interface != AUV_INTERFACE) {
-        fmu_logf(host, FMU_ERROR, "%s: " AUV_MODEL_IDENTIFIER " supports %s only", function,
-                 AUV_INTERFACE == FMU_MODEL_EXCHANGE ? "model exchange" : "co-simulation");
         return NULL;
     }
     if (token == NULL || strcmp(token, AUV_GUID) != 0) {
@@ -230,9 +195,8 @@ static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double
     char a[40];
     (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
     const char *function = FMU_FMI_VERSION == 2 ? "fmi2SetupExperiment" : "fmi3EnterInitializationMode";
-    if (!check_mode(plant, function, MODE_BIT(MODE_INSTANTIATED))) return FMU_ERROR;
     if (!isfinite(start)) {
-        plant_format_double(a, sizeof a, start);
+        fmu_format_double(a, sizeof a, start);
         LOG_ERROR(plant, "%s: the start time must be finite, got %s", function, a);
         return FMU_ERROR;
     }
@@ -240,16 +204,10 @@ static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double
     return FMU_OK;
 }
 
-/* the change of mode of `function`, allowed in the modes `allowed` */
-static FmuStatus transition(void *instance, const char *function, unsigned int allowed, Mode next) {
-    Plant *plant = instance;
-    if (!check_mode(plant, function, allowed)) return FMU_ERROR;
-    plant->s.mode = next;
+/* a change of state with nothing for the model to do (the core moves the instance on) */
+static FmuStatus nothing_to_do(void *instance) {
+    (void)instance;
     return FMU_OK;
-}
-
-static FmuStatus enter_initialization_mode(void *instance) {
-    return transition(instance, fmi("EnterInitializationMode"), MODE_BIT(MODE_INSTANTIATED), MODE_INITIALIZATION);
 }
 
 static void report_problem(void *context, const char *text) { LOG_ERROR((const Plant *)context, "%s", text); }
@@ -274,28 +232,15 @@ static FmuStatus exit_initialization_mode(void *instance) {
     PlantState *s = &plant->s;
     int problems;
     const char *function = fmi("ExitInitializationMode");
-    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION))) return FMU_ERROR;
-    if (!build_model(plant, &s->model, function, &problems)) {
-        s->mode = MODE_ERROR;
-        return FMU_ERROR;
-    }
+    if (!build_model(plant, &s->model, function, &problems)) return FMU_ERROR;
     char a[40], when[80];
-    plant_format_double(a, sizeof a, s->time);
+    fmu_format_double(a, sizeof a, s->time);
     snprintf(when, sizeof when, "at t = %s s", a);
-    if (!finite_inputs(plant, AUV_VR_V_C, 3, when)) {
-        s->mode = MODE_ERROR;
-        return FMU_ERROR;
-    }
+    if (!finite_inputs(plant, AUV_VR_V_C, 3, when)) return FMU_ERROR;
     /* x(t0) = [eta0, nu0], in the current of the inputs of initialization */
     memcpy(&s->real[AUV_VR_STATE], &s->real[AUV_VR_STATE0], AUV_N_STATE * sizeof(double));
     memcpy(s->current, &s->real[AUV_VR_V_C], sizeof s->current);
     publish(s);
-    s->mode = AUV_INTERFACE == FMU_MODEL_EXCHANGE ? MODE_EVENT : MODE_STEP_COMPLETE;
-    return FMU_OK;
-}
-
-static FmuStatus terminate(void *instance) {
-    ((Plant *)instance)->s.mode = MODE_TERMINATED;
     return FMU_OK;
 }
 
@@ -317,7 +262,7 @@ static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *functi
     PlantInputs in;
     char when[120], a[40], b[40];
     int problems;
-    plant_format_double(a, sizeof a, plant->s.time);
+    fmu_format_double(a, sizeof a, plant->s.time);
     snprintf(when, sizeof when, "at t = %s s", a);
     if (is_pre_initialization(plant)) {
         if (!build_model(plant, &built, function, &problems)) return FMU_ERROR;
@@ -325,7 +270,7 @@ static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *functi
     }
     if (!inputs(plant, &in, when)) return FMU_ERROR;
     if (plant_derivative(model, x, &in, 0.0, x_dot) != PLANT_OK) {
-        plant_format_double(b, sizeof b, x[X_THETA] * DEGREES);
+        fmu_format_double(b, sizeof b, x[X_THETA] * DEGREES);
         LOG_ERROR(plant, "%s: pitch angle theta = %s deg %s is at the +-90 deg singularity of the zyx Euler-angle "
                   "kinematics (T_Theta is undefined there)", function, b, when);
         return FMU_ERROR;
@@ -343,6 +288,7 @@ static FmuStatus derivatives(Plant *plant, double x_dot[N_X], const char *functi
 static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, double values[]) {
     Plant *plant = instance;
     const char *function = FMU_FMI_VERSION == 2 ? "fmi2GetReal" : "fmi3GetFloat64";
+    const int instantiated = plant->host.state == FMU_STATE_INSTANTIATED;
     double x_dot[N_X];
     int have_derivatives = 0;
     for (size_t i = 0; i < n; i++) {
@@ -352,12 +298,15 @@ static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, 
         } else if (r >= AUV_N_REAL) {
             LOG_ERROR(plant, "%s: unknown value reference %u", function, r);
             return FMU_ERROR;
+        } else if (r < AUV_VR_INPUT && instantiated) { /* FMI 3.0: gets are allowed, outputs have no value yet */
+            LOG_ERROR(plant, "%s: %s has no value before initialization mode (it is computed from then on)", function,
+                      AUV_REAL_NAMES[r]);
+            return FMU_ERROR;
         } else if (in_block(r, AUV_VR_STATE, AUV_N_STATE) && is_pre_initialization(plant)) {
-            /* before initialization the outputs show the initial state [eta0, nu0] */
+            /* in initialization mode the outputs show the initial state [eta0, nu0] */
             values[i] = plant->s.real[AUV_VR_STATE0 + (r - AUV_VR_STATE)];
-        } else if (in_block(r, AUV_VR_NU_R, AUV_N_NU_R) && (is_pre_initialization(plant) ||
-                                                             AUV_INTERFACE == FMU_MODEL_EXCHANGE)) {
-            /* before initialization, and in model exchange: the state in the current input now */
+        } else if (in_block(r, AUV_VR_NU_R, AUV_N_NU_R) && (is_pre_initialization(plant) || is_model_exchange(plant))) {
+            /* in initialization mode, and in model exchange: the state in the current input now */
             double nu_r[3];
             plant_relative_velocity(&plant->s.real[is_pre_initialization(plant) ? AUV_VR_STATE0 : AUV_VR_STATE],
                                     &plant->s.real[AUV_VR_V_C], nu_r);
@@ -376,7 +325,6 @@ static FmuStatus get_float64(void *instance, const unsigned int vr[], size_t n, 
 static FmuStatus set_float64(void *instance, const unsigned int vr[], size_t n, const double values[]) {
     Plant *plant = instance;
     const char *function = (FMU_FMI_VERSION == 2 ? "fmi2SetReal" : "fmi3SetFloat64");
-    if (!check_mode(plant, function, SETTABLE)) return FMU_ERROR;
     for (size_t i = 0; i < n; i++) {
         const unsigned int r = vr[i];
         if (r >= AUV_N_REAL) {
@@ -413,7 +361,6 @@ static FmuStatus get_boolean(void *instance, const unsigned int vr[], size_t n, 
 static FmuStatus set_boolean(void *instance, const unsigned int vr[], size_t n, const bool values[]) {
     Plant *plant = instance;
     const char *function = fmi("SetBoolean");
-    if (!check_mode(plant, function, SETTABLE)) return FMU_ERROR;
     for (size_t i = 0; i < n; i++) {
         if (!in_block(vr[i], AUV_VR_BOOLEAN, AUV_N_BOOLEAN)) {
             LOG_ERROR(plant, "%s: unknown value reference %u", function, vr[i]);
@@ -532,45 +479,60 @@ static FmuStatus deserialize(void *instance, const unsigned char bytes[], size_t
 /* Co-simulation                                                                               */
 /* ------------------------------------------------------------------------------------------ */
 
+/* "tau.X = 1e+308, ..." of the inputs that are not 0 (what drove a state out of range), or "every
+ * input is 0" */
+static void nonzero_inputs(const Plant *plant, char *text, size_t size) {
+    size_t used = 0;
+    char a[40];
+    text[0] = '\0';
+    for (int j = 0; j < AUV_N_INPUT && used + 1 < size; j++) {
+        const double value = plant->s.real[AUV_VR_INPUT + j];
+        if (value == 0.0) continue;
+        fmu_format_double(a, sizeof a, value);
+        used += (size_t)snprintf(text + used, size - used, "%s%s = %s", used ? ", " : "",
+                                 AUV_REAL_NAMES[AUV_VR_INPUT + j], a);
+    }
+    if (!used) snprintf(text, size, "every input is 0");
+}
+
 static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *terminate_, bool *early) {
     Plant *plant = instance;
     PlantState *s = &plant->s;
     PlantInputs in;
     double x[N_X];
-    char a[40], b[40], d[40], when[80];
+    char a[40], b[40], d[40], e[40], when[80], driven[400];
     (void)event, (void)terminate_, (void)early;
-    const char *function = fmi("DoStep");
 
-    if (!check_mode(plant, function, MODE_BIT(MODE_STEP_COMPLETE))) return FMU_ERROR;
-    plant_format_double(a, sizeof a, t);
-    plant_format_double(b, sizeof b, h);
-    if (!(h > 0.0 && isfinite(h)))
-        return fail(plant, "%s at t = %s s: the communication step size must be a finite number > 0, got %s",
-                    function, a, b);
+    fmu_format_double(a, sizeof a, t);
+    fmu_format_double(b, sizeof b, h);
     snprintf(when, sizeof when, "at t = %s s", a);
-    if (!inputs(plant, &in, when)) { /* tau held, the current v_c + v_c_dot (s - t) over the step */
-        s->mode = MODE_ERROR;
-        return FMU_ERROR;
+    if (!inputs(plant, &in, when)) return FMU_ERROR; /* tau held, the current v_c + v_c_dot (s - t) over the step */
+    const double max_substep = s->real[AUV_VR_MAX_SUBSTEP], limit = s->real[AUV_VR_MAX_SUBSTEPS];
+    const double needed = plant_substeps_needed(h, max_substep);
+    if (!(needed <= limit)) { /* the message of auv_model.parameters.SUBSTEP_LIMIT_MESSAGE */
+        fmu_format_double(d, sizeof d, max_substep);
+        fmu_format_double(e, sizeof e, limit);
+        return fail(plant, "%s %s: " AUV_SUBSTEP_LIMIT_FORMAT, fmi("DoStep"), when, b, needed, d, e);
     }
-    const long n = plant_substep_count(h, s->real[AUV_VR_MAX_SUBSTEP]);
-    if (n == 0)
-        return fail(plant, "%s at t = %s s: step size h = %s s needs too many substeps of max_substep", function, a, b);
+    const long n = (long)needed;
     const double dt = h / (double)n;
 
     memcpy(x, &s->real[AUV_VR_STATE], sizeof x);
     for (long i = 0; i < n; i++) {
         double theta = 0.0;
         if (plant_rk4_step(&s->model, x, &in, 0.0 + (double)i * dt, dt, &theta) != PLANT_OK) {
-            plant_format_double(d, sizeof d, theta * DEGREES);
-            plant_format_double(b, sizeof b, t + (double)i * dt);
+            fmu_format_double(d, sizeof d, theta * DEGREES);
+            fmu_format_double(b, sizeof b, t + (double)i * dt);
             return fail(plant, "pitch angle theta = %s deg at t = %s s is at the +-90 deg singularity of the zyx "
                         "Euler-angle kinematics (T_Theta is undefined there)", d, b);
         }
     }
     for (int j = 0; j < N_X; j++) {
-        if (!isfinite(x[j]))
-            return fail(plant, "integration from t = %s s over %s s gave a non-finite state (%s is %s)", a, b,
-                        AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf");
+        if (!isfinite(x[j])) {
+            nonzero_inputs(plant, driven, sizeof driven);
+            return fail(plant, "integration from t = %s s over %s s gave a non-finite state (%s is %s) under the "
+                        "inputs %s", a, b, AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf", driven);
+        }
     }
     memcpy(&s->real[AUV_VR_STATE], x, sizeof x);
     const int held = in.a_c[0] == 0.0 && in.a_c[1] == 0.0 && in.a_c[2] == 0.0;
@@ -580,40 +542,22 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
     return FMU_OK;
 }
 
-static FmuStatus last_successful_time(void *instance, double *time) {
-    *time = ((Plant *)instance)->s.time;
-    return FMU_OK;
-}
-
 /* ------------------------------------------------------------------------------------------ */
 /* Model exchange                                                                              */
 /* ------------------------------------------------------------------------------------------ */
 
-#define AFTER_INITIALIZATION (MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS) | MODE_BIT(MODE_TERMINATED))
-
-static FmuStatus enter_event_mode(void *instance) {
-    return transition(instance, fmi("EnterEventMode"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS), MODE_EVENT);
-}
-
 /* no discrete states, no time events: nothing to update */
 static FmuStatus update_discrete_states(void *instance, bool *update_again, bool *terminate_, bool *nominals_changed,
                                         bool *values_changed, bool *next_time_defined, double *next_time) {
-    Plant *plant = instance;
-    if (!check_mode(plant, (FMU_FMI_VERSION == 2 ? "fmi2NewDiscreteStates" : "fmi3UpdateDiscreteStates"),
-                    MODE_BIT(MODE_EVENT)))
-        return FMU_ERROR;
+    (void)instance;
     *update_again = *terminate_ = *nominals_changed = *values_changed = *next_time_defined = false;
     *next_time = 0.0;
     return FMU_OK;
 }
 
-static FmuStatus enter_continuous_time_mode(void *instance) {
-    return transition(instance, fmi("EnterContinuousTimeMode"), MODE_BIT(MODE_EVENT), MODE_CONTINUOUS);
-}
-
+/* no step events */
 static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate_) {
-    Plant *plant = instance;
-    if (!check_mode(plant, fmi("CompletedIntegratorStep"), MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
+    (void)instance;
     *enter_event = *terminate_ = false;
     return FMU_OK;
 }
@@ -621,9 +565,8 @@ static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bo
 static FmuStatus set_time(void *instance, double time) {
     Plant *plant = instance;
     char a[40];
-    if (!check_mode(plant, fmi("SetTime"), MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
     if (!isfinite(time)) {
-        plant_format_double(a, sizeof a, time);
+        fmu_format_double(a, sizeof a, time);
         LOG_ERROR(plant, "%s: the time must be finite, got %s", fmi("SetTime"), a);
         return FMU_ERROR;
     }
@@ -640,7 +583,6 @@ static int check_count(const Plant *plant, const char *function, size_t n, size_
 static FmuStatus set_continuous_states(void *instance, const double x[], size_t nx) {
     Plant *plant = instance;
     const char *function = fmi("SetContinuousStates");
-    if (!check_mode(plant, function, MODE_BIT(MODE_EVENT) | MODE_BIT(MODE_CONTINUOUS))) return FMU_ERROR;
     if (!check_count(plant, function, nx, N_X, "continuous states")) return FMU_ERROR;
     memcpy(&plant->s.real[AUV_VR_STATE], x, N_X * sizeof *x);
     return FMU_OK;
@@ -649,7 +591,6 @@ static FmuStatus set_continuous_states(void *instance, const double x[], size_t 
 static FmuStatus get_continuous_states(void *instance, double x[], size_t nx) {
     Plant *plant = instance;
     const char *function = fmi("GetContinuousStates");
-    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION) | AFTER_INITIALIZATION)) return FMU_ERROR;
     if (!check_count(plant, function, nx, N_X, "continuous states")) return FMU_ERROR;
     memcpy(x, &plant->s.real[is_pre_initialization(plant) ? AUV_VR_STATE0 : AUV_VR_STATE], N_X * sizeof *x);
     return FMU_OK;
@@ -658,7 +599,6 @@ static FmuStatus get_continuous_states(void *instance, double x[], size_t nx) {
 static FmuStatus get_derivatives(void *instance, double dx[], size_t nx) {
     Plant *plant = instance;
     const char *function = (FMU_FMI_VERSION == 2 ? "fmi2GetDerivatives" : "fmi3GetContinuousStateDerivatives");
-    if (!check_mode(plant, function, MODE_BIT(MODE_INITIALIZATION) | AFTER_INITIALIZATION)) return FMU_ERROR;
     if (!check_count(plant, function, nx, N_X, "state derivatives")) return FMU_ERROR;
     return derivatives(plant, dx, function);
 }
@@ -692,9 +632,9 @@ const FmuModel FMU_MODEL = {
     .free_instance = free_instance,
     .set_debug_logging = set_debug_logging,
     .setup_experiment = setup_experiment,
-    .enter_initialization_mode = enter_initialization_mode,
+    .enter_initialization_mode = nothing_to_do,
     .exit_initialization_mode = exit_initialization_mode,
-    .terminate = terminate,
+    .terminate = nothing_to_do,
     .reset = reset,
     .get_float64 = get_float64, .set_float64 = set_float64,
     .get_int32 = get_int32, .set_int32 = set_int32,
@@ -709,10 +649,9 @@ const FmuModel FMU_MODEL = {
     .serialize = serialize,
     .deserialize = deserialize,
     .do_step = do_step,
-    .last_successful_time = last_successful_time,
-    .enter_event_mode = enter_event_mode,
+    .enter_event_mode = nothing_to_do,
     .update_discrete_states = update_discrete_states,
-    .enter_continuous_time_mode = enter_continuous_time_mode,
+    .enter_continuous_time_mode = nothing_to_do,
     .completed_integrator_step = completed_integrator_step,
     .set_time = set_time,
     .set_continuous_states = set_continuous_states,

@@ -122,8 +122,6 @@ typedef struct {
     unsigned int *vr_copy[2];
     size_t vr_n[2];
     bool visible;
-    int stepping;           /* 0 before ExitInitializationMode, 1 after (doStep allowed), -1 after Terminate */
-    double time;            /* the end of the last successful step */
     Pending *pending;       /* messages logged while the GIL was held, sent after its release */
     Pending **pending_tail;
 } Instance;
@@ -418,7 +416,6 @@ static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double
                                   bool stop_defined, double stop) {
     ENTER(instance);
     FmuStatus s;
-    I->time = start;
     if (FMU_FMI_VERSION == 2) {
         PyObject *args[3] = {py.Float_FromDouble(start), stop_defined ? py.Float_FromDouble(stop) : py.None,
                              tolerance_defined ? py.Float_FromDouble(tolerance) : py.None};
@@ -445,15 +442,12 @@ static FmuStatus enter_initialization_mode(void *instance) {
 static FmuStatus exit_initialization_mode(void *instance) {
     char name[64];
     ENTER(instance);
-    FmuStatus s = call_status(I, M_EXIT, fmi_name(name, sizeof name, "ExitInitializationMode"), NULL, 0);
-    if (s <= FMU_WARNING) I->stepping = 1;
-    LEAVE(s);
+    LEAVE(call_status(I, M_EXIT, fmi_name(name, sizeof name, "ExitInitializationMode"), NULL, 0));
 }
 
 static FmuStatus terminate(void *instance) {
     char name[64];
     ENTER(instance);
-    I->stepping = -1;
     LEAVE(call_status(I, M_TERMINATE, fmi_name(name, sizeof name, "Terminate"), NULL, 0));
 }
 
@@ -467,7 +461,6 @@ static FmuStatus reset(void *instance) {
         PyObject *done = py.Object_VectorcallMethod(method_name[M_RESET], &I->slave, 1, NULL);
         if (done) {
             py.DecRef(done);
-            I->stepping = 0;
             drain_log(I);
             LEAVE(FMU_OK);
         }
@@ -476,7 +469,6 @@ static FmuStatus reset(void *instance) {
     PyObject *slave = new_slave(I);
     if (!slave) LEAVE(report_exception(I, "reset"));
     set_slave(I, slave);
-    I->stepping = 0;
     drain_log(I);
     LEAVE(FMU_OK);
 }
@@ -608,12 +600,6 @@ ACCESSORS(string, text, M_GET_STRING, M_SET_STRING, T_STRING, "String", "String"
 
 static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *terminate, bool *early) {
     ENTER(instance);
-    if (I->stepping != 1) {
-        emitf(I, FMU_ERROR, "fmi%dDoStep(t=%g) called %s (the FMI order: instantiate, enter and exit "
-              "initialization mode, then do steps)", FMU_FMI_VERSION, t,
-              I->stepping < 0 ? "after Terminate" : "before ExitInitializationMode");
-        LEAVE(FMU_ERROR);
-    }
     PyObject *args[2] = {py.Float_FromDouble(t), py.Float_FromDouble(h)};
     PyObject *result = args[0] && args[1] ? call(I, M_STEP, "do_step", args, 2) : NULL;
     if (args[0]) py.DecRef(args[0]);
@@ -638,13 +624,7 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
         status = py.Object_IsTrue(result) > 0 ? FMU_OK : FMU_DISCARD;
     }
     py.DecRef(result);
-    if (status <= FMU_WARNING) I->time = t + h;
     LEAVE(status);
-}
-
-static FmuStatus last_successful_time(void *instance, double *time) {
-    *time = ((Instance *)instance)->time;
-    return FMU_OK;
 }
 
 /* ------------------------------------------------------------------------------ FMU state */
@@ -665,17 +645,7 @@ static FmuStatus set_state(void *instance, void *state) {
         LEAVE(FMU_ERROR);
     }
     PyObject *arg = (PyObject *)state;
-    FmuStatus status = call_status(I, M_SET_STATE, "setting the FMU state", &arg, 1);
-    /* a slave that says whether it is stepping (the adapters' "stepping") sets the phase in
-       which DoStep is allowed: a state saved while stepping, set after Terminate or Reset */
-    if (status == FMU_OK && py.Object_HasAttrString(I->slave, "stepping")) {
-        PyObject *stepping = py.Object_GetAttrString(I->slave, "stepping");
-        int truth = stepping ? py.Object_IsTrue(stepping) : -1;
-        if (stepping) py.DecRef(stepping);
-        if (truth < 0) py.Err_Clear();
-        else I->stepping = truth;
-    }
-    LEAVE(status);
+    LEAVE(call_status(I, M_SET_STATE, "setting the FMU state", &arg, 1));
 }
 
 static FmuStatus free_state(void *instance, void **state) {
@@ -762,5 +732,4 @@ const FmuModel FMU_MODEL = {
     .serialize = serialize,
     .deserialize = deserialize,
     .do_step = do_step,
-    .last_successful_time = last_successful_time,
 };
