@@ -45,6 +45,8 @@ class Outcome:
     order: list[str]  # the execution order the master used
     plan: RecordingPlan | None = None  # how the rows were recorded, for a run written into a folder
     results_path: Path | None = None  # the results CSV, for a run written into a folder
+    #: the interfaces and the integration when a component ran as model exchange (provenance), else None
+    model_exchange: dict[str, Any] | None = None
 
     @property
     def tracking(self) -> bool:
@@ -109,7 +111,7 @@ class PreparedRun:
                               wall_time_s=run.wall_time_s, steps=run.steps, completed=status == COMPLETED,
                               loop=run.loop, time_reached=run.time_reached)
         return Outcome(run, status, error, signum, summary, tuple(missing_tracking_columns(run.columns)),
-                       self.master.order, self.plan, self.results_path)
+                       self.master.order, self.plan, self.results_path, self.master.interface_record())
 
 
 def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float,

@@ -155,6 +155,19 @@ def _replace(system, replacements: Sequence[str]):
     return system, replaced
 
 
+def interface_settings(args) -> dict[str, object]:
+    """The :class:`RunSettings` fields of ``--interface`` and ``--me-*``: ``interfaces`` and ``integration``."""
+    from cosim.engine.model_exchange import Integration, integration_problem
+
+    for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
+        value = getattr(args, f"me_{name}")
+        problem = integration_problem(name, value)
+        if problem is not None:
+            raise CosimError(f"{option} {value!r}: {problem}")
+    return {"interfaces": split_assignments(args.interface, "--interface"),
+            "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
+
+
 def cmd_run(args) -> int:
     _check_seconds(args)
     started = now()
@@ -173,14 +186,15 @@ def cmd_run(args) -> int:
     step, stop = run_defaults(system, args.step, args.stop_time)
     progress = _Progress(system.start_time, stop)
     try:
-        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
+        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm,
+                                               **interface_settings(args)), out=out,
                            stop=STOP, progress=progress, announce=_announce)
     finally:
         progress.close()
     run, results_path = outcome.run, outcome.results_path
     record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
                         parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
-                        stop_time=stop)
+                        stop_time=stop, model_exchange=outcome.model_exchange)
     write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
                   out / "summary.json")
     figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1

@@ -54,6 +54,7 @@ def parser() -> argparse.ArgumentParser:
     _common(r)
     r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
                    help="use another FMU with the same interface for a component")
+    add_interface_options(r)
 
     f = sub.add_parser("reference", help="the spiral scenario as a continuous-time closed loop (no FMUs)")
     add_step(f, "output interval in s")
@@ -84,6 +85,22 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                    help="run on the existing Dask cluster at ADDRESS (tcp://host:port) instead of local workers")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not write the figures")
+
+
+def add_interface_options(p: argparse.ArgumentParser) -> None:
+    """``--interface COMP=cs|me`` and the model-exchange integration's options (run, sweep)."""
+    from cosim.engine.model_exchange import Integration, SOLVERS  # the defaults' one home
+
+    p.add_argument("--interface", action="append", default=[], metavar="COMP=cs|me",
+                   help="run a component as co-simulation (cs) or as model exchange integrated by the master "
+                        "(me); default: co-simulation where its FMU offers it (repeatable)")
+    p.add_argument("--me-solver", choices=SOLVERS, default=Integration.solver,
+                   help=f"integrator of the model-exchange components: rk4 (fixed substeps) or rk45 (adaptive) "
+                        f"(default {Integration.solver})")
+    p.add_argument("--me-substep", type=float, default=Integration.substep, metavar="S",
+                   help=f"rk4: the longest substep in s (default {Integration.substep:g})")
+    p.add_argument("--me-tolerance", type=float, default=Integration.tolerance, metavar="TOL",
+                   help=f"rk45: the relative tolerance (default {Integration.tolerance:g})")
 
 
 def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") -> None:

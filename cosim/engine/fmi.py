@@ -47,6 +47,16 @@ except Exception:  # pragma: no cover - fmpy raises whatever loading its library
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
+#: The interfaces, by the attribute of fmpy's model description that describes each.
+CO_SIMULATION, MODEL_EXCHANGE = "coSimulation", "modelExchange"
+#: ... and by name in messages.
+INTERFACE_NAMES = {CO_SIMULATION: "co-simulation", MODEL_EXCHANGE: "model exchange"}
+
+
+def offered_interfaces(model_description: ModelDescription) -> tuple[str, ...]:
+    """The interfaces (:data:`CO_SIMULATION`, :data:`MODEL_EXCHANGE`) an FMU offers."""
+    return tuple(i for i in (CO_SIMULATION, MODEL_EXCHANGE) if getattr(model_description, i) is not None)
+
 _lock = threading.Lock()
 _extracted: dict[tuple[str, float], Path] = {}
 
@@ -75,6 +85,18 @@ class RealBuffer:
         self.vr = (ctypes.c_uint * n)(*vrs)
         self.c_values = (ctypes.c_double * max(n, 1))()
         self.values = np.ctypeslib.as_array(self.c_values)[:n]
+
+    def part(self, start: int, stop: int) -> RealBuffer:
+        """The references and values ``start`` to ``stop`` (excluded), sharing this buffer's memory."""
+        part = object.__new__(RealBuffer)
+        part.n = n = stop - start
+        part.vr = (ctypes.c_uint * max(n, 1)).from_buffer(self.vr, start * ctypes.sizeof(ctypes.c_uint)) \
+            if n else (ctypes.c_uint * 1)()
+        part.c_values = (ctypes.c_double * max(n, 1)).from_buffer(self.c_values, start * 8) \
+            if n else (ctypes.c_double * 1)()
+        part.values = self.values[start:stop]
+        part._whole = self  # keep the memory alive
+        return part
 
 
 class State(enum.Enum):
@@ -108,16 +130,22 @@ class _Instance:
 
     #: FMI function name prefix, e.g. "fmi2"
     prefix = ""
-    #: the fmpy class of the FMU (FMU2Slave, FMU3Slave)
+    #: the fmpy class of the FMU (FMU2Slave, FMU3Slave; FMU2Model, FMU3Model for model exchange)
     slave_class: type = FMU2Slave
+    #: the interface the instance runs, by the model description's attribute of it
+    interface = CO_SIMULATION
 
     def __init__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None,
                  *, log_depth: int = 20) -> None:
         self.component = component
         self.fmu_path = Path(fmu_path)
         self.md = model_description or read_model_description(str(fmu_path))
-        if self.md.coSimulation is None:
-            raise FMUError(component, f"{self.prefix}Instantiate", "not a co-simulation FMU", fmu=self.fmu_path.name)
+        described = getattr(self.md, self.interface)
+        if described is None:
+            offered = ", ".join(INTERFACE_NAMES[i] for i in offered_interfaces(self.md)) or "no interface"
+            raise FMUError(component, f"{self.prefix}Instantiate",
+                           f"the FMU offers no {INTERFACE_NAMES[self.interface]} (it offers {offered})",
+                           fmu=self.fmu_path.name)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.log: deque[tuple[int, str]] = deque(maxlen=log_depth)  # (status, message)
         self.time: float | None = None
@@ -125,7 +153,7 @@ class _Instance:
         self.unzipdir = extracted(self.fmu_path)
         self.fmu = self.slave_class(
             guid=self.md.guid, unzipDirectory=str(self.unzipdir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
+            modelIdentifier=described.modelIdentifier, instanceName=component,
         )
 
     # -- logging --------------------------------------------------------------------

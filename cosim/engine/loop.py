@@ -29,18 +29,34 @@ SOURCE = Path(__file__).with_name("master_loop.c")
 CODES_HEADER = "master_loop_codes.h"
 #: The FMI call that failed (``Failure.function``).
 GET, SET, STEP = 0, 1, 2
-#: The status the loop reports when an FMI 3.0 FMU asks to terminate in fmi3DoStep.
-TERMINATED = 100
+#: The status the loop reports when an FMI 3.0 FMU asks to terminate in fmi3DoStep (or a
+#: model-exchange FMU in CompletedIntegratorStep), asks for a step event, or a model-exchange
+#: node's states became non-finite in its RK4.
+TERMINATED, STEP_EVENT, NONFINITE_STATE = 100, 101, 102
 #: The worst FMI status a call may return and the loop go on (fmi2Warning, fmi3Warning).
 LAST_GOOD_STATUS = 1
 #: Every code the C loop shares with this module, by its name in C.
-CODES = {"GET": GET, "SET": SET, "STEP": STEP, "TERMINATED": TERMINATED, "LAST_GOOD_STATUS": LAST_GOOD_STATUS}
+CODES = {"GET": GET, "SET": SET, "STEP": STEP, "TERMINATED": TERMINATED, "STEP_EVENT": STEP_EVENT,
+         "NONFINITE_STATE": NONFINITE_STATE, "LAST_GOOD_STATUS": LAST_GOOD_STATUS}
 #: the FMI function behind GET, SET, STEP, per FMI major version
 FUNCTION_NAMES = {2: ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"), 3: ("fmi3GetFloat64", "fmi3SetFloat64", "fmi3DoStep")}
+#: the FMI function of a model-exchange node's step that failed (ModelExchange.failed), per FMI major version
+MODEL_EXCHANGE_FUNCTIONS = {
+    2: ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi2CompletedIntegratorStep"),
+    3: ("fmi3SetTime", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives", "fmi3CompletedIntegratorStep"),
+}
 
 _lock = threading.Lock()
 _library: ctypes.PyDLL | None = None
 _unavailable: str | None = None
+
+
+class ModelExchange(ctypes.Structure):
+    _fields_ = [
+        ("set_time", ctypes.c_void_p), ("set_states", ctypes.c_void_p), ("get_derivatives", ctypes.c_void_p),
+        ("completed", ctypes.c_void_p), ("nx", ctypes.c_size_t), ("substep", ctypes.c_double),
+        ("x", ctypes.POINTER(ctypes.c_double)), ("work", ctypes.POINTER(ctypes.c_double)), ("failed", ctypes.c_int),
+    ]
 
 
 class Node(ctypes.Structure):
@@ -50,6 +66,7 @@ class Node(ctypes.Structure):
         ("out_vr", ctypes.POINTER(ctypes.c_uint)), ("n_out", ctypes.c_size_t), ("out", ctypes.POINTER(ctypes.c_double)),
         ("in_vr", ctypes.POINTER(ctypes.c_uint)), ("n_in", ctypes.c_size_t), ("in_", ctypes.POINTER(ctypes.c_double)),
         ("src_node", ctypes.POINTER(ctypes.c_int)), ("src_pos", ctypes.POINTER(ctypes.c_int)),
+        ("n_early", ctypes.c_size_t), ("me", ctypes.POINTER(ModelExchange)),
     ]
 
 
@@ -93,7 +110,9 @@ def _load_or_build() -> ctypes.PyDLL:
     with tempfile.TemporaryDirectory(prefix="auv_cosim_loop_") as tmp:
         header = Path(tmp) / CODES_HEADER
         header.write_text(codes_header(), encoding="utf-8")
-        target = compile_shared("master_loop", [SOURCE], include_dirs=[Path(tmp)], depends=[header],
+        # -ffp-contract=off: a * b + c in two roundings, as numpy computes the Python loop's RK4
+        target = compile_shared("master_loop", [SOURCE], flags=("-ffp-contract=off",), libraries=["-lm"],
+                                include_dirs=[Path(tmp)], depends=[header],
                                 cache=cache_dir("native"))
     lib = ctypes.PyDLL(str(target))
     lib.run_points.restype = ctypes.c_long
@@ -115,7 +134,9 @@ class CompiledLoop:
     """The C loop over one run's nodes.
 
     ``nodes`` are the master's nodes in execution order, each with ``inst`` (offering
-    ``loop_handles()``), ``outputs`` and ``inputs`` buffers, ``feedthrough`` and
+    ``loop_handles()``: (version, instance, get, set, step) of a co-simulation instance, with the
+    step None and the model-exchange handles after it for a model-exchange one), ``outputs`` and
+    ``inputs`` buffers (the early inputs first), ``n_early``, ``feedthrough``, ``independent`` and
     ``input_sources`` (per input: node index, output position).
     """
 
@@ -126,7 +147,14 @@ class CompiledLoop:
         self._c_nodes = (Node * len(nodes))()
         self._keep = []
         for c, node in zip(self._c_nodes, nodes):
-            version, instance, get, set_, step = node.inst.loop_handles()
+            version, instance, get, set_, step, *model_exchange = node.inst.loop_handles()
+            if model_exchange:
+                set_time, set_states, get_derivatives, completed, nx, substep, x = model_exchange[0]
+                work = (ctypes.c_double * max(5 * nx, 1))()
+                me = ModelExchange(set_time, set_states, get_derivatives, completed, nx, substep, x,
+                                   ctypes.cast(work, ctypes.POINTER(ctypes.c_double)))
+                self._keep += [work, me]
+                c.me = ctypes.pointer(me)
             src = [s for s, _ in node.input_sources] or [0]
             pos = [p for _, p in node.input_sources] or [0]
             src_arr, pos_arr = (ctypes.c_int * len(src))(*src), (ctypes.c_int * len(pos))(*pos)
@@ -136,12 +164,16 @@ class CompiledLoop:
             c.out_vr, c.n_out, c.out = node.outputs.vr, node.outputs.n, node.outputs.c_values
             c.in_vr, c.n_in, c.in_ = node.inputs.vr, node.inputs.n, node.inputs.c_values
             c.src_node, c.src_pos = src_arr, pos_arr
+            c.n_early = node.n_early
         self._order = (ctypes.c_int * len(nodes))(*range(len(nodes)))
         self.failure = Failure()
         self.versions = [c.version for c in self._c_nodes]
 
     def failed_function(self) -> str:
         """The FMI function that failed (after :meth:`run` returned -1)."""
+        node = self._c_nodes[self.failure.node]
+        if self.failure.function == STEP and node.me:
+            return MODEL_EXCHANGE_FUNCTIONS[node.version][node.me.contents.failed]
         return FUNCTION_NAMES[self.versions[self.failure.node]][self.failure.function]
 
     def run(self, t0: float, h: float, k0: int, block: np.ndarray, last: int, stop=None) -> int:

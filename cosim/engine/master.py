@@ -1,10 +1,13 @@
 """The co-simulation master on ``fmpy.fmi2`` and ``fmpy.fmi3``; its semantics: ``docs/cosimulation.md``.
 
 Time is an integer tick count, t_k = t0 + k h. ``gauss-seidel`` (the default) reads the outputs
-that depend on no input, then sets and reads the feedthrough components in dependency order,
-then steps every FMU; ``jacobi`` reads every output, sets every input, then steps (as libcosim
-and ecos do). Initialization runs the Gauss-Seidel exchange. An FMU error stops the run with a
-:class:`SimulationError` that keeps the rows recorded; instances are always freed.
+that depend on no connected input, then sets the early inputs of the feedthrough components and
+reads their outputs in dependency order, then sets every other (late) input, then steps every FMU
+(:mod:`cosim.engine.preflight` for early and late); ``jacobi`` reads every output, sets every
+input, then steps (as libcosim and ecos do). Initialization runs the Gauss-Seidel exchange. A
+component runs as co-simulation, or as model exchange integrated by the master
+(:mod:`cosim.engine.model_exchange`; ``RunSettings.interfaces``). An FMU error stops the run with
+a :class:`SimulationError` that keeps the rows recorded; instances are always freed.
 """
 
 from __future__ import annotations
@@ -22,9 +25,12 @@ from fmpy.model_description import ModelDescription
 from cosim.errors import CosimError, FMUError, SystemCheckError
 from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine import preflight
-from cosim.engine.fmi import FmiInstance, RealBuffer, instance_for, unsupported_version
+from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, FmiInstance, RealBuffer, instance_for, unsupported_version
 from cosim.engine.interfaces import REAL_TYPES
-from cosim.engine.loop import STEP, TERMINATED, CompiledLoop, compiled_loop_library, unavailable_reason
+from cosim.engine.model_exchange import (INTERFACE_CHOICES, NONFINITE, STEP_EVENT as EVENT_ASKED, TERMINATE,
+                                         Integration, interface_problems, model_exchange_instance, run_interfaces)
+from cosim.engine.loop import (NONFINITE_STATE, STEP, STEP_EVENT, TERMINATED, CompiledLoop, compiled_loop_library,
+                               unavailable_reason)
 from cosim.engine.results import Recorder, result_dtype
 from cosim.engine.system import System
 
@@ -95,10 +101,19 @@ class RunSettings:
     stream_to: Path | None = None  # stream results to this CSV instead of keeping them in memory
     chunk_rows: int = 65536  # rows held in memory between writes when streaming
     logging_on: bool = True  # pythonfmu FMUs report errors only with logging on
+    #: {component: "cs" or "me"}: the interface a component runs as (default: co-simulation where
+    #: its FMU offers it, else model exchange)
+    interfaces: Mapping[str, str] = field(default_factory=dict)
+    #: how the master integrates the model-exchange components
+    integration: Integration = Integration()
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise CosimError(f"unknown algorithm {self.algorithm!r}; valid: {', '.join(ALGORITHMS)}")
+        bad = {name: choice for name, choice in self.interfaces.items() if choice not in INTERFACE_CHOICES}
+        if bad:
+            raise CosimError(", ".join(f"interface {name}={choice}" for name, choice in bad.items())
+                             + f": the interface must be one of {', '.join(INTERFACE_CHOICES)}")
         if self.step is not None:
             timegrid.seconds(self.step, "step", CosimError)
 
@@ -145,15 +160,18 @@ class _Node:
     inst: FmiInstance
     outputs: RealBuffer  # every Real output, model-description order
     output_names: tuple[str, ...]
-    inputs: RealBuffer  # the connected Real inputs
+    inputs: RealBuffer  # the connected Real inputs, the early ones first
     input_names: tuple[str, ...]
-    feedthrough: bool  # some output depends on an input
-    independent: bool  # some output depends on no input (final before any input is set)
+    feedthrough: bool  # some output depends on a connected input
+    independent: bool  # some output depends on no connected input (final before any input is set)
+    n_early: int  # the inputs some output depends on (set before the outputs are read), inputs[:n_early]
     # the connections into this node, one per input: (source node index, source output position)
     input_sources: tuple[tuple[int, int], ...]
     # the same connections grouped by source node for the Python loop's copies:
     # (source output values, source positions, destination positions)
     gather: tuple[tuple[np.ndarray, slice | np.ndarray, slice | np.ndarray], ...] = field(default=(), repr=False)
+    early: RealBuffer | None = field(default=None, repr=False)  # inputs[:n_early]
+    late: RealBuffer | None = field(default=None, repr=False)  # inputs[n_early:]
 
 
 def _gather_plan(input_sources: Sequence[tuple[int, int]], nodes: Sequence[_Node]):
@@ -201,9 +219,24 @@ class Master:
             raise SystemCheckError(system.load_interfaces()[1], system.name)
         self.order = list(order)
         self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
+        #: {component: "coSimulation" or "modelExchange"}: the interface each component runs as
+        self.interfaces = run_interfaces(self.model_descriptions, settings.interfaces)
         self._outputs = {name: system.interfaces[name].real_outputs for name in self.order}
         #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
         self.columns = tuple(f"{name}.{v.name}" for name, outputs in self._outputs.items() for v in outputs)
+
+    @property
+    def model_exchange(self) -> list[str]:
+        """The components that run as model exchange, integrated by the master."""
+        return [name for name in self.order if self.interfaces.get(name) == MODEL_EXCHANGE]
+
+    def interface_record(self) -> dict[str, object] | None:
+        """What summary.json's provenance says of the interfaces: the components run as model
+        exchange and the integration's settings; None when every component is co-simulation."""
+        if not self.model_exchange:
+            return None
+        return {"components": {name: INTERFACE_NAMES[self.interfaces[name]] for name in self.order},
+                **self.settings.integration.record()}
 
     def stream_to(self, path: Path | str) -> None:
         """Record the rows of the coming run into the CSV file ``path`` as it goes, instead of
@@ -214,7 +247,8 @@ class Master:
     def _unsupported(self) -> list[str]:
         """What this master cannot run although the system is valid."""
         interfaces = self.system.interfaces
-        problems = []
+        problems = interface_problems({name: i.model_description for name, i in interfaces.items()},
+                                      self.settings.interfaces)
         for name, interface in interfaces.items():
             tool = interface.model_description.generationTool or ""
             if self.t0 != 0.0 and tool.startswith("PythonFMU3"):
@@ -240,13 +274,19 @@ class Master:
         index = {name: i for i, name in enumerate(self.order)}
         outputs = self._outputs
         output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
+        effective = preflight.effective_dependencies(self.system, self.system.interfaces)
         nodes: list[_Node] = []
         for name in self.order:
             md = self.model_descriptions[name]
-            inst = self.instance_factory(name, self.system.source_path(name), md)
+            if self.interfaces[name] == MODEL_EXCHANGE:
+                inst = model_exchange_instance(name, self.system.source_path(name), md, self.settings.integration)
+            else:
+                inst = self.instance_factory(name, self.system.source_path(name), md)
             outs = outputs[name]
+            deps = effective[name]
+            early = frozenset().union(*(deps[v.name] for v in outs))
             into = [c for c in self.system.connections if c.end_component == name]
-            deps = self.system.interfaces[name].dependencies
+            into.sort(key=lambda c: c.end_variable not in early)  # the early inputs first (a stable sort)
             variables = self.system.interfaces[name].variables
             nodes.append(_Node(
                 name, inst,
@@ -254,10 +294,12 @@ class Master:
                 inputs=RealBuffer([variables[c.end_variable].valueReference for c in into]),
                 input_names=tuple(c.end_variable for c in into),
                 feedthrough=any(deps[v.name] for v in outs), independent=any(not deps[v.name] for v in outs),
+                n_early=sum(c.end_variable in early for c in into),
                 input_sources=tuple((index[c.start_component], output_position[(c.start_component, c.start_variable)])
                                     for c in into),
             ))
-        return [replace(node, gather=_gather_plan(node.input_sources, nodes)) for node in nodes]
+        return [replace(node, gather=_gather_plan(node.input_sources, nodes), early=node.inputs.part(0, node.n_early),
+                        late=node.inputs.part(node.n_early, node.inputs.n)) for node in nodes]
 
     # -- data exchange ----------------------------------------------------------------
 
@@ -273,15 +315,15 @@ class Master:
         for node in nodes:  # outputs that depend on no input are final now (a mixed node is read again)
             if node.independent:
                 node.inst.get(node.outputs)
-        for node in nodes:
+        for node in nodes:  # the early inputs, then the outputs that depend on them
             if node.feedthrough:
                 gather(node)
-                node.inst.set(node.inputs)
+                node.inst.set(node.early)
                 node.inst.get(node.outputs)
-        for node in nodes:
-            if not node.feedthrough and node.inputs.n:
+        for node in nodes:  # the late inputs, every output being read
+            if node.late.n:
                 gather(node)
-                node.inst.set(node.inputs)
+                node.inst.set(node.late)
 
     # -- run --------------------------------------------------------------------------
 
@@ -350,6 +392,12 @@ class Master:
         if lacking:
             _warn_once(f"the instances of {', '.join(lacking)} offer no loop handles")
             return None
+        adaptive = [node.name for node in nodes if self.interfaces[node.name] == MODEL_EXCHANGE
+                    and node.inst.loop_handles() is None]
+        if adaptive:
+            _warn_once(f"the model-exchange component(s) {', '.join(adaptive)} are integrated by "
+                       f"{self.settings.integration.solver}, which runs in Python")
+            return None
         return lib
 
     def _run_python(self, nodes: Sequence[_Node], recorder: Recorder) -> None:
@@ -413,6 +461,10 @@ class Master:
                 inst = nodes[f.node].inst
                 inst.time = self.t0 + f.tick * s.step
                 function = loop.failed_function()
+                if failed_in_step and self.interfaces[inst.component] == MODEL_EXCHANGE and f.status in (
+                        TERMINATED, STEP_EVENT, NONFINITE_STATE):
+                    raise inst.step_failure({TERMINATED: TERMINATE, STEP_EVENT: EVENT_ASKED,
+                                             NONFINITE_STATE: NONFINITE}[f.status])
                 if f.status == TERMINATED:
                     raise FMUError(inst.component, function, "fmi3OK with terminateSimulation = true", inst.time,
                                    inst.last_log, fmu=inst.fmu_path.name)

@@ -3,9 +3,13 @@
  * Python sets everything up (instances, value references, connections, order) and hands over
  * one array of Node structs; this loop then runs communication steps without any Python in
  * between: the data exchange of the chosen algorithm, the row of every output recorded at each
- * communication point, and the steps of every FMU. FMI 2.0 and FMI 3.0 instances may be mixed.
- * On a non-OK status (worse than warning) the loop stops and reports where.
+ * communication point, and the steps of every FMU. FMI 2.0 and FMI 3.0 instances may be mixed, and
+ * so may co-simulation and model-exchange ones: the loop integrates a model-exchange node over a
+ * step by classical RK4 in equal substeps through the FMU's own functions (the operations and order
+ * of cosim/engine/model_exchange.py, so both loops give the same numbers). On a non-OK status (worse
+ * than warning) the loop stops and reports where.
  */
+#include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
 
@@ -17,6 +21,32 @@ typedef int (*step2_t)(void*, double, double, int);
 typedef int (*get3_t)(void*, const unsigned*, size_t, double*, size_t);
 typedef int (*set3_t)(void*, const unsigned*, size_t, const double*, size_t);
 typedef int (*step3_t)(void*, double, double, bool, bool*, bool*, bool*, double*);
+typedef int (*set_time_t)(void*, double);
+typedef int (*states_t)(void*, double*, size_t);
+typedef int (*completed2_t)(void*, int, int*, int*);
+typedef int (*completed3_t)(void*, bool, bool*, bool*);
+
+/* A model-exchange node: the FMU's functions (fmi2SetTime or fmi3SetTime, ...), its continuous states
+ * x (Python's array: the states at the instance's time) and RK4's longest substep. */
+typedef struct {
+    void* set_time;
+    void* set_states;
+    void* get_derivatives;
+    void* completed;        /* fmi2CompletedIntegratorStep / fmi3CompletedIntegratorStep */
+    size_t nx;
+    double substep;
+    double* x;
+    double* work;           /* 5 nx: k1 ... k4 and a stage's state */
+    int failed;             /* the call that failed: ME_SET_TIME, ME_SET_STATES, ME_DERIVATIVES, ME_COMPLETED */
+} ModelExchange;
+
+enum { ME_SET_TIME, ME_SET_STATES, ME_DERIVATIVES, ME_COMPLETED };
+
+/* a model-exchange call's status, the call remembered if it failed */
+static int me_call(ModelExchange* m, int which, int status) {
+    if (status > LAST_GOOD_STATUS) m->failed = which;
+    return status;
+}
 
 typedef struct {
     int version;            /* 2 or 3 */
@@ -30,6 +60,8 @@ typedef struct {
     const unsigned* in_vr;  size_t n_in;  double* in;
     const int* src_node;    /* per input: index of the node that drives it */
     const int* src_pos;     /* per input: position in that node's outputs */
+    size_t n_early;         /* the first inputs: some output depends on them (set before the outputs are read) */
+    ModelExchange* me;      /* NULL: a co-simulation node */
 } Node;
 
 /* where a run stopped: the node, the function (GET, SET, STEP), the status, the tick */
@@ -41,15 +73,79 @@ static int get_outputs(Node* n) {
     return ((get2_t)n->get)(n->instance, n->out_vr, n->n_out, n->out);
 }
 
-static int set_inputs(Node* nodes, Node* n) {
+/* the inputs first ... last - 1, from their sources */
+static int set_inputs(Node* nodes, Node* n, size_t first, size_t last) {
+    size_t j, count = last - first;
+    if (count == 0) return 0;
+    for (j = first; j < last; j++) n->in[j] = nodes[n->src_node[j]].out[n->src_pos[j]];
+    if (n->version == 3) return ((set3_t)n->set)(n->instance, n->in_vr + first, count, n->in + first, count);
+    return ((set2_t)n->set)(n->instance, n->in_vr + first, count, n->in + first);
+}
+
+/* x_dot = f(t, x) of a model-exchange node */
+static int derivatives(Node* n, double t, double* x, double* x_dot) {
+    ModelExchange* m = n->me;
+    int status = me_call(m, ME_SET_TIME, ((set_time_t)m->set_time)(n->instance, t));
+    if (status > LAST_GOOD_STATUS) return status;
+    status = me_call(m, ME_SET_STATES, ((states_t)m->set_states)(n->instance, x, m->nx));
+    if (status > LAST_GOOD_STATUS) return status;
+    return me_call(m, ME_DERIVATIVES, ((states_t)m->get_derivatives)(n->instance, x_dot, m->nx));
+}
+
+/* the end of an integrator step at t: time and states set, the step completed (no event asked) */
+static int end_of_step(Node* n, double t) {
+    ModelExchange* m = n->me;
     size_t j;
-    if (n->n_in == 0) return 0;
-    for (j = 0; j < n->n_in; j++) n->in[j] = nodes[n->src_node[j]].out[n->src_pos[j]];
-    if (n->version == 3) return ((set3_t)n->set)(n->instance, n->in_vr, n->n_in, n->in, n->n_in);
-    return ((set2_t)n->set)(n->instance, n->in_vr, n->n_in, n->in);
+    int status = me_call(m, ME_SET_TIME, ((set_time_t)m->set_time)(n->instance, t));
+    if (status > LAST_GOOD_STATUS) return status;
+    if (m->nx) {
+        for (j = 0; j < m->nx; j++)
+            if (!isfinite(m->x[j])) return NONFINITE_STATE;
+        status = me_call(m, ME_SET_STATES, ((states_t)m->set_states)(n->instance, m->x, m->nx));
+        if (status > LAST_GOOD_STATUS) return status;
+    }
+    if (n->version == 3) {
+        bool event = false, terminate = false;
+        status = me_call(m, ME_COMPLETED, ((completed3_t)m->completed)(n->instance, true, &event, &terminate));
+        if (status <= LAST_GOOD_STATUS && (event || terminate)) return event ? STEP_EVENT : TERMINATED;
+    } else {
+        int event = 0, terminate = 0;
+        status = me_call(m, ME_COMPLETED, ((completed2_t)m->completed)(n->instance, 1, &event, &terminate));
+        if (status <= LAST_GOOD_STATUS && (event || terminate)) return event ? STEP_EVENT : TERMINATED;
+    }
+    return status;
+}
+
+/* n equal classical RK4 substeps from t over h (cosim/engine/model_exchange.py: _rk4) */
+static int model_exchange_step(Node* n, double t, double h) {
+    ModelExchange* m = n->me;
+    const size_t nx = m->nx;
+    double *x = m->x, *k1 = m->work, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *stage = k4 + nx;
+    long i, steps;
+    size_t j;
+    int status;
+    if (nx == 0) return end_of_step(n, t + h);
+    steps = (long)ceil(h / m->substep * (1.0 - 1e-9));
+    if (steps < 1) steps = 1;
+    const double dt = h / (double)steps;
+    for (i = 0; i < steps; i++) {
+        const double s = t + (double)i * dt, hh = 0.5 * dt, h6 = dt / 6.0;
+        if ((status = derivatives(n, s, x, k1)) > LAST_GOOD_STATUS) return status;
+        for (j = 0; j < nx; j++) stage[j] = x[j] + hh * k1[j];
+        if ((status = derivatives(n, s + hh, stage, k2)) > LAST_GOOD_STATUS) return status;
+        for (j = 0; j < nx; j++) stage[j] = x[j] + hh * k2[j];
+        if ((status = derivatives(n, s + hh, stage, k3)) > LAST_GOOD_STATUS) return status;
+        for (j = 0; j < nx; j++) stage[j] = x[j] + dt * k3[j];
+        if ((status = derivatives(n, s + dt, stage, k4)) > LAST_GOOD_STATUS) return status;
+        for (j = 0; j < nx; j++) x[j] += h6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+        if ((status = end_of_step(n, i + 1 < steps ? t + (double)(i + 1) * dt : t + h)) > LAST_GOOD_STATUS)
+            return status;
+    }
+    return status;
 }
 
 static int do_step(Node* n, double t, double h) {
+    if (n->me) return model_exchange_step(n, t, h);
     if (n->version == 3) {
         bool event = false, terminate = false, early = false;
         double last = t;
@@ -69,9 +165,9 @@ static int do_step(Node* n, double t, double h) {
     } while (0)
 
 /* The Gauss-Seidel exchange at one communication point: the nodes with outputs that depend on
- * no input first (a node with both kinds is read again later), then the feedthrough nodes in
- * order (inputs, then outputs), then the inputs of the others. `order` lists node indices in
- * dependency order. */
+ * no connected input first (a node with both kinds is read again later), then the feedthrough nodes
+ * in order (early inputs, then outputs), then every node's late inputs. `order` lists node indices
+ * in dependency order. */
 int exchange_gauss_seidel(Node* nodes, const int* order, int n_nodes, Failure* fail) {
     int i;
     for (i = 0; i < n_nodes; i++) {
@@ -81,13 +177,13 @@ int exchange_gauss_seidel(Node* nodes, const int* order, int n_nodes, Failure* f
     for (i = 0; i < n_nodes; i++) {
         Node* n = &nodes[order[i]];
         if (n->feedthrough) {
-            CHECK(set_inputs(nodes, n), order[i], SET);
+            CHECK(set_inputs(nodes, n, 0, n->n_early), order[i], SET);
             CHECK(get_outputs(n), order[i], GET);
         }
     }
     for (i = 0; i < n_nodes; i++) {
         Node* n = &nodes[order[i]];
-        if (!n->feedthrough) CHECK(set_inputs(nodes, n), order[i], SET);
+        CHECK(set_inputs(nodes, n, n->n_early, n->n_in), order[i], SET);
     }
     return 0;
 }
@@ -96,7 +192,10 @@ int exchange_gauss_seidel(Node* nodes, const int* order, int n_nodes, Failure* f
 int exchange_jacobi(Node* nodes, const int* order, int n_nodes, Failure* fail) {
     int i;
     for (i = 0; i < n_nodes; i++) CHECK(get_outputs(&nodes[order[i]]), order[i], GET);
-    for (i = 0; i < n_nodes; i++) CHECK(set_inputs(nodes, &nodes[order[i]]), order[i], SET);
+    for (i = 0; i < n_nodes; i++) {
+        Node* n = &nodes[order[i]];
+        CHECK(set_inputs(nodes, n, 0, n->n_in), order[i], SET);
+    }
     return 0;
 }
 

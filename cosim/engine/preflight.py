@@ -3,11 +3,21 @@
 :func:`check` collects every problem instead of stopping at the first (unknown components and
 variables, causality, type and unit mismatches, inputs driven twice or left without a value,
 algebraic loops, FMU validation problems, pythonfmu module collisions) and gives the order in
-which a Gauss-Seidel master propagates outputs to inputs within a communication point:
-component A goes before component B when an output of A that depends on an input of A drives
-an input of B. An output that depends on no input (the plant's state) imposes no order. Among
-the components free to go next, the one with the fewest unprocessed upstream components goes
-first, then declaration order (reference -> controller -> plant for the AUV loop).
+which a Gauss-Seidel master propagates outputs to inputs within a communication point.
+
+Only the inputs a connection drives count as dependencies (:func:`effective_dependencies`: an
+unconnected input keeps its start value, so an output depending on it alone is final from the
+step on). A component's *early* inputs are those some output of it depends on: the master sets
+them before it reads the component's outputs, and its other (*late*) inputs after every output
+of the point is read. Component A goes before component B when an output of A that depends on a
+connected input of A drives an early input of B. An output that depends on no connected input
+(the plant's state) imposes no order, and neither does a late input (the plant's tau, which no
+output of the plant depends on: so a plant whose nu_r depends on the current input goes before
+a controller that reads nu_r and drives tau). Among the components free to go next, one that the
+older rule (every dependency counted, connected or not, early or late) would also let go comes
+first, so that the order is unchanged wherever that rule finds one; then the one with the fewest
+unprocessed upstream components, then declaration order (reference -> controller -> plant for
+the AUV loop).
 """
 
 from __future__ import annotations
@@ -30,7 +40,7 @@ from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
 from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
-__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "execution_order",
+__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "effective_dependencies", "execution_order",
            "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).
@@ -312,18 +322,33 @@ def _algebraic_loops(system: System, interfaces: Mapping[str, FMUInterface]) -> 
             if len(members) > 1 or members[0] in graph.get(members[0], ())]
 
 
+def effective_dependencies(system: System, interfaces: Mapping[str, FMUInterface],
+                           ) -> dict[str, dict[str, frozenset[str]]]:
+    """{component: {output: the connected inputs it depends on}} (see the module doc)."""
+    connected: dict[str, set[str]] = {}
+    for c in system.connections:
+        connected.setdefault(c.end_component, set()).add(c.end_variable)
+    return {name: {output: inputs & connected.get(name, set()) for output, inputs in interface.dependencies.items()}
+            for name, interface in interfaces.items()}
+
+
 def _order(system: System, interfaces: Mapping[str, FMUInterface],
            ) -> tuple[list[str], list[str]]:
     """Component order and, if some components cannot be ordered, the problem."""
     names = system.component_names
+    effective = effective_dependencies(system, interfaces)
+    early = {name: frozenset().union(*deps.values()) for name, deps in effective.items()}
     must_precede: dict[str, set[str]] = {n: set() for n in names}
+    preferred: dict[str, set[str]] = {n: set() for n in names}  # the older rule
     upstream: dict[str, set[str]] = {n: set() for n in names}
-    for connection, start, _ in _valid_connections(system, interfaces):
+    for connection, start, end in _valid_connections(system, interfaces):
         source, sink = connection.start_component, connection.end_component
         if source == sink:
             continue
         upstream[sink].add(source)
         if interfaces[source].dependencies.get(start.name):
+            preferred[sink].add(source)
+        if effective[source].get(start.name) and end.name in early.get(sink, ()):
             must_precede[sink].add(source)
     order: list[str] = []
     remaining = list(names)
@@ -334,7 +359,8 @@ def _order(system: System, interfaces: Mapping[str, FMUInterface],
             return order + remaining, [
                 f"components {blocked} cannot be put in an execution order: each has an "
                 f"output that depends on its inputs and drives an input of another of them"]
-        chosen = min(ready, key=lambda n: (len(upstream[n] - set(order)), names.index(n)))
+        chosen = min(ready, key=lambda n: (not preferred[n] <= set(order), len(upstream[n] - set(order)),
+                                           names.index(n)))
         order.append(chosen)
         remaining.remove(chosen)
     return order, []

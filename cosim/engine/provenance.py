@@ -62,13 +62,15 @@ def provenance(*, argv: Sequence[str], started: str, ended: str | None = None,
                parameters: Mapping[str, Any] | None = None,
                replacements: Mapping[str, str | PathLike[str]] | None = None,
                algorithm: str | None = None, step: float | None = None,
-               stop_time: float | None = None) -> dict[str, Any]:
+               stop_time: float | None = None, model_exchange: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The provenance record of one run.
 
     ``argv`` is the command's arguments (without the program name); ``system`` the system file
     read (``system_note`` says where it came from when the user gave none, e.g. the build
     cache); ``parameters`` the ``--param`` values as parsed; ``replacements`` component ->
-    FMU file of every ``--replace``.
+    FMU file of every ``--replace``; ``model_exchange`` the interface of each component and the
+    integration's solver and its substep or tolerance, when a component ran as model exchange
+    (:meth:`cosim.engine.master.Master.interface_record`; the key is left out otherwise).
     """
     record: dict[str, Any] = {
         "command_line": shlex.join(["auv-cosim", *argv]),
@@ -83,6 +85,8 @@ def provenance(*, argv: Sequence[str], started: str, ended: str | None = None,
     record["algorithm"] = algorithm
     record["step_s"] = step
     record["stop_time_s"] = stop_time
+    if model_exchange is not None:
+        record["model_exchange"] = dict(model_exchange)
     record["versions"] = versions()
     record["platform"] = {"system": platform.platform(), "machine": platform.machine(),
                           "python_executable": sys.executable}

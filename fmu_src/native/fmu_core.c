@@ -169,7 +169,7 @@ int fmu_step_starts(FmuHost *host, const char *function, double t, double h) {
         return 0;
     }
     /* t0 + k h and t_k + h differ by a few units in the last place; any other time is another time */
-    const double tolerance = 1e-12 * fmax(1.0, fabs(host->time));
+    const double scale = fabs(host->time) > 1.0 ? fabs(host->time) : 1.0, tolerance = 1e-12 * scale;
     if (!(fabs(t - host->time) <= tolerance)) {
         char a[40], b[40];
         fmu_format_double(a, sizeof a, t);
