@@ -89,6 +89,9 @@ def test_typed_access_to_a_wrong_reference_gives_an_error_status_naming_it(reque
     function = f"fmi{version}" + function.replace("Real", real).replace("Integer", integer)
     vr = variable if isinstance(variable, int) else inst.variables[variable].valueReference
     last = max(v.valueReference for v in inst.md.modelVariables)
+    if version == 2 and "Get" in function:  # FMI 2.0 allows no get before initialization mode
+        inst.setup_experiment(0.0)
+        inst.enter_initialization_mode()
     status = _call(inst, version, function, [vr], values)
     assert status >= 3  # fmi2Error / fmi3Error or worse, never OK with garbage
     expected = message.format(vr=vr, last=last, real=real, integer=integer)

@@ -303,8 +303,8 @@ def test_c_host_gets_an_error_for_a_step_before_initialization_or_after_terminat
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "DoStep before initialization: error" in proc.stdout
     assert "DoStep after Terminate: error" in proc.stdout
-    assert "fmi2DoStep(t=0) called before ExitInitializationMode" in proc.stderr
-    assert "fmi2DoStep(t=0.25) called after Terminate" in proc.stderr
+    assert "fmi2DoStep is not allowed in instantiated (allowed in: step complete)" in proc.stderr
+    assert "fmi2DoStep is not allowed in terminated (allowed in: step complete)" in proc.stderr
     assert len(printed_values(proc.stdout)) == 1
 
 

@@ -1,10 +1,11 @@
-"""The native plant in its other forms: FMI 3.0 co-simulation (``fmi3/AUVPlantC.fmu``) and model
-exchange (``AUVPlantC_ME.fmu``, FMI 2.0 and 3.0), built for real, validated by fmpy, the model
-exchange plant integrated by FMPy's own solvers against the co-simulation plant under the tau of
-a recorded spiral co-simulation, and the FMI 3.0 plant in mixed FMI 2.0/3.0 systems."""
+"""The native plant in its other forms: FMI 3.0 (``fmi3/AUVPlantC.fmu``) and model exchange (the
+same FMU, FMI 2.0 and 3.0), built for real, validated by fmpy, integrated by FMPy's own solvers
+against the co-simulation plant under the tau of a recorded spiral co-simulation, and the FMI 3.0
+plant in mixed FMI 2.0/3.0 systems."""
 
 from __future__ import annotations
 
+import ctypes
 import math
 import zipfile
 from ctypes import byref, c_double
@@ -13,15 +14,14 @@ import numpy as np
 import pytest
 from fmpy import calloc, extract, free, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+from fmpy.fmi2 import (FMU2Model, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.fmi3 import FMU3Model, FMU3Slave
+from fmpy.fmi3 import FMU3Model
 from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 
 from auv_model import CANONICAL, AUVModel, relative_velocity
-from cosim.build.native_plant import (INTERFACES, ME_MODEL_IDENTIFIER, MODEL_IDENTIFIER, build_native_plants,
-                                      native_compiler_available)
+from cosim.build.native_plant import MODEL_IDENTIFIER, build_native_plant, native_compiler_available
 from cosim.build.python_fmus import build_fmu
 from cosim.engine.master import Master, RunSettings
 from cosim.spiral.scenario import spiral_system
@@ -37,11 +37,10 @@ STATE = ETA + NU
 
 
 @pytest.fixture(scope="module")
-def plants(tmp_path_factory) -> dict[tuple[int, str], object]:
-    """(FMI version, model identifier) -> the FMU."""
+def plants(tmp_path_factory) -> dict[int, object]:
+    """FMI version -> AUVPlantC.fmu (co-simulation and model exchange)."""
     root = tmp_path_factory.mktemp("native_forms")
-    return {(v, name): path for v in (2, 3)
-            for name, path in build_native_plants(root / f"fmi{v}", fmi_version=v).items()}
+    return {v: build_native_plant(root / f"fmi{v}", fmi_version=v) for v in (2, 3)}
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +102,7 @@ def integrate(fmu, tau, solver, steps=STEPS, current=still, **options) -> np.nda
 def references(plants, recorded_tau) -> dict[str, np.ndarray]:
     """The co-simulation plant over the window (its RK4 substep 0.05 s) and a fine solution
     (substep 0.0005 s, RK4 error below 1e-10 m)."""
-    fmu = plants[2, MODEL_IDENTIFIER]
+    fmu = plants[2]
     return {"cs": co_simulate(fmu, recorded_tau), "fine": co_simulate(fmu, recorded_tau, max_substep=0.0005)}
 
 
@@ -115,16 +114,14 @@ def position_error(a, b) -> float:
 
 
 @pytest.mark.parametrize("version", [2, 3])
-@pytest.mark.parametrize("name", list(INTERFACES.values()))
-def test_each_native_plant_passes_fmpy_validation(plants, version, name):
-    assert validate_fmu(str(plants[version, name])) == []
-    md = read_model_description(str(plants[version, name]))
+def test_the_native_plant_offers_both_interfaces_and_passes_fmpy_validation(plants, version):
+    assert validate_fmu(str(plants[version])) == []
+    md = read_model_description(str(plants[version]))
     assert md.fmiVersion == f"{version}.0"
-    assert (md.coSimulation is not None, md.modelExchange is not None) == (name == MODEL_IDENTIFIER,
-                                                                           name == ME_MODEL_IDENTIFIER)
+    assert md.coSimulation.modelIdentifier == md.modelExchange.modelIdentifier == MODEL_IDENTIFIER
     platform = "linux64" if version == 2 else "x86_64-linux"
-    members = set(zipfile.ZipFile(plants[version, name]).namelist())
-    assert {f"binaries/{platform}/{name}.so", "sources/auv_plant.c", "sources/plant_fmu.c",
+    members = set(zipfile.ZipFile(plants[version]).namelist())
+    assert {f"binaries/{platform}/{MODEL_IDENTIFIER}.so", "sources/auv_plant.c", "sources/plant_fmu.c",
             f"sources/fmi{version}_functions.c", "sources/auv_plant_rules.h"} <= members
 
 
@@ -133,12 +130,13 @@ def _interface(path):
     table = {v.name: (v.causality, v.variability, v.type, v.initial, v.unit, v.description,
                       None if v.start is None else str(v.start)) for v in md.modelVariables}
     outputs = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
-    initial = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+    initial = {u.variable.name: None if u.dependencies is None else [d.name for d in u.dependencies]
+               for u in md.initialUnknowns}
     return table, outputs, initial
 
 
 def test_the_fmi3_plant_has_the_interface_of_the_python_fmi3_plant(plants, tmp_path):
-    native, python = _interface(plants[3, MODEL_IDENTIFIER]), _interface(build_fmu("AUVPlant", tmp_path, fmi_version=3))
+    native, python = _interface(plants[3]), _interface(build_fmu("AUVPlant", tmp_path, fmi_version=3))
     def start(row):  # "0" and "0.0" are the same start
         return row[:6] + (row[6] if row[6] in (None, "true", "false") else float(row[6]),)
 
@@ -146,16 +144,11 @@ def test_the_fmi3_plant_has_the_interface_of_the_python_fmi3_plant(plants, tmp_p
     assert native[1] == python[1] and native[2] == python[2]
 
 
-def test_the_model_exchange_plant_has_the_variables_of_the_co_simulation_plant_and_the_derivatives(plants):
+def test_the_plant_has_the_derivatives_of_its_states_for_model_exchange(plants):
     for version in (2, 3):
-        cs = {v.name: v for v in read_model_description(str(plants[version, MODEL_IDENTIFIER])).modelVariables}
-        me_md = read_model_description(str(plants[version, ME_MODEL_IDENTIFIER]))
+        me_md = read_model_description(str(plants[version]))
         me = {v.name: v for v in me_md.modelVariables}
-        derivatives = {f"der({name})" for name in STATE}
-        assert set(me) == set(cs) | derivatives
-        for name in cs:
-            assert (me[name].causality, me[name].variability, me[name].unit) == (
-                cs[name].causality, cs[name].variability, cs[name].unit), name
+        assert {name for name, v in me.items() if v.causality == "local"} == {f"der({name})" for name in STATE}
         assert [d.variable.name for d in me_md.derivatives] == [f"der({name})" for name in STATE]
         assert [d.variable.derivative.name for d in me_md.derivatives] == list(STATE)
         assert (me["der(eta.x)"].unit, me["der(nu.u)"].unit, me["der(nu.r)"].unit) == ("m/s", "m/s2", "rad/s2")
@@ -220,7 +213,10 @@ class ModelExchange:
         return list(dx)
 
     def free(self):
-        self.fmu.terminate()
+        try:  # after a call that returned an error, only freeing is allowed
+            self.fmu.terminate()
+        except FMICallException:
+            pass
         self.fmu.freeInstance()
 
 
@@ -232,7 +228,7 @@ def test_the_derivatives_and_nu_r_are_those_of_the_python_model_to_the_last_bit(
     rng = np.random.default_rng(24)
     for params, five_dof in ((CANONICAL, False), (CANONICAL.with_couplings(), False), (CANONICAL, True)):
         model = AUVModel(params, five_dof=five_dof)
-        plant = ModelExchange(plants[version, ME_MODEL_IDENTIFIER], params.as_dict(), five_dof)
+        plant = ModelExchange(plants[version], params.as_dict(), five_dof)
         try:
             for k in range(60):
                 x = [*rng.uniform(-50, 50, 3), *rng.uniform(-1.2, 1.2, 3), *rng.uniform(-2, 2, 6)]
@@ -253,7 +249,7 @@ def test_cvode_integrates_the_model_exchange_plant_to_its_tolerance(plants, reco
     input event at every t_k). Measured (position, m): against the fine solution 2.6e-2 (rtol
     1e-5, FMPy's default), 3.4e-4 (1e-8), 1.7e-6 (1e-10), 8.5e-8 (1e-12); against the
     co-simulation plant 9.7e-6 at 1e-12: the RK4 error of its 0.05 s substeps (9.6e-6)."""
-    fmu = plants[2, ME_MODEL_IDENTIFIER]
+    fmu = plants[2]
     errors = {rtol: position_error(integrate(fmu, recorded_tau, "CVode", relative_tolerance=rtol, output_interval=H),
                                    references["fine"]) for rtol in (1e-8, 1e-12)}
     assert 1e-5 < errors[1e-8] < 1e-3 and errors[1e-12] < 5e-7
@@ -269,17 +265,17 @@ def test_cvode_integrates_the_model_exchange_plant_in_a_current(plants, recorded
     fine co-simulation solution (measured 6.0e-9 m), and the current moved the vehicle by metres.
     (FMPy's CVode applies the inputs at the output points only, its right-hand side does not
     interpolate them: a current that changes reaches the model-exchange plant as a staircase.)"""
-    fine = co_simulate(plants[2, MODEL_IDENTIFIER], recorded_tau, max_substep=0.0005, current=steady_current)
-    me = integrate(plants[2, ME_MODEL_IDENTIFIER], recorded_tau, "CVode", current=steady_current,
+    fine = co_simulate(plants[2], recorded_tau, max_substep=0.0005, current=steady_current)
+    me = integrate(plants[2], recorded_tau, "CVode", current=steady_current,
                    relative_tolerance=1e-12, output_interval=H)
     assert position_error(me, fine) < 5e-7
-    assert position_error(fine, co_simulate(plants[2, MODEL_IDENTIFIER], recorded_tau, max_substep=0.0005)) > 1.0
+    assert position_error(fine, co_simulate(plants[2], recorded_tau, max_substep=0.0005)) > 1.0
 
 
 def test_euler_converges_at_first_order_to_the_co_simulation_plant(plants, recorded_tau, references):
     """FMPy's forward Euler (its step is the output interval). Measured (position, m, 20 s):
     1.3e-2 at 1e-3 s, 1.3e-3 at 1e-4 s; asserted on 2e-3 s and 1e-3 s (half the error)."""
-    fmu = plants[2, ME_MODEL_IDENTIFIER]
+    fmu = plants[2]
     coarse, fine = (position_error(integrate(fmu, recorded_tau, "Euler", output_interval=dt, step_size=dt),
                                    references["fine"]) for dt in (2e-3, 1e-3))
     assert 5e-3 < fine < 3e-2
@@ -287,53 +283,53 @@ def test_euler_converges_at_first_order_to_the_co_simulation_plant(plants, recor
 
 
 def test_fmi3_model_exchange_integrates_like_fmi2(plants, recorded_tau):
-    two, three = (integrate(plants[v, ME_MODEL_IDENTIFIER], recorded_tau, "CVode", relative_tolerance=1e-8,
+    two, three = (integrate(plants[v], recorded_tau, "CVode", relative_tolerance=1e-8,
                             output_interval=H) for v in (2, 3))
     assert np.array_equal(two, three)
 
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_model_exchange_errors_name_the_cause(plants, version):
-    plant = ModelExchange(plants[version, ME_MODEL_IDENTIFIER])
-    try:
-        with pytest.raises(FMICallException):
-            plant.derivatives([0, 0, 0, 0, math.pi / 2, 0] + [0] * 6, [0, 0, 0])
-        assert "pitch angle theta = 90 deg at t = 0 s is at the +-90 deg singularity" in plant.messages[-1]
-        with pytest.raises(FMICallException):
-            plant.derivatives([0] * 12, [0, math.nan, 0])
-        assert plant.messages[-1] == "input tau.M is not finite at t = 0 s: got nan"
+    """Each error puts its instance into the error state: every case on a new instance."""
+    def refused(call) -> str:
+        plant = ModelExchange(plants[version])
+        try:
+            with pytest.raises(FMICallException):
+                call(plant)
+            return plant.messages[-1]
+        finally:
+            plant.free()
+
+    assert "pitch angle theta = 90 deg at t = 0 s is at the +-90 deg singularity" in refused(
+        lambda plant: plant.derivatives([0, 0, 0, 0, math.pi / 2, 0] + [0] * 6, [0, 0, 0]))
+    assert refused(lambda plant: plant.derivatives([0] * 12, [0, math.nan, 0])) == (
+        "input tau.M is not finite at t = 0 s: got nan")
+
+    def eleven_states(plant):
         plant.fmu.setTime(1.5)
-        with pytest.raises(FMICallException):
-            plant.fmu.setContinuousStates((c_double * 11)(), 11)
-        assert plant.messages[-1].endswith("11 continuous states given, the FMU has 12")
+        plant.fmu.setContinuousStates((c_double * 11)(), 11)
+    assert refused(eleven_states).endswith("11 continuous states given, the FMU has 12")
+
+    # a co-simulation function on a model-exchange instance is refused by the state machine
+    plant = ModelExchange(plants[version])
+    try:
+        do_step = getattr(plant.fmu.dll, f"fmi{version}DoStep")
+        do_step.restype = ctypes.c_int
+        arguments = (c_double(0.0), c_double(0.05), 1) if version == 2 else (
+            c_double(0.0), c_double(0.05), True, *(ctypes.byref(ctypes.c_bool()) for _ in range(3)),
+            ctypes.byref(c_double()))
+        assert do_step(ctypes.c_void_p(plant.fmu.component), *arguments) == 3
+        assert plant.messages[-1] == (f"fmi{version}DoStep is not allowed: it is a co-simulation function and the "
+                                      "instance was instantiated for model exchange")
     finally:
         plant.free()
-    messages = []  # instantiated for co-simulation: refused
-    fmu, md = plants[version, ME_MODEL_IDENTIFIER], read_model_description(str(plants[version, ME_MODEL_IDENTIFIER]))
-    common = dict(unzipDirectory=extract(str(fmu)), modelIdentifier=ME_MODEL_IDENTIFIER, instanceName="plant")
-    if version == 3:
-        slave = FMU3Slave(guid=md.instantiationToken, **common)
-        log = lambda env, status, category, message: messages.append(message.decode())  # noqa: E731
-        with pytest.raises(Exception):
-            slave.instantiate(logMessage=log)
-        expected = "fmi3InstantiateCoSimulation: AUVPlantC_ME supports model exchange only"
-    else:
-        slave = FMU2Slave(guid=md.guid, **common)
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(lambda c, n, status, category, message:
-                                                  messages.append(message.decode()))
-        addLoggerProxy(byref(callbacks))
-        with pytest.raises(Exception):
-            slave.instantiate(callbacks=callbacks)
-        expected = "fmi2Instantiate: AUVPlantC_ME supports model exchange only"
-    assert messages == [expected]
 
 
 # --------------------------------------------------------------- FMI 3.0 co-simulation
 
 
 def test_the_fmi3_plant_steps_like_the_fmi2_plant_to_the_last_bit(plants, recorded_tau):
-    two, three = (co_simulate(plants[v, MODEL_IDENTIFIER], recorded_tau, steps=len(recorded_tau)) for v in (2, 3))
+    two, three = (co_simulate(plants[v], recorded_tau, steps=len(recorded_tau)) for v in (2, 3))
     assert two.shape == (6001, 12) and np.array_equal(two, three)
 
 
@@ -345,7 +341,7 @@ def test_the_fmi3_plant_in_a_mixed_system_retraces_the_python_plants_spiral(fmu_
     """The FMI 3.0 AUVPlantC in the FMI 2.0 spiral system (and the FMI 2.0 one in the FMI 3.0
     system): the native plant computes what the Python plant computes, so the co-simulations are
     the same to the last bit."""
-    for folder, plant in ((fmu_dir, plants[3, MODEL_IDENTIFIER]), (fmi3_dir, plants[2, MODEL_IDENTIFIER])):
+    for folder, plant in ((fmu_dir, plants[3]), (fmi3_dir, plants[2])):
         mixed = spiral_system(folder).replace_component("plant", plant)
         versions = {read_model_description(str(mixed.source_path(c.name))).fmiVersion for c in mixed.components}
         assert versions == {"2.0", "3.0"}

@@ -121,9 +121,10 @@ def test_false_loop_avoided_when_dependencies_exclude_the_input(fmus):
                     (Connection.between("r.y", "a.r"), Connection.between("a.y", "b.u"),
                      Connection.between("r.y", "b.r"), Connection.between("b.y", "a.u")))
     assert not [p for p in check_system(system) if "loop" in p]
-    # each still has a feedthrough output driving the other: no component order exists
-    problem = _single(check_system(system), "cannot be put in an execution order")
-    assert "components a, b" in problem
+    # each has a feedthrough output driving the other, but into an input no output depends on (a
+    # late input, set after every output is read): r, then a and b on r alone, then a.u and b.u
+    assert check_system(system) == []
+    assert execution_order(system) == ["r", "a", "b"]
 
 
 # ----------------------------------------------------------------------------- problems

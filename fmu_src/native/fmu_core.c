@@ -164,7 +164,7 @@ int fmu_step_starts(FmuHost *host, const char *function, double t, double h) {
         char a[40], b[40];
         fmu_format_double(a, sizeof a, t);
         fmu_format_double(b, sizeof b, h);
-        fmu_logf(host, FMU_ERROR, "%s at t = %s s: the communication step size must be a finite number > 0, got %s",
+        fmu_logf(host, FMU_ERROR, "%s at t = %s s: the communication step size must be a finite number > 0 s, got %s",
                  function, a, b);
         return 0;
     }
