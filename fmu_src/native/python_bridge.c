@@ -1,7 +1,13 @@
-/* python_bridge.c: the model of the native layer of the project's Python FMUs (FMI 2.0 and 3.0
- * co-simulation), in place of pythonfmu's and pythonfmu3's binaries: each call of the core
- * (fmu_core.h) becomes a call of the FMU's slave object, an instance of a class deriving from
- * pythonfmu's Fmi2Slave or pythonfmu3's Fmi3SlaveBase.
+/* python_bridge.c: the model of the native layer of the project's Python FMUs (FMI 2.0 and 3.0,
+ * co-simulation and, for a slave with the model-exchange protocol, model exchange), in place of
+ * pythonfmu's and pythonfmu3's binaries: each call of the core (fmu_core.h) becomes a call of the
+ * FMU's slave object, an instance of a class deriving from pythonfmu's Fmi2Slave or pythonfmu3's
+ * Fmi3SlaveBase.
+ *
+ * Model exchange: a slave that has the method model_exchange() is told at instantiation that it
+ * runs as model exchange, and then serves continuous_state_count(), get_continuous_states(),
+ * set_continuous_states(x), get_derivatives() and set_time(t) (fmu_src/adapters.py); it has no
+ * events and no event indicators, and the nominal values of its states are 1.
  *
  * Compiled by cosim/build/native_layer.py with fmi2_functions.c or fmi3_functions.c, against the
  * headers of the Python the FMU is built with and with Py_LIMITED_API = 3.11 (python_api.h): a
@@ -39,7 +45,8 @@ static PyObject *loader_load, *loader_describe, *loader_traceback;
 
 enum { M_SETUP, M_ENTER, M_EXIT, M_STEP, M_TERMINATE, M_GET_STATE, M_SET_STATE, M_TO_BYTES, M_FROM_BYTES,
        M_GET_REAL, M_SET_REAL, M_GET_INT, M_SET_INT, M_GET_INT64, M_SET_INT64, M_GET_UINT64, M_SET_UINT64,
-       M_GET_BOOL, M_SET_BOOL, M_GET_STRING, M_SET_STRING, M_RESET, M_COUNT };
+       M_GET_BOOL, M_SET_BOOL, M_GET_STRING, M_SET_STRING, M_RESET, M_MODEL_EXCHANGE, M_STATE_COUNT,
+       M_GET_STATES, M_SET_STATES, M_DERIVATIVES, M_SET_TIME, M_COUNT };
 /* the slave's methods: pythonfmu's name, pythonfmu3's where it differs */
 static const char *const METHOD_NAMES[M_COUNT][2] = {
     {"setup_experiment"}, {"enter_initialization_mode"}, {"exit_initialization_mode"}, {"do_step"},
@@ -48,6 +55,9 @@ static const char *const METHOD_NAMES[M_COUNT][2] = {
     {"set_integer", "set_int32"}, {"get_int64"}, {"set_int64"}, {"get_uint64"}, {"set_uint64"},
     {"get_boolean"}, {"set_boolean"}, {"get_string"}, {"set_string"},
     {"reset_instance"}, /* optional: a slave that has it is reset in place (see reset()) */
+    /* the model-exchange protocol (a slave with model_exchange() has the others) */
+    {"model_exchange"}, {"continuous_state_count"}, {"get_continuous_states"}, {"set_continuous_states"},
+    {"get_derivatives"}, {"set_time"},
 };
 static PyObject *method_name[M_COUNT];
 
@@ -122,6 +132,7 @@ typedef struct {
     unsigned int *vr_copy[2];
     size_t vr_n[2];
     bool visible;
+    size_t nx;              /* model exchange: the number of continuous states (fixed) */
     Pending *pending;       /* messages logged while the GIL was held, sent after its release */
     Pending **pending_tail;
 } Instance;
@@ -331,6 +342,31 @@ static void free_instance(void *instance) {
     free(inst);
 }
 
+/* Tell a new slave that it runs as model exchange (GIL held); 0 after logging why it cannot. */
+static int enter_model_exchange(Instance *inst, const char *fmi_function) {
+    if (!py.Object_HasAttrString(inst->slave, METHOD_NAMES[M_MODEL_EXCHANGE][0])) {
+        emitf(inst, FMU_ERROR, "%s: this FMU's model offers co-simulation only (its slave class has no "
+              "model_exchange())", fmi_function);
+        return 0;
+    }
+    char what[200];
+    snprintf(what, sizeof what, "%s (model_exchange)", fmi_function);
+    if (call_status(inst, M_MODEL_EXCHANGE, what, NULL, 0) != FMU_OK) return 0;
+    PyObject *count = call(inst, M_STATE_COUNT, what, NULL, 0);
+    long long n = count ? py.Long_AsLongLong(count) : -1;
+    if (count) py.DecRef(count);
+    if (py.Err_Occurred()) {
+        report_exception(inst, what);
+        return 0;
+    }
+    if (n < 0) {
+        if (count) emitf(inst, FMU_ERROR, "%s: continuous_state_count() returned %lld", what, n);
+        return 0;
+    }
+    inst->nx = (size_t)n;
+    return 1;
+}
+
 /* Create the slave of a new instance; NULL (after logging why) on failure. */
 static void *create_slave(Instance *inst, const char *fmi_function) {
     char record[1200];
@@ -366,6 +402,7 @@ static void *create_slave(Instance *inst, const char *fmi_function) {
         report_exception(inst, "creating the slave");
     } else {
         set_slave(inst, slave);
+        if (inst->host.interface == FMU_MODEL_EXCHANGE && !enter_model_exchange(inst, fmi_function)) slave = NULL;
         drain_log(inst);
     }
     release_gil(gil);
@@ -384,13 +421,9 @@ static void *instantiate(const FmuHost *host, FmuInterface interface, const char
         return NULL;
     }
     inst->visible = visible;
-    const char *function = FMU_FMI_VERSION == 2 ? "fmi2Instantiate" : "fmi3InstantiateCoSimulation";
-    if (interface != FMU_CO_SIMULATION) {
-        emitf(inst, FMU_ERROR, "%s: this FMU supports co-simulation only",
-              FMU_FMI_VERSION == 2 ? "fmi2Instantiate" : "fmi3InstantiateModelExchange");
-        free_instance(inst);
-        return NULL;
-    }
+    const char *function = FMU_FMI_VERSION == 2                 ? "fmi2Instantiate"
+                           : interface == FMU_MODEL_EXCHANGE ? "fmi3InstantiateModelExchange"
+                                                             : "fmi3InstantiateCoSimulation";
     if (!resources) {
         emitf(inst, FMU_ERROR, "%s: no resource %s given (the FMU's Python code is in its resources folder)",
               function, FMU_FMI_VERSION == 2 ? "location" : "path");
@@ -627,6 +660,135 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
     LEAVE(status);
 }
 
+/* -------------------------------------------------------------------------- model exchange */
+
+/* the n numbers of a sequence the slave returned into `out` (GIL held); FMU_ERROR after logging */
+static FmuStatus doubles_of(Instance *inst, PyObject *result, double out[], size_t n, const char *what) {
+    PyObject *seq = py.Sequence_Fast(result, "the slave did not return a sequence");
+    if (!seq) return report_exception(inst, what);
+    Py_ssize_t size = py.Sequence_Size(seq);
+    if ((size_t)size != n) {
+        py.DecRef(seq);
+        emitf(inst, FMU_ERROR, "%s: the slave returned %zd values, the FMU has %zu", what, size, n);
+        return FMU_ERROR;
+    }
+    int list = is_list(seq);
+    for (size_t i = 0; i < n; i++) {
+        PyObject *x = list ? py.List_GetItem(seq, (Py_ssize_t)i) : py.Tuple_GetItem(seq, (Py_ssize_t)i);
+        out[i] = x ? py.Float_AsDouble(x) : 0.0;
+    }
+    py.DecRef(seq);
+    return py.Err_Occurred() ? report_exception(inst, what) : FMU_OK;
+}
+
+/* slave.<method>() -> n numbers into `out` */
+static FmuStatus get_vector(void *instance, int m, const char *what, double out[], size_t n) {
+    ENTER(instance);
+    PyObject *result = call(I, m, what, NULL, 0);
+    if (!result) LEAVE(FMU_ERROR);
+    FmuStatus status = doubles_of(I, result, out, n, what);
+    py.DecRef(result);
+    LEAVE(status);
+}
+
+static FmuStatus number_of_continuous_states(void *instance, size_t *nx) {
+    *nx = ((Instance *)instance)->nx;
+    return FMU_OK;
+}
+
+/* n is the count the slave has; FMU_ERROR after logging that it is not */
+static FmuStatus check_count(void *instance, const char *function, size_t n, const char *what) {
+    Instance *inst = instance;
+    if (n == inst->nx) return FMU_OK;
+    emitf(inst, FMU_ERROR, "%s: %zu %s given, the FMU has %zu", function, n, what, inst->nx);
+    return FMU_ERROR;
+}
+
+static FmuStatus get_continuous_states(void *instance, double x[], size_t nx) {
+    char name[64];
+    const char *function = fmi_name(name, sizeof name, "GetContinuousStates");
+    FmuStatus status = check_count(instance, function, nx, "continuous states");
+    return status != FMU_OK ? status : get_vector(instance, M_GET_STATES, function, x, nx);
+}
+
+static FmuStatus get_derivatives(void *instance, double dx[], size_t nx) {
+    char name[64];
+    const char *function = fmi_name(name, sizeof name,
+                                    FMU_FMI_VERSION == 2 ? "GetDerivatives" : "GetContinuousStateDerivatives");
+    FmuStatus status = check_count(instance, function, nx, "state derivatives");
+    return status != FMU_OK ? status : get_vector(instance, M_DERIVATIVES, function, dx, nx);
+}
+
+static FmuStatus set_continuous_states(void *instance, const double x[], size_t nx) {
+    char name[64];
+    const char *function = fmi_name(name, sizeof name, "SetContinuousStates");
+    FmuStatus status = check_count(instance, function, nx, "continuous states");
+    if (status != FMU_OK) return status;
+    ENTER(instance);
+    PyObject *values = py.List_New((Py_ssize_t)nx);
+    if (!values) LEAVE(report_exception(I, function));
+    for (size_t i = 0; i < nx; i++) {
+        PyObject *v = py.Float_FromDouble(x[i]);
+        if (!v) { py.DecRef(values); LEAVE(report_exception(I, function)); }
+        py.List_SetItem(values, (Py_ssize_t)i, v);
+    }
+    status = call_status(I, M_SET_STATES, function, &values, 1);
+    py.DecRef(values);
+    LEAVE(status);
+}
+
+static FmuStatus set_time(void *instance, double time) {
+    char name[64];
+    ENTER(instance);
+    PyObject *t = py.Float_FromDouble(time);
+    FmuStatus status = t ? call_status(I, M_SET_TIME, fmi_name(name, sizeof name, "SetTime"), &t, 1)
+                         : report_exception(I, "SetTime");
+    if (t) py.DecRef(t);
+    LEAVE(status);
+}
+
+static FmuStatus get_nominals(void *instance, double nominals[], size_t nx) {
+    char name[64];
+    FmuStatus status = check_count(instance, fmi_name(name, sizeof name, "GetNominalsOfContinuousStates"), nx,
+                                   "nominals");
+    for (size_t i = 0; status == FMU_OK && i < nx; i++) nominals[i] = 1.0;
+    return status;
+}
+
+static FmuStatus get_event_indicators(void *instance, double z[], size_t nz) {
+    (void)z;
+    if (nz == 0) return FMU_OK;
+    emitf(instance, FMU_ERROR, "fmi%dGetEventIndicators: %zu event indicators asked for, the FMU has none",
+          FMU_FMI_VERSION, nz);
+    return FMU_ERROR;
+}
+
+static FmuStatus number_of_event_indicators(void *instance, size_t *nz) {
+    (void)instance;
+    *nz = 0;
+    return FMU_OK;
+}
+
+/* no discrete states, no time events, no step events: nothing to do */
+static FmuStatus update_discrete_states(void *instance, bool *update_again, bool *terminate, bool *nominals_changed,
+                                        bool *values_changed, bool *next_time_defined, double *next_time) {
+    (void)instance;
+    *update_again = *terminate = *nominals_changed = *values_changed = *next_time_defined = false;
+    *next_time = 0.0;
+    return FMU_OK;
+}
+
+static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate) {
+    (void)instance;
+    *enter_event = *terminate = false;
+    return FMU_OK;
+}
+
+static FmuStatus no_change(void *instance) {
+    (void)instance;
+    return FMU_OK;
+}
+
 /* ------------------------------------------------------------------------------ FMU state */
 
 static FmuStatus get_state(void *instance, void **state) {
@@ -732,4 +894,16 @@ const FmuModel FMU_MODEL = {
     .serialize = serialize,
     .deserialize = deserialize,
     .do_step = do_step,
+    .enter_event_mode = no_change,
+    .update_discrete_states = update_discrete_states,
+    .enter_continuous_time_mode = no_change,
+    .completed_integrator_step = completed_integrator_step,
+    .set_time = set_time,
+    .set_continuous_states = set_continuous_states,
+    .get_continuous_states = get_continuous_states,
+    .get_derivatives = get_derivatives,
+    .get_nominals = get_nominals,
+    .get_event_indicators = get_event_indicators,
+    .number_of_continuous_states = number_of_continuous_states,
+    .number_of_event_indicators = number_of_event_indicators,
 };
