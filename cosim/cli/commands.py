@@ -21,7 +21,7 @@ from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system
+from cosim.engine.preflight import check_system, initialization_problems
 from cosim.engine.provenance import now, provenance
 from cosim.engine.results import write_csv
 from cosim.errors import CosimError
@@ -273,6 +273,8 @@ def cmd_validate(args) -> int:
                 problems = validate_fmu(str(path))
             except ArchiveError as exc:
                 problems = [str(exc)]
+            if not problems:  # what a run does first: instantiate and initialize with the FMU's own values
+                problems = initialization_problems(path)
         else:
             try:
                 problems = check_system(read_system(path), validate_fmus=True)

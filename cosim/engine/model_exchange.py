@@ -151,9 +151,12 @@ class _ModelExchange:
 
     # -- initialization ------------------------------------------------------------------
 
-    def exit_initialization_mode(self) -> None:
-        """Leave initialization mode, run the event iteration (no time events) and enter continuous-time mode."""
+    def exit_initialization_mode(self, *, event_iteration: bool = True) -> None:
+        """Leave initialization mode, run the event iteration (no time events) and enter continuous-time
+        mode; without ``event_iteration`` only leave initialization mode (the FMU in event mode)."""
         super().exit_initialization_mode()
+        if not event_iteration:
+            return
         fmi2 = self.prefix == "fmi2"
         update = f"{self.prefix}{'NewDiscreteStates' if fmi2 else 'UpdateDiscreteStates'}"
         for _ in range(1000):

@@ -41,6 +41,7 @@ from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
 __all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "effective_dependencies", "execution_order",
+           "initialization_problems",
            "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).
@@ -367,6 +368,54 @@ def _order(system: System, interfaces: Mapping[str, FMUInterface],
 
 
 # ----------------------------------------------------------------------------- FMU files
+
+
+def _start_value(variable: ModelVariable) -> object:
+    """A start value of the model description as the setter of its type takes it."""
+    start = variable.start
+    kind = value_kind(variable)
+    if kind == "Boolean":
+        return start is True or str(start).lower() in ("true", "1")
+    if kind in ("Integer", "Enumeration"):
+        return int(start)
+    return float(start) if kind == "Real" else str(start)
+
+
+def initialization_problems(fmu: Path) -> list[str]:
+    """What goes wrong when the FMU is instantiated and initialized with the start values of its
+    model description (every parameter's set, as an importer that applies them does), in each
+    interface it offers: a default its own checks refuse, say, or one its binary does not have; []
+    if nothing. The FMU's code runs in this process."""
+    from fmpy import read_model_description
+
+    from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, instance_for, offered_interfaces
+    from cosim.engine.model_exchange import model_exchange_instance
+    from cosim.errors import FMUError
+
+    md = read_model_description(str(fmu), validate=False)
+    start = md.defaultExperiment.startTime if md.defaultExperiment and md.defaultExperiment.startTime else 0.0
+    problems = []
+    for interface in offered_interfaces(md):
+        inst = None
+        try:
+            inst = (model_exchange_instance if interface == MODEL_EXCHANGE else instance_for)("validate", fmu, md)
+            inst.instantiate(logging_on=False)  # errors only: no debug log, no tracebacks
+            inst.set_start_values({v.name: _start_value(v) for v in md.modelVariables
+                                   if v.causality == "parameter" and v.start is not None
+                                   and value_kind(v) in ("Real", "Integer", "Enumeration", "Boolean", "String")})
+            inst.setup_experiment(float(start))
+            inst.enter_initialization_mode()
+            if interface == MODEL_EXCHANGE:  # the FMU's initialization, not the master's event iteration
+                inst.exit_initialization_mode(event_iteration=False)
+            else:
+                inst.exit_initialization_mode()
+        except FMUError as exc:
+            problems.append(f"{INTERFACE_NAMES[interface]} with the FMU's own start values: {exc}")
+        finally:
+            if inst is not None:
+                inst.free()
+    return problems
+
 
 
 def _digest(data: bytes) -> str:
