@@ -17,7 +17,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
-from cosim.cli.parser import parser
+from cosim.cli.parser import interface_settings, parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
@@ -153,19 +153,6 @@ def _replace(system, replacements: Sequence[str]):
         system = system.replace_component(comp, path)
         replaced[comp] = path
     return system, replaced
-
-
-def interface_settings(args) -> dict[str, object]:
-    """The :class:`RunSettings` fields of ``--interface`` and ``--me-*``: ``interfaces`` and ``integration``."""
-    from cosim.engine.model_exchange import Integration, integration_problem
-
-    for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
-        value = getattr(args, f"me_{name}")
-        problem = integration_problem(name, value)
-        if problem is not None:
-            raise CosimError(f"{option} {value!r}: {problem}")
-    return {"interfaces": split_assignments(args.interface, "--interface"),
-            "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
 
 
 def cmd_run(args) -> int:

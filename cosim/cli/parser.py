@@ -103,6 +103,22 @@ def add_interface_options(p: argparse.ArgumentParser) -> None:
                    help=f"rk45: the relative tolerance (default {Integration.tolerance:g})")
 
 
+def interface_settings(args) -> dict[str, object]:
+    """The :class:`~cosim.engine.master.RunSettings` fields of ``--interface`` and ``--me-*``: ``interfaces`` and ``integration``."""
+    from cosim.engine.model_exchange import Integration, integration_problem
+    from cosim.errors import CosimError
+
+    for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
+        value = getattr(args, f"me_{name}")
+        problem = integration_problem(name, value)
+        if problem is not None:
+            raise CosimError(f"{option} {value!r}: {problem}")
+    from cosim.engine.params import split_assignments
+
+    return {"interfaces": split_assignments(args.interface, "--interface"),
+            "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
+
+
 def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") -> None:
     """``--step``, defaulting to the scenario's step."""
     p.add_argument("--step", type=float, default=DEFAULT_STEP, help=f"{what} (default {DEFAULT_STEP:g})")
@@ -139,6 +155,7 @@ def _add_sweep_and_study(sub) -> None:
     s.add_argument("--keep-results", action="store_true", help="keep each case's results.csv in OUT/results/<case id>/")
     s.add_argument("--retry-failed", action="store_true", help="run the failed cases of an earlier run again")
     _cluster_options(s)
+    add_interface_options(s)
     s.add_argument("--out", type=Path, required=True, help="the sweep folder")
 
     st = sub.add_parser("study", help="built-in studies (sweeps with their own tables and figures)")

@@ -9,6 +9,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from cosim.cli.parser import interface_settings
+from cosim.engine.model_exchange import interface_problems
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
@@ -59,7 +61,11 @@ def cmd_sweep(args) -> int:
     cases = define_cases(args.vary, args.uniform, args.samples, args.seed, kinds)
     step, stop = run_defaults(system, args.step, args.stop_time)
     package = SystemPackage.from_path(path)
-    settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
+    settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed, **interface_settings(args))
+    problems = interface_problems({name: i.model_description for name, i in system.interfaces.items()},
+                                  settings.interfaces)
+    if problems:
+        raise CosimError("; ".join(problems))
     check_steps(system.start_time, settings.stop_time, (c.step(settings) for c in cases))
     _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind

@@ -281,7 +281,7 @@ class _ModelExchange:
             return dx.copy()
 
         tolerance = self.integration.tolerance
-        first = min(self._last_step, h) if self._last_step else None
+        first = min(self._last_step, (t + h) - t) if self._last_step else None  # (t + h) - t may be below h
         solution = solve_ivp(f, (t, t + h), self.x.copy(), method="RK45", rtol=tolerance, atol=tolerance * self._nominals,
                              first_step=first)
         if not solution.success:

@@ -61,16 +61,27 @@ class SweepSettings:
     step: float = DEFAULT_STEP  # when ``step`` is not varied
     algorithm: str = "gauss-seidel"  # when a case does not say
     fixed: Mapping[str, ParameterValue] = field(default_factory=dict)  # --param bindings
+    #: --interface ({component: "cs" or "me"}) and the integration of the model-exchange components
+    #: (a :class:`cosim.engine.model_exchange.Integration`; None: the default)
+    interfaces: Mapping[str, str] = field(default_factory=dict)
+    integration: object | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixed", MappingProxyType(dict(self.fixed)))
+        object.__setattr__(self, "interfaces", MappingProxyType(dict(self.interfaces)))
 
     def identity(self) -> dict[str, object]:
-        """The settings that decide the results, as stored in a sweep folder's ``sweep.json``."""
-        return {
+        """The settings that decide the results, as stored in a sweep folder's ``sweep.json`` (the
+        interfaces and the integration only when a component is asked for as one)."""
+        identity = {
             "system_digest": self.system_digest, "stop_time": float(self.stop_time), "step": float(self.step),
             "algorithm": self.algorithm, "fixed": {k: self.fixed[k] for k in sorted(self.fixed)},
         }
+        if self.interfaces:
+            identity["interfaces"] = {k: self.interfaces[k] for k in sorted(self.interfaces)}
+            if self.integration is not None:
+                identity["integration"] = self.integration.record()
+        return identity
 
 
 @dataclass(frozen=True)

@@ -335,7 +335,7 @@ def _run_batches(package: SystemPackage, settings: SweepSettings, by_id: Mapping
         case = by_id[case_id]
         return CaseJob(case_id, package.digest, {**settings.fixed, **case.parameters()}, case.step(settings),
                        settings.stop_time, case.algorithm_of(settings), keep_results,
-                       {**dict(case.labels), **dict(case.values)})
+                       {**dict(case.labels), **dict(case.values)}, dict(settings.interfaces), settings.integration)
 
     helper = threading.Thread(target=background, name="auv-cosim-sweep-background", daemon=True)
 

@@ -76,6 +76,8 @@ class CaseJob:
     algorithm: str
     keep_results: bool = False
     columns: Mapping[str, Any] = field(default_factory=dict)  # the case's own table columns (values, labels)
+    interfaces: Mapping[str, str] = field(default_factory=dict)  # RunSettings.interfaces
+    integration: Any = None  # RunSettings.integration (None: the default)
 
 
 @dataclass
@@ -145,7 +147,9 @@ def _simulate(job: CaseJob) -> Outcome:
         key = _binding_key(job.parameters)
         check = key not in context.checked
         outcome = simulate(context.system.with_parameters(job.parameters),
-                           RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm),
+                           RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm,
+                                       interfaces=dict(job.interfaces),
+                                       **({"integration": job.integration} if job.integration else {})),
                            instance_factory=context.pool, check=check, order=context.order)
         context.checked.add(key)
         context.order = outcome.order

@@ -1,0 +1,163 @@
+"""The master runs model-exchange components: the native plant (and the Python plant, when its FMU
+offers model exchange) integrated between communication points by RK4 substeps or scipy's RK45,
+in the compiled loop and the Python loop, against the co-simulation plant in the spiral; the
+interface chosen per component (``RunSettings.interfaces``, ``--interface``) and recorded; what
+cannot run is refused with the reason."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from cosim.build.native_plant import build_native_plant, native_compiler_available
+from cosim.cli import main
+from cosim.engine.fmi import CO_SIMULATION, MODEL_EXCHANGE
+from cosim.engine.master import CompiledLoopWarning, Master, RunSettings
+from cosim.engine.model_exchange import RK45, Integration, interface_problems
+from cosim.errors import CosimError, SystemCheckError
+from cosim.spiral.scenario import spiral_system
+from cosim.spiral.summary import error_norm
+
+pytestmark = pytest.mark.skipif(not native_compiler_available(), reason="no C compiler (gcc) on the PATH")
+
+H, STOP = 0.05, 300.0
+
+
+@pytest.fixture(scope="module")
+def native(tmp_path_factory):
+    root = tmp_path_factory.mktemp("model_exchange")
+    return {v: build_native_plant(root / f"fmi{v}", fmi_version=v) for v in (2, 3)}
+
+
+@pytest.fixture(scope="module")
+def system(fmu_dir, native):
+    """The spiral with the native plant (FMI 2.0), which offers both interfaces."""
+    return spiral_system(fmu_dir).replace_component("plant", native[2])
+
+
+def run(system, **settings):
+    result = Master(system, RunSettings(step=H, stop_time=settings.pop("stop_time", STOP), **settings)).run()
+    assert result.completed, result.error
+    return result
+
+
+def positions(run):
+    return np.column_stack([run.result[f"plant.eta.{c}"] for c in "xyz"])
+
+
+@pytest.fixture(scope="module")
+def co_simulation(system):
+    return run(system)
+
+
+def test_rk4_with_the_plants_own_substep_retraces_the_co_simulation_plant_to_the_last_bit(system, co_simulation):
+    """RK4 in 0.05-s substeps is what the co-simulation plant does in a step of 0.05 s (still water:
+    the same operations on the same numbers), here done by the master through fmi2GetDerivatives."""
+    me = run(system, interfaces={"plant": "me"}, integration=Integration(substep=H))
+    assert me.loop == "compiled"
+    assert np.array_equal(positions(me), positions(co_simulation))
+    assert np.array_equal(me.result["controller.tau.X"], co_simulation.result["controller.tau.X"])
+
+
+def test_the_model_exchange_plant_tracks_the_spiral_like_the_co_simulation_plant(system, co_simulation):
+    """The default RK4 (substeps of 0.01 s) and RK45 at its default tolerance: the tracking error
+    within 1e-4 m of the co-simulation plant's at every point. Measured (max position difference
+    over 300 s): RK4 7.0e-8 m, RK45 (1e-8) 1.5e-9 m from a fine RK4 solution."""
+    cs_error = error_norm(co_simulation.result)
+    for integration, bound in ((Integration(), 1e-6), (Integration(solver=RK45), 1e-6)):
+        with pytest.warns(CompiledLoopWarning) if integration.solver == RK45 else _no_warning():
+            me = run(system, interfaces={"plant": "me"}, integration=integration)
+        difference = np.abs(positions(me) - positions(co_simulation)).max()
+        assert 0.0 < difference < bound, integration
+        assert np.abs(error_norm(me.result) - cs_error).max() < 1e-4
+        assert error_norm(me.result)[-1] < 1e-5  # it tracks: 4.0e-6 m at 300 s, as the co-simulation plant
+        assert me.loop == ("python" if integration.solver == RK45 else "compiled")
+
+
+class _no_warning:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_the_compiled_and_the_python_loop_integrate_alike(system):
+    compiled = run(system, interfaces={"plant": "me"}, stop_time=20.0)
+    python = Master(system, RunSettings(step=H, stop_time=20.0, interfaces={"plant": "me"}),
+                    compiled_loop=False).run()
+    assert (compiled.loop, python.loop) == ("compiled", "python")
+    assert np.array_equal(positions(compiled), positions(python))
+
+
+def test_rk4_converges_at_fourth_order_and_rk45_meets_its_tolerance(system):
+    """Against RK4 in 0.0005-s substeps over 20 s (the transient, where the vehicle moves most).
+    The motion is smooth on the scale of a step: RK45 accepts steps of about the communication step
+    at either tolerance (measured 1.1e-9 m at 1e-4, 1.7e-9 m at 1e-8)."""
+    fine = positions(run(system, interfaces={"plant": "me"}, integration=Integration(substep=0.0005), stop_time=20.0))
+    errors = {dt: np.abs(positions(run(system, interfaces={"plant": "me"}, integration=Integration(substep=dt),
+                                       stop_time=20.0)) - fine).max() for dt in (0.05, 0.025)}
+    assert 10.0 < errors[0.05] / errors[0.025] < 24.0  # 2^4 = 16
+    adaptive = {tol: np.abs(positions(run(system, interfaces={"plant": "me"}, stop_time=20.0,
+                                          integration=Integration(solver=RK45, tolerance=tol))) - fine).max()
+                for tol in (1e-4, 1e-8)}
+    assert adaptive[1e-8] < 1e-8 and adaptive[1e-4] < 1e-8
+
+
+def test_the_fmi3_plant_runs_as_model_exchange_in_the_fmi2_system(fmu_dir, native, co_simulation):
+    mixed = spiral_system(fmu_dir).replace_component("plant", native[3])
+    me = run(mixed, interfaces={"plant": "me"}, integration=Integration(substep=H))
+    assert np.array_equal(positions(me), positions(co_simulation))
+
+
+def test_the_interface_is_chosen_per_component_and_recorded(system):
+    master = Master(system, RunSettings(step=H, stop_time=1.0, interfaces={"plant": "me"}))
+    assert master.interfaces == {"plant": MODEL_EXCHANGE, "controller": CO_SIMULATION, "reference": CO_SIMULATION}
+    assert master.interface_record() == {
+        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange"},
+        "solver": "rk4", "substep_s": 0.01}
+    assert Master(system, RunSettings(step=H, stop_time=1.0)).interface_record() is None
+    rk45 = Master(system, RunSettings(step=H, stop_time=1.0, interfaces={"plant": "me"},
+                                      integration=Integration(solver=RK45, tolerance=1e-6)))
+    assert rk45.interface_record()["solver"] == "rk45" and rk45.interface_record()["relative_tolerance"] == 1e-6
+
+
+def test_what_cannot_run_as_asked_is_refused_with_the_reason(system):
+    with pytest.raises(SystemCheckError) as info:
+        Master(system, RunSettings(step=H, stop_time=1.0, interfaces={"controller": "me", "ghost": "cs"}))
+    problems = info.value.problems
+    assert "component 'controller': its FMU offers no model exchange (it offers co-simulation)" in problems
+    assert any(p.startswith("interface ghost=cs: the system has no component 'ghost'") for p in problems)
+    with pytest.raises(CosimError, match="interface plant=ode: the interface must be one of cs, me"):
+        RunSettings(interfaces={"plant": "ode"})
+    for field, value, message in (("substep", 0.0, "must be a finite number > 0, got 0.0"),
+                                  ("tolerance", 2.0, "must be < 1, got 2.0"), ("solver", "euler", "unknown")):
+        with pytest.raises(CosimError, match=message):
+            Integration(**{field: value})
+
+
+def test_an_fmu_with_event_indicators_is_refused_as_model_exchange(native):
+    md = read_model_description(str(native[2]))
+    md.numberOfEventIndicators = 2
+    assert interface_problems({"plant": md}, {"plant": "me"}) == [
+        "component 'plant': the model-exchange FMU has 2 event indicator(s) (state events), and the master "
+        "does not locate them; run it as co-simulation (interface cs)"]
+    md.coSimulation = None  # an FMU that offers model exchange only runs as model exchange, and is refused
+    assert interface_problems({"plant": md}, {})[0].startswith("component 'plant': the model-exchange FMU has 2")
+
+
+def test_run_interface_plant_me_with_the_native_plant(spiral_ssp, native, tmp_path, capsys):
+    out = tmp_path / "me"
+    assert main(["run", "--system", str(spiral_ssp), "--replace", f"plant={native[2]}", "--interface", "plant=me",
+                 "--me-substep", "0.025", "--out", str(out), "--no-plot", "--stop-time", "20"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["loop"] == "compiled"
+    assert summary["provenance"]["model_exchange"]["components"]["plant"] == "model exchange"
+    assert summary["provenance"]["model_exchange"]["substep_s"] == 0.025
+    assert main(["run", "--system", str(spiral_ssp), "--interface", "plant=xx", "--out", str(out)]) == 1
+    assert "interface plant=xx: the interface must be one of cs, me" in capsys.readouterr().err
+    assert main(["run", "--system", str(spiral_ssp), "--me-tolerance", "0", "--out", str(out)]) == 1
+    assert "--me-tolerance 0.0: must be a finite number > 0, got 0.0" in capsys.readouterr().err
