@@ -161,3 +161,87 @@ def test_run_interface_plant_me_with_the_native_plant(spiral_ssp, native, tmp_pa
     assert "interface plant=xx: the interface must be one of cs, me" in capsys.readouterr().err
     assert main(["run", "--system", str(spiral_ssp), "--me-tolerance", "0", "--out", str(out)]) == 1
     assert "--me-tolerance 0.0: must be a finite number > 0, got 0.0" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ events
+
+EVENTS_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="Events" guid="{events}" numberOfEventIndicators="%d"
+                     variableNamingConvention="structured">
+  <ModelExchange modelIdentifier="Events"/>
+  <ModelVariables>
+    <ScalarVariable name="y" valueReference="0" causality="output" variability="continuous" initial="exact">
+      <Real start="1"/></ScalarVariable>
+    <ScalarVariable name="der(y)" valueReference="1" causality="local" variability="continuous"
+                    initial="calculated"><Real derivative="1"/></ScalarVariable>
+    <ScalarVariable name="mode" valueReference="2" causality="parameter" variability="fixed" initial="exact">
+      <Real start="0"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs><Unknown index="1" dependencies=""/></Outputs>
+    <Derivatives><Unknown index="2" dependencies="1"/></Derivatives>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.fixture(scope="module")
+def events(tmp_path_factory) -> dict[int, object]:
+    """Events.fmu (tests/fmus/events_model.c on the project's core), model exchange only, FMI 2.0,
+    by its number of event indicators (0, or 1: state events)."""
+    import zipfile
+    from pathlib import Path
+
+    import fmu_src
+    from cosim.build import compiler
+
+    native = Path(fmu_src.__file__).parent / "native"
+    sources = [Path(__file__).parent / "fmus" / "events_model.c", native / "fmu_core.c", native / "fmi2_functions.c"]
+    library = compiler.compile_shared("Events", sources, flags=("-std=c99", "-fvisibility=hidden"),
+                                      include_dirs=[compiler.fmi_headers(), native], libraries=["-lm"],
+                                      depends=[native / "fmu_core.h"])
+    binaries, suffix = compiler.fmi_platform(2)
+    out = {}
+    for indicators in (0, 1):
+        fmu = tmp_path_factory.mktemp("events") / "Events.fmu"
+        with zipfile.ZipFile(fmu, "w") as archive:
+            archive.writestr("modelDescription.xml", EVENTS_DESCRIPTION % indicators)
+            archive.write(library, f"binaries/{binaries}/Events{suffix}")
+        out[indicators] = fmu
+    return out
+
+
+def events_system(fmu, mode: float):
+    from cosim.engine.system import Component, System
+
+    return System("events", (Component("m", fmu, {"mode": mode}),))
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])
+def test_a_model_exchange_fmu_without_events_is_integrated_and_events_end_the_run_naming_the_time(events, compiled):
+    from cosim.engine.master import SimulationError
+
+    settings = RunSettings(step=0.05, stop_time=2.0)
+    calm = Master(events_system(events[0], 0.0), settings, compiled_loop=compiled).run()
+    assert calm.completed and calm.loop == ("compiled" if compiled else "python")
+    assert calm.result["m.y"][-1] == pytest.approx(np.exp(-2.0), abs=1e-10)  # RK4 in substeps of 0.01 s
+    expected = {
+        1.0: "component 'm' (Events.fmu): fmi2NewDiscreteStates returned fmi2OK with nextEventTimeDefined = true (a "
+             "time event at t = 1.0 s; the master integrates model-exchange FMUs without events) at t = 0.0 s",
+        2.0: "component 'm' (Events.fmu): fmi2CompletedIntegratorStep returned fmi2OK with enterEventMode = true (a "
+             "step event; the master integrates model-exchange FMUs without events) at t = 0.95 s",
+        3.0: "component 'm' (Events.fmu): fmi2CompletedIntegratorStep returned fmi2OK with terminateSimulation = true "
+             "at t = 0.95 s",
+    }
+    for mode, message in expected.items():
+        with pytest.raises(SimulationError) as info:
+            Master(events_system(events[0], mode), settings, compiled_loop=compiled).run()
+        assert str(info.value) == message
+
+
+def test_an_fmu_that_declares_event_indicators_is_refused_before_the_run(events):
+    with pytest.raises(SystemCheckError) as info:
+        Master(events_system(events[1], 0.0), RunSettings(step=0.05, stop_time=2.0))
+    assert info.value.problems == [
+        "component 'm': the model-exchange FMU has 1 event indicator(s) (state events), and the master does "
+        "not locate them"]

@@ -47,6 +47,9 @@ __all__ = ["INTERFACE_CHOICES", "Integration", "RK4", "RK45", "SOLVERS", "Fmi2Mo
 RK4, RK45 = "rk4", "rk45"
 SOLVERS = (RK4, RK45)
 
+#: Why an event ends the run.
+NO_EVENTS = "the master integrates model-exchange FMUs without events"
+
 #: How a step of a model-exchange component can end short of an FMI error status.
 STEP_EVENT, TERMINATE, NONFINITE = "step event", "terminate", "non-finite state"
 
@@ -163,16 +166,14 @@ class _ModelExchange:
             with self._calling(update):  # fmpy gives both versions' flags as one tuple
                 again, terminate, _, _, defined, next_time = (
                     self.fmu.newDiscreteStates() if fmi2 else self.fmu.updateDiscreteStates())
-            next_event = next_time if defined else None
             if terminate:
-                raise self._refusal(update, "asks to terminate the simulation at initialization")
+                raise self._refusal(update, "terminateSimulation = true")
             if not again:
                 break
         else:
-            raise self._refusal(update, "still asks for new discrete states after 1000 event iterations")
-        if next_event is not None:
-            raise self._refusal(update, f"announces a time event at t = {next_event!r} s; the master integrates "
-                                        "model-exchange FMUs without events")
+            raise self._refusal(update, "newDiscreteStatesNeeded = true after 1000 event iterations")
+        if defined:
+            raise self._refusal(update, f"nextEventTimeDefined = true (a time event at t = {next_time!r} s; {NO_EVENTS})")
         with self._calling(f"{self.prefix}EnterContinuousTimeMode"):
             self.fmu.enterContinuousTimeMode()
         if self.nx:
@@ -181,8 +182,9 @@ class _ModelExchange:
             self._check(f"{self.prefix}GetNominalsOfContinuousStates", self._get_nominals(self._c, nominals, self.nx))
             self._nominals[~(self._nominals > 0.0)] = 1.0  # a nominal must be > 0; FMI says so, not every FMU
 
-    def _refusal(self, function: str, what: str) -> FMUError:
-        return FMUError(self.component, function, f"the FMU {what}", self.time, self.last_log,
+    def _refusal(self, function: str, flag: str) -> FMUError:
+        """The error of ``function`` that returned OK with ``flag`` (a request the master does not meet)."""
+        return FMUError(self.component, function, f"{self.prefix}OK with {flag}", self.time, self.last_log,
                         fmu=self.fmu_path.name)
 
     # -- a step --------------------------------------------------------------------------
@@ -215,15 +217,15 @@ class _ModelExchange:
     def step_failure(self, what: str) -> FMUError:
         """The error of a step from :attr:`time` that ended in ``what``: :data:`STEP_EVENT`,
         :data:`TERMINATE` or :data:`NONFINITE` (both loops raise it)."""
-        step = f"in the step from t = {self.time!r} s"
         if what == STEP_EVENT:
-            return self._refusal(self._completed_name, f"asks for event mode (a step event) {step}; the master "
-                                                       "integrates model-exchange FMUs without events")
+            return self._refusal(self._completed_name, f"enterEventMode = true (a step event; {NO_EVENTS})")
         if what == TERMINATE:
-            return self._refusal(self._completed_name, f"asks to terminate the simulation {step}")
+            return self._refusal(self._completed_name, "terminateSimulation = true")
         bad = [i for i in range(self.nx) if not math.isfinite(self.x[i])]
-        which = f"state {self._state_name(bad[0])} became {self.x[bad[0]]!r}" if bad else "a state became non-finite"
-        return self._refusal(self._set_states_name, f"{which} {step} (the integration diverged)")
+        which = f"{self._state_name(bad[0])} = {self.x[bad[0]]!r}" if bad else "a state"
+        return FMUError(self.component, self._derivatives_name,
+                        f"derivatives that made {which} non-finite in the step (the integration diverged)",
+                        self.time, self.last_log, fmu=self.fmu_path.name)
 
     def _rk4(self, t: float, h: float) -> None:
         """n equal classical RK4 substeps (auv_model.integrators.rk4_step's operations)."""
@@ -285,8 +287,9 @@ class _ModelExchange:
         solution = solve_ivp(f, (t, t + h), self.x.copy(), method="RK45", rtol=tolerance, atol=tolerance * self._nominals,
                              first_step=first)
         if not solution.success:
-            raise self._refusal(self._derivatives_name, f"could not be integrated from t = {t!r} s over {h!r} s: "
-                                                        f"{solution.message}")
+            raise FMUError(self.component, self._derivatives_name,
+                           f"derivatives RK45 could not integrate over {h!r} s ({solution.message})", t,
+                           self.last_log, fmu=self.fmu_path.name)
         if len(solution.t) > 1:
             self._last_step = float(solution.t[-1] - solution.t[-2])
         self.x[:] = solution.y[:, -1]
