@@ -106,13 +106,13 @@ ADAPTERS: dict[str, AdapterSpec] = {
         HERE / "auv_plant.py",
         # the state outputs depend on no input; nu_r on the current input v_c (in model exchange; at a
         # communication point of co-simulation it is that of the current the step integrated with)
-        {**{name: () for name in interface.PLANT_OUTPUTS}, **{name: interface.V_C for name in interface.NU_R}},
+        {**{name: () for name in interface.ETA + interface.NU}, **{name: interface.V_C for name in interface.NU_R}},
         {
-            **{name: (_INITIAL_STATES[name],) for name in interface.PLANT_OUTPUTS},
+            **{name: (_INITIAL_STATES[name],) for name in interface.ETA + interface.NU},
             **{name: (*(_INITIAL_STATES[x] for x in on), *interface.V_C) for name, on in _NU_R_STATES.items()},
         },
         HERE / "auv_plant_fmi3.py",
-        {**{name: (name,) for name in interface.PLANT_OUTPUTS}, **_NU_R_STATES},
+        {**{name: (name,) for name in interface.ETA + interface.NU}, **_NU_R_STATES},
     ),
     "BacksteppingController": AdapterSpec(
         "BacksteppingController",

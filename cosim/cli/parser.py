@@ -104,8 +104,10 @@ def add_interface_options(p: argparse.ArgumentParser) -> None:
 
 
 def interface_settings(args) -> dict[str, object]:
-    """The :class:`~cosim.engine.master.RunSettings` fields of ``--interface`` and ``--me-*``: ``interfaces`` and ``integration``."""
+    """The :class:`~cosim.engine.master.RunSettings` fields ``interfaces`` and ``integration`` of
+    ``--interface`` and ``--me-*``."""
     from cosim.engine.model_exchange import Integration, integration_problem
+    from cosim.engine.params import split_assignments
     from cosim.errors import CosimError
 
     for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
@@ -113,8 +115,6 @@ def interface_settings(args) -> dict[str, object]:
         problem = integration_problem(name, value)
         if problem is not None:
             raise CosimError(f"{option} {value!r}: {problem}")
-    from cosim.engine.params import split_assignments
-
     return {"interfaces": split_assignments(args.interface, "--interface"),
             "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
 

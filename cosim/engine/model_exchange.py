@@ -173,7 +173,8 @@ class _ModelExchange:
         else:
             raise self._refusal(update, "newDiscreteStatesNeeded = true after 1000 event iterations")
         if defined:
-            raise self._refusal(update, f"nextEventTimeDefined = true (a time event at t = {next_time!r} s; {NO_EVENTS})")
+            raise self._refusal(update, f"nextEventTimeDefined = true (a time event at t = {next_time!r} s; "
+                                        f"{NO_EVENTS})")
         with self._calling(f"{self.prefix}EnterContinuousTimeMode"):
             self.fmu.enterContinuousTimeMode()
         if self.nx:
@@ -284,8 +285,8 @@ class _ModelExchange:
 
         tolerance = self.integration.tolerance
         first = min(self._last_step, (t + h) - t) if self._last_step else None  # (t + h) - t may be below h
-        solution = solve_ivp(f, (t, t + h), self.x.copy(), method="RK45", rtol=tolerance, atol=tolerance * self._nominals,
-                             first_step=first)
+        solution = solve_ivp(f, (t, t + h), self.x.copy(), method="RK45", rtol=tolerance,
+                             atol=tolerance * self._nominals, first_step=first)
         if not solution.success:
             raise FMUError(self.component, self._derivatives_name,
                            f"derivatives RK45 could not integrate over {h!r} s ({solution.message})", t,

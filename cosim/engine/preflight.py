@@ -40,8 +40,8 @@ from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
 from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
-__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "effective_dependencies", "execution_order",
-           "initialization_problems",
+__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "effective_dependencies",
+           "execution_order", "initialization_problems",
            "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).

@@ -88,7 +88,8 @@ void fmi2FreeInstance(fmi2Component c) {
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String categories[]) {
     DISPATCH(set_debug_logging, "fmi2SetDebugLogging", FMU_ANY_STATE);
-    return AFTER(FMU_MODEL.set_debug_logging(c, loggingOn != fmi2False, categories ? n : 0, categories), FMU_SAME_STATE);
+    FmuStatus status = FMU_MODEL.set_debug_logging(c, loggingOn != fmi2False, categories ? n : 0, categories);
+    return AFTER(status, FMU_SAME_STATE);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
@@ -226,7 +227,8 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
     if (!c) return fmi2Error;
-    if (!fmu_allowed(I, "fmi2GetRealOutputDerivatives", STEP | STEP_FAILED | TERMINATED | ERROR_STATE)) return fmi2Error;
+    if (!fmu_allowed(I, "fmi2GetRealOutputDerivatives", STEP | STEP_FAILED | TERMINATED | ERROR_STATE))
+        return fmi2Error;
     if (nvr == 0) return fmi2OK;
     fmu_logf(I, FMU_ERROR, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder=\"0\")");
     return fmi2Error;
