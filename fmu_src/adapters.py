@@ -32,21 +32,22 @@ from auv_model import AUVModel, PlantSettings, VehicleParameters, relative_veloc
 from auv_model import parameter_table as vehicle_table
 from auv_model.errors import NonFiniteError, ParameterError
 from auv_model.kinetics import ZERO3
-from auv_model.parameters import check_initial_state, initial_state_problems
+from auv_model.integrators import substep_count
+from auv_model.parameters import SUBSTEP_LIMIT_MESSAGE, check_initial_state, initial_state_problems
 from auv_model.tables import from_values, names
 from controller import BacksteppingController, ControllerParameters
 from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_ALL_OUTPUTS, PLANT_INPUTS,
-                        REFERENCE_OUTPUTS, TAU, V_C, described)
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, DESCRIPTIONS, ETA, ETA0, NU, NU0, PLANT_ALL_OUTPUTS,
+                        PLANT_INPUTS, REFERENCE_OUTPUTS, TAU, UNITS, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
 START_VALUES_FILE = "start_values.json"
 
 #: Causalities, as the names of pythonfmu's and pythonfmu3's causality enums.
-INPUT, OUTPUT, PARAMETER, INDEPENDENT = "input", "output", "parameter", "independent"
+INPUT, OUTPUT, PARAMETER, INDEPENDENT, LOCAL = "input", "output", "parameter", "independent", "local"
 
 #: The variable types of the adapters (FMI 2.0 names; the FMI 3.0 binding says Float64 for Real
 #: and Int32 for Integer). A variable's type is that of its start value: float, bool, int, str.
@@ -453,15 +454,29 @@ VEHICLE_NAMES = tuple(row[0] for row in vehicle_table())
 SETTING_NAMES = tuple(row[0] for row in settings_table())
 
 
+def _derivative_description(state: str) -> str:
+    """"time derivative of the north position of the CG (NED) [m/s]" for ``eta.x``."""
+    unit = UNITS[state]
+    unit = unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
+    return f"time derivative of the {DESCRIPTIONS[state]} [{unit}]"
+
+
 class PlantAdapter(AdapterCore):
     """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N and the ocean current;
     outputs eta, nu and nu_r).
 
     No direct feedthrough: outputs at t_k are the state at t_k. A step integrates the 6-DOF
     equations with tau held (zero-order hold) and the current v_c(t) = v_c(t_k) + v_c_dot(t_k)
-    (t - t_k) (first-order hold) by the shared RK4 in ceil(h / max_substep) substeps. The
-    velocity through the water nu_r at t_k is that of the state at t_k in the current the
-    plant integrated with, at t_k (at the start: the current inputs of initialization).
+    (t - t_k) (first-order hold) by the shared RK4 in ceil(h / max_substep) substeps, at most
+    ``max_substeps`` of them. The velocity through the water nu_r at t_k is that of the state at
+    t_k in the current the plant integrated with, at t_k (at the start: the current inputs of
+    initialization).
+
+    Model exchange (the native layer's protocol: :meth:`model_exchange` and the methods after it):
+    the continuous states are x = [eta, nu], their derivatives the variables ``der(eta.x)`` ...
+    ``der(nu.r)`` (:meth:`AUVModel.derivative_list`, or ``derivative_in_current`` in a current),
+    computed from the states and the inputs as set; nu_r is that of the states in the current
+    input (feedthrough). No events.
     """
 
     description = ("6-DOF underactuated AUV (Fossen model, Table 1 parameters) in an ocean current, "
@@ -477,6 +492,9 @@ class PlantAdapter(AdapterCore):
             self._checks[vr] = functools.partial(check_initial_state, i, name)
         self.register_table(settings_table(), PlantSettings.check_value)
         self._v_c = slice(self._in.start + len(TAU), self._in.start + len(TAU) + len(V_C))
+        derivatives = [self._register(f"der({n})", None, LOCAL, _derivative_description(n)) for n in ETA + NU]
+        self._der = slice(derivatives[0], derivatives[-1] + 1)
+        self._model_exchange = False  # instantiated for model exchange (model_exchange())
 
     def _clear(self) -> None:
         super()._clear()
@@ -488,7 +506,7 @@ class PlantAdapter(AdapterCore):
         params = VehicleParameters(**self.parameter_values(VEHICLE_NAMES))
         settings = PlantSettings(**self.parameter_values(SETTING_NAMES))
         self.model = AUVModel(params, five_dof=settings.five_dof)
-        self.max_substep = settings.max_substep
+        self.max_substep, self.max_substeps = settings.max_substep, settings.max_substeps
         if keep_state:
             return
         x0 = [check_initial_state(i, n, self._values[vr]) for i, (n, vr) in enumerate(zip(ETA0 + NU0, self._x0))]
@@ -503,6 +521,15 @@ class PlantAdapter(AdapterCore):
         if self.model is None:  # initialization mode: the initial state, in the current inputs as set
             x0 = [self._values[vr] for vr in self._x0]
             self._values[self._out] = [*x0, *relative_velocity(x0[:6], x0[6:], self._values[self._v_c])]
+        elif self._model_exchange:  # the states as set, in the current input as it is now
+            x = self.state
+            self._values[self._out] = [*x, *relative_velocity(x, x[6:], self._values[self._v_c])]
+
+    def _get_floats(self, vrs: list[int], function: str = "fmi2GetReal") -> list[float]:
+        der = self._der
+        if self._phase in (INITIALIZING, STEPPING) and any(der.start <= vr < der.stop for vr in vrs):
+            self._values[der] = self._derivatives_for(function)  # the derivatives, computed when asked for
+        return super()._get_floats(vrs, function)
 
     def _publish(self) -> None:
         x = self.state
@@ -511,7 +538,7 @@ class PlantAdapter(AdapterCore):
     def _checked_inputs(self, ports: slice, t: float) -> list[float]:
         """The values of the inputs ``ports``, checked to be finite."""
         inputs = self._values[ports]
-        if not math.isfinite(sum(inputs)):
+        if not all(map(math.isfinite, inputs)):
             names = self._names[ports]
             bad = ", ".join(f"{n} = {x!r}" for n, x in zip(names, inputs) if not math.isfinite(x))
             raise NonFiniteError(f"input(s) {bad} at t = {t!r} s: each must be a finite number")
@@ -520,9 +547,62 @@ class PlantAdapter(AdapterCore):
     def _step(self, t: float, h: float) -> None:
         inputs = self._checked_inputs(self._in, t)
         tau, v_c, a_c = inputs[0:3], inputs[3:6], inputs[6:9]
-        self.state = self.model.advance(self.state, tau, h, self.max_substep, t, v_c, a_c)
+        n = substep_count(h, self.max_substep)
+        if n > self.max_substeps:
+            raise ParameterError(SUBSTEP_LIMIT_MESSAGE.format(h=repr(h), n=n, max_substep=repr(self.max_substep),
+                                                              limit=repr(self.max_substeps)))
+        try:
+            self.state = self.model.advance(self.state, tau, h, self.max_substep, t, v_c, a_c)
+        except NonFiniteError as exc:  # name the inputs that drove the state out of range
+            raise NonFiniteError(f"{exc} ({self._nonzero_inputs()})") from None
         self.current = v_c if not any(a_c) else [c + a * h for c, a in zip(v_c, a_c)]
         self._publish()
+
+    def _nonzero_inputs(self) -> str:
+        """"the inputs not 0: tau.X = 1e+308, ..." (or "every input is 0")."""
+        named = [f"{n} = {x!r}" for n, x in zip(self._names[self._in], self._values[self._in]) if x != 0.0]
+        return f"the inputs not 0: {', '.join(named)}" if named else "every input is 0"
+
+    # -- model exchange --------------------------------------------------------------------
+
+    def model_exchange(self) -> None:
+        """Run as model exchange (the native layer calls this right after instantiation)."""
+        self._model_exchange = True
+
+    def continuous_state_count(self) -> int:
+        return len(self.state)
+
+    def get_continuous_states(self) -> list[float]:
+        if self.model is None:  # before ExitInitializationMode: the initial state as set
+            return [self._values[vr] for vr in self._x0]
+        return list(self.state)
+
+    def set_continuous_states(self, x: list[float]) -> None:
+        self.state = [float(v) for v in x]
+        self._dirty = True
+
+    def set_time(self, t: float) -> None:
+        self.time = float(t)
+
+    def get_derivatives(self) -> list[float]:
+        return self._derivatives_for("get_derivatives")
+
+    def _derivatives_for(self, function: str) -> list[float]:
+        """x_dot at the states and inputs as set (in initialization mode: of the initial state, the
+        model built from the parameters as set); the inputs checked to be finite."""
+        model, x = self.model, self.state
+        if model is None:
+            settings = PlantSettings(**self.parameter_values(SETTING_NAMES))
+            model = AUVModel(VehicleParameters(**self.parameter_values(VEHICLE_NAMES)), five_dof=settings.five_dof)
+            x = self.get_continuous_states()
+        inputs = self._checked_inputs(self._in, self.time)
+        tau, v_c, a_c = inputs[0:3], inputs[3:6], inputs[6:9]
+        try:
+            if any(v_c) or any(a_c):
+                return model.derivative_in_current(x, tau, v_c, a_c)
+            return model.derivative_list(x, tau)
+        except NonFiniteError as exc:
+            raise NonFiniteError(f"{exc} ({self._nonzero_inputs()})") from None
 
     def _internal_state(self):
         return {"state": list(self.state), "current": list(self.current)}

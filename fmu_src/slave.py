@@ -27,7 +27,7 @@ from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from .adapters import BOOLEAN, INPUT, INTEGER, OUTPUT, PARAMETER, REAL, STRING, AdapterCore, variable_kind
+from .adapters import BOOLEAN, INPUT, INTEGER, LOCAL, OUTPUT, PARAMETER, REAL, STRING, AdapterCore, variable_kind
 
 #: pythonfmu's variable class of each variable type of the adapters.
 _VARIABLE_CLASSES = {REAL: Real, BOOLEAN: Boolean, INTEGER: Integer, STRING: String}
@@ -54,11 +54,11 @@ class Fmi2Slave(AdapterCore, _PythonFmuSlave):
             kw = dict(variability=Fmi2Variability.fixed)
         elif causality == INPUT:
             kw = dict(variability=varying)
-        else:  # outputs are computed in initialization mode from parameters (and inputs)
+        else:  # outputs (and locals) are computed in initialization mode from parameters (and inputs)
             kw = dict(variability=varying, initial=Fmi2Initial.calculated)
         var = kind(
             name, causality=Fmi2Causality[causality], description=description,
-            start=start if causality != OUTPUT else None,
+            start=start if causality not in (OUTPUT, LOCAL) else None,
             getter=lambda: values[vr], setter=lambda v: values.__setitem__(vr, v), **kw,
         )
         self.register_variable(var, nested=False)

@@ -27,7 +27,7 @@ from pythonfmu3 import Fmi3Slave as _PythonFmu3Slave
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
 from pythonfmu3.variables import Boolean, Float64, Int32, String
 
-from .adapters import (BOOLEAN, INDEPENDENT, INPUT, INTEGER, OUTPUT, PARAMETER, REAL, STRING, AdapterCore,
+from .adapters import (BOOLEAN, INDEPENDENT, INPUT, INTEGER, LOCAL, OUTPUT, PARAMETER, REAL, STRING, AdapterCore,
                        variable_kind)
 
 #: pythonfmu3's variable class of each variable type of the adapters (an FMI 2.0 Integer is an Int32).
@@ -62,8 +62,8 @@ class Fmi3Slave(AdapterCore, _PythonFmu3Slave):
             kw.update(variability=Fmi3Variability.fixed, start=start)
         elif causality == INPUT:
             kw.update(variability=varying, start=start)
-        else:  # outputs are computed in initialization mode from parameters (and inputs)
-            assert causality == OUTPUT
+        else:  # outputs (and locals) are computed in initialization mode from parameters (and inputs)
+            assert causality in (OUTPUT, LOCAL)
             kw.update(variability=varying, initial=Fmi3Initial.calculated)
         var = kind(name, **kw)
         self.register_variable(var, nested=False)

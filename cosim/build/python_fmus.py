@@ -395,7 +395,8 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
             tool = "pythonfmu" if fmi_version == 2 else "pythonfmu3"
             raise BuildError(f"{tool} could not build {model_name}: {exc}") from exc
     fmu = Path(fmu)
-    complete_fmu(fmu, spec, start_values)
+    # model exchange is the native layer's (pythonfmu's binary offers co-simulation only)
+    complete_fmu(fmu, spec, start_values, model_exchange=native_layer and bool(spec.states))
     if native_layer:
         install_layer(fmu)
     return fmu

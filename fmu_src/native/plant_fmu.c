@@ -479,20 +479,19 @@ static FmuStatus deserialize(void *instance, const unsigned char bytes[], size_t
 /* Co-simulation                                                                               */
 /* ------------------------------------------------------------------------------------------ */
 
-/* "tau.X = 1e+308, ..." of the inputs that are not 0 (what drove a state out of range), or "every
- * input is 0" */
+/* "the inputs not 0: tau.X = 1e+308, ..." (what drove a state out of range), or "every input is 0" */
 static void nonzero_inputs(const Plant *plant, char *text, size_t size) {
-    size_t used = 0;
+    size_t used = (size_t)snprintf(text, size, "the inputs not 0: ");
+    const size_t head = used;
     char a[40];
-    text[0] = '\0';
     for (int j = 0; j < AUV_N_INPUT && used + 1 < size; j++) {
         const double value = plant->s.real[AUV_VR_INPUT + j];
         if (value == 0.0) continue;
         fmu_format_double(a, sizeof a, value);
-        used += (size_t)snprintf(text + used, size - used, "%s%s = %s", used ? ", " : "",
+        used += (size_t)snprintf(text + used, size - used, "%s%s = %s", used > head ? ", " : "",
                                  AUV_REAL_NAMES[AUV_VR_INPUT + j], a);
     }
-    if (!used) snprintf(text, size, "every input is 0");
+    if (used == head) snprintf(text, size, "every input is 0");
 }
 
 static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *terminate_, bool *early) {
@@ -530,8 +529,8 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
     for (int j = 0; j < N_X; j++) {
         if (!isfinite(x[j])) {
             nonzero_inputs(plant, driven, sizeof driven);
-            return fail(plant, "integration from t = %s s over %s s gave a non-finite state (%s is %s) under the "
-                        "inputs %s", a, b, AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf", driven);
+            return fail(plant, "integration from t = %s s over %s s gave a non-finite state (%s is %s; %s)", a, b,
+                        AUV_REAL_NAMES[AUV_VR_STATE + j], isnan(x[j]) ? "nan" : "inf", driven);
         }
     }
     memcpy(&s->real[AUV_VR_STATE], x, sizeof x);
