@@ -40,8 +40,8 @@ from controller.sampling import DigitalController
 from controller import parameter_table as controller_table
 from controller.reference import Spiral, reference_table
 
-from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, DESCRIPTIONS, ETA, ETA0, NU, NU0, PLANT_ALL_OUTPUTS,
-                        PLANT_INPUTS, REFERENCE_OUTPUTS, TAU, UNITS, V_C, described)
+from .interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ETA0, NU0, PLANT_ALL_OUTPUTS, PLANT_INPUTS,
+                        REFERENCE_OUTPUTS, STATE_DERIVATIVES, TAU, V_C, described)
 
 #: Resource file with the parameter defaults an FMU was built with (name -> value).
 START_VALUES_FILE = "start_values.json"
@@ -454,12 +454,6 @@ VEHICLE_NAMES = tuple(row[0] for row in vehicle_table())
 SETTING_NAMES = tuple(row[0] for row in settings_table())
 
 
-def _derivative_description(state: str) -> str:
-    """"time derivative of the north position of the CG (NED) [m/s]" for ``eta.x``."""
-    unit = UNITS[state]
-    unit = unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
-    return f"time derivative of the {DESCRIPTIONS[state]} [{unit}]"
-
 
 class PlantAdapter(AdapterCore):
     """Underactuated AUV plant of :mod:`auv_model` (inputs X, M, N and the ocean current;
@@ -492,7 +486,7 @@ class PlantAdapter(AdapterCore):
             self._checks[vr] = functools.partial(check_initial_state, i, name)
         self.register_table(settings_table(), PlantSettings.check_value)
         self._v_c = slice(self._in.start + len(TAU), self._in.start + len(TAU) + len(V_C))
-        derivatives = [self._register(f"der({n})", None, LOCAL, _derivative_description(n)) for n in ETA + NU]
+        derivatives = [self._register(n, None, LOCAL, described(n)) for n in STATE_DERIVATIVES]
         self._der = slice(derivatives[0], derivatives[-1] + 1)
         self._model_exchange = False  # instantiated for model exchange (model_exchange())
 

@@ -77,6 +77,22 @@ DESCRIPTIONS = {
 DESCRIPTIONS.update({n0: "initial " + DESCRIPTIONS[n] for n0, n in zip(ETA0 + NU0, ETA + NU)})
 
 
+def derivative_name(state: str) -> str:
+    """The name of the derivative variable of a continuous state (model exchange): ``der(eta.x)``."""
+    return f"der({state})"
+
+
+def _derivative_unit(unit: str) -> str:
+    """The unit of the time derivative of a quantity in ``unit``: "m" -> "m/s", "m/s" -> "m/s2"."""
+    return unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
+
+
+#: The plant's continuous states' derivatives (model exchange): der(eta.x) ... der(nu.r).
+STATE_DERIVATIVES = tuple(derivative_name(n) for n in ETA + NU)
+UNITS.update({derivative_name(n): _derivative_unit(UNITS[n]) for n in ETA + NU})
+DESCRIPTIONS.update({derivative_name(n): "time derivative of the " + DESCRIPTIONS[n] for n in ETA + NU})
+
+
 def described(name: str) -> str:
     """'<description> [<unit>]' for a port or initial-state name."""
     return f"{DESCRIPTIONS[name]} [{UNITS[name]}]"

@@ -44,7 +44,7 @@ from auv_model import parameters as rules
 from auv_model.errors import AUVError
 import fmu_src
 from fmu_src.interface import (ETA, ETA0, NU, NU0, NU_R, PLANT_ALL_OUTPUTS, PLANT_INPUTS, TAU, UNITS, V_C,
-                               V_C_DOT, DESCRIPTIONS, described)
+                               V_C_DOT, STATE_DERIVATIVES, described)
 
 from . import compiler as compilers
 from . import python_fmus
@@ -114,11 +114,6 @@ class NativeVariable:
     derivative_of: str | None = None  # the state of a state derivative
 
 
-def _derivative_unit(unit: str) -> str:
-    """The unit of the time derivative of a quantity in ``unit``: "m" -> "m/s", "m/s" -> "m/s2"."""
-    return unit[:-2] + "/s2" if unit.endswith("/s") else unit + "/s"
-
-
 def _check_version(fmi_version: int) -> None:
     if fmi_version not in FMI_HEADERS:
         raise NativeBuildError(f"FMI version {fmi_version!r}: the native plant is built for FMI 2.0 and 3.0")
@@ -140,10 +135,8 @@ def native_variables(fmi_version: int = 2, start_values: Mapping[str, object] | 
     rows: list[tuple] = []
     for name in PLANT_ALL_OUTPUTS:
         rows.append((name, "Real", "output", "continuous", "calculated", 0.0, UNITS[name], described(name)))
-    for name in ETA + NU:
-        unit = _derivative_unit(UNITS[name])
-        rows.append((f"der({name})", "Real", "local", "continuous", "calculated", 0.0, unit,
-                     f"time derivative of the {DESCRIPTIONS[name]} [{unit}]", name))
+    for state, name in zip(ETA + NU, STATE_DERIVATIVES):
+        rows.append((name, "Real", "local", "continuous", "calculated", 0.0, UNITS[name], described(name), state))
     for name in PLANT_INPUTS:
         rows.append((name, "Real", "input", "continuous", None, 0.0, UNITS[name], described(name)))
     for name, default, unit, description in parameter_table():

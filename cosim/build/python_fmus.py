@@ -37,6 +37,7 @@ from controller.mission import mission_parameter_table
 from controller.reference import reference_table
 
 from fmu_src import interface
+from fmu_src.interface import derivative_name
 from fmu_src.adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, typed_value, variable_kind
 
 from .native_layer import install_layer, unavailable_reason, warn_unavailable
@@ -177,11 +178,6 @@ def _set_start(typed, value: object, fmi3: bool) -> None:
         etree.SubElement(typed, "Start", value=_format_start(value))
     else:
         typed.set("start", _format_start(value))
-
-
-def derivative_name(state: str) -> str:
-    """The name of the derivative variable of a continuous state: ``der(eta.x)``."""
-    return f"der({state})"
 
 
 @dataclass(frozen=True)
