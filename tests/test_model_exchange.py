@@ -245,3 +245,111 @@ def test_an_fmu_that_declares_event_indicators_is_refused_before_the_run(events)
     assert info.value.problems == [
         "component 'm': the model-exchange FMU has 1 event indicator(s) (state events), and the master does "
         "not locate them"]
+
+
+# ------------------------------------------------------------- the Python plant as model exchange
+
+
+@pytest.fixture(scope="module")
+def python_plants(fmu_dir, fmi3_dir):
+    return {2: fmu_dir / "AUVPlant.fmu", 3: fmi3_dir / "AUVPlant.fmu"}
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_python_plant_offers_model_exchange_and_fmpy_integrates_it(python_plants, native, version):
+    """Validated by fmpy; FMPy's own CVode on it (10 s of constant thrust) agrees with its
+    co-simulation and with the native plant's model exchange."""
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+
+    fmu = python_plants[version]
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier == "AUVPlant"
+    assert [d.variable.name for d in md.derivatives] == [f"der({n})" for n in (*_ETA, *_NU)]
+    assert [d.variable.derivative.name for d in md.derivatives] == [*_ETA, *_NU]
+    start = {"tau.X": 66.2, "tau.N": 5.0, "nu0.u": 0.5}
+    runs = {(f, interface): simulate_fmu(str(f), fmi_type=interface, stop_time=10.0, output_interval=H,
+                                          start_values=start, **({"solver": "CVode", "relative_tolerance": 1e-10}
+                                                                 if interface == "ModelExchange" else {}))
+            for f in (fmu, native[version]) for interface in ("ModelExchange", "CoSimulation")}
+    me, cs, native_me = runs[fmu, "ModelExchange"], runs[fmu, "CoSimulation"], runs[native[version], "ModelExchange"]
+    assert me["nu.u"][-1] == pytest.approx(0.97976, abs=1e-4)  # surge, turning under the yaw moment
+    assert np.abs(me["eta.y"] - cs["eta.y"]).max() < 1e-7
+    assert np.array_equal(me["eta.y"], native_me["eta.y"])  # the same derivatives, to the last bit
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_python_plants_derivatives_are_the_models_to_the_last_bit(python_plants, version):
+    """At random states, inputs and currents: der(x) through fmi2GetDerivatives / fmi3GetContinuous-
+    StateDerivatives and through the der() variables is AUVModel.derivative_list or
+    derivative_in_current; nu_r is that of the states in the current input."""
+    import ctypes
+
+    from auv_model import CANONICAL, AUVModel, relative_velocity
+
+    fmu = python_plants[version]
+    inst = model_exchange_instance_for(fmu)
+    model, rng = AUVModel(CANONICAL), np.random.default_rng(23)
+    inputs = RealBuffer([inst.variables[n].valueReference for n in (*_TAU, *_V_C, *_V_C_DOT)])
+    out = RealBuffer([inst.variables[n].valueReference for n in (*_NU_R, *(f"der({n})" for n in (*_ETA, *_NU)))])
+    x, dx = (ctypes.c_double * 12)(), (ctypes.c_double * 12)()
+    try:
+        for k in range(40):
+            state = [*rng.uniform(-50, 50, 3), *rng.uniform(-1.2, 1.2, 3), *rng.uniform(-2, 2, 6)]
+            tau = list(rng.uniform(-500, 500, 3))
+            v_c, a_c = (list(rng.uniform(-1, 1, 3)), list(rng.uniform(-0.1, 0.1, 3))) if k % 2 else ([0.0] * 3,) * 2
+            x[:] = state
+            inst._check("set states", inst._set_states(inst._c, x, 12))
+            inputs.values[:] = [*tau, *v_c, *a_c]
+            inst.set(inputs)
+            inst._check("derivatives", inst._get_derivatives(inst._c, dx, 12))
+            expected = model.derivative_in_current(state, tau, v_c, a_c) if k % 2 else model.derivative_list(state, tau)
+            assert list(dx) == expected
+            inst.get(out)
+            assert list(out.values[3:]) == expected
+            assert list(out.values[:3]) == list(relative_velocity(state, state[6:], v_c))
+    finally:
+        inst.free()
+
+
+def model_exchange_instance_for(fmu):
+    """An initialized model-exchange instance in continuous-time mode."""
+    from cosim.engine.model_exchange import model_exchange_instance
+
+    inst = model_exchange_instance("plant", fmu, read_model_description(str(fmu)))
+    inst.instantiate()
+    inst.setup_experiment(0.0)
+    inst.enter_initialization_mode()
+    inst.exit_initialization_mode()
+    return inst
+
+
+def test_run_interface_plant_me_tracks_the_spiral_like_the_co_simulation_plant(spiral_ssp, tmp_path):
+    """The default spiral (the Python plant) as model exchange: within 1e-4 m of the co-simulation
+    plant's tracking error at every point (measured 7.0e-8 m in position with RK4 in 0.01-s
+    substeps; RK4 in 0.05-s substeps retraces it to the last bit)."""
+    from cosim.engine.results import read_csv
+
+    runs = {}
+    for name, options in (("cs", []), ("me", ["--interface", "plant=me"]),
+                          ("me05", ["--interface", "plant=me", "--me-substep", "0.05"])):
+        assert main(["run", "--system", str(spiral_ssp), *options, "--out", str(tmp_path / name), "--no-plot"]) == 0
+        runs[name] = read_csv(tmp_path / name / "results.csv")
+    summary = json.loads((tmp_path / "me" / "summary.json").read_text())
+    assert summary["provenance"]["model_exchange"] == {
+        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange"},
+        "solver": "rk4", "substep_s": 0.01}
+    assert summary["loop"] == "compiled" and summary["final_error_m"] < 1e-5
+    assert np.abs(error_norm(runs["me"]) - error_norm(runs["cs"])).max() < 1e-4
+    assert 0.0 < np.abs(positions_of(runs["me"]) - positions_of(runs["cs"])).max() < 1e-6
+    assert np.array_equal(positions_of(runs["me05"]), positions_of(runs["cs"]))
+
+
+def positions_of(result):
+    return np.column_stack([result[f"plant.eta.{c}"] for c in "xyz"])
+
+
+from cosim.engine.fmi import RealBuffer  # noqa: E402
+from fmu_src.interface import ETA as _ETA, NU as _NU, NU_R as _NU_R, TAU as _TAU, V_C as _V_C  # noqa: E402
+from fmu_src.interface import V_C_DOT as _V_C_DOT  # noqa: E402

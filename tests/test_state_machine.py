@@ -232,3 +232,44 @@ def test_the_native_plants_model_exchange_follows_the_standards_modes(native, ve
                 in str(info.value))
     finally:
         inst.free()
+
+
+# ------------------------------------------------------------------ bounded work, named inputs
+
+
+def test_a_step_that_needs_more_substeps_than_max_substeps_is_refused_with_the_figures(plant):
+    """doStep(h = 1e6): 2e7 RK4 substeps of 0.05 s, more than the default max_substeps = 1e5 (the
+    native plant took 11.9 s for them, the Python plant did not return in 120 s); a parameter raises
+    the limit."""
+    version, fmu = plant
+    inst = initialized(fmu)
+    try:
+        message = refused(inst.do_step, 0.0, 1e6)
+        assert ("a step of h = 1000000" in message and "needs 20000000 RK4 substeps of max_substep = 0.05 s, more "
+                "than max_substeps = 100000" in message and "(raise the plant setting max_substeps, or max_substep, "
+                "to take it)" in message), message
+    finally:
+        inst.free()
+    inst = new(fmu)
+    try:
+        inst.set_start_values({"max_substeps": 200.0})
+        inst.setup_experiment(0.0)
+        inst.enter_initialization_mode()
+        inst.exit_initialization_mode()
+        inst.do_step(0.0, 10.0)  # 200 substeps: allowed
+        assert "needs 201 RK4 substeps" in refused(inst.do_step, 10.0, 10.05)
+    finally:
+        inst.free()
+
+
+def test_a_state_driven_out_of_range_names_the_inputs(plant):
+    version, fmu = plant
+    inst = initialized(fmu)
+    try:
+        tau = RealBuffer([inst.variables["tau.X"].valueReference])
+        tau.values[0] = 1e308
+        inst.set(tau)
+        message = refused(inst.do_step, 0.0, H)
+        assert "the inputs not 0: tau.X = 1e+308" in message, message
+    finally:
+        inst.free()
