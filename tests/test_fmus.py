@@ -59,9 +59,13 @@ def test_parameters_are_the_tables(fmu_dir, name):
 def test_model_structure_declares_feedthrough(request, version):
     fmu_dir = request.getfixturevalue("fmu_dir" if version == 2 else "fmi3_dir")
     plant = read_model_description(str(path(fmu_dir, "AUVPlant")))
-    assert len(plant.outputs) == 15 and all(u.dependencies == [] for u in plant.outputs)
-    initial = {u.variable.name: {d.name for d in u.dependencies} for u in plant.initialUnknowns}
-    assert set(initial) == set(io.PLANT_ALL_OUTPUTS)
+    outputs = {u.variable.name: [d.name for d in u.dependencies] for u in plant.outputs}
+    # the state outputs depend on no input; nu_r on the current input (in model exchange; conservative
+    # at the communication points of co-simulation) and on the states it takes
+    assert len(outputs) == 15 and all(outputs[name] == [] for name in io.ETA + io.NU)
+    assert outputs["nu_r.v"] == ["eta.phi", "eta.theta", "eta.psi", "nu.v", *io.V_C]
+    initial = {u.variable.name: {d.name for d in u.dependencies or ()} for u in plant.initialUnknowns}
+    assert set(initial) == set(io.PLANT_ALL_OUTPUTS) | set(io.STATE_DERIVATIVES)
     assert initial["eta.x"] == {"eta0.x"} and initial["nu.w"] == {"nu0.w"}
     # nu_r = nu_1 - R^T v_c: the attitude, the body velocity and the current inputs
     assert initial["nu_r.v"] == {"eta0.phi", "eta0.theta", "eta0.psi", "nu0.v", *io.V_C}
@@ -311,13 +315,17 @@ def test_non_finite_input_gives_an_error_status_never_nan_outputs(request, versi
     plant.set({"tau.X": 10.0})
     plant.step(0.0, 0.05)
     before = plant.get(io.PLANT_OUTPUTS)
+    saved = getattr(plant.inst.fmu, "getFMUstate" if version == 2 else "getFMUState")()
     plant.set({"tau.X": float("nan")})
     with pytest.raises(FMUError) as info:
         plant.step(0.05, 0.05)
     assert info.value.status == f"fmi{version}Discard" and info.value.function == f"fmi{version}DoStep"
     assert "tau.X" in str(info.value) and "Traceback" in str(info.value)
-    after = plant.get(io.PLANT_OUTPUTS)
-    plant.set({"tau.X": 10.0})  # the instance is still usable after the refused step
+    after = plant.get(io.PLANT_OUTPUTS)  # the outputs may be read after a discarded step ...
+    with pytest.raises(FMUError, match="is not allowed in step failed"):  # ... but not stepped on
+        plant.set({"tau.X": 10.0})
+    getattr(plant.inst.fmu, "setFMUstate" if version == 2 else "setFMUState")(saved)  # a saved state steps on
+    plant.set({"tau.X": 10.0})
     plant.step(0.05, 0.05)
     plant.free()
     assert np.array_equal(before, after) and np.isfinite(after).all()
@@ -440,9 +448,18 @@ def test_reset_returns_an_instance_to_its_start_values(request, version, name, c
     changed_run = run(used, changed)
     used.inst.reset()
     reals = [n for n in changed if not isinstance(changed[n], bool)]
-    assert list(used.get(reals)) == [float(starts[n]) for n in reals]
-    with pytest.raises(FMUError, match="no value before initialization"):
-        used.get(outputs[:1])
+    if version == 2:  # no get before initialization mode (the FMI 2.0 state machine)
+        with pytest.raises(FMUError, match="fmi2GetReal is not allowed in instantiated"):
+            used.get(reals)
+        used.inst.setup_experiment(0.0)
+        used.inst.enter_initialization_mode()
+        assert list(used.get(reals)) == [float(starts[n]) for n in reals]
+        used.inst.reset()
+    else:
+        assert list(used.get(reals)) == [float(starts[n]) for n in reals]
+        with pytest.raises(FMUError, match="no value before initialization"):
+            used.get(outputs[:1])
+        used.inst.reset()  # the refused get was an error: only a reset (or freeing) may follow
     after_reset = run(used)
     used.inst.reset()
     again = run(used, changed)
@@ -518,6 +535,8 @@ def test_reset_keeps_the_slave_object_and_a_failing_reset_instance_is_reported(f
     slave.marker = "the same object"
     fmu.inst.reset()
     [after] = _live_slaves("SpiralReference", name)
+    fmu.inst.setup_experiment(0.0)
+    fmu.inst.enter_initialization_mode()  # (FMI 2.0 allows no get before)
     assert after is slave and fmu.get(["radius"])[0] == default
 
     def broken():
@@ -528,6 +547,8 @@ def test_reset_keeps_the_slave_object_and_a_failing_reset_instance_is_reported(f
     fmu.inst.reset()
     [new] = [o for o in _live_slaves("SpiralReference", name) if o is not slave]  # (the test still holds the old one)
     assert not hasattr(new, "marker")
+    fmu.inst.setup_experiment(0.0)
+    fmu.inst.enter_initialization_mode()
     assert fmu.get(["radius"])[0] == default  # the new slave has the start value
     warnings = [text for status, text in fmu.inst.log if status == 1]  # fmi2Warning
     assert any("reset_instance()" in text and "injected reset failure" in text for text in warnings), fmu.inst.log

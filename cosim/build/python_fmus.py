@@ -18,6 +18,8 @@ parameter tables.
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import json
 import shutil
 import tempfile
@@ -38,7 +40,7 @@ from controller.reference import reference_table
 
 from fmu_src import interface
 from fmu_src.interface import derivative_name
-from fmu_src.adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, typed_value, variable_kind
+from fmu_src.adapters import BOOLEAN, INTEGER, REAL, START_VALUES_FILE, STRING, AdapterCore, typed_value, variable_kind
 
 from .native_layer import install_layer, unavailable_reason, warn_unavailable
 from .units import si_unit, unit_name
@@ -470,14 +472,9 @@ def parameter_problem(model_name: str, values: Mapping[str, object]) -> str | No
 
 def _slave_class(model_name: str) -> type:
     """The FMI 2.0 slave class of an FMU of the project (its script's, imported as a module of fmu_src)."""
-    import importlib
-    import inspect
-
-    from fmu_src.slave import Fmi2Slave
-
     module = importlib.import_module(f"fmu_src.{ADAPTERS[model_name].script.stem}")
     classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
-               if issubclass(c, Fmi2Slave) and c is not Fmi2Slave and c.__module__ == module.__name__]
+               if issubclass(c, AdapterCore) and c.__module__ == module.__name__]
     if len(classes) != 1:
         raise BuildError(f"{ADAPTERS[model_name].script} defines {len(classes)} slave classes, not one")
     return classes[0]

@@ -9,6 +9,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cosim.engine.model_exchange import SOLVERS, Integration, integration_problem
+from cosim.engine.params import split_assignments
+from cosim.errors import CosimError
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.version import package_version
 
@@ -89,8 +92,6 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
 
 def add_interface_options(p: argparse.ArgumentParser) -> None:
     """``--interface COMP=cs|me`` and the model-exchange integration's options (run, sweep)."""
-    from cosim.engine.model_exchange import Integration, SOLVERS  # the defaults' one home
-
     p.add_argument("--interface", action="append", default=[], metavar="COMP=cs|me",
                    help="run a component as co-simulation (cs) or as model exchange integrated by the master "
                         "(me); default: co-simulation where its FMU offers it (repeatable)")
@@ -106,10 +107,6 @@ def add_interface_options(p: argparse.ArgumentParser) -> None:
 def interface_settings(args) -> dict[str, object]:
     """The :class:`~cosim.engine.master.RunSettings` fields ``interfaces`` and ``integration`` of
     ``--interface`` and ``--me-*``."""
-    from cosim.engine.model_exchange import Integration, integration_problem
-    from cosim.engine.params import split_assignments
-    from cosim.errors import CosimError
-
     for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
         value = getattr(args, f"me_{name}")
         problem = integration_problem(name, value)

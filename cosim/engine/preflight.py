@@ -30,13 +30,17 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
 from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
+from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, instance_for, offered_interfaces
 from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
+from cosim.engine.model_exchange import model_exchange_instance
+from cosim.errors import FMUError
 from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
@@ -386,12 +390,6 @@ def initialization_problems(fmu: Path) -> list[str]:
     model description (every parameter's set, as an importer that applies them does), in each
     interface it offers: a default its own checks refuse, say, or one its binary does not have; []
     if nothing. The FMU's code runs in this process."""
-    from fmpy import read_model_description
-
-    from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, instance_for, offered_interfaces
-    from cosim.engine.model_exchange import model_exchange_instance
-    from cosim.errors import FMUError
-
     md = read_model_description(str(fmu), validate=False)
     start = md.defaultExperiment.startTime if md.defaultExperiment and md.defaultExperiment.startTime else 0.0
     problems = []
