@@ -154,12 +154,6 @@ class AdapterCore:
         self._set_key: list[int] | None = None
         self._set_slice: slice | None = None
 
-    @property
-    def stepping(self) -> bool:
-        """True between a successful initialization and Terminate (the native FMI layer reads it
-        after a state is set, to know whether a step is allowed)."""
-        return self._phase == STEPPING
-
     def reset_instance(self) -> None:
         """FMI Reset: back to the state right after instantiation (every variable at its start
         value, no model built), keeping the registered variables. The native FMI layer calls it

@@ -185,3 +185,14 @@ def test_a_build_time_initial_state_is_not_overridden_by_the_system(tmp_path, ca
                             tmp_path / "r", "--no-plot"], capsys)
     assert code == 0, err
     assert read_csv(tmp_path / "r" / "results.csv")["plant.eta.x"][0] == 5.0
+
+
+def test_build_refuses_a_default_its_fmu_refuses_with_the_message_run_gives(tmp_path, spiral_ssp, capsys):
+    out = tmp_path / "fmus"
+    assert main(["build", "--out", str(out), "--no-native", "--param", "reference.radius=-1"]) == 1
+    built = capsys.readouterr().err
+    assert "SpiralReference: reference parameter radius must be >= 0 m, got -1.0" in built
+    assert not out.exists() or not any(out.iterdir())  # nothing was built
+    assert main(["run", "--system", str(spiral_ssp), "--param", "reference.radius=-1", "--out", str(tmp_path / "r"),
+                 "--no-plot"]) == 1
+    assert "reference parameter radius must be >= 0 m, got -1.0" in capsys.readouterr().err

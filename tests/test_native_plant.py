@@ -666,3 +666,58 @@ def test_replaces_the_python_plant_in_the_spiral_system(tmp_path):
     assert rows == round(STOP_TIME / STEP) + 1
     assert difference <= 1e-9
     assert final_error == pytest.approx(4.0e-6, rel=0.05)  # compensated sampled-data bias at h = 0.05 s
+
+
+# -- build-time parameter defaults --------------------------------------------------------
+
+
+def test_build_param_is_applied_to_the_native_plant_and_invalid_defaults_are_refused(tmp_path):
+    """``build --param plant.m=250``: the native plant's model description and compiled defaults
+    say 250, so a run that sets nothing steps as the Python plant built with m = 250, to the last
+    bit; a default the plant would refuse is refused before anything is built, with its message."""
+    from cosim.build.native_plant import NativeBuildError, build_native_plant
+    from cosim.build.python_fmus import build_fmu
+    from fmi_helpers import Standalone
+
+    native = build_native_plant(tmp_path / "c", start_values={"m": 250.0, "eta0.z": 3.0})
+    variables = {v.name: v for v in read_model_description(str(native)).modelVariables}
+    assert float(variables["m"].start) == 250.0 and float(variables["eta0.z"].start) == 3.0
+    python = build_fmu("AUVPlant", tmp_path / "py", {"m": 250.0, "eta0.z": 3.0})
+    trajectories = []
+    for fmu in (native, python):
+        plant = Standalone(fmu, "plant")
+        plant.initialize()
+        for k in range(100):
+            plant.set({"tau.X": 66.2, "tau.N": 3.0})
+            plant.step(k * STEP, STEP)
+        trajectories.append(plant.get(STATE))
+        plant.free()
+    assert np.array_equal(*trajectories) and trajectories[0][2] != 0.0
+    with pytest.raises(NativeBuildError, match=r"^AUVPlant: vehicle parameter m must be > 0, got -1.0$"):
+        build_native_plant(tmp_path / "bad", start_values={"m": -1.0})
+    with pytest.raises(NativeBuildError, match="with five_dof = true, eta0.phi and nu0.p must be 0"):
+        build_native_plant(tmp_path / "bad", start_values={"five_dof": True, "eta0.phi": 0.5})
+    assert not (tmp_path / "bad").exists()
+
+
+def test_validate_refuses_an_fmu_whose_defaults_the_fmu_refuses(tmp_path, fmu_path):
+    """An AUVPlantC.fmu whose model description says m = -1 (the binary's default is 183): an
+    importer that applies the start values gets a refusal, so validate says so for both
+    interfaces; the FMU as built is valid."""
+    import re
+    import zipfile
+
+    from cosim.engine.preflight import initialization_problems
+
+    bad = tmp_path / "AUVPlantC.fmu"
+    with zipfile.ZipFile(fmu_path) as source, zipfile.ZipFile(bad, "w") as target:
+        for item in source.infolist():
+            data = source.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb'(name="m"[^>]*>\s*<Real[^>]*start=")183.0(")', rb"\g<1>-1.0\2", data)
+            target.writestr(item, data)
+    assert initialization_problems(fmu_path) == []
+    problems = initialization_problems(bad)
+    assert [p.split(":")[0] for p in problems] == ["co-simulation with the FMU's own start values",
+                                                   "model exchange with the FMU's own start values"]
+    assert all("vehicle parameter m must be > 0, got -1" in p for p in problems)

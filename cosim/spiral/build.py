@@ -27,7 +27,7 @@ import auv_model
 import controller
 import fmu_src
 import cosim.build
-from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all
+from cosim.build.python_fmus import FMI_VERSIONS, BuildError, build_all, checked_start_values
 from cosim.build.native_plant import NativeBuildError, build_native_plant_set
 
 from cosim.cache import cache_dir
@@ -130,6 +130,11 @@ def build_project(out_dir: Path, *, native: bool = True,
         if component not in FMU_NAMES:
             raise CosimError(f"--param {key}: unknown component {component!r}; components are {', '.join(FMU_NAMES)}")
         per_fmu.setdefault(FMU_NAMES[component], {})[name] = value
+    try:  # every value as its FMU would check it, before anything is built
+        for model, values in per_fmu.items():
+            checked_start_values(model, values)
+    except BuildError as exc:
+        raise CosimError(str(exc)) from None
     sets = {2: build_fmu_set(out_dir, fmi_version=2, start_values=per_fmu, cross_check=cross_check)}
     if 3 in fmi_versions:
         sets[3] = build_fmu_set(out_dir / FMI3_DIR, fmi_version=3, start_values=per_fmu, cross_check=cross_check)
