@@ -106,6 +106,9 @@ def test_one_lifecycle_state_owned_by_the_instance(spiral_ssp):
     assert inst.state is State.NEW
     inst.instantiate()
     assert inst.state is State.LIVE
+    inst.setup_experiment(0.0)  # (FMI allows Terminate only once initialized)
+    inst.enter_initialization_mode()
+    inst.exit_initialization_mode()
     assert inst.terminate() and inst.state is State.TERMINATED
     inst.reset()
     assert inst.state is State.LIVE

@@ -36,11 +36,15 @@ TERMINATED, STEP_EVENT, NONFINITE_STATE = 100, 101, 102
 #: The worst FMI status a call may return and the loop go on (fmi2Warning, fmi3Warning).
 LAST_GOOD_STATUS = 1
 #: Every code the C loop shares with this module, by its name in C.
+#: The call of a model-exchange node's step that failed (``ModelExchange.failed``).
+ME_SET_TIME, ME_SET_STATES, ME_DERIVATIVES, ME_COMPLETED = range(4)
 CODES = {"GET": GET, "SET": SET, "STEP": STEP, "TERMINATED": TERMINATED, "STEP_EVENT": STEP_EVENT,
-         "NONFINITE_STATE": NONFINITE_STATE, "LAST_GOOD_STATUS": LAST_GOOD_STATUS}
+         "NONFINITE_STATE": NONFINITE_STATE, "LAST_GOOD_STATUS": LAST_GOOD_STATUS, "ME_SET_TIME": ME_SET_TIME,
+         "ME_SET_STATES": ME_SET_STATES, "ME_DERIVATIVES": ME_DERIVATIVES, "ME_COMPLETED": ME_COMPLETED}
 #: the FMI function behind GET, SET, STEP, per FMI major version
 FUNCTION_NAMES = {2: ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"), 3: ("fmi3GetFloat64", "fmi3SetFloat64", "fmi3DoStep")}
-#: the FMI function of a model-exchange node's step that failed (ModelExchange.failed), per FMI major version
+#: the FMI function of a model-exchange node's step that failed (ModelExchange.failed: ME_SET_TIME ...), per
+#: FMI major version
 MODEL_EXCHANGE_FUNCTIONS = {
     2: ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi2CompletedIntegratorStep"),
     3: ("fmi3SetTime", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives", "fmi3CompletedIntegratorStep"),
