@@ -64,6 +64,13 @@ def initialized(fmu):
     return inst
 
 
+def thrust(inst, x: float) -> None:
+    """Set tau.X."""
+    tau = RealBuffer([inst.variables["tau.X"].valueReference])
+    tau.values[0] = x
+    inst.set(tau)
+
+
 def test_exit_initialization_without_enter_is_refused_and_the_instance_stays_instantiated(plant):
     version, fmu = plant
     inst = new(fmu)
@@ -163,9 +170,7 @@ def test_after_an_error_only_free_reset_or_a_saved_state_follow(plant):
     version, fmu = plant
     inst = initialized(fmu)
     try:
-        tau = RealBuffer([inst.variables["tau.X"].valueReference])
-        tau.values[0] = 66.2
-        inst.set(tau)
+        thrust(inst, 66.2)
         inst.do_step(0.0, H)
         saved = inst.fmu.getFMUState() if version == 3 else inst.fmu.getFMUstate()
         with pytest.raises(FMUError):  # a parameter cannot change after initialization: an error
@@ -266,9 +271,7 @@ def test_a_state_driven_out_of_range_names_the_inputs(plant):
     version, fmu = plant
     inst = initialized(fmu)
     try:
-        tau = RealBuffer([inst.variables["tau.X"].valueReference])
-        tau.values[0] = 1e308
-        inst.set(tau)
+        thrust(inst, 1e308)
         message = refused(inst.do_step, 0.0, H)
         assert "the inputs not 0: tau.X = 1e+308" in message, message
     finally:

@@ -296,6 +296,33 @@ class _ModelExchange:
         self.x[:] = solution.y[:, -1]
         self._end(t + h)
 
+    # -- the FMU's functions -------------------------------------------------------------
+
+    def _bind_model_exchange(self, dll: ctypes.PyDLL):
+        """Bind the functions of model exchange by the names of the version (``_functions`` and
+        the ``*_name`` attributes); returns the Float64 getter and setter."""
+        get_name, set_name, states_name, nominals_name = self._functions
+
+        def bound(name: str, *argtypes):
+            function = getattr(dll, name)
+            function.argtypes, function.restype = list(argtypes), ctypes.c_int
+            return function
+
+        values = (ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double),
+                  *self._value_arguments)
+        array = (ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t)
+        flag = self._flag_type
+        self._do_step = None  # a model-exchange instance steps by integration
+        self._set_time = bound(self._set_time_name, ctypes.c_void_p, ctypes.c_double)
+        self._set_states = bound(self._set_states_name, *array)
+        self._get_derivatives = bound(self._derivatives_name, *array)
+        self._get_states, self._get_nominals = bound(states_name, *array), bound(nominals_name, *array)
+        self._completed = bound(self._completed_name, ctypes.c_void_p, flag, ctypes.POINTER(flag),
+                                ctypes.POINTER(flag))
+        self._flags = (flag(0), flag(0))
+        self._flag_refs = tuple(ctypes.byref(f) for f in self._flags)
+        return bound(get_name, *values), bound(set_name, *values)
+
     # -- the compiled loop ---------------------------------------------------------------
 
     def loop_handles(self):
@@ -319,29 +346,12 @@ class Fmi2ModelExchange(_ModelExchange, Fmi2Instance):
     slave_class = FMU2Model
     _set_time_name, _set_states_name = "fmi2SetTime", "fmi2SetContinuousStates"
     _derivatives_name, _completed_name = "fmi2GetDerivatives", "fmi2CompletedIntegratorStep"
+    _functions = ("fmi2GetReal", "fmi2SetReal", "fmi2GetContinuousStates", "fmi2GetNominalsOfContinuousStates")
+    _flag_type = ctypes.c_int  # fmi2Boolean
+    _value_arguments = ()  # the variable getters' and setters' arguments after the values: none
 
     def _bind_hot_calls(self, dll: ctypes.PyDLL) -> None:
-        self._get_real, self._set_real = dll.fmi2GetReal, dll.fmi2SetReal
-        self._get_real.argtypes = self._set_real.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint),
-                                                             ctypes.c_size_t, ctypes.POINTER(ctypes.c_double)]
-        self._get_real.restype = self._set_real.restype = ctypes.c_int
-        self._do_step = None
-        array = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t]
-        self._set_time = dll.fmi2SetTime
-        self._set_time.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        self._set_states, self._get_states = dll.fmi2SetContinuousStates, dll.fmi2GetContinuousStates
-        self._get_derivatives, self._get_nominals = dll.fmi2GetDerivatives, dll.fmi2GetNominalsOfContinuousStates
-        for f in (self._set_states, self._get_states, self._get_derivatives, self._get_nominals):
-            f.argtypes = array
-            f.restype = ctypes.c_int
-        self._completed = dll.fmi2CompletedIntegratorStep
-        self._completed.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_int),
-                                    ctypes.POINTER(ctypes.c_int)]
-        for f in (self._set_time, self._set_states, self._get_states, self._get_derivatives, self._completed):
-            f.restype = ctypes.c_int
-        self._flags = (ctypes.c_int(0), ctypes.c_int(0))
-        self._flag_refs = tuple(ctypes.byref(f) for f in self._flags)
-
+        self._get_real, self._set_real = self._bind_model_exchange(dll)
 
 
 class Fmi3ModelExchange(_ModelExchange, Fmi3Instance):
@@ -351,31 +361,12 @@ class Fmi3ModelExchange(_ModelExchange, Fmi3Instance):
     _instantiate_function = "fmi3InstantiateModelExchange"
     _set_time_name, _set_states_name = "fmi3SetTime", "fmi3SetContinuousStates"
     _derivatives_name, _completed_name = "fmi3GetContinuousStateDerivatives", "fmi3CompletedIntegratorStep"
+    _functions = ("fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetContinuousStates", "fmi3GetNominalsOfContinuousStates")
+    _flag_type = ctypes.c_bool
+    _value_arguments = (ctypes.c_size_t,)  # nValues
 
     def _bind_hot_calls(self, dll: ctypes.PyDLL) -> None:
-        self._get_float64, self._set_float64 = dll.fmi3GetFloat64, dll.fmi3SetFloat64
-        buffers = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double),
-                   ctypes.c_size_t]
-        self._get_float64.argtypes = self._set_float64.argtypes = buffers
-        self._do_step = None
-        array = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t]
-        self._set_time = dll.fmi3SetTime
-        self._set_time.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        self._set_states, self._get_states = dll.fmi3SetContinuousStates, dll.fmi3GetContinuousStates
-        self._get_derivatives, self._get_nominals = (dll.fmi3GetContinuousStateDerivatives,
-                                                     dll.fmi3GetNominalsOfContinuousStates)
-        for f in (self._set_states, self._get_states, self._get_derivatives, self._get_nominals):
-            f.argtypes = array
-            f.restype = ctypes.c_int
-        self._completed = dll.fmi3CompletedIntegratorStep
-        self._completed.argtypes = [ctypes.c_void_p, ctypes.c_bool, ctypes.POINTER(ctypes.c_bool),
-                                    ctypes.POINTER(ctypes.c_bool)]
-        for f in (self._get_float64, self._set_float64, self._set_time, self._set_states, self._get_states,
-                  self._get_derivatives, self._completed):
-            f.restype = ctypes.c_int
-        self._flags = (ctypes.c_bool(False), ctypes.c_bool(False))
-        self._flag_refs = tuple(ctypes.byref(f) for f in self._flags)
-
+        self._get_float64, self._set_float64 = self._bind_model_exchange(dll)
 
 
 #: Model-exchange instance class per major FMI version.

@@ -13,23 +13,16 @@ const int FMU_FMI_VERSION = 2;
 
 /* The FMI 2.0 state machine: the states each function may be called in (co-simulation and model
  * exchange; a function of the other interface is refused as such). */
-#define INSTANTIATED FMU_IN(FMU_STATE_INSTANTIATED)
-#define INITIALIZATION FMU_IN(FMU_STATE_INITIALIZATION)
-#define STEP FMU_IN(FMU_STATE_STEP)
-#define STEP_FAILED FMU_IN(FMU_STATE_STEP_FAILED)
-#define EVENT FMU_IN(FMU_STATE_EVENT)
-#define CONTINUOUS FMU_IN(FMU_STATE_CONTINUOUS)
-#define TERMINATED FMU_IN(FMU_STATE_TERMINATED)
-#define ERROR_STATE FMU_IN(FMU_STATE_ERROR)
-#define ALLOWED_GET (INITIALIZATION | EVENT | CONTINUOUS | STEP | STEP_FAILED | TERMINATED | ERROR_STATE)
-#define ALLOWED_SET_REAL (INSTANTIATED | INITIALIZATION | EVENT | CONTINUOUS | STEP)
-#define ALLOWED_SET_DISCRETE (INSTANTIATED | INITIALIZATION | EVENT | STEP)
-#define ALLOWED_TERMINATE (EVENT | CONTINUOUS | STEP | STEP_FAILED)
-#define ALLOWED_GET_STATE (FMU_ANY_STATE & ~ERROR_STATE)
-#define ALLOWED_STATUS (STEP | STEP_FAILED | TERMINATED)
-#define ALLOWED_MODEL_EVALUATION (INITIALIZATION | EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
-#define ALLOWED_DERIVATIVES (EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
-#define ALLOWED_NOMINALS (INSTANTIATED | EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
+#define ALLOWED_GET \
+    (FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_STEP | FMU_STEP_FAILED | FMU_TERMINATED | FMU_ERRORED)
+#define ALLOWED_SET_REAL (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_STEP)
+#define ALLOWED_SET_DISCRETE (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_EVENT | FMU_STEP)
+#define ALLOWED_TERMINATE (FMU_EVENT | FMU_CONTINUOUS | FMU_STEP | FMU_STEP_FAILED)
+#define ALLOWED_GET_STATE (FMU_ANY_STATE & ~FMU_ERRORED)
+#define ALLOWED_STATUS (FMU_STEP | FMU_STEP_FAILED | FMU_TERMINATED)
+#define ALLOWED_MODEL_EVALUATION (FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_TERMINATED | FMU_ERRORED)
+#define ALLOWED_DERIVATIVES (FMU_EVENT | FMU_CONTINUOUS | FMU_TERMINATED | FMU_ERRORED)
+#define ALLOWED_NOMINALS (FMU_INSTANTIATED | FMU_EVENT | FMU_CONTINUOUS | FMU_TERMINATED | FMU_ERRORED)
 
 /* refuse the call without an instance, in a state that does not allow it, or if the model lacks the
  * function */
@@ -94,7 +87,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    DISPATCH(setup_experiment, "fmi2SetupExperiment", INSTANTIATED);
+    DISPATCH(setup_experiment, "fmi2SetupExperiment", FMU_INSTANTIATED);
     FmuStatus status = FMU_MODEL.setup_experiment(c, toleranceDefined != fmi2False, tolerance, startTime,
                                                   stopTimeDefined != fmi2False, stopTime);
     if (status <= FMU_WARNING) I->time = startTime;
@@ -102,12 +95,12 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    DISPATCH(enter_initialization_mode, "fmi2EnterInitializationMode", INSTANTIATED);
+    DISPATCH(enter_initialization_mode, "fmi2EnterInitializationMode", FMU_INSTANTIATED);
     return AFTER(FMU_MODEL.enter_initialization_mode(c), FMU_STATE_INITIALIZATION);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    DISPATCH(exit_initialization_mode, "fmi2ExitInitializationMode", INITIALIZATION);
+    DISPATCH(exit_initialization_mode, "fmi2ExitInitializationMode", FMU_INITIALIZATION);
     return AFTER(FMU_MODEL.exit_initialization_mode(c),
                  I->interface == FMU_MODEL_EXCHANGE ? FMU_STATE_EVENT : FMU_STATE_STEP);
 }
@@ -205,7 +198,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH(do_step, "fmi2DoStep", STEP);
+    DISPATCH(do_step, "fmi2DoStep", FMU_STEP);
     if (!fmu_step_starts(I, "fmi2DoStep", currentCommunicationPoint, communicationStepSize)) return fmi2Error;
     FmuStatus status = FMU_MODEL.do_step(c, currentCommunicationPoint, communicationStepSize, NULL, NULL, NULL);
     if (status <= FMU_WARNING) I->time = currentCommunicationPoint + communicationStepSize;
@@ -216,7 +209,8 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
     if (!c) return fmi2Error;
-    if (!fmu_allowed(I, "fmi2SetRealInputDerivatives", INSTANTIATED | INITIALIZATION | STEP)) return fmi2Error;
+    if (!fmu_allowed(I, "fmi2SetRealInputDerivatives", FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_STEP))
+        return fmi2Error;
     if (nvr == 0) return fmi2OK;
     fmu_logf(I, FMU_ERROR, "fmi2SetRealInputDerivatives: the inputs are held constant over a step "
              "(canInterpolateInputs=\"false\")");
@@ -227,7 +221,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
     if (!c) return fmi2Error;
-    if (!fmu_allowed(I, "fmi2GetRealOutputDerivatives", STEP | STEP_FAILED | TERMINATED | ERROR_STATE))
+    if (!fmu_allowed(I, "fmi2GetRealOutputDerivatives", FMU_STEP | FMU_STEP_FAILED | FMU_TERMINATED | FMU_ERRORED))
         return fmi2Error;
     if (nvr == 0) return fmi2OK;
     fmu_logf(I, FMU_ERROR, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder=\"0\")");
@@ -270,12 +264,12 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 /* -------------------------------------------------------------------------- model exchange */
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    DISPATCH(enter_event_mode, "fmi2EnterEventMode", EVENT | CONTINUOUS);
+    DISPATCH(enter_event_mode, "fmi2EnterEventMode", FMU_EVENT | FMU_CONTINUOUS);
     return AFTER(FMU_MODEL.enter_event_mode(c), FMU_STATE_EVENT);
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-    DISPATCH_ARRAYS(update_discrete_states, "fmi2NewDiscreteStates", EVENT, 1, info, info);
+    DISPATCH_ARRAYS(update_discrete_states, "fmi2NewDiscreteStates", FMU_EVENT, 1, info, info);
     bool again = false, terminate = false, nominals = false, values = false, defined = false;
     double next = 0.0;
     FmuStatus status = FMU_MODEL.update_discrete_states(c, &again, &terminate, &nominals, &values, &defined, &next);
@@ -289,14 +283,14 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    DISPATCH(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode", EVENT);
+    DISPATCH(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode", FMU_EVENT);
     return AFTER(FMU_MODEL.enter_continuous_time_mode(c), FMU_STATE_CONTINUOUS);
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH_ARRAYS(completed_integrator_step, "fmi2CompletedIntegratorStep", CONTINUOUS, 1, enterEventMode,
+    DISPATCH_ARRAYS(completed_integrator_step, "fmi2CompletedIntegratorStep", FMU_CONTINUOUS, 1, enterEventMode,
                     terminateSimulation);
     bool event = false, terminate = false;
     FmuStatus status = FMU_MODEL.completed_integrator_step(c, &event, &terminate);
@@ -306,7 +300,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    DISPATCH(set_time, "fmi2SetTime", EVENT | CONTINUOUS);
+    DISPATCH(set_time, "fmi2SetTime", FMU_EVENT | FMU_CONTINUOUS);
     FmuStatus status = FMU_MODEL.set_time(c, time);
     if (status <= FMU_WARNING) I->time = time;
     return AFTER(status, FMU_SAME_STATE);
@@ -317,7 +311,7 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
         DISPATCH_ARRAYS(function, "fmi2" #Name, allowed, nx, x, x);                                  \
         return AFTER(FMU_MODEL.function(c, x, nx), FMU_SAME_STATE);                                  \
     }
-STATE_ARRAY(SetContinuousStates, set_continuous_states, const, CONTINUOUS)
+STATE_ARRAY(SetContinuousStates, set_continuous_states, const, FMU_CONTINUOUS)
 STATE_ARRAY(GetContinuousStates, get_continuous_states, , ALLOWED_MODEL_EVALUATION)
 STATE_ARRAY(GetDerivatives, get_derivatives, , ALLOWED_DERIVATIVES)
 STATE_ARRAY(GetEventIndicators, get_event_indicators, , ALLOWED_MODEL_EVALUATION)

@@ -15,20 +15,14 @@ const int FMU_FMI_VERSION = 3;
 /* The FMI 3.0 state machine (co-simulation without event mode, model exchange; no configuration
  * mode, no clocks): the states each function may be called in. Outputs have no value in the
  * Instantiated state: a model refuses their get there. */
-#define INSTANTIATED FMU_IN(FMU_STATE_INSTANTIATED)
-#define INITIALIZATION FMU_IN(FMU_STATE_INITIALIZATION)
-#define STEP FMU_IN(FMU_STATE_STEP)
-#define STEP_FAILED FMU_IN(FMU_STATE_STEP_FAILED)
-#define EVENT FMU_IN(FMU_STATE_EVENT)
-#define CONTINUOUS FMU_IN(FMU_STATE_CONTINUOUS)
-#define TERMINATED FMU_IN(FMU_STATE_TERMINATED)
-#define ERROR_STATE FMU_IN(FMU_STATE_ERROR)
-#define ALLOWED_GET (INSTANTIATED | INITIALIZATION | EVENT | CONTINUOUS | STEP | STEP_FAILED | TERMINATED | ERROR_STATE)
-#define ALLOWED_SET_FLOAT (INSTANTIATED | INITIALIZATION | EVENT | CONTINUOUS | STEP)
-#define ALLOWED_SET_DISCRETE (INSTANTIATED | INITIALIZATION | EVENT | STEP)
-#define ALLOWED_TERMINATE (EVENT | CONTINUOUS | STEP | STEP_FAILED)
-#define ALLOWED_GET_STATE (FMU_ANY_STATE & ~ERROR_STATE)
-#define ALLOWED_MODEL_EVALUATION (INITIALIZATION | EVENT | CONTINUOUS | TERMINATED | ERROR_STATE)
+#define ALLOWED_GET                                                                                         \
+    (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_STEP | FMU_STEP_FAILED |   \
+     FMU_TERMINATED | FMU_ERRORED)
+#define ALLOWED_SET_FLOAT (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_STEP)
+#define ALLOWED_SET_DISCRETE (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_EVENT | FMU_STEP)
+#define ALLOWED_TERMINATE (FMU_EVENT | FMU_CONTINUOUS | FMU_STEP | FMU_STEP_FAILED)
+#define ALLOWED_GET_STATE (FMU_ANY_STATE & ~FMU_ERRORED)
+#define ALLOWED_MODEL_EVALUATION (FMU_INITIALIZATION | FMU_EVENT | FMU_CONTINUOUS | FMU_TERMINATED | FMU_ERRORED)
 
 /* refuse the call without an instance, in a state that does not allow it, or if the model lacks the
  * function */
@@ -123,7 +117,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    DISPATCH(enter_initialization_mode, "fmi3EnterInitializationMode", INSTANTIATED);
+    DISPATCH(enter_initialization_mode, "fmi3EnterInitializationMode", FMU_INSTANTIATED);
     if (FMU_MODEL.setup_experiment) {
         FmuStatus status = FMU_MODEL.setup_experiment(instance, toleranceDefined, tolerance, startTime,
                                                       stopTimeDefined, stopTime);
@@ -134,7 +128,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    DISPATCH(exit_initialization_mode, "fmi3ExitInitializationMode", INITIALIZATION);
+    DISPATCH(exit_initialization_mode, "fmi3ExitInitializationMode", FMU_INITIALIZATION);
     return AFTER(FMU_MODEL.exit_initialization_mode(instance),
                  I->interface == FMU_MODEL_EXCHANGE ? FMU_STATE_EVENT : FMU_STATE_STEP);
 }
@@ -218,7 +212,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
                       fmi3Float64 *lastSuccessfulTime) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH(do_step, "fmi3DoStep", STEP);
+    DISPATCH(do_step, "fmi3DoStep", FMU_STEP);
     if (!fmu_step_starts(I, "fmi3DoStep", currentCommunicationPoint, communicationStepSize)) return fmi3Error;
     bool event = false, terminate = false, early = false;
     FmuStatus status = FMU_MODEL.do_step(instance, currentCommunicationPoint, communicationStepSize, &event,
@@ -236,7 +230,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 /* -------------------------------------------------------------------------- model exchange */
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    DISPATCH(enter_event_mode, "fmi3EnterEventMode", CONTINUOUS);
+    DISPATCH(enter_event_mode, "fmi3EnterEventMode", FMU_CONTINUOUS);
     return AFTER(FMU_MODEL.enter_event_mode(instance), FMU_STATE_EVENT);
 }
 
@@ -244,7 +238,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    DISPATCH(update_discrete_states, "fmi3UpdateDiscreteStates", EVENT);
+    DISPATCH(update_discrete_states, "fmi3UpdateDiscreteStates", FMU_EVENT);
     bool again = false, terminate = false, nominals = false, values = false, defined = false;
     double next = 0.0;
     FmuStatus status = FMU_MODEL.update_discrete_states(instance, &again, &terminate, &nominals, &values, &defined,
@@ -259,14 +253,14 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 }
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    DISPATCH(enter_continuous_time_mode, "fmi3EnterContinuousTimeMode", EVENT);
+    DISPATCH(enter_continuous_time_mode, "fmi3EnterContinuousTimeMode", FMU_EVENT);
     return AFTER(FMU_MODEL.enter_continuous_time_mode(instance), FMU_STATE_CONTINUOUS);
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    DISPATCH(completed_integrator_step, "fmi3CompletedIntegratorStep", CONTINUOUS);
+    DISPATCH(completed_integrator_step, "fmi3CompletedIntegratorStep", FMU_CONTINUOUS);
     bool event = false, terminate = false;
     FmuStatus status = FMU_MODEL.completed_integrator_step(instance, &event, &terminate);
     if (enterEventMode) *enterEventMode = event;
@@ -275,7 +269,7 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    DISPATCH(set_time, "fmi3SetTime", EVENT | CONTINUOUS);
+    DISPATCH(set_time, "fmi3SetTime", FMU_EVENT | FMU_CONTINUOUS);
     FmuStatus status = FMU_MODEL.set_time(instance, time);
     if (status <= FMU_WARNING) I->time = time;
     return AFTER(status, FMU_SAME_STATE);
@@ -286,7 +280,7 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
         DISPATCH_ARRAYS(function, "fmi3" #Name, allowed, n, x, x);                                   \
         return AFTER(FMU_MODEL.function(instance, x, n), FMU_SAME_STATE);                           \
     }
-STATE_ARRAY(SetContinuousStates, set_continuous_states, const, CONTINUOUS)
+STATE_ARRAY(SetContinuousStates, set_continuous_states, const, FMU_CONTINUOUS)
 STATE_ARRAY(GetContinuousStates, get_continuous_states, , ALLOWED_MODEL_EVALUATION)
 STATE_ARRAY(GetContinuousStateDerivatives, get_derivatives, , ALLOWED_MODEL_EVALUATION)
 STATE_ARRAY(GetEventIndicators, get_event_indicators, , ALLOWED_MODEL_EVALUATION)

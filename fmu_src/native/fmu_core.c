@@ -325,3 +325,38 @@ FmuStatus fmu_deserialize(FmuHost *host, const unsigned char bytes[], size_t siz
     *state = saved;
     return status;
 }
+
+/* ------------------------------------------------------------------------- no events */
+
+FmuStatus fmu_nothing_to_do(void *instance) {
+    (void)instance;
+    return FMU_OK;
+}
+
+FmuStatus fmu_no_discrete_states(void *instance, bool *update_again, bool *terminate, bool *nominals_changed,
+                                 bool *values_changed, bool *next_time_defined, double *next_time) {
+    (void)instance;
+    *update_again = *terminate = *nominals_changed = *values_changed = *next_time_defined = false;
+    *next_time = 0.0;
+    return FMU_OK;
+}
+
+FmuStatus fmu_no_step_event(void *instance, bool *enter_event_mode, bool *terminate) {
+    (void)instance;
+    *enter_event_mode = *terminate = false;
+    return FMU_OK;
+}
+
+FmuStatus fmu_no_event_indicators(void *instance, size_t *nz) {
+    (void)instance;
+    *nz = 0;
+    return FMU_OK;
+}
+
+FmuStatus fmu_get_no_event_indicators(void *instance, double z[], size_t nz) {
+    (void)z;
+    if (nz == 0) return FMU_OK;
+    fmu_logf(instance, FMU_ERROR, "%s: %zu event indicators asked for, the FMU has none",
+             FMU_FMI_VERSION == 2 ? "fmi2GetEventIndicators" : "fmi3GetEventIndicators", nz);
+    return FMU_ERROR;
+}

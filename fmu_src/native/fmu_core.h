@@ -44,6 +44,15 @@ typedef enum {
 } FmuState;
 
 #define FMU_IN(state) (1u << (state))
+/* the states as sets, for the per-standard tables */
+#define FMU_INSTANTIATED FMU_IN(FMU_STATE_INSTANTIATED)
+#define FMU_INITIALIZATION FMU_IN(FMU_STATE_INITIALIZATION)
+#define FMU_STEP FMU_IN(FMU_STATE_STEP)
+#define FMU_STEP_FAILED FMU_IN(FMU_STATE_STEP_FAILED)
+#define FMU_EVENT FMU_IN(FMU_STATE_EVENT)
+#define FMU_CONTINUOUS FMU_IN(FMU_STATE_CONTINUOUS)
+#define FMU_TERMINATED FMU_IN(FMU_STATE_TERMINATED)
+#define FMU_ERRORED FMU_IN(FMU_STATE_ERROR)
 /* every state but fatal */
 #define FMU_ANY_STATE ((1u << FMU_STATES) - 1u - FMU_IN(FMU_STATE_FATAL))
 /* the state is not changed by a call */
@@ -156,6 +165,16 @@ FmuStatus fmu_free_state(FmuHost *host, void **state);
 FmuStatus fmu_serialized_size(FmuHost *host, void *state, size_t *size);
 FmuStatus fmu_serialize(FmuHost *host, void *state, unsigned char bytes[], size_t size);
 FmuStatus fmu_deserialize(FmuHost *host, const unsigned char bytes[], size_t size, void **state);
+
+/* The model-exchange functions of a model without events (no discrete states, no time or step events,
+ * no event indicators) and of a change of state with nothing for the model to do: a model puts them
+ * into its FMU_MODEL table. */
+FmuStatus fmu_nothing_to_do(void *instance);
+FmuStatus fmu_no_discrete_states(void *instance, bool *update_again, bool *terminate, bool *nominals_changed,
+                                 bool *values_changed, bool *next_time_defined, double *next_time);
+FmuStatus fmu_no_step_event(void *instance, bool *enter_event_mode, bool *terminate);
+FmuStatus fmu_no_event_indicators(void *instance, size_t *nz);
+FmuStatus fmu_get_no_event_indicators(void *instance, double z[], size_t nz);
 
 /* ------------------------------------------------------------------------------ helpers */
 

@@ -204,12 +204,6 @@ static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double
     return FMU_OK;
 }
 
-/* a change of state with nothing for the model to do (the core moves the instance on) */
-static FmuStatus nothing_to_do(void *instance) {
-    (void)instance;
-    return FMU_OK;
-}
-
 static void report_problem(void *context, const char *text) { LOG_ERROR((const Plant *)context, "%s", text); }
 
 /* the model of the parameters as set; 0 after logging why not */
@@ -545,22 +539,6 @@ static FmuStatus do_step(void *instance, double t, double h, bool *event, bool *
 /* Model exchange                                                                              */
 /* ------------------------------------------------------------------------------------------ */
 
-/* no discrete states, no time events: nothing to update */
-static FmuStatus update_discrete_states(void *instance, bool *update_again, bool *terminate_, bool *nominals_changed,
-                                        bool *values_changed, bool *next_time_defined, double *next_time) {
-    (void)instance;
-    *update_again = *terminate_ = *nominals_changed = *values_changed = *next_time_defined = false;
-    *next_time = 0.0;
-    return FMU_OK;
-}
-
-/* no step events */
-static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate_) {
-    (void)instance;
-    *enter_event = *terminate_ = false;
-    return FMU_OK;
-}
-
 static FmuStatus set_time(void *instance, double time) {
     Plant *plant = instance;
     char a[40];
@@ -609,20 +587,9 @@ static FmuStatus get_nominals(void *instance, double nominals[], size_t nx) {
     return FMU_OK;
 }
 
-static FmuStatus get_event_indicators(void *instance, double z[], size_t nz) {
-    (void)z;
-    return check_count(instance, fmi("GetEventIndicators"), nz, 0, "event indicators") ? FMU_OK : FMU_ERROR;
-}
-
 static FmuStatus number_of_continuous_states(void *instance, size_t *nx) {
     (void)instance;
     *nx = N_X;
-    return FMU_OK;
-}
-
-static FmuStatus number_of_event_indicators(void *instance, size_t *nz) {
-    (void)instance;
-    *nz = 0;
     return FMU_OK;
 }
 
@@ -631,9 +598,9 @@ const FmuModel FMU_MODEL = {
     .free_instance = free_instance,
     .set_debug_logging = set_debug_logging,
     .setup_experiment = setup_experiment,
-    .enter_initialization_mode = nothing_to_do,
+    .enter_initialization_mode = fmu_nothing_to_do,
     .exit_initialization_mode = exit_initialization_mode,
-    .terminate = nothing_to_do,
+    .terminate = fmu_nothing_to_do,
     .reset = reset,
     .get_float64 = get_float64, .set_float64 = set_float64,
     .get_int32 = get_int32, .set_int32 = set_int32,
@@ -648,16 +615,16 @@ const FmuModel FMU_MODEL = {
     .serialize = serialize,
     .deserialize = deserialize,
     .do_step = do_step,
-    .enter_event_mode = nothing_to_do,
-    .update_discrete_states = update_discrete_states,
-    .enter_continuous_time_mode = nothing_to_do,
-    .completed_integrator_step = completed_integrator_step,
+    .enter_event_mode = fmu_nothing_to_do,
+    .update_discrete_states = fmu_no_discrete_states,
+    .enter_continuous_time_mode = fmu_nothing_to_do,
+    .completed_integrator_step = fmu_no_step_event,
     .set_time = set_time,
     .set_continuous_states = set_continuous_states,
     .get_continuous_states = get_continuous_states,
     .get_derivatives = get_derivatives,
     .get_nominals = get_nominals,
-    .get_event_indicators = get_event_indicators,
+    .get_event_indicators = fmu_get_no_event_indicators,
     .number_of_continuous_states = number_of_continuous_states,
-    .number_of_event_indicators = number_of_event_indicators,
+    .number_of_event_indicators = fmu_no_event_indicators,
 };

@@ -755,40 +755,6 @@ static FmuStatus get_nominals(void *instance, double nominals[], size_t nx) {
     return status;
 }
 
-static FmuStatus get_event_indicators(void *instance, double z[], size_t nz) {
-    (void)z;
-    if (nz == 0) return FMU_OK;
-    emitf(instance, FMU_ERROR, "fmi%dGetEventIndicators: %zu event indicators asked for, the FMU has none",
-          FMU_FMI_VERSION, nz);
-    return FMU_ERROR;
-}
-
-static FmuStatus number_of_event_indicators(void *instance, size_t *nz) {
-    (void)instance;
-    *nz = 0;
-    return FMU_OK;
-}
-
-/* no discrete states, no time events, no step events: nothing to do */
-static FmuStatus update_discrete_states(void *instance, bool *update_again, bool *terminate, bool *nominals_changed,
-                                        bool *values_changed, bool *next_time_defined, double *next_time) {
-    (void)instance;
-    *update_again = *terminate = *nominals_changed = *values_changed = *next_time_defined = false;
-    *next_time = 0.0;
-    return FMU_OK;
-}
-
-static FmuStatus completed_integrator_step(void *instance, bool *enter_event, bool *terminate) {
-    (void)instance;
-    *enter_event = *terminate = false;
-    return FMU_OK;
-}
-
-static FmuStatus no_change(void *instance) {
-    (void)instance;
-    return FMU_OK;
-}
-
 /* ------------------------------------------------------------------------------ FMU state */
 
 static FmuStatus get_state(void *instance, void **state) {
@@ -894,16 +860,16 @@ const FmuModel FMU_MODEL = {
     .serialize = serialize,
     .deserialize = deserialize,
     .do_step = do_step,
-    .enter_event_mode = no_change,
-    .update_discrete_states = update_discrete_states,
-    .enter_continuous_time_mode = no_change,
-    .completed_integrator_step = completed_integrator_step,
+    .enter_event_mode = fmu_nothing_to_do,
+    .update_discrete_states = fmu_no_discrete_states,
+    .enter_continuous_time_mode = fmu_nothing_to_do,
+    .completed_integrator_step = fmu_no_step_event,
     .set_time = set_time,
     .set_continuous_states = set_continuous_states,
     .get_continuous_states = get_continuous_states,
     .get_derivatives = get_derivatives,
     .get_nominals = get_nominals,
-    .get_event_indicators = get_event_indicators,
+    .get_event_indicators = fmu_get_no_event_indicators,
     .number_of_continuous_states = number_of_continuous_states,
-    .number_of_event_indicators = number_of_event_indicators,
+    .number_of_event_indicators = fmu_no_event_indicators,
 };

@@ -31,11 +31,6 @@ static void free_instance(void *instance) {
     free(instance);
 }
 
-static FmuStatus nothing(void *instance) {
-    (void)instance;
-    return FMU_OK;
-}
-
 static FmuStatus setup_experiment(void *instance, bool tolerance_defined, double tolerance, double start,
                                   bool stop_defined, double stop) {
     (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
@@ -110,15 +105,15 @@ const FmuModel FMU_MODEL = {
     .instantiate = instantiate,
     .free_instance = free_instance,
     .setup_experiment = setup_experiment,
-    .enter_initialization_mode = nothing,
-    .exit_initialization_mode = nothing,
-    .terminate = nothing,
-    .reset = nothing,
+    .enter_initialization_mode = fmu_nothing_to_do,
+    .exit_initialization_mode = fmu_nothing_to_do,
+    .terminate = fmu_nothing_to_do,
+    .reset = fmu_nothing_to_do,
     .get_float64 = get_float64,
     .set_float64 = set_float64,
-    .enter_event_mode = nothing,
+    .enter_event_mode = fmu_nothing_to_do,
     .update_discrete_states = update_discrete_states,
-    .enter_continuous_time_mode = nothing,
+    .enter_continuous_time_mode = fmu_nothing_to_do,
     .completed_integrator_step = completed_integrator_step,
     .set_time = set_time,
     .set_continuous_states = set_states,
