@@ -353,3 +353,50 @@ def positions_of(result):
 from cosim.engine.fmi import RealBuffer  # noqa: E402
 from fmu_src.interface import ETA as _ETA, NU as _NU, NU_R as _NU_R, TAU as _TAU, V_C as _V_C  # noqa: E402
 from fmu_src.interface import V_C_DOT as _V_C_DOT  # noqa: E402
+
+
+# ---------------------------------------------------------------------- in an ocean current
+
+
+@pytest.fixture(scope="module")
+def in_current(fmu_dir, native, tmp_path_factory):
+    """The spiral with an OceanCurrent component driving the plant's current inputs (the
+    controller reads the plant's nu_r): {plant kind: system}."""
+    from dataclasses import replace
+
+    from cosim.build.python_fmus import build_fmu
+    from cosim.engine.system import Component, Connection
+    from fmu_src.interface import CURRENT
+
+    current = build_fmu("OceanCurrent", tmp_path_factory.mktemp("current"))
+    systems = {}
+    for kind, plant in (("python", None), ("native", native[2])):
+        base = spiral_system(fmu_dir)
+        if plant is not None:
+            base = base.replace_component("plant", plant)
+        systems[kind] = replace(base, components=base.components + (Component("current", current, {}),),
+                                connections=base.connections + tuple(Connection("current", n, "plant", n)
+                                                                     for n in CURRENT))
+    return systems
+
+
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_in_a_current_the_plant_orders_before_the_controller_and_tracks_as_model_exchange(in_current, kind):
+    """nu_r depends on the current input (declared for model exchange): the plant goes after the
+    current and before the controller, which drives its late input tau. In a steady current the
+    model-exchange plant (RK4 in the co-simulation plant's substeps) retraces the co-simulation
+    plant to the last bit; in a turning current it sees the current held over each step where the
+    co-simulation plant holds it first-order (measured 1.2e-4 m apart in position, the tracking
+    error after 100 s 8.87 mm against 8.90 mm)."""
+    steady = in_current[kind].with_parameters({"current.speed": 0.5})
+    master = Master(steady, RunSettings(step=H, stop_time=STOP))
+    assert master.order == ["reference", "current", "plant", "controller"]
+    cs = master.run()
+    me = run(steady, interfaces={"plant": "me"}, integration=Integration(substep=H))
+    assert np.array_equal(positions(me), positions(cs))
+    assert 4e-3 < error_norm(cs.result)[2000:].max() < 5e-3  # 4.3 mm: the observer and integral action at work
+    turning = in_current[kind].with_parameters({"current.speed": 0.5, "current.rotation_period": 600.0})
+    cs, me = run(turning), run(turning, interfaces={"plant": "me"}, integration=Integration(substep=H))
+    assert 5e-5 < np.abs(positions(me) - positions(cs)).max() < 5e-4
+    after = {name: error_norm(r.result)[2000:].max() for name, r in (("cs", cs), ("me", me))}
+    assert abs(after["me"] - after["cs"]) < 1e-4
