@@ -73,7 +73,7 @@ def test_the_model_exchange_plant_tracks_the_spiral_like_the_co_simulation_plant
         difference = np.abs(positions(me) - positions(co_simulation)).max()
         assert 0.0 < difference < bound, integration
         assert np.abs(error_norm(me.result) - cs_error).max() < 1e-4
-        assert error_norm(me.result)[-1] < 1e-5  # it tracks: 4.0e-6 m at 300 s, as the co-simulation plant
+        assert error_norm(me.result)[-1] < 1e-5  # it tracks: 2.6e-6 m at 300 s, as the co-simulation plant
         assert me.loop == ("python" if integration.solver == RK45 else "compiled")
 
 

@@ -246,9 +246,9 @@ def test_the_derivatives_and_nu_r_are_those_of_the_python_model_to_the_last_bit(
 
 def test_cvode_integrates_the_model_exchange_plant_to_its_tolerance(plants, recorded_tau, references):
     """FMPy's CVode over the first 20 s of the spiral's tau, the input held over each step (an
-    input event at every t_k). Measured (position, m): against the fine solution 2.6e-2 (rtol
-    1e-5, FMPy's default), 3.4e-4 (1e-8), 1.7e-6 (1e-10), 8.5e-8 (1e-12); against the
-    co-simulation plant 9.7e-6 at 1e-12: the RK4 error of its 0.05 s substeps (9.6e-6)."""
+    input event at every t_k). Measured (position, m): against the fine solution 2.3e-2 (rtol
+    1e-5, FMPy's default), 3.7e-4 (1e-8), 1.5e-6 (1e-10), 9.2e-8 (1e-12); against the
+    co-simulation plant at 1e-12 the RK4 error of its 0.05 s substeps (1.2e-5)."""
     fmu = plants[2]
     errors = {rtol: position_error(integrate(fmu, recorded_tau, "CVode", relative_tolerance=rtol, output_interval=H),
                                    references["fine"]) for rtol in (1e-8, 1e-12)}
