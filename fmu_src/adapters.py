@@ -544,14 +544,17 @@ class PlantAdapter(AdapterCore):
         try:
             self.state = self.model.advance(self.state, tau, h, self.max_substep, t, v_c, a_c)
         except NonFiniteError as exc:  # name the inputs that drove the state out of range
-            raise NonFiniteError(f"{exc} ({self._nonzero_inputs()})") from None
+            raise self._named_inputs(exc) from None
         self.current = v_c if not any(a_c) else [c + a * h for c, a in zip(v_c, a_c)]
         self._publish()
 
-    def _nonzero_inputs(self) -> str:
-        """"the inputs not 0: tau.X = 1e+308, ..." (or "every input is 0")."""
-        named = [f"{n} = {x!r}" for n, x in zip(self._names[self._in], self._values[self._in]) if x != 0.0]
-        return f"the inputs not 0: {', '.join(named)}" if named else "every input is 0"
+    def _named_inputs(self, error: NonFiniteError) -> NonFiniteError:
+        """``error`` with the inputs named by their variables: "... (the inputs not 0: tau.X = 1e+308)"
+        (or "every input is 0") in place of the model's unnamed tail ("under the input tau_a = (...)")."""
+        named = [f"{n} = {x:.6g}" for n, x in zip(self._names[self._in], self._values[self._in]) if x != 0.0]
+        text = str(error)
+        text = text[:text.index(" under the input ")] if " under the input " in text else text
+        return NonFiniteError(f"{text} ({'the inputs not 0: ' + ', '.join(named) if named else 'every input is 0'})")
 
     # -- model exchange --------------------------------------------------------------------
 
@@ -592,7 +595,7 @@ class PlantAdapter(AdapterCore):
                 return model.derivative_in_current(x, tau, v_c, a_c)
             return model.derivative_list(x, tau)
         except NonFiniteError as exc:
-            raise NonFiniteError(f"{exc} ({self._nonzero_inputs()})") from None
+            raise self._named_inputs(exc) from None
 
     def _internal_state(self):
         return {"state": list(self.state), "current": list(self.current)}

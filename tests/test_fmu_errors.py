@@ -157,7 +157,7 @@ def test_cli_divergence_without_the_watch_is_named_by_the_plant(request, tmp_pat
     assert code != 0
     assert f"component 'plant' (AUVPlant.fmu): fmi{version}DoStep returned fmi{version}Discard at t = 0.05 s" in first
     assert "state derivative is not finite: the state has left any physical range (largest: " in first
-    assert "under the input tau_a = (" in first and len(first) < 500
+    assert "(the inputs not 0: tau.X = " in first and len(first) < 500  # the inputs by their variables
 
 
 @pytest.mark.parametrize("version", [2, 3])

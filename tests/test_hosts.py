@@ -731,7 +731,7 @@ def test_the_python_fmus_run_the_spiral_in_fmpy_under_every_other_python(other_f
     for folder in (fmu_dir, fmi3_dir):
         mine = _fmpy_spiral(Path(sys.executable), folder)
         assert mine.pop("python") == sys.version.split()[0]
-        assert 3e-6 < mine["final_error"] < 5e-6  # the compensated sampled-data bias at h = 0.05 s
+        assert 2e-6 < mine["final_error"] < 4e-6  # 2.6e-6 m: the default controller at h = 0.05 s
         assert len(mine["samples"]) == 301 and mine["samples"][-1][3] > 60.0  # the spiral's thrust at 300 s
         for version, python in other_fmpy_venvs.items():
             theirs = _fmpy_spiral(python, folder)

@@ -14,10 +14,10 @@ connected input of A drives an early input of B. An output that depends on no co
 (the plant's state) imposes no order, and neither does a late input (the plant's tau, which no
 output of the plant depends on: so a plant whose nu_r depends on the current input goes before
 a controller that reads nu_r and drives tau). Among the components free to go next, one that the
-older rule (every dependency counted, connected or not, early or late) would also let go comes
-first, so that the order is unchanged wherever that rule finds one; then the one with the fewest
-unprocessed upstream components, then declaration order (reference -> controller -> plant for
-the AUV loop).
+rule counting late inputs too would also let go comes first (A before B whenever an output of A
+that depends on a connected input drives B), so that the order is the one that rule gives
+wherever it finds one; then the one with the fewest unprocessed upstream components, then
+declaration order (reference -> controller -> plant for the AUV loop).
 """
 
 from __future__ import annotations
@@ -344,17 +344,17 @@ def _order(system: System, interfaces: Mapping[str, FMUInterface],
     effective = effective_dependencies(system, interfaces)
     early = {name: frozenset().union(*deps.values()) for name, deps in effective.items()}
     must_precede: dict[str, set[str]] = {n: set() for n in names}
-    preferred: dict[str, set[str]] = {n: set() for n in names}  # the older rule
+    preferred: dict[str, set[str]] = {n: set() for n in names}  # the rule counting late inputs too
     upstream: dict[str, set[str]] = {n: set() for n in names}
     for connection, start, end in _valid_connections(system, interfaces):
         source, sink = connection.start_component, connection.end_component
         if source == sink:
             continue
         upstream[sink].add(source)
-        if interfaces[source].dependencies.get(start.name):
+        if effective[source].get(start.name):
             preferred[sink].add(source)
-        if effective[source].get(start.name) and end.name in early.get(sink, ()):
-            must_precede[sink].add(source)
+            if end.name in early.get(sink, ()):
+                must_precede[sink].add(source)
     order: list[str] = []
     remaining = list(names)
     while remaining:

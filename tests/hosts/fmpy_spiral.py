@@ -7,7 +7,7 @@
    tau) over 10 s, and
 2. the three FMUs side by side in one process, co-simulated by a plain Gauss-Seidel loop with
    a step of 0.05 s for STEPS steps (the reference, then the controller, then the plant, whose
-   outputs at t_k depend on no input),
+   outputs at t_k depend on no input that is connected here),
 
 printed as one JSON object on the last line: the standalone results at 10 s, the closed loop's
 plant position and tau at every 20th step, its final error and its error's maximum over the
@@ -26,6 +26,7 @@ from fmpy.fmi3 import FMU3Slave
 H = 0.05
 ETA = ["eta.x", "eta.y", "eta.z", "eta.phi", "eta.theta", "eta.psi"]
 NU = ["nu.u", "nu.v", "nu.w", "nu.p", "nu.q", "nu.r"]
+NU_R = ["nu_r.u", "nu_r.v", "nu_r.w"]  # the velocity through the water, which the controller reads too
 TAU = ["tau.X", "tau.M", "tau.N"]
 P_D = [f"p_d{d}.{c}" for d in ("", "_dot", "_ddot") for c in "xyz"]
 
@@ -73,8 +74,8 @@ def closed_loop(folder, steps):
     samples, errors = [], []
 
     def exchange():
-        p_d, state = reference.get(P_D), plant.get(ETA + NU)
-        controller.set(ETA + NU + P_D, state + p_d)
+        p_d, state = reference.get(P_D), plant.get(ETA + NU + NU_R)
+        controller.set(ETA + NU + NU_R + P_D, state + p_d)
         tau = controller.get(TAU)
         plant.set(TAU, tau)
         return p_d, state, tau
