@@ -89,6 +89,9 @@ def test_typed_access_to_a_wrong_reference_gives_an_error_status_naming_it(reque
     function = f"fmi{version}" + function.replace("Real", real).replace("Integer", integer)
     vr = variable if isinstance(variable, int) else inst.variables[variable].valueReference
     last = max(v.valueReference for v in inst.md.modelVariables)
+    if version == 2 and "Get" in function:  # FMI 2.0 allows no get before initialization mode
+        inst.setup_experiment(0.0)
+        inst.enter_initialization_mode()
     status = _call(inst, version, function, [vr], values)
     assert status >= 3  # fmi2Error / fmi3Error or worse, never OK with garbage
     expected = message.format(vr=vr, last=last, real=real, integer=integer)
@@ -154,7 +157,7 @@ def test_cli_divergence_without_the_watch_is_named_by_the_plant(request, tmp_pat
     assert code != 0
     assert f"component 'plant' (AUVPlant.fmu): fmi{version}DoStep returned fmi{version}Discard at t = 0.05 s" in first
     assert "state derivative is not finite: the state has left any physical range (largest: " in first
-    assert "under the input tau_a = (" in first and len(first) < 500
+    assert "(the inputs not 0: tau.X = " in first and len(first) < 500  # the inputs by their variables
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -303,8 +303,8 @@ def test_c_host_gets_an_error_for_a_step_before_initialization_or_after_terminat
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "DoStep before initialization: error" in proc.stdout
     assert "DoStep after Terminate: error" in proc.stdout
-    assert "fmi2DoStep(t=0) called before ExitInitializationMode" in proc.stderr
-    assert "fmi2DoStep(t=0.25) called after Terminate" in proc.stderr
+    assert "fmi2DoStep is not allowed in instantiated (allowed in: step complete)" in proc.stderr
+    assert "fmi2DoStep is not allowed in terminated (allowed in: step complete)" in proc.stderr
     assert len(printed_values(proc.stdout)) == 1
 
 
@@ -731,7 +731,7 @@ def test_the_python_fmus_run_the_spiral_in_fmpy_under_every_other_python(other_f
     for folder in (fmu_dir, fmi3_dir):
         mine = _fmpy_spiral(Path(sys.executable), folder)
         assert mine.pop("python") == sys.version.split()[0]
-        assert 3e-6 < mine["final_error"] < 5e-6  # the compensated sampled-data bias at h = 0.05 s
+        assert 2e-6 < mine["final_error"] < 4e-6  # 2.6e-6 m: the default controller at h = 0.05 s
         assert len(mine["samples"]) == 301 and mine["samples"][-1][3] > 60.0  # the spiral's thrust at 300 s
         for version, python in other_fmpy_venvs.items():
             theirs = _fmpy_spiral(python, folder)

@@ -18,11 +18,11 @@ from fmpy.validation import validate_fmu
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import mission as missions
 from cosim.cli import sweep as sweep_cli
-from cosim.cli.parser import parser
+from cosim.cli.parser import interface_settings, parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system
+from cosim.engine.preflight import check_system, initialization_problems
 from cosim.engine.provenance import now, provenance
 from cosim.engine.results import write_csv
 from cosim.errors import CosimError
@@ -186,14 +186,15 @@ def cmd_run(args) -> int:
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     progress = _Progress(system.start_time, stop)
     try:
-        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm), out=out,
+        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm,
+                                               **interface_settings(args)), out=out,
                            stop=STOP, progress=progress, announce=_announce)
     finally:
         progress.close()
     run, results_path = outcome.run, outcome.results_path
     record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
                         parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
-                        stop_time=stop)
+                        stop_time=stop, model_exchange=outcome.model_exchange)
     if mission is not None:
         record["mission"] = mission.table.provenance(mission.trajectory)
     write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
@@ -289,6 +290,8 @@ def cmd_validate(args) -> int:
                 problems = validate_fmu(str(path))
             except ArchiveError as exc:
                 problems = [str(exc)]
+            if not problems:  # what a run does first: instantiate and initialize with the FMU's own values
+                problems = initialization_problems(path)
         else:
             try:
                 problems = check_system(read_system(path), validate_fmus=True)

@@ -11,6 +11,9 @@ from pathlib import Path
 
 from controller.mission import MissionSettings
 
+from cosim.engine.model_exchange import SOLVERS, Integration, integration_problem
+from cosim.engine.params import split_assignments
+from cosim.errors import CosimError
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.version import package_version
 
@@ -59,6 +62,7 @@ def parser() -> argparse.ArgumentParser:
     _common(r)
     r.add_argument("--replace", action="append", default=[], metavar="COMP=FILE.fmu",
                    help="use another FMU with the same interface for a component")
+    add_interface_options(r)
 
     f = sub.add_parser("reference", help="the spiral scenario (or a mission) as a continuous-time closed loop (no FMUs)")
     _add_waypoints(f, "fly this waypoint mission, as run --waypoints does")
@@ -96,6 +100,32 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                    help="run on the existing Dask cluster at ADDRESS (tcp://host:port) instead of local workers")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not write the figures")
+
+
+def add_interface_options(p: argparse.ArgumentParser) -> None:
+    """``--interface COMP=cs|me`` and the model-exchange integration's options (run, sweep)."""
+    p.add_argument("--interface", action="append", default=[], metavar="COMP=cs|me",
+                   help="run a component as co-simulation (cs) or as model exchange integrated by the master "
+                        "(me); default: co-simulation where its FMU offers it (repeatable)")
+    p.add_argument("--me-solver", choices=SOLVERS, default=Integration.solver,
+                   help=f"integrator of the model-exchange components: rk4 (fixed substeps) or rk45 (adaptive) "
+                        f"(default {Integration.solver})")
+    p.add_argument("--me-substep", type=float, default=Integration.substep, metavar="S",
+                   help=f"rk4: the longest substep in s (default {Integration.substep:g})")
+    p.add_argument("--me-tolerance", type=float, default=Integration.tolerance, metavar="TOL",
+                   help=f"rk45: the relative tolerance (default {Integration.tolerance:g})")
+
+
+def interface_settings(args) -> dict[str, object]:
+    """The :class:`~cosim.engine.master.RunSettings` fields ``interfaces`` and ``integration`` of
+    ``--interface`` and ``--me-*``."""
+    for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
+        value = getattr(args, f"me_{name}")
+        problem = integration_problem(name, value)
+        if problem is not None:
+            raise CosimError(f"{option} {value!r}: {problem}")
+    return {"interfaces": split_assignments(args.interface, "--interface"),
+            "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
 
 
 def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") -> None:
@@ -142,6 +172,7 @@ def _add_sweep_and_study(sub) -> None:
     s.add_argument("--keep-results", action="store_true", help="keep each case's results.csv in OUT/results/<case id>/")
     s.add_argument("--retry-failed", action="store_true", help="run the failed cases of an earlier run again")
     _cluster_options(s)
+    add_interface_options(s)
     s.add_argument("--out", type=Path, required=True, help="the sweep folder")
 
     st = sub.add_parser("study", help="built-in studies (sweeps with their own tables and figures)")

@@ -12,6 +12,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from cosim.cli.mission import fly, mission_system_file, read_table
+from cosim.cli.parser import interface_settings
+from cosim.engine.model_exchange import interface_problems
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.errors import CosimError
 from cosim.files import atomic_write, check_output_dir
@@ -78,7 +80,11 @@ def cmd_sweep(args) -> int:
         step, stop = mission.run_defaults(args.step, args.stop_time, DEFAULT_STEP)
         with mission_system_file(replace(mission.system, stop_time=stop)) as packed:
             package = SystemPackage.from_path(packed)
-    settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
+    settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed, **interface_settings(args))
+    problems = interface_problems({name: i.model_description for name, i in system.interfaces.items()},
+                                  settings.interfaces)
+    if problems:
+        raise CosimError("; ".join(problems))
     check_steps(system.start_time, settings.stop_time, (c.step(settings) for c in cases))
     _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind

@@ -3,11 +3,21 @@
 :func:`check` collects every problem instead of stopping at the first (unknown components and
 variables, causality, type and unit mismatches, inputs driven twice or left without a value,
 algebraic loops, FMU validation problems, pythonfmu module collisions) and gives the order in
-which a Gauss-Seidel master propagates outputs to inputs within a communication point:
-component A goes before component B when an output of A that depends on an input of A drives
-an input of B. An output that depends on no input (the plant's state) imposes no order. Among
-the components free to go next, the one with the fewest unprocessed upstream components goes
-first, then declaration order (reference -> controller -> plant for the AUV loop).
+which a Gauss-Seidel master propagates outputs to inputs within a communication point.
+
+Only the inputs a connection drives count as dependencies (:func:`effective_dependencies`: an
+unconnected input keeps its start value, so an output depending on it alone is final from the
+step on). A component's *early* inputs are those some output of it depends on: the master sets
+them before it reads the component's outputs, and its other (*late*) inputs after every output
+of the point is read. Component A goes before component B when an output of A that depends on a
+connected input of A drives an early input of B. An output that depends on no connected input
+(the plant's state) imposes no order, and neither does a late input (the plant's tau, which no
+output of the plant depends on: so a plant whose nu_r depends on the current input goes before
+a controller that reads nu_r and drives tau). Among the components free to go next, one that the
+rule counting late inputs too would also let go comes first (A before B whenever an output of A
+that depends on a connected input drives B), so that the order is the one that rule gives
+wherever it finds one; then the one with the fewest unprocessed upstream components, then
+declaration order (reference -> controller -> plant for the AUV loop).
 """
 
 from __future__ import annotations
@@ -20,17 +30,22 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ModelVariable
 from fmpy.validation import validate_fmu
 
 from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
+from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, instance_for, offered_interfaces
 from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
+from cosim.engine.model_exchange import model_exchange_instance
+from cosim.errors import FMUError
 from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
-__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "execution_order",
+__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "effective_dependencies",
+           "execution_order", "initialization_problems",
            "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).
@@ -312,19 +327,34 @@ def _algebraic_loops(system: System, interfaces: Mapping[str, FMUInterface]) -> 
             if len(members) > 1 or members[0] in graph.get(members[0], ())]
 
 
+def effective_dependencies(system: System, interfaces: Mapping[str, FMUInterface],
+                           ) -> dict[str, dict[str, frozenset[str]]]:
+    """{component: {output: the connected inputs it depends on}} (see the module doc)."""
+    connected: dict[str, set[str]] = {}
+    for c in system.connections:
+        connected.setdefault(c.end_component, set()).add(c.end_variable)
+    return {name: {output: inputs & connected.get(name, set()) for output, inputs in interface.dependencies.items()}
+            for name, interface in interfaces.items()}
+
+
 def _order(system: System, interfaces: Mapping[str, FMUInterface],
            ) -> tuple[list[str], list[str]]:
     """Component order and, if some components cannot be ordered, the problem."""
     names = system.component_names
+    effective = effective_dependencies(system, interfaces)
+    early = {name: frozenset().union(*deps.values()) for name, deps in effective.items()}
     must_precede: dict[str, set[str]] = {n: set() for n in names}
+    preferred: dict[str, set[str]] = {n: set() for n in names}  # the rule counting late inputs too
     upstream: dict[str, set[str]] = {n: set() for n in names}
-    for connection, start, _ in _valid_connections(system, interfaces):
+    for connection, start, end in _valid_connections(system, interfaces):
         source, sink = connection.start_component, connection.end_component
         if source == sink:
             continue
         upstream[sink].add(source)
-        if interfaces[source].dependencies.get(start.name):
-            must_precede[sink].add(source)
+        if effective[source].get(start.name):
+            preferred[sink].add(source)
+            if end.name in early.get(sink, ()):
+                must_precede[sink].add(source)
     order: list[str] = []
     remaining = list(names)
     while remaining:
@@ -334,13 +364,56 @@ def _order(system: System, interfaces: Mapping[str, FMUInterface],
             return order + remaining, [
                 f"components {blocked} cannot be put in an execution order: each has an "
                 f"output that depends on its inputs and drives an input of another of them"]
-        chosen = min(ready, key=lambda n: (len(upstream[n] - set(order)), names.index(n)))
+        chosen = min(ready, key=lambda n: (not preferred[n] <= set(order), len(upstream[n] - set(order)),
+                                           names.index(n)))
         order.append(chosen)
         remaining.remove(chosen)
     return order, []
 
 
 # ----------------------------------------------------------------------------- FMU files
+
+
+def _start_value(variable: ModelVariable) -> object:
+    """A start value of the model description as the setter of its type takes it."""
+    start = variable.start
+    kind = value_kind(variable)
+    if kind == "Boolean":
+        return start is True or str(start).lower() in ("true", "1")
+    if kind in ("Integer", "Enumeration"):
+        return int(start)
+    return float(start) if kind == "Real" else str(start)
+
+
+def initialization_problems(fmu: Path) -> list[str]:
+    """What goes wrong when the FMU is instantiated and initialized with the start values of its
+    model description (every parameter's set, as an importer that applies them does), in each
+    interface it offers: a default its own checks refuse, say, or one its binary does not have; []
+    if nothing. The FMU's code runs in this process."""
+    md = read_model_description(str(fmu), validate=False)
+    start = md.defaultExperiment.startTime if md.defaultExperiment and md.defaultExperiment.startTime else 0.0
+    problems = []
+    for interface in offered_interfaces(md):
+        inst = None
+        try:
+            inst = (model_exchange_instance if interface == MODEL_EXCHANGE else instance_for)("validate", fmu, md)
+            inst.instantiate(logging_on=False)  # errors only: no debug log, no tracebacks
+            inst.set_start_values({v.name: _start_value(v) for v in md.modelVariables
+                                   if v.causality == "parameter" and v.start is not None
+                                   and value_kind(v) in ("Real", "Integer", "Enumeration", "Boolean", "String")})
+            inst.setup_experiment(float(start))
+            inst.enter_initialization_mode()
+            if interface == MODEL_EXCHANGE:  # the FMU's initialization, not the master's event iteration
+                inst.exit_initialization_mode(event_iteration=False)
+            else:
+                inst.exit_initialization_mode()
+        except FMUError as exc:
+            problems.append(f"{INTERFACE_NAMES[interface]} with the FMU's own start values: {exc}")
+        finally:
+            if inst is not None:
+                inst.free()
+    return problems
+
 
 
 def _digest(data: bytes) -> str:
