@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 import zipfile
 import zlib
 from os import PathLike
@@ -30,10 +31,12 @@ from fmpy.model_description import ValidationError
 from lxml import etree
 
 from cosim.errors import CosimError
+from cosim.limits import XML_PARSE_FACTOR, xml_limit, size_text
 
 __all__ = [
-    "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu", "extract",
-    "max_extract_bytes", "open_archive", "parse_xml", "read_model_description",
+    "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu",
+    "check_xml_size", "extract", "max_extract_bytes", "not_a_file", "open_archive", "parse_xml",
+    "read_model_description",
 ]
 
 #: The default bound on the bytes an archive may expand to (MB, 10^6 bytes).
@@ -42,6 +45,7 @@ DEFAULT_MAX_EXTRACT_MB = 512
 MAX_EXTRACT_ENV = "AUV_COSIM_MAX_EXTRACT_MB"
 
 _KINDS = {".fmu": "FMU", ".ssp": "SSP archive"}
+
 
 
 class ArchiveError(CosimError, ValueError):
@@ -60,6 +64,32 @@ def max_extract_bytes() -> int:
     if not megabytes > 0 or megabytes == float("inf"):
         raise ArchiveError(f"{MAX_EXTRACT_ENV}={text!r}: expected a number of megabytes > 0")
     return int(megabytes * 10**6)
+
+
+def not_a_file(path: str | PathLike[str]) -> str | None:
+    """What ``path`` is if it exists and is not a regular file (``"a FIFO"``, ``"a character
+    device"``, ``"a folder"``, ...), else None. A FIFO or a device is never opened: reading one
+    may block for ever or never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return None
+    for test, kind in ((stat.S_ISREG, None), (stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a regular file"
+
+
+def check_xml_size(size: int, display: str) -> None:
+    """Refuse an XML document of ``size`` bytes above :func:`cosim.limits.xml_limit` (its tree
+    takes about :data:`~cosim.limits.XML_PARSE_FACTOR` times the text); the
+    :class:`ArchiveError` names ``display``."""
+    limit = xml_limit()
+    if size > limit.bytes:
+        raise ArchiveError(f"{display}: an XML document of {size_text(size)} (about "
+                           f"{size_text(size * XML_PARSE_FACTOR)} once parsed), above {limit}")
 
 
 def _limit_text(limit: int) -> str:
@@ -87,8 +117,9 @@ def open_archive(path: str | PathLike[str], kind: str | None = None) -> zipfile.
     path = Path(path)
     kind = kind or _kind(path)
     if not path.is_file():
-        raise ArchiveError(f"{path}: no such file" if not path.exists()
-                           else f"{path}: not a file, expected an {kind}")
+        what = not_a_file(path)
+        raise ArchiveError(f"{path}: no such file" if what is None
+                           else f"{path}: {what}, not a file; expected an {kind}")
     try:
         archive = zipfile.ZipFile(path)
     except zipfile.BadZipFile as error:
@@ -217,6 +248,7 @@ def check_fmu(path: str | PathLike[str]) -> None:
         except (zipfile.BadZipFile, zlib.error, EOFError) as error:
             raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
                                f"{error})") from None
+        check_xml_size(archive.getinfo("modelDescription.xml").file_size, f"{path}: modelDescription.xml")
         with data:
             try:
                 parse_xml(data, f"{path}: modelDescription.xml")

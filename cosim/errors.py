@@ -6,7 +6,7 @@ may catch either the project's base class or the usual ``ValueError``/``RuntimeE
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from os import PathLike
 
 #: Names of the FMI status codes, by FMI major version (index = status value).
@@ -54,12 +54,14 @@ class FMUError(CosimError, RuntimeError):
     """An FMI call that did not return OK.
 
     ``status`` is the FMI status name (``"fmi2Error"``); an integer status is translated
-    using the FMI version prefix of ``function``.
+    using the FMI version prefix of ``function``. The message holds the FMU's whole ``log``
+    (a Python FMU's traceback, say); :attr:`brief` is the same message in one line, with the
+    first line of each log message (:func:`brief_log`).
     """
 
     def __init__(self, component: str, function: str, status: str | int,
                  time: float | None = None, log: str | None = None,
-                 fmu: str | None = None) -> None:
+                 fmu: str | None = None, messages: Sequence[str] = ()) -> None:
         self.component = component
         self.function = function
         self.status = _status_name(function, status)
@@ -70,9 +72,45 @@ class FMUError(CosimError, RuntimeError):
         message = f"{who}: {function} returned {self.status}"
         if time is not None:
             message += f" at t = {_format_time(time)} s"
+        brief = brief_log(messages or ([log] if log else []))
+        self.brief = message + (f"; last log message: {brief}" if brief else "")
         if log:
             message += f"; last log message: {log}"
         super().__init__(message)
+
+
+def brief_log(messages: Sequence[str]) -> str:
+    """Log messages in one line: the first line of each, joined by `` | ``; a message that is a
+    Python traceback gives its last line (the exception) unless another message says more."""
+    lines, tracebacks = [], []
+    for text in messages:
+        text = text.strip()
+        if not text:
+            continue
+        if text.startswith(_TRACEBACK):
+            tracebacks.append(text.splitlines()[-1].strip())
+        else:
+            lines.append(text.splitlines()[0].strip())
+    return " | ".join(lines or tracebacks)
+
+
+_TRACEBACK = "Traceback (most recent call last):"
+
+
+def one_line(text: str) -> str:
+    """A stored error message in one line: its first line, without the head of a traceback
+    that an FMU's log message may end it with (`` | Traceback (most recent call last):``)."""
+    lines = text.strip().splitlines()
+    first = lines[0] if lines else ""
+    return first.removesuffix(_TRACEBACK).rstrip().removesuffix("|").rstrip()
+
+
+def brief(error: BaseException) -> str:
+    """An error in one line: :attr:`FMUError.brief`, else the first line of its message."""
+    if isinstance(error, FMUError):
+        return error.brief
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 def _status_name(function: str, status: str | int) -> str:

@@ -16,13 +16,16 @@ from typing import Any
 import numpy as np
 
 from cosim.engine.interrupts import StopRequest, signal_name
-from cosim.engine.master import InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError
+from cosim.engine.master import (InstanceFactory, Master, RunInterrupted, RunResult, RunSettings, SimulationError,
+                                 step_count)
 from cosim.engine.results import RecordingPlan, plan_recording, read_csv_blocks, write_csv
 from cosim.engine.system import System
+from cosim.limits import LimitError, count_text, memory_limit, size_text
 from cosim.spiral.scenario import CONTINUOUS_ALGORITHM
 from cosim.spiral.summary import missing_tracking_columns, run_summary
 
-__all__ = ["COMPLETED", "FAILED", "INTERRUPTED", "Outcome", "PreparedRun", "RESULTS_FILE", "continuous", "simulate"]
+__all__ = ["COMPLETED", "FAILED", "INTERRUPTED", "Outcome", "PreparedRun", "RESULTS_FILE", "check_continuous_size",
+           "continuous", "simulate"]
 
 #: How a run ended (``summary.json``'s ``status``).
 COMPLETED, INTERRUPTED, FAILED = "completed", "interrupted", "failed"
@@ -45,6 +48,7 @@ class Outcome:
     order: list[str]  # the execution order the master used
     plan: RecordingPlan | None = None  # how the rows were recorded, for a run written into a folder
     results_path: Path | None = None  # the results CSV, for a run written into a folder
+    brief: str | None = None  # ``error`` in one line (an FMU's log reduced to the first line of each message)
 
     @property
     def tracking(self) -> bool:
@@ -92,16 +96,17 @@ class PreparedRun:
     def run(self) -> Outcome:
         """Run it; an error while it runs is the outcome's (``status``, ``error``), not raised."""
         stop = self.stop
-        status, error, signum = COMPLETED, None, None
+        status, error, signum, brief = COMPLETED, None, None, None
         try:
             run = self.master.run()
         except RunInterrupted as exc:
-            run, status, error, signum = exc.partial, INTERRUPTED, str(exc), exc.signum
+            run, status, error, signum, brief = exc.partial, INTERRUPTED, str(exc), exc.signum, str(exc)
         except SimulationError as exc:
-            run, status, error = exc.partial, FAILED, str(exc)
+            run, status, error, brief = exc.partial, FAILED, str(exc), exc.brief
             if stop is not None and stop.requested:  # a second Ctrl-C broke into an FMU call
                 status, signum = INTERRUPTED, stop.signum
                 error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
+                brief = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc.brief}"
         if self.results_path is not None and run.results_path is None:
             write_csv(run.result, self.results_path)
         s = self.master.settings
@@ -109,16 +114,36 @@ class PreparedRun:
                               wall_time_s=run.wall_time_s, steps=run.steps, completed=status == COMPLETED,
                               loop=run.loop, time_reached=run.time_reached)
         return Outcome(run, status, error, signum, summary, tuple(missing_tracking_columns(run.columns)),
-                       self.master.order, self.plan, self.results_path)
+                       self.master.order, self.plan, self.results_path, brief)
+
+
+#: Memory a continuous-time run takes per output row (bytes): the solver's states at the output
+#: times, the closed loop's record of them and the result's columns, about 130 float64.
+CONTINUOUS_ROW_BYTES = 1024
+
+
+def check_continuous_size(stop_time: float, step: float, start_time: float = 0.0) -> None:
+    """Refuse (:class:`~cosim.limits.LimitError`, with the figures) a continuous-time run whose
+    rows would not fit in the memory limit: they are held in memory, never streamed."""
+    rows = step_count(start_time, stop_time, step) + 1
+    size = rows * CONTINUOUS_ROW_BYTES
+    limit = memory_limit()
+    if size > limit.bytes:
+        raise LimitError(f"the continuous-time run would hold {count_text(rows)} rows of output every "
+                         f"{step:g} s to {stop_time:g} s in memory (about {size_text(size)} at "
+                         f"{size_text(CONTINUOUS_ROW_BYTES)} a row), above {limit}; choose a larger --step "
+                         f"or a shorter --stop-time")
 
 
 def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float,
                ) -> tuple[np.ndarray, str | None, dict[str, Any]]:
     """The continuous-time run of the spiral scenario with these bindings, sampled every ``step``:
     its result, its error (None if it completed) and its summary, as ``auv-cosim reference``
-    and a sweep's continuous-time case make it."""
+    and a sweep's continuous-time case make it. A run whose rows would not fit in memory is
+    refused first (:func:`check_continuous_size`)."""
     from cosim.spiral.continuous import run_continuous  # scipy
 
+    check_continuous_size(stop_time, step)
     result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step)
     error = None if record.completed else f"reference run failed: {record.error}"
     summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=stop_time, step=step,

@@ -29,7 +29,8 @@ from cosim.files import check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
 from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous, simulate
+from cosim.runs import (COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, check_continuous_size, continuous,
+                        simulate)
 from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
 from cosim.ssp.archive import read_system
 
@@ -144,7 +145,7 @@ def _replace(system, replacements: Sequence[str]):
     replaced: dict[str, str] = {}
     for item in replacements:
         comp, path = next(iter(split_assignments([item], "--replace").items()))
-        if not Path(path).is_file():
+        if not Path(path).exists():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
         try:
             check_fmu(path)
@@ -189,12 +190,12 @@ def cmd_run(args) -> int:
 
         plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced))
     if outcome.status == INTERRUPTED:
-        raise Interrupted(f"{outcome.error}; results up to there in {results_path}, summary.json says "
-                          f"\"status\": \"interrupted\"", outcome.signum)
+        detail = "; the FMU's whole log in summary.json" if outcome.brief != outcome.error else ""
+        raise Interrupted(f"{outcome.brief}; results up to there in {results_path}, summary.json says "
+                          f"\"status\": \"interrupted\"{detail}", outcome.signum)
     if outcome.status == FAILED:
-        first, *more = outcome.error.splitlines()  # an FMU's log may hold a whole traceback
-        detail = "; the full message in summary.json" if more else ""
-        raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
+        detail = "; the full message in summary.json" if outcome.brief != outcome.error else ""
+        raise CosimError(f"{outcome.brief} (rows up to the failure in {results_path.name}{detail})")
     print(f"co-simulated {system.name}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
     if not outcome.tracking:
         print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
@@ -223,6 +224,7 @@ def cmd_continuous(args) -> int:
     from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
 
     _check_seconds(args)
+    check_continuous_size(args.stop_time, args.step)
     started = now()
     out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)

@@ -15,7 +15,7 @@ from cosim.files import atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.spiral.scenario import run_defaults
 from cosim.ssp.archive import read_system
-from cosim.studies.cases import SweepSettings, check_steps, define_cases, kind_of
+from cosim.studies.cases import STEP, SweepSettings, check_steps, define_cases, kind_of
 from cosim.studies.report import parameter_units, preload_figures, summary_table, sweep_figures
 
 # deferred below, for start-up time: cosim.studies.sweep and .insensitivity (pyarrow), and
@@ -60,7 +60,8 @@ def cmd_sweep(args) -> int:
     step, stop = run_defaults(system, args.step, args.stop_time)
     package = SystemPackage.from_path(path)
     settings = SweepSettings(package.digest, stop, step, args.algorithm, fixed)
-    check_steps(system.start_time, settings.stop_time, (c.step(settings) for c in cases))
+    varied_step = any(STEP in c.values for c in cases)
+    check_steps(system, settings.stop_time, (c.step(settings) for c in cases), "--vary step" if varied_step else "--step")
     _check_cluster_options(args)
     check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
     names = list(dict.fromkeys(n for c in cases for n in c.values))

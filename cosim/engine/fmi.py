@@ -135,11 +135,11 @@ class _Instance:
         self.log.append((int(status), text.strip()))
 
     @property
-    def last_log(self) -> str | None:
+    def last_messages(self) -> list[str]:
         """The FMU's last messages of warning status or worse (up to three, oldest first),
-        or else its last message; None if it logged nothing."""
+        or else its last message; none if it logged nothing."""
         if not self.log:
-            return None
+            return []
         # a cause reported again (a get that could not compute the outputs, then the step that
         # fails for it; the FMU's own message, then its native layer's report of the exception)
         # is given once, in its first words
@@ -148,13 +148,18 @@ class _Instance:
             if status >= WARNING and _cause(text) not in causes:
                 causes.add(_cause(text))
                 serious.append(text)
-        serious = serious[-3:]
-        return " | ".join(serious) if serious else self.log[-1][1]
+        return serious[-3:] or [self.log[-1][1]]
+
+    @property
+    def last_log(self) -> str | None:
+        """:attr:`last_messages` joined by `` | ``; None if the FMU logged nothing."""
+        return " | ".join(self.last_messages) or None
 
     # -- errors ---------------------------------------------------------------------
 
     def error(self, function: str, status: int | str) -> FMUError:
-        return FMUError(self.component, function, status, self.time, self.last_log, fmu=self.fmu_path.name)
+        return FMUError(self.component, function, status, self.time, self.last_log, fmu=self.fmu_path.name,
+                        messages=self.last_messages)
 
     def note_status(self, status: int) -> None:
         """Move :attr:`state` on after a call returned ``status`` (discard, error or fatal)."""
@@ -189,7 +194,8 @@ class _Instance:
             self._instantiate(logging_on)
         except Exception as exc:  # fmpy raises a bare Exception when the FMU returns no instance
             raise FMUError(self.component, self._instantiate_function, "failed", None,
-                           self.last_log or str(exc), fmu=self.fmu_path.name) from None
+                           self.last_log or str(exc), fmu=self.fmu_path.name,
+                           messages=self.last_messages or [str(exc)]) from None
         self.state = State.LIVE
         self._c = self.fmu.component
         self._bind_hot_calls(ctypes.PyDLL(self.fmu.dll._name))
@@ -415,7 +421,7 @@ class Fmi3Instance(_Instance):
             self._check("fmi3DoStep", status)
         if self._terminate.value:
             raise FMUError(self.component, "fmi3DoStep", "fmi3OK with terminateSimulation = true", t,
-                           self.last_log, fmu=self.fmu_path.name)
+                           self.last_log, fmu=self.fmu_path.name, messages=self.last_messages)
 
     def loop_handles(self) -> tuple[int, int, int, int, int]:
         """(FMI major version, instance, fmi3GetFloat64, fmi3SetFloat64, fmi3DoStep) as

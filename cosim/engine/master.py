@@ -19,7 +19,7 @@ import numpy as np
 from auv_model import timegrid
 from fmpy.model_description import ModelDescription
 
-from cosim.errors import CosimError, FMUError, SystemCheckError
+from cosim.errors import CosimError, FMUError, SystemCheckError, brief
 from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine import preflight
 from cosim.engine.fmi import FmiInstance, RealBuffer, instance_for, unsupported_version
@@ -63,6 +63,11 @@ class SimulationError(CosimError, RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.cause = cause
+
+    @property
+    def brief(self) -> str:
+        """The message in one line (:func:`cosim.errors.brief` of the cause)."""
+        return brief(self.cause) if self.cause is not None else brief(Exception(str(self)))
 
 
 class RunInterrupted(SimulationError):
@@ -415,7 +420,7 @@ class Master:
                 function = loop.failed_function()
                 if f.status == TERMINATED:
                     raise FMUError(inst.component, function, "fmi3OK with terminateSimulation = true", inst.time,
-                                   inst.last_log, fmu=inst.fmu_path.name)
+                                   inst.last_log, fmu=inst.fmu_path.name, messages=inst.last_messages)
                 inst.note_status(f.status)
                 raise inst.error(function, f.status)
             recorder.commit(written)

@@ -11,7 +11,6 @@ atomically (:mod:`cosim.files`).
 from __future__ import annotations
 
 import csv
-import os
 import shutil
 import itertools
 import warnings
@@ -26,6 +25,7 @@ from numpy.lib import recfunctions
 
 from cosim.errors import CosimError
 from cosim.files import AtomicFile, atomic_path
+from cosim.limits import DEFAULT_MEMORY_LIMIT_MB, MEMORY_LIMIT_ENV, count_text, memory_limit, size_text
 
 TIME = "time"
 
@@ -95,32 +95,28 @@ def require_columns(result: np.ndarray, names: Iterable[str], needed_by: str) ->
         raise MissingColumnsError(missing, available, needed_by)
 
 
-#: Results held in memory up to this size (MB); a larger run streams its rows to disk.
-DEFAULT_MEMORY_LIMIT_MB = 1000
-#: The environment variable that sets another memory limit (MB).
-MEMORY_LIMIT_ENV = "AUV_COSIM_MAX_MEMORY_MB"
 #: Characters a value takes in a CSV row, for the size estimate (a float64's shortest repr,
 #: typically 17 to 19 digits with sign, point and exponent, and the comma).
 CSV_BYTES_PER_VALUE = 20
 
 
 def memory_limit_bytes() -> int:
-    """The in-memory limit of a run's results: ``$AUV_COSIM_MAX_MEMORY_MB`` MB, else the default."""
-    text = os.environ.get(MEMORY_LIMIT_ENV, "").strip()
-    try:
-        megabytes = float(text) if text else float(DEFAULT_MEMORY_LIMIT_MB)
-    except ValueError:
-        megabytes = float("nan")
-    if not 0 < megabytes < float("inf"):
-        raise ResultsError(f"{MEMORY_LIMIT_ENV}={text!r}: expected a number of megabytes > 0")
-    return int(megabytes * 10**6)
+    """The in-memory limit of a run's results (:func:`cosim.limits.memory_limit`), in bytes."""
+    return memory_limit().bytes
 
 
-def _size(count: float) -> str:
-    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if count >= scale:
-            return f"{count / scale:.3g} {unit}"
-    return f"{count:.0f} B"
+def check_in_memory(rows: int, columns: int, what: str = "the run", *, bytes_per_row: int | None = None,
+                    advice: str = "") -> None:
+    """Refuse (:class:`ResultsError`, with the figures) ``rows`` rows of ``columns`` values
+    (time excluded) that would take more than the memory limit; ``bytes_per_row`` replaces
+    the float64 a value of the rows (for a computation that holds more than its result),
+    ``advice`` ends the message."""
+    per_row = (int(columns) + 1) * 8 if bytes_per_row is None else int(bytes_per_row)
+    size = int(rows) * per_row
+    limit = memory_limit()
+    if size > limit.bytes:
+        raise ResultsError(f"{what} would hold {count_text(rows)} rows of {int(columns) + 1} columns in memory "
+                           f"(about {size_text(size)}), above {limit}" + (f"; {advice}" if advice else ""))
 
 
 @dataclass(frozen=True)
@@ -135,8 +131,8 @@ class RecordingPlan:
     stream: bool
 
     def describe(self) -> str:
-        return (f"{self.rows} rows of {self.columns + 1} columns (about {_size(self.memory_bytes)} in "
-                f"memory, {_size(self.csv_bytes)} of CSV)")
+        return (f"{count_text(self.rows)} rows of {self.columns + 1} columns (about {size_text(self.memory_bytes)} in "
+                f"memory, {size_text(self.csv_bytes)} of CSV)")
 
 
 def plan_recording(rows: int, columns: int, folder: Path | str, *, what: str = "the run") -> RecordingPlan:
@@ -148,7 +144,7 @@ def plan_recording(rows: int, columns: int, folder: Path | str, *, what: str = "
     plan = RecordingPlan(int(rows), int(columns), memory, csv_bytes, memory > memory_limit_bytes())
     free = shutil.disk_usage(folder).free
     if csv_bytes > free:
-        raise ResultsError(f"{what} would record {plan.describe()}, more than the {_size(free)} free in "
+        raise ResultsError(f"{what} would record {plan.describe()}, more than the {size_text(free)} free in "
                            f"{folder}; choose a larger --step or a shorter --stop-time")
     return plan
 
@@ -185,6 +181,8 @@ class Recorder:
         rows = max(capacity_hint, 1)
         if self.path is not None:
             rows = min(rows, chunk_rows)
+        else:
+            check_in_memory(capacity_hint, self._width, advice="stream them to a file (RunSettings(stream_to=...))")
         self._buffer = np.empty((rows, self._width + 1), dtype=np.float64)
         self._count = 0  # rows held in the buffer
         self._flushed = 0  # rows already written to the stream
@@ -546,6 +544,7 @@ def _write_rows(file: IO[str] | AtomicFile, block: np.ndarray, row_format: str) 
 
 __all__ = [
     "DEFAULT_CHUNK_ROWS", "DEFAULT_MEMORY_LIMIT_MB", "MEMORY_LIMIT_ENV", "MissingColumnsError", "Recorder",
+    "check_in_memory",
     "RecordingPlan", "memory_limit_bytes", "plan_recording", "ResultsError", "TIME", "column", "from_arrays",
     "read_csv", "read_csv_blocks", "read_parquet", "require_columns", "result_dtype", "write_csv", "write_parquet",
 ]

@@ -31,8 +31,8 @@ from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from cosim.build.units import BASE_UNITS, si_unit
 from lxml import etree
 
-from cosim.archives import (ArchiveError, extract, open_archive, refused_xml, safe_parser,
-                             syntax_error_text)
+from cosim.archives import (ArchiveError, check_xml_size, extract, not_a_file, open_archive, refused_xml,
+                             safe_parser, syntax_error_text)
 from cosim.errors import SSPError, SystemCheckError
 from cosim.files import atomic_write, scratch_dir
 from cosim.version import package_version
@@ -373,6 +373,12 @@ class _Document:
         """The document's root; a DOCTYPE or an entity reference is refused (SSP files have
         neither, and they are how entity-expansion attacks come in)."""
         try:
+            check_xml_size(self.file.stat().st_size, self.display)
+        except ArchiveError as error:
+            raise SSPError(str(error)) from None
+        except OSError as error:
+            raise SSPError(f"cannot read file: {error}", path=self.display) from None
+        try:
             tree = etree.parse(str(self.file), safe_parser())
         except etree.XMLSyntaxError as error:
             raise SSPError(f"malformed XML: {syntax_error_text(error)}", path=self.display,
@@ -694,10 +700,21 @@ def read_ssd(path: str | PathLike[str]) -> System:
     return _read_ssd(path).system
 
 
+def _regular_file(path: str | PathLike[str]) -> Path:
+    """``path`` if it is a regular file; else an :class:`SSPError` saying what it is (a FIFO or
+    a device is never opened: reading one may block for ever or never end)."""
+    file = Path(path)
+    if not file.is_file() or not_a_file(file) is not None:
+        what = not_a_file(file)
+        if what is None:
+            raise SSPError("no such file", path=path)
+        raise SSPError(f"{what}, not a file; expected an .ssp archive, an .ssd file or a folder "
+                       f"holding {SSD_FILE_NAME}", path=path)
+    return file
+
+
 def _read_ssd(path: str | PathLike[str]) -> SspModel:
-    file = Path(path).resolve()
-    if not file.is_file():
-        raise SSPError("no such file", path=path)
+    file = _regular_file(path).resolve()
     return _read_document(_Document(file, str(path)))
 
 
@@ -715,9 +732,7 @@ def _read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None
     folder (:func:`cosim.files.scratch_dir`), removed when the process ends. Every file the SSD
     names must lie inside the archive.
     """
-    file = Path(path)
-    if not file.is_file():
-        raise SSPError("no such file", path=path)
+    file = _regular_file(path)
     display = str(path)
     try:
         with open_archive(file, "SSP archive") as archive:
@@ -746,6 +761,7 @@ def read_model(path: str | PathLike[str]) -> SspModel:
     file = Path(path)
     if file.is_dir():
         return _read_ssd(file / SSD_FILE_NAME)
+    _regular_file(file)
     if file.suffix.lower() == ".ssp" or zipfile.is_zipfile(file):
         return _read_ssp(file)
     return _read_ssd(file)

@@ -21,7 +21,10 @@ import numpy as np
 
 from cosim.spiral.scenario import CONTINUOUS_ALGORITHM, DEFAULT_STEP
 from cosim.engine.master import step_count
+from cosim.engine.results import check_in_memory
+from cosim.engine.system import System
 from cosim.errors import CosimError
+from cosim.limits import count_text, memory_limit, size_text
 from cosim.engine.params import (
     ParameterArgumentError,
     ParameterValue,
@@ -36,16 +39,48 @@ STEP = "step"
 CONTINUOUS = CONTINUOUS_ALGORITHM
 
 
-def check_steps(start_time: float, stop_time: float, steps: Iterable[float]) -> None:
-    """Every one of ``steps`` must divide the run into whole steps; one error naming each that does not."""
+#: Memory the command of a sweep takes per case (bytes): the case and its id, its row in the
+#: table of finished cases and that row as the report's dict (6.4 kB measured on 10^5 cases of
+#: one varied parameter, with the 20 metric columns).
+BYTES_PER_CASE = 8000
+
+
+def check_steps(system: System, stop_time: float, steps: Iterable[float], option: str = "--step") -> None:
+    """Every one of ``steps`` must divide the run of ``system`` into whole steps, and give a case
+    whose rows fit in the memory limit (a case's results are held in memory:
+    :func:`cosim.engine.results.check_in_memory`, with every Real output of the system's
+    interfaces); one error naming ``option`` and each step that does not."""
+    columns = sum(len(interface.real_outputs) for interface in system.interfaces.values())
     problems = []
     for h in sorted(set(steps)):
         try:
-            step_count(start_time, stop_time, h)
+            n = step_count(system.start_time, stop_time, h)
+            check_in_memory(n + 1, columns, f"each case (to {stop_time:g} s)",
+                            advice="choose a larger step or a shorter --stop-time")
         except CosimError as exc:
-            problems.append(f"step {h:g} s: {exc}")
+            problems.append(f"{option}: step {h:g} s: {exc}")
     if problems:
         raise CosimError("\n".join(problems))
+
+
+def check_case_count(count: int, request: str) -> None:
+    """Refuse (:class:`SweepDefinitionError`, with the figures) a sweep of ``count`` cases whose
+    bookkeeping (:data:`BYTES_PER_CASE` each) would exceed the memory limit; ``request`` names
+    the options that asked for them."""
+    limit = memory_limit()
+    if count * BYTES_PER_CASE > limit.bytes:
+        raise SweepDefinitionError(
+            f"{request}: a sweep of {count_text(count)} cases would hold about {size_text(count * BYTES_PER_CASE)} "
+            f"in memory ({size_text(BYTES_PER_CASE)} a case), above {limit}; at most "
+            f"{limit.bytes // BYTES_PER_CASE} cases fit")
+
+
+def check_seed(seed: object, option: str = "--seed") -> int:
+    """``seed`` if it is a whole number >= 0 (what numpy's generators take), else a
+    :class:`SweepDefinitionError` naming ``option``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepDefinitionError(f"{option} {seed!r}: expected a whole number >= 0")
+    return seed
 
 
 class SweepDefinitionError(ParameterArgumentError):
@@ -215,6 +250,10 @@ def define_cases(vary: Sequence[str], uniform: Sequence[str], samples: int | Non
         problems.append("--uniform needs --samples N")
     if samples is not None and samples < 1:
         problems.append(f"--samples must be >= 1, got {samples}")
+    try:
+        check_seed(seed)
+    except SweepDefinitionError as exc:
+        problems.append(str(exc))
     if not parsed and not uniform:
         problems.append("nothing to vary: give --vary NAME=V1,V2,... or --samples N with --uniform NAME=LOW,HIGH")
     axes, ranges = {}, {}
@@ -232,6 +271,10 @@ def define_cases(vary: Sequence[str], uniform: Sequence[str], samples: int | Non
                 problems.append(str(exc))
     if problems:
         raise SweepDefinitionError("\n".join(problems))
+    request = [f"--vary {name} ({len(values)} value{'s' if len(values) != 1 else ''})" for name, values in axes.items()]
+    if uniform:
+        request.append(f"--samples {samples}")
+    check_case_count(math.prod(len(v) for v in axes.values()) * (samples if uniform else 1), " x ".join(request))
     points = grid(axes) if axes else [{}]
     if uniform:
         draws = uniform_samples(ranges, samples, seed, {n: kind_of(n, kinds) for n in ranges})

@@ -23,7 +23,7 @@ import numpy as np
 
 from cosim.errors import CosimError
 from cosim.files import atomic_write
-from cosim.studies.cases import Case, SweepSettings, kind_of
+from cosim.studies.cases import Case, SweepSettings, check_case_count, check_seed, kind_of
 from cosim.studies.report import preload_figures
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
@@ -99,6 +99,8 @@ def montecarlo_cases(nominal: Mapping[str, float], samples: int, seed: int, unce
     """``samples`` cases, each labelled with its sample number (see the module doc)."""
     if not (isinstance(samples, int) and samples >= 1):
         raise CosimError(f"--samples: expected a whole number >= 1, got {samples!r}")
+    check_case_count(samples, f"--samples {samples}")
+    check_seed(seed)
     parameters = [f"plant.{p}" for p in UNCERTAIN_PARAMETERS]
     draws = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(samples, len(POSE) + len(parameters)))
     spread = {"position": uncertainty.position_spread_m, "heading": math.radians(uncertainty.heading_spread_deg)}

@@ -16,6 +16,7 @@ from typing import Any
 
 from cosim.engine.interfaces import variable_unit
 from cosim.engine.system import split_name
+from cosim.errors import one_line
 
 # deferred, for the start-up of a sweep that draws no figure: matplotlib (and cosim.spiral.figures)
 
@@ -80,7 +81,7 @@ def summary_table(rows: Sequence[Mapping[str, Any]], names: Sequence[str], *, ma
         parts.append("failed cases:")
         for r in failed[:10]:
             what = ", ".join(f"{n}={_text(r.get(n))}" for n in names)
-            message = (r.get("error") or "").strip().splitlines()[0] if r.get("error") else ""
+            message = one_line(r.get("error") or "")
             parts.append(f"  {r['case_id']} ({what}): {message}")
         if len(failed) > 10:
             parts.append(f"  ... and {len(failed) - 10} more (see the error column of cases.parquet)")

@@ -142,8 +142,9 @@ def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = 
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
-        raise CosimError(f"the study needs steps > 0 s, got {steps}")
-    _, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE], steady=True)
+        raise CosimError(f"--steps: expected finite steps > 0 s, got {', '.join(f'{h:g}' for h in steps) or 'none'}")
+    _, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE], steady=True,
+                            step_option="--steps")
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
     report = run_sweep(package, step_cases(steps), settings, Path(folder),

@@ -89,16 +89,17 @@ class SweepReport:
 
 
 def study_system(system_path: Path, study: str, *, stop_time: float, steps: Sequence[float],
-                 needs: Sequence[str] = (), steady: bool = False) -> tuple[System, dict[str, dict[str, str]]]:
+                 needs: Sequence[str] = (), steady: bool = False, step_option: str = "--step",
+                 ) -> tuple[System, dict[str, dict[str, str]]]:
     """The system a built-in study runs, with what ``--param`` may set in it ({component:
-    {variable: FMI type}}), after the checks every study makes: each of ``steps`` divides the run
-    into whole steps, the system has the parameters the study ``needs``, and with ``steady`` the
+    {variable: FMI type}}), after the checks every study makes: each of ``steps`` (the option
+    ``step_option``) divides the run into whole steps with cases that fit in memory, the system has the parameters the study ``needs``, and with ``steady`` the
     run reaches the steady state its metrics are measured in."""
     if steady and stop_time < TRANSIENT_END_S:
         raise CosimError(f"the {study} study measures after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
     system = read_system(system_path).with_interfaces()
-    check_steps(system.start_time, stop_time, steps)
+    check_steps(system, stop_time, steps, step_option)
     kinds = settable_parameter_kinds(system)
     missing = [name for name in needs if name.partition(".")[2] not in kinds.get(name.partition(".")[0], {})]
     if missing:
