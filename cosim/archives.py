@@ -17,6 +17,7 @@ with fmpy.
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import stat
@@ -235,9 +236,10 @@ def parse_xml(source: str | PathLike[str] | IO[bytes], display: str, kind: str =
     return tree
 
 
-def check_fmu(path: str | PathLike[str]) -> None:
+def check_fmu(path: str | PathLike[str]) -> str | None:
     """Raise :class:`ArchiveError` for an FMU that is not a safe zip archive with a
-    well-formed ``modelDescription.xml`` at its root."""
+    well-formed ``modelDescription.xml`` at its root; else its ``fmiVersion`` (None if it
+    names none)."""
     path = Path(path)
     with open_archive(path, "FMU") as archive:
         try:
@@ -251,10 +253,12 @@ def check_fmu(path: str | PathLike[str]) -> None:
         check_xml_size(archive.getinfo("modelDescription.xml").file_size, f"{path}: modelDescription.xml")
         with data:
             try:
-                parse_xml(data, f"{path}: modelDescription.xml")
+                text = data.read()  # parsed from memory: lxml would name a file it took the stream for
             except (zipfile.BadZipFile, zlib.error, EOFError) as error:
                 raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
                                    f"{error})") from None
+        tree = parse_xml(io.BytesIO(text), f"{path}: modelDescription.xml")
+        return tree.getroot().get("fmiVersion")
 
 
 def read_model_description(path: str | PathLike[str]):

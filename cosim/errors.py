@@ -113,6 +113,15 @@ def brief(error: BaseException) -> str:
     return text.splitlines()[0] if text else type(error).__name__
 
 
+class FMULoadError(CosimError, RuntimeError):
+    """An FMU that cannot be loaded for a component (no co-simulation interface, a binary that
+    is missing or does not load); the message names the component, the FMU and the cause."""
+
+    def __init__(self, component: str, fmu: str, cause: str) -> None:
+        self.component, self.fmu, self.cause = component, fmu, cause
+        super().__init__(f"component '{component}' ({fmu}): cannot load the FMU: {cause}")
+
+
 def _status_name(function: str, status: str | int) -> str:
     if isinstance(status, str):
         return status

@@ -13,6 +13,10 @@ itself, so a link planted in an output folder cannot redirect a write to a file 
 be made, is a folder, and a file can be created in it) and raises :class:`OutputError` with one
 line naming the folder and the cause.
 
+:class:`FolderLock` keeps a second command from writing a folder that another one is writing
+(two runs into one ``--out`` would leave a folder of mixed results): the second is refused,
+naming the folder and the command that holds it.
+
 The temporary names are ``.<name>.<random>.tmp``; :func:`remove_temporaries` deletes the ones a
 killed process left behind. :func:`scratch_dir` is the process's own temporary folder for
 unpacked FMUs and SSP archives, removed when the process ends.
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import atexit
 import errno
+import fcntl
 import multiprocessing.util
 import os
 import re
@@ -39,7 +44,7 @@ from typing import IO, Any
 from .errors import CosimError
 
 __all__ = [
-    "AtomicFile", "OutputError", "TEMPORARY_SUFFIX", "atomic_path", "atomic_write",
+    "AtomicFile", "FolderLock", "LOCK_FILE", "OutputError", "TEMPORARY_SUFFIX", "atomic_path", "atomic_write",
     "check_output_dir", "remove_temporaries", "scratch_dir", "staged_files",
 ]
 
@@ -386,6 +391,129 @@ def remove_temporaries(folder: str | PathLike[str], *, older_than_s: float = 0.0
             continue
         removed.append(Path(entry.path))
     return removed
+
+
+# -- one writer per folder -------------------------------------------------------------------
+
+#: The lock file of an output folder while a command writes it (removed when it is done).
+LOCK_FILE = ".auv-cosim.lock"
+
+
+class FolderLock:
+    """An exclusive lock on the output folder ``folder`` while the command ``command`` (``"run"``,
+    ``"sweep"``, ...) writes it, held on :data:`LOCK_FILE` with ``flock``: a second command that
+    asks for it while the first holds it gets an :class:`OutputError` naming ``option``, the folder
+    and the command that holds it. The kernel releases the lock when its process ends, however it
+    ends; :meth:`release` (also on leaving a ``with`` block) removes the file, and the folder too
+    if the lock made it and nothing else was written there (a command refused for its input
+    leaves no folder behind). Within one process the lock is reentrant: a sweep's command and the
+    sweep it runs take it both.
+    """
+
+    #: (process id, folder) -> [descriptor, holders, whether the lock made the folder] of the
+    #: locks this process holds
+    _held: dict[tuple[int, str], list[int]] = {}
+
+    def __init__(self, folder: str | PathLike[str], command: str, option: str = "--out") -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_FILE
+        self._key = (os.getpid(), os.path.realpath(self.folder))
+        self._released = False
+        held = self._held.get(self._key)
+        if held is not None:
+            held[1] += 1
+            return
+        label = f"{option} {self.folder}" if option else str(self.folder)
+        made = not self.folder.is_dir()
+        if made:
+            _make_folder(self.folder, lambda file: f"{label}: cannot make the folder: {file} is a file",
+                         lambda reason: f"{label}: cannot make the folder ({reason})")
+        try:
+            handle = self._acquire(label, option)
+        except BaseException:
+            if made:
+                self._remove_empty_folder()
+            raise
+        os.ftruncate(handle, 0)
+        os.write(handle, f"{command} (pid {os.getpid()})\n".encode())
+        self._held[self._key] = [handle, 1, made]
+
+    def _acquire(self, label: str, option: str) -> int:
+        for _ in range(100):
+            handle = self._open(label)
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as error:
+                holder = self._holder(handle)
+                os.close(handle)
+                if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    raise OutputError(error.errno, f"{label}: cannot lock the folder ({_reason(error)})") from None
+                raise OutputError(errno.EBUSY, f"{label}: another auv-cosim {holder} is writing this folder "
+                                               f"(it holds {self.path}); wait for it to end or give another "
+                                               f"{option or 'folder'}") from None
+            try:  # the holder before may have removed the file between its opening here and the lock
+                current = os.stat(self.path, follow_symlinks=False).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(handle).st_ino:
+                return handle
+            os.close(handle)
+        raise OutputError(errno.EBUSY, f"{label}: cannot lock the folder ({self.path} keeps being replaced)")
+
+    def _open(self, label: str) -> int:
+        flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0)
+        try:
+            try:
+                return os.open(self.path, flags, 0o666)
+            except OSError as error:
+                if error.errno != errno.ELOOP:
+                    raise
+                self.path.unlink()  # a link planted in the output folder: replaced, never followed
+                return os.open(self.path, flags, 0o666)
+        except OSError as error:
+            raise OutputError(error.errno, f"{label}: the folder is not writable ({_reason(error)})") from None
+
+    @staticmethod
+    def _holder(handle: int) -> str:
+        try:
+            text = os.pread(handle, 200, 0).decode("utf-8", "replace").strip()
+        except OSError:
+            text = ""
+        return text or "command"
+
+    def _remove_empty_folder(self) -> None:
+        try:
+            self.folder.rmdir()  # only if empty
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        """Give the lock up (nothing if given up already); the last holder in this process removes
+        the lock file, and the folder if the lock made it and it is empty."""
+        if self._released:
+            return
+        self._released = True
+        held = self._held.get(self._key)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] > 0:
+            return
+        del self._held[self._key]
+        try:
+            self.path.unlink(missing_ok=True)
+        except OSError:
+            pass
+        finally:
+            os.close(held[0])  # closing the descriptor releases the flock
+        if held[2]:
+            self._remove_empty_folder()
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 # -- scratch space ---------------------------------------------------------------------------

@@ -209,3 +209,68 @@ def test_check_output_dir_can_check_without_making_anything(tmp_path):
         check_output_dir(tmp_path / "f", create=False)
     with pytest.raises(OutputError, match=r"^--out /proc/sys/x/y: cannot make the folder in /proc/sys \("):
         check_output_dir("/proc/sys/x/y", create=False)
+
+
+# ----------------------------------------------------------------------------- one writer per folder
+
+HOLD = textwrap.dedent("""
+    import sys, time
+    from cosim.files import FolderLock
+    lock = FolderLock(sys.argv[1], "run")
+    print("held", flush=True)
+    time.sleep(float(sys.argv[2]))
+""")
+
+
+def _holder(folder, seconds=30.0):
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(folder), str(seconds)], stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline() == "held\n"
+    return proc
+
+
+def test_a_folder_locked_by_another_process_is_refused_naming_it_and_its_holder(tmp_path):
+    from cosim.files import LOCK_FILE, FolderLock
+
+    folder = tmp_path / "out"
+    proc = _holder(folder)
+    try:
+        with pytest.raises(OutputError) as error:
+            FolderLock(folder, "sweep")
+        assert str(error.value) == (f"--out {folder}: another auv-cosim run (pid {proc.pid}) is writing this "
+                                    f"folder (it holds {folder / LOCK_FILE}); wait for it to end or give another "
+                                    f"--out")
+    finally:
+        proc.kill()
+        proc.wait()
+    with FolderLock(folder, "sweep"):  # the kernel released the killed holder's lock; its file is taken over
+        assert (folder / LOCK_FILE).read_text() == f"sweep (pid {os.getpid()})\n"
+    assert not (folder / LOCK_FILE).exists()
+
+
+def test_the_lock_is_reentrant_and_leaves_no_file_nor_a_folder_it_made_empty(tmp_path):
+    from cosim.files import LOCK_FILE, FolderLock
+
+    folder = tmp_path / "new"
+    outer = FolderLock(folder, "sweep")
+    inner = FolderLock(folder, "sweep")  # the sweep a sweep command runs
+    inner.release()
+    assert (folder / LOCK_FILE).exists()
+    outer.release()
+    outer.release()
+    assert not folder.exists()  # made by the lock, left empty
+    with FolderLock(folder, "run"):
+        (folder / "results.csv").write_text("t\n")
+    assert sorted(p.name for p in folder.iterdir()) == ["results.csv"]
+
+
+def test_a_link_planted_as_the_lock_file_is_replaced_not_followed(tmp_path):
+    from cosim.files import LOCK_FILE, FolderLock
+
+    folder, target = tmp_path / "out", tmp_path / "precious.txt"
+    folder.mkdir()
+    target.write_text("keep me\n")
+    (folder / LOCK_FILE).symlink_to(target)
+    with FolderLock(folder, "run"):
+        assert not (folder / LOCK_FILE).is_symlink()
+    assert target.read_text() == "keep me\n"

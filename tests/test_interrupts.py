@@ -271,3 +271,94 @@ def test_an_interrupted_reference_run_exits_143_and_leaves_the_folder_as_it_was(
                                     "written are complete, the others were not written")
     assert "Traceback" not in err
     assert [p.name for p in out.iterdir()] == ["results.csv"] and (out / "results.csv").read_text() == "previous\n"
+
+
+#: The installed program, whose modules are imported after Python starts (as a user runs it).
+PROGRAM = Path(sys.executable).parent / "auv-cosim"
+
+
+#: A sitecustomize module that sends the process SIGINT a set time after Python has started (its
+#: own start, which no program can guard, is over once sitecustomize runs).
+SIGINT_AFTER_START = """
+import os, signal, threading, time
+
+def _interrupt():
+    time.sleep(float(os.environ["AUV_COSIM_TEST_SIGINT_AFTER"]))
+    os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=_interrupt, daemon=True).start()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.01, 0.03, 0.06, 0.1, 0.15, 0.25, 0.4])
+def test_ctrl_c_while_the_program_starts_ends_it_in_one_line(system, tmp_path, delay):
+    """SIGINT at any instant of the start (the imports of numpy, fmpy and the command's modules,
+    the reading of the system, the run): status 130 and at most one line, never a traceback."""
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(SIGINT_AFTER_START)
+    environment = env(tmp_path)
+    environment["PYTHONPATH"] = os.pathsep.join([str(hook), environment["PYTHONPATH"]])
+    environment["AUV_COSIM_TEST_SIGINT_AFTER"] = str(delay)
+    proc = subprocess.run([str(PROGRAM), "run", "--system", str(system), "--stop-time", "300", "--no-plot",
+                           "--out", str(tmp_path / "out")], env=environment, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 130, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr and len(proc.stderr.splitlines()) == 1, proc.stderr
+
+
+@pytest.mark.slow
+def test_a_second_ctrl_c_during_a_long_fmu_step_ends_in_one_line(system, tmp_path):
+    """The plant's step of 10^5 s takes tens of seconds; the second Ctrl-C breaks into it. The
+    command says so in one line; the FMU's traceback goes to summary.json only."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*CLI, "run", "--system", str(system), "--step", "100000", "--stop-time", "200000",
+                             "--out", str(out)], env=env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    while proc.poll() is None and not catches(proc.pid, signal.SIGINT):
+        time.sleep(0.01)
+    time.sleep(3.0)  # well inside the first step
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, err
+    [line] = err.splitlines()
+    assert line.startswith("auv-cosim run: interrupted by signal SIGINT during an FMU call: component 'plant' "
+                           "(AUVPlant.fmu): fmi2DoStep returned fmi2Error at t = 0.0 s"), line
+    assert "Traceback" not in line and line.endswith("the FMU's whole log in summary.json")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and "Traceback (most recent call last)" in summary["error"]
+
+
+def _signal_once_summary_is_written(proc, out: Path, signum: int) -> None:
+    """Send ``signum`` to ``proc`` as soon as ``out/summary.json`` appears (the figures come next)."""
+    while proc.poll() is None and not (out / "summary.json").exists():
+        time.sleep(0.002)
+    proc.send_signal(signum)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["run", "reference"])
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stop_requested_while_the_figures_are_drawn_is_not_ignored(system, tmp_path, command, signum, status):
+    out = tmp_path / "out"
+    args = ["run", "--system", str(system)] if command == "run" else ["reference"]
+    proc = subprocess.Popen([*CLI, *args, "--stop-time", "300", "--out", str(out)], env=env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _signal_once_summary_is_written(proc, out, signum)
+    _, err = proc.communicate(timeout=600)
+    name = signal.Signals(signum).name
+    assert proc.returncode == status, err
+    [line] = err.splitlines()
+    assert line.startswith(f"auv-cosim {command}: interrupted by signal {name} after the last communication "
+                           f"point, while the outputs were written: results.csv and the metrics are complete"), line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["error"] in line
+    assert summary["time_reached_s"] == 300.0 and summary["final_error_m"] is not None
+    drawn = [n for n in ("trajectory.png", "errors.png", "controls.png") if (out / n).exists()]
+    undrawn = [n for n in ("trajectory.png", "errors.png", "controls.png") if n not in drawn]
+    assert undrawn, drawn  # the signal came before the last figure
+    assert summary["error"].endswith(f"; not drawn: {', '.join(undrawn)}")
+    assert read_csv(out / "results.csv")["time"][-1] == 300.0

@@ -144,7 +144,7 @@ def test_a_model_description_above_the_xml_limit_is_refused(fmu_dir, tmp_path, m
     code, out, _ = run_cli(["validate", big], capsys)
     assert code == 1
     assert out.splitlines() == [f"{big}: 1 problem(s)",
-                                f"  - {big}: modelDescription.xml: an XML document of {size / 1e6:.3g} MB (about "
+                                f"  - modelDescription.xml: an XML document of {size / 1e6:.3g} MB (about "
                                 f"{20 * size / 1e6:.3g} MB once parsed), above the limit on XML documents of 2 MB "
                                 f"(set by AUV_COSIM_MAX_XML_MB)"]
 

@@ -125,3 +125,214 @@ def test_figure_titles_name_the_parameters_that_differ_from_the_defaults():
     assert _title("co-simulation, h = 0.05 s, jacobi", changed, {"plant": "/x/AUVPlantC.fmu"}) == \
         "co-simulation, h = 0.05 s, jacobi; reference.radius = 25, plant = AUVPlantC.fmu"
     assert _title("continuous-time reference", {}) == "continuous-time reference"
+
+
+# ----------------------------------------------------------------------------- FMUs that cannot run here
+
+
+def altered_fmu(source, target, change=None, *, raw=None):
+    """A copy of the FMU ``source`` at ``target`` with its modelDescription.xml text passed
+    through ``change`` (or replaced by the bytes ``raw``)."""
+    import zipfile
+
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as new:
+        for info in old.infolist():
+            data = old.read(info)
+            if info.filename == "modelDescription.xml":
+                data = raw if raw is not None else change(data.decode()).encode()
+            new.writestr(info, data)
+    return target
+
+
+def _model_exchange_only(text: str) -> str:
+    import re
+
+    element = re.search(r"<CoSimulation[^>]*/>", text).group(0)
+    kept = " ".join(re.findall(r'(?:modelIdentifier|needsExecutionTool|canGetAndSetFMUstate|canSerializeFMUstate|'
+                               r'canNotUseMemoryManagementFunctions)="[^"]*"', element))
+    return text.replace(element, f"<ModelExchange {kept}/>")
+
+
+FMU_PROBLEMS = {
+    "no binary": (lambda t: t.replace('modelIdentifier="AUVPlant"', 'modelIdentifier="Missing"'),
+                  "no binary for this platform: binaries/linux64/Missing.so is not in the FMU (modelIdentifier "
+                  "'Missing'; its binaries: binaries/win64/AUVPlant.dll, binaries/linux64/AUVPlant.so)"),
+    "model exchange only": (_model_exchange_only,
+                            "a model-exchange FMU without a co-simulation interface (no <CoSimulation> element in "
+                            "modelDescription.xml); this master runs co-simulation FMUs"),
+    "FMI 1.0": (lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'),
+                'fmiVersion="1.0": FMI 1.0 FMUs are not supported (FMI 2.0 and 3.0 are)'),
+}
+
+
+@pytest.mark.parametrize("case", list(FMU_PROBLEMS))
+def test_an_fmu_that_cannot_run_here_is_refused_alike_by_run_and_validate(spiral_ssp, fmu_dir, tmp_path, capsys,
+                                                                         case):
+    change, problem = FMU_PROBLEMS[case]
+    fmu = altered_fmu(fmu_dir / "AUVPlant.fmu", tmp_path / "Plant.fmu", change)
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--replace", f"plant={fmu}", "--stop-time", "1",
+                            "--out", tmp_path / "o"], capsys)
+    assert code == 1 and "Traceback" not in err
+    assert f"Plant.fmu (component 'plant'): {problem}" in err or f"component 'plant' (Plant.fmu): {problem}" in err, err
+    code, out, err = run_cli(["validate", fmu], capsys)
+    assert code == 1 and err == ""
+    assert f"  - {problem}" in out.splitlines(), out
+
+
+def test_a_model_description_that_is_not_utf8_is_named_inside_its_fmu(fmu_dir, tmp_path, capsys):
+    import zipfile
+
+    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as archive:
+        text = archive.read("modelDescription.xml")
+    fmu = altered_fmu(fmu_dir / "AUVPlant.fmu", tmp_path / "Latin.fmu",
+                      raw=text.replace(b'description="', b'description="\xe9\xff', 1))
+    code, out, _ = run_cli(["validate", fmu], capsys)
+    assert code == 1
+    assert out.splitlines()[1].startswith("  - modelDescription.xml: not well-formed XML: Invalid bytes in "
+                                          "character encoding, line 2")
+    assert "Error reading file" not in out and str(tmp_path / "modelDescription.xml") not in out
+
+
+def test_a_zip_member_with_a_wrong_checksum_is_refused_by_validate_as_by_run(spiral_ssp, fmu_dir, tmp_path, capsys):
+    data = bytearray((fmu_dir / "AUVPlant.fmu").read_bytes())
+    import zipfile
+
+    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as archive:
+        info = archive.getinfo("modelDescription.xml")
+    crc = info.header_offset + 14  # the CRC-32 field of the member's local header
+    data[crc:crc + 4] = bytes(b ^ 0xFF for b in data[crc:crc + 4])
+    (tmp_path / "Bad.fmu").write_bytes(bytes(data))
+    with zipfile.ZipFile(tmp_path / "Bad.fmu") as archive:  # the central directory's CRC too
+        assert archive.testzip() is None  # only the local header is damaged: zipfile checks the central one
+    data = bytearray((fmu_dir / "AUVPlant.fmu").read_bytes())
+    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as archive:
+        name = next(i for i in archive.infolist() if i.filename.endswith(".py"))
+    start = name.header_offset + 30 + len(name.filename.encode()) + len(name.extra)
+    data[start + name.compress_size // 2] ^= 0xFF  # a byte of the compressed data
+    (tmp_path / "Bad.fmu").write_bytes(bytes(data))
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--replace", f"plant={tmp_path / 'Bad.fmu'}",
+                            "--stop-time", "1", "--out", tmp_path / "o"], capsys)
+    assert code == 1 and "Traceback" not in err
+    code, out, _ = run_cli(["validate", tmp_path / "Bad.fmu"], capsys)
+    assert code == 1, out
+    assert (f"  - not a valid FMU: the member {name.filename} does not match its checksum (a corrupt archive)"
+            in out.splitlines()) or "corrupt zip archive" in out, out
+
+
+@pytest.mark.parametrize("value", ["NaN", "INF", "-INF"])
+def test_a_binding_that_is_not_finite_is_refused_by_validate_as_by_run(spiral_ssp, tmp_path, capsys, value):
+    import zipfile
+
+    with zipfile.ZipFile(spiral_ssp) as archive:
+        archive.extractall(tmp_path / "s")
+    ssd = tmp_path / "s" / "SystemStructure.ssd"
+    text = ssd.read_text()
+    head, _, tail = text.partition('name="eta0.x"')
+    tail = tail.replace('value="', f'value="{value}" data-old="', 1)
+    ssd.write_text(head + 'name="eta0.x"' + tail)
+    problem = f"parameter binding plant.eta0.x = {float(value)!r}: expected a finite number"
+    code, out, _ = run_cli(["validate", ssd], capsys)
+    assert code == 1 and f"  - {problem}" in out.splitlines(), out
+    code, _, err = run_cli(["run", "--system", ssd, "--stop-time", "1", "--out", tmp_path / "o"], capsys)
+    assert code == 1 and problem in err and "Traceback" not in err
+
+
+def test_the_structured_name_check_agrees_with_fmpys_parser():
+    from lark import Lark
+
+    from cosim.engine.preflight import STRUCTURED_NAME
+
+    import fmpy.validation
+    import inspect
+
+    source = inspect.getsource(fmpy.validation._validate_variable_names)
+    grammar = source.split('grammar = r"""')[1].split('"""')[0]
+    parser = Lark(grammar, start="name")
+
+    def fmpy_accepts(name: str) -> bool:
+        try:
+            parser.parse(name)
+            return True
+        except Exception:
+            return False
+
+    names = ["eta.x", "nu0.u", "tau.X", "a_1.b2[3]", "x[1,2].y", "der(x)", "der(a.b, 2)", "'q name'", "'a+b'.c",
+             "_x", "k_i.u", "p_d_ddot.z", "1x", "a..b", "a.", ".a", "x[]", "x[1,]", "der(x", "a b", "a-b", "",
+             "x[-1]", "der(1x)", "é", "a.'b c'[2]"]
+    for name in names:
+        assert bool(STRUCTURED_NAME.fullmatch(name)) == fmpy_accepts(name), name
+
+
+def test_validate_reports_an_illegal_structured_name(fmu_dir, tmp_path, capsys):
+    fmu = altered_fmu(fmu_dir / "AUVPlant.fmu", tmp_path / "Named.fmu",
+                      lambda t: t.replace('name="five_dof"', 'name="1five_dof"', 1))
+    code, out, _ = run_cli(["validate", fmu], capsys)
+    assert code == 1
+    assert any(line.startswith('  - "1five_dof" (line ') and line.endswith('is not a legal variable name for naming '
+                                                                     'convention "structured"')
+               for line in out.splitlines()), out
+
+
+def test_an_fmu_refusal_ends_in_the_fmus_own_words_not_a_traceback(spiral_ssp, tmp_path, capsys):
+    out = tmp_path / "o"
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--param", "plant.m=-1", "--stop-time", "1",
+                            "--out", out], capsys)
+    assert code == 1
+    line = one_error_line(err)
+    assert line.endswith("vehicle parameter m must be > 0, got -1.0 (rows up to the failure in results.csv; "
+                         "the full message in summary.json)"), line
+    assert "Traceback" not in line and " | " not in line
+    assert "Traceback (most recent call last)" in json.loads((out / "summary.json").read_text())["error"]
+
+
+# ----------------------------------------------------------------------------- one writer per folder
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_naming_it(spiral_ssp, tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from cosim.files import LOCK_FILE
+
+    out = tmp_path / "o"
+    cli = [sys.executable, "-c", "import sys; from cosim.cli import main; sys.exit(main())"]
+    first = subprocess.Popen([*cli, "run", "--system", str(spiral_ssp), "--stop-time", "300", "--out", str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    while first.poll() is None and not (out / LOCK_FILE).exists():
+        time.sleep(0.005)
+    second = subprocess.run([*cli, "run", "--system", str(spiral_ssp), "--stop-time", "2", "--step", "0.1",
+                             "--out", str(out)], capture_output=True, text=True)
+    _, err = first.communicate(timeout=600)
+    assert first.returncode == 0, err
+    assert second.returncode == 1
+    line = one_error_line(second.stderr)
+    assert line == (f"auv-cosim run: error: --out {out}: another auv-cosim run (pid {first.pid}) is writing this "
+                    f"folder (it holds {out / LOCK_FILE}); wait for it to end or give another --out")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_time_s"] == 300.0 and summary["step_s"] == 0.05  # the first run's, whole
+    assert read_csv(out / "results.csv")["time"][-1] == 300.0
+    assert not (out / LOCK_FILE).exists()
+
+
+@pytest.mark.parametrize("scales, bad", [("nan", "nan"), ("abc", "abc"), ("0.5,inf", "inf")])
+def test_bad_coupling_scales_are_refused_naming_the_option_and_leave_no_folder(tmp_path, capsys, scales, bad):
+    out = tmp_path / "study"
+    code, _, err = run_cli(["study", "insensitivity", f"--scales={scales}", "--out", out], capsys)
+    assert code == 1
+    line = one_error_line(err, "study")
+    assert line == (f"auv-cosim study: error: --scales {scales!r}: expected comma-separated numbers (finite), "
+                    f"got {bad!r}")
+    assert not out.exists()
+
+
+def test_a_negative_seed_is_refused_naming_the_option(spiral_ssp, tmp_path, capsys):
+    out = tmp_path / "s"
+    code, _, err = run_cli(["sweep", "--system", spiral_ssp, "--seed", "-1", "--samples", "2", "--uniform",
+                            "plant.m=180,200", "--stop-time", "1", "--out", out], capsys)
+    assert code == 1
+    assert one_error_line(err, "sweep") == "auv-cosim sweep: error: --seed -1: expected a whole number >= 0"
+    code, _, err = run_cli(["study", "montecarlo", "--system", spiral_ssp, "--samples", "2", "--seed", "-3",
+                            "--stop-time", "1", "--out", out], capsys)
+    assert code == 1 and "--seed -3: expected a whole number >= 0" in err
+    assert not out.exists()

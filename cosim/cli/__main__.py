@@ -1,3 +1,3 @@
-from cosim.cli.commands import console
+from cosim.cli import console
 
 console()

@@ -13,7 +13,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from auv_model import timegrid
-from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
@@ -21,11 +20,11 @@ from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
 from cosim.engine.master import RunSettings
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system
+from cosim.engine.preflight import check_system, fmu_file_problems
 from cosim.engine.provenance import now, provenance
 from cosim.engine.results import write_csv
 from cosim.errors import CosimError
-from cosim.files import check_output_dir, remove_temporaries
+from cosim.files import FolderLock, check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
 from cosim.spiral.scenario import NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
@@ -131,8 +130,9 @@ def cmd_build(args) -> int:
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
-    report = build_project(args.out, native=not args.no_native, start_values=start_values,
-                           fmi_versions=versions, cross_check=args.cross_check)
+    with FolderLock(check_output_dir(args.out, create=False), "build"):
+        report = build_project(args.out, native=not args.no_native, start_values=start_values,
+                               fmi_versions=versions, cross_check=args.cross_check)
     for path in report.paths:
         print(f"wrote {path}")
     if report.native_note:
@@ -158,8 +158,13 @@ def _replace(system, replacements: Sequence[str]):
 
 def cmd_run(args) -> int:
     _check_seconds(args)
+    out = check_output_dir(args.out, create=False)
+    with FolderLock(out, "run"):  # one command writes a folder at a time
+        return _run(args, out)
+
+
+def _run(args, out: Path) -> int:
     started = now()
-    out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
@@ -185,10 +190,15 @@ def cmd_run(args) -> int:
     write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
                   out / "summary.json")
     figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
-    if not args.no_plot and figures:
+    drawn: list[Path] = []
+    if not args.no_plot and figures and not STOP.requested:
         from cosim.spiral.figures import plot_all
 
-        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced))
+        drawn = plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed,
+                                                       replaced), stop=lambda: STOP.requested)
+    if outcome.status == COMPLETED and STOP.requested:  # a stop request after the last communication point
+        _stopped_while_writing(outcome.summary, record, out, STOP.signum, drawn if not args.no_plot and figures
+                               else None)
     if outcome.status == INTERRUPTED:
         detail = "; the FMU's whole log in summary.json" if outcome.brief != outcome.error else ""
         raise Interrupted(f"{outcome.brief}; results up to there in {results_path}, summary.json says "
@@ -206,6 +216,23 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _stopped_while_writing(metrics, record, out: Path, signum: int, drawn: Sequence[Path] | None) -> None:
+    """A stop requested after the last communication point, while the outputs were written:
+    ``summary.json`` says so (the results and the metrics are complete; the figures not among
+    ``drawn`` were not drawn, None: none were asked for), and :class:`Interrupted` ends the
+    command with the signal's status."""
+    undrawn: list[str] = []
+    if drawn is not None:
+        from cosim.spiral.figures import FIGURE_FILES
+
+        undrawn = [name for name in FIGURE_FILES if out / name not in drawn]
+    error = (f"interrupted by signal {signal_name(signum)} after the last communication point, while the "
+             f"outputs were written: results.csv and the metrics are complete"
+             + (f"; not drawn: {', '.join(undrawn)}" if undrawn else ""))
+    write_summary(summary_record(metrics, status=INTERRUPTED, error=error, provenance=record), out / "summary.json")
+    raise Interrupted(f"{error}; summary.json says \"status\": \"interrupted\"", signum)
+
+
 def _announce(prepared: PreparedRun) -> None:
     """Say on stderr, before the run, that its rows go to the disk as it runs."""
     if prepared.plan.stream:
@@ -221,12 +248,17 @@ def _start_values(system) -> dict[str, object]:
 
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
-    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
-
     _check_seconds(args)
     check_continuous_size(args.stop_time, args.step)
+    out = check_output_dir(args.out, create=False)
+    with FolderLock(out, "reference"):  # one command writes a folder at a time
+        return _reference(args, out)
+
+
+def _reference(args, out: Path) -> int:
+    from cosim.spiral.continuous import PARAMETER_KINDS, PARAMETER_TABLES  # scipy
+
     started = now()
-    out = check_output_dir(args.out)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     bindings = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     defaults = {f"{component}.{row[0]}": row[1] for component, rows in PARAMETER_TABLES.items() for row in rows}
@@ -235,12 +267,19 @@ def cmd_continuous(args) -> int:
     record = provenance(argv=args.argv, started=started, ended=now(), parameters=bindings,
                         algorithm=metrics["algorithm"], step=args.step, stop_time=args.stop_time)
     write_csv(result, out / RESULTS_FILE)
-    write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
-                                 provenance=record), out / "summary.json")
-    if not args.no_plot and error is None and len(result) > 1:
-        from cosim.spiral.figures import plot_all
+    figures = not args.no_plot and error is None and len(result) > 1
+    drawn: list[Path] = []
+    try:
+        write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
+                                     provenance=record), out / "summary.json")
+        if figures:
+            from cosim.spiral.figures import plot_all
 
-        plot_all(result, out, title=_title("continuous-time reference", changed))
+            drawn = plot_all(result, out, title=_title("continuous-time reference", changed))
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see main), once the results were written
+        if error is not None:
+            raise
+        _stopped_while_writing(metrics, record, out, STOP.signum or signal.SIGINT, drawn if figures else None)
     if error is not None:
         raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
     print(f"continuous-time reference (solve_ivp RK45): results in {out}")
@@ -256,11 +295,7 @@ def cmd_validate(args) -> int:
         elif path.is_dir():
             problems = check_cross_check(path).problems
         elif path.suffix.lower() == ".fmu":
-            try:
-                check_fmu(path)
-                problems = validate_fmu(str(path))
-            except ArchiveError as exc:
-                problems = [str(exc)]
+            problems = fmu_file_problems(path)
         else:
             try:
                 problems = check_system(read_system(path), validate_fmus=True)
@@ -299,7 +334,12 @@ def _sigterm_as_keyboard_interrupt(signum, frame):
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("auv-cosim: interrupted by signal SIGINT before the command started; nothing was written",
+              file=sys.stderr)
+        return exit_status(signal.SIGINT)
     args.argv = argv
     command = args.command
     try:
@@ -342,9 +382,19 @@ def console() -> None:
     Before it exits, the objects the command made are frozen out of the garbage collector
     (``gc.freeze``): the interpreter's last collection then skips them, which saves the 0.2 to
     0.3 s that a collection over Dask's, pyarrow's and matplotlib's objects takes. Every output
-    is closed, synced and renamed into place by then; the exit handlers (``atexit``) still run.
+    is closed, synced and renamed into place by then; the exit handlers (``atexit``) still run,
+    and a Ctrl-C no longer interrupts them.
     """
-    code = main()
+    try:
+        code = main()
+    except KeyboardInterrupt:  # outside a command (while it starts or ends): nothing half-written
+        signum = STOP.signum or signal.SIGINT
+        print(f"auv-cosim: interrupted by signal {signal_name(signum)}", file=sys.stderr)
+        code = exit_status(signum)
+    # the command is over and its outputs are in place: a Ctrl-C from here on interrupts nothing
+    # (it would only print a traceback from the exit handlers)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     gc.freeze()
     sys.exit(code)
 

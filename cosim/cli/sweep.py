@@ -6,12 +6,13 @@ dispatches to them); their options are in :mod:`cosim.cli.parser`.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.errors import CosimError
-from cosim.files import atomic_write, check_output_dir
+from cosim.files import FolderLock, atomic_write, check_output_dir
 from cosim.spiral.build import SPIRAL_SSP, build_cache_dir, cached_build
 from cosim.spiral.scenario import run_defaults
 from cosim.ssp.archive import read_system
@@ -63,17 +64,18 @@ def cmd_sweep(args) -> int:
     varied_step = any(STEP in c.values for c in cases)
     check_steps(system, settings.stop_time, (c.step(settings) for c in cases), "--vary step" if varied_step else "--step")
     _check_cluster_options(args)
-    check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
+    check_output_dir(args.out, create=False)  # after the input checks: bad input leaves no folder behind
     names = list(dict.fromkeys(n for c in cases for n in c.values))
-    report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
-                       workers=args.workers, scheduler=args.scheduler, executor=args.executor,
-                       keep_results=args.keep_results,
-                       retry_failed=args.retry_failed, progress=not args.no_progress,
-                       background=None if args.no_plot else preload_figures)
-    table = summary_table(report.rows, names)
-    atomic_write(args.out / "summary.txt", table + "\n")
-    if not args.no_plot:
-        sweep_figures(report.rows, names, args.out, parameter_units(system, names))
+    with FolderLock(args.out, "sweep"):  # the sweep's own lock, held on to for its table and figures
+        report = run_sweep(package, cases, settings, args.out, kinds={n: kind_of(n, kinds) for n in names},
+                           workers=args.workers, scheduler=args.scheduler, executor=args.executor,
+                           keep_results=args.keep_results,
+                           retry_failed=args.retry_failed, progress=not args.no_progress,
+                           background=None if args.no_plot else preload_figures)
+        table = summary_table(report.rows, names)
+        atomic_write(args.out / "summary.txt", table + "\n")
+        if not args.no_plot:
+            sweep_figures(report.rows, names, args.out, parameter_units(system, names))
     print(_report_line(report))
     print(table)
     if report.interrupted:
@@ -107,26 +109,46 @@ def cmd_montecarlo(args) -> int:
 def cmd_step_study(args) -> int:
     from cosim.studies.steps import run_step_study
 
-    try:
-        steps = [float(v) for v in args.steps.split(",") if v.strip()]
-    except ValueError:
-        raise CosimError(f"--steps {args.steps!r}: expected comma-separated numbers") from None
-    study = run_step_study(system_file(args.system)[0], args.out, steps=steps, stop_time=args.stop_time,
+    study = run_step_study(system_file(args.system)[0], args.out, steps=args.steps_list, stop_time=args.stop_time,
                            algorithm=args.algorithm, workers=args.workers, scheduler=args.scheduler,
                            executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)
     return _study_done(study)
 
 
+def _numbers(text: str, option: str) -> list[float]:
+    """A comma-separated list of finite numbers, or a :class:`CosimError` naming ``option``."""
+    values = []
+    for item in (v.strip() for v in text.split(",")):
+        if not item:
+            continue
+        try:
+            value = float(item)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise CosimError(f"{option} {text!r}: expected comma-separated numbers (finite), got {item!r}")
+        values.append(value)
+    return values
+
+
 def cmd_study(args) -> int:
     _check_cluster_options(args)
-    check_output_dir(args.out)
-    if args.study == "montecarlo":
-        return cmd_montecarlo(args)
-    if args.study == "sampling":
-        return cmd_step_study(args)
+    if args.study == "insensitivity":  # the study's own options, before anything is made
+        scales = sorted({0.0, *_numbers(args.scales, "--scales")})
+    elif args.study == "sampling":
+        args.steps_list = _numbers(args.steps, "--steps")
+    check_output_dir(args.out, create=False)
+    with FolderLock(args.out, f"study {args.study}"):  # bad input found by the study leaves no folder
+        if args.study == "montecarlo":
+            return cmd_montecarlo(args)
+        if args.study == "sampling":
+            return cmd_step_study(args)
+        return _insensitivity(args, scales)
+
+
+def _insensitivity(args, scales) -> int:
     from cosim.studies.insensitivity import run_insensitivity
 
-    scales = sorted({0.0, *(float(v) for v in args.scales.split(",") if v.strip())})
     study = run_insensitivity(system_file(args.system)[0], args.out, scales=scales, step=args.step,
                               stop_time=args.stop_time, workers=args.workers, scheduler=args.scheduler,
                               executor=args.executor, progress=not args.no_progress, plot=not args.no_plot)

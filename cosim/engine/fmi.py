@@ -37,7 +37,8 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
 from cosim.archives import extract, open_archive
-from cosim.errors import FMUError
+from cosim.engine.interfaces import unsupported_fmi_version
+from cosim.errors import FMUError, FMULoadError
 from cosim.files import scratch_dir
 
 try:  # fmpy's C logger proxy, missing on some platforms
@@ -117,16 +118,21 @@ class _Instance:
         self.fmu_path = Path(fmu_path)
         self.md = model_description or read_model_description(str(fmu_path))
         if self.md.coSimulation is None:
-            raise FMUError(component, f"{self.prefix}Instantiate", "not a co-simulation FMU", fmu=self.fmu_path.name)
+            raise FMULoadError(component, self.fmu_path.name, "it has no co-simulation interface (no <CoSimulation> "
+                                                              "element in modelDescription.xml)")
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.log: deque[tuple[int, str]] = deque(maxlen=log_depth)  # (status, message)
         self.time: float | None = None
         self.state = State.NEW
         self.unzipdir = extracted(self.fmu_path)
-        self.fmu = self.slave_class(
-            guid=self.md.guid, unzipDirectory=str(self.unzipdir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
-        )
+        try:
+            self.fmu = self.slave_class(
+                guid=self.md.guid, unzipDirectory=str(self.unzipdir),
+                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=component,
+            )
+        except Exception as exc:  # fmpy raises a bare Exception for a missing or unloadable library
+            raise FMULoadError(component, self.fmu_path.name,
+                               str(exc).replace(str(self.unzipdir) + "/", "").rstrip(".")) from None
 
     # -- logging --------------------------------------------------------------------
 
@@ -438,9 +444,7 @@ FmiInstance = Fmi2Instance | Fmi3Instance
 
 def unsupported_version(model_description: ModelDescription) -> str | None:
     """Why an FMU of this model description cannot run here (its FMI version), or None."""
-    if model_description.fmiVersion.split(".")[0] in INSTANCE_CLASSES:
-        return None
-    return f"FMI {model_description.fmiVersion} FMUs are not supported (FMI 2.0 and 3.0 are)"
+    return unsupported_fmi_version(model_description.fmiVersion)
 
 
 def instance_class(component: str, fmu_path: Path, model_description: ModelDescription,

@@ -21,7 +21,20 @@ from fmpy.model_description import ModelDescription, ModelVariable
 
 from cosim.archives import ArchiveError, check_fmu
 
-__all__ = ["FMUInterface", "REAL_TYPES", "output_dependencies", "read_interface", "value_kind", "variable_unit"]
+__all__ = ["FMUInterface", "REAL_TYPES", "SUPPORTED_FMI_VERSIONS", "output_dependencies", "read_interface",
+           "unsupported_fmi_version", "value_kind", "variable_unit"]
+
+#: The major FMI versions the engine reads and runs.
+SUPPORTED_FMI_VERSIONS = ("2", "3")
+
+
+def unsupported_fmi_version(version: str | None) -> str | None:
+    """Why an FMU of ``fmiVersion`` ``version`` cannot be read or run here, or None."""
+    if version is not None and version.split(".")[0] in SUPPORTED_FMI_VERSIONS:
+        return None
+    shown = "no fmiVersion" if version is None else f'fmiVersion="{version}"'
+    return f"{shown}: FMI {version or '?'} FMUs are not supported (FMI 2.0 and 3.0 are)"
+
 
 #: The variable types the master exchanges and records (float64 in both FMI versions).
 REAL_TYPES = ("Real", "Float64")
@@ -118,9 +131,12 @@ def read_interface(path: Path, label: str) -> tuple[FMUInterface | None, str | N
     rule validation is ``fmpy.validation.validate_fmu``'s job (the pre-flight check's option).
     """
     try:
-        check_fmu(path)
+        version = check_fmu(path)
     except ArchiveError as error:
         return None, str(error).removeprefix(f"{path}: ")
+    unsupported = unsupported_fmi_version(version)
+    if unsupported is not None:
+        return None, unsupported
     try:
         return FMUInterface.of(read_model_description(str(path), validate=False), label), None
     except Exception as error:  # fmpy raises bare Exception, zipfile and lxml errors alike

@@ -14,24 +14,28 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import zipfile
+import zlib
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from fmpy.model_description import ModelDescription, ModelVariable
-from fmpy.validation import validate_fmu
+import fmpy
+from fmpy import read_model_description
+from fmpy.model_description import ModelDescription, ModelVariable, ValidationError
 
 from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
-from cosim.engine.interfaces import FMUInterface, value_kind, variable_unit
+from cosim.engine.interfaces import FMUInterface, unsupported_fmi_version, value_kind, variable_unit
 from cosim.engine.system import Component, Connection, ParameterValue, System
 from cosim.errors import SystemCheckError
 
-__all__ = ["SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "execution_order",
-           "pythonfmu_modules", "si_unit", "strongly_connected", "units_compatible"]
+__all__ = ["STRUCTURED_NAME", "SIUnit", "SystemCheck", "assert_valid", "check", "check_system", "execution_order",
+           "fmu_file_problems", "pythonfmu_modules", "runnable_problems", "si_unit", "strongly_connected",
+           "units_compatible", "variable_name_problems"]
 
 #: Causalities a parameter binding may target (FMI 3.0 adds structural parameters).
 _BINDABLE_CAUSALITIES = ("parameter", "structuralParameter", "input")
@@ -161,6 +165,8 @@ def _check_binding(component: Component, name: str, value: ParameterValue,
         article = "an" if variable.type[0] in "AEIOU" else "a"
         problems.append(f"{subject}: expected {article} {variable.type} value, "
                         f"got {type(value).__name__}")
+    elif isinstance(value, float) and not math.isfinite(value):
+        problems.append(f"{subject}: expected a finite number")
     return problems
 
 
@@ -421,8 +427,90 @@ def _check_module_collisions(users: Mapping[Path, list[str]]) -> list[str]:
     return problems
 
 
-def _check_fmu_files(system: System, covered: Iterable[str], validate: bool) -> list[str]:
-    """Missing files, ``fmpy.validation.validate_fmu`` problems, module collisions."""
+#: A variable name of the "structured" naming convention (FMI 2.0 section 2.2.9, FMI 3.0
+#: section 2.4.7.5): ``a.b[1,2].'q name'`` or ``der(x.y, 2)``, as one regular expression
+#: (fmpy's parser of the same grammar takes milliseconds a name).
+_B_NAME = r"(?:[_a-zA-Z][_a-zA-Z0-9]*|'(?:[_a-zA-Z0-9!#$%&()*+,\-./:;<>=?@\[\]^{}|~ ]|\\['\"?\\abfnrtv])+')"
+_INDICES = r"(?:\[[0-9]+(?:,[0-9]+)*\])"
+_IDENTIFIER = rf"{_B_NAME}{_INDICES}?(?:\.{_B_NAME}{_INDICES}?)*"
+STRUCTURED_NAME = re.compile(rf"(?:{_IDENTIFIER}|der\({_IDENTIFIER}(?:,[0-9]+)?\))")
+
+
+def variable_name_problems(model_description: ModelDescription) -> list[str]:
+    """Variable names that break the model description's naming convention (``flat``: no
+    carriage return, line feed or tab; ``structured``: :data:`STRUCTURED_NAME`), in fmpy's
+    words."""
+    problems = []
+    structured = model_description.variableNamingConvention == "structured"
+    for variable in model_description.modelVariables:
+        name, line = variable.name, variable.sourceline
+        if structured:
+            if not STRUCTURED_NAME.fullmatch(name):
+                problems.append(f'"{name}" (line {line}) is not a legal variable name for naming convention '
+                                f'"structured"')
+            continue
+        for character, what in (("\r", "carriage return character (U+000D)"),
+                                ("\n", "line feed character (U+000A)"), ("\t", "tab character (U+0009)")):
+            if character in name:
+                problems.append(f'Variable "{name}" (line {line}) contains an illegal {what}.')
+    return problems
+
+
+def runnable_problems(path: Path, model_description: ModelDescription) -> list[str]:
+    """What keeps the FMU at ``path`` from running as a co-simulation here although its model
+    description is valid: no co-simulation interface, or no binary for this platform."""
+    cs = model_description.coSimulation
+    if cs is None:
+        kind = "a model-exchange FMU" if model_description.modelExchange is not None else "an FMU"
+        return [f"{kind} without a co-simulation interface (no <CoSimulation> element in modelDescription.xml); "
+                f"this master runs co-simulation FMUs"]
+    folder = fmpy.platform if model_description.fmiVersion.startswith("2") else fmpy.platform_tuple
+    member = f"binaries/{folder}/{cs.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return []  # an unreadable FMU is reported by the archive check
+    if member in names:
+        return []
+    present = [n for n in names if n.startswith("binaries/") and not n.endswith("/")]
+    return [f"no binary for this platform: {member} is not in the FMU (modelIdentifier "
+            f"'{cs.modelIdentifier}'; its binaries: {', '.join(present) or 'none'})"]
+
+
+def fmu_file_problems(path: Path) -> list[str]:
+    """Every problem of the FMU file ``path`` that a run would meet, or that makes it invalid:
+    the archive and its XML (:func:`cosim.archives.check_fmu`), every member's checksum, the FMI
+    version, fmpy's schema, rule and model-structure validation, the variable names
+    (:func:`variable_name_problems`) and :func:`runnable_problems`. Member paths with a backslash
+    are refused by the archive check."""
+    try:
+        version = check_fmu(path)
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+    except ArchiveError as error:
+        return [str(error).removeprefix(f"{path}: ")]
+    except (OSError, zipfile.BadZipFile, zlib.error, EOFError) as error:
+        return [f"not a valid FMU (truncated or corrupt zip archive: {error})"]
+    if damaged is not None:
+        return [f"not a valid FMU: the member {damaged} does not match its checksum (a corrupt archive)"]
+    unsupported = unsupported_fmi_version(version)
+    if unsupported is not None:
+        return [unsupported]
+    try:
+        md = read_model_description(str(path), validate=True, validate_variable_names=False,
+                                    validate_model_structure=True)
+    except ValidationError as error:
+        return list(error.problems)
+    except Exception as error:  # fmpy raises bare Exception, zipfile and lxml errors alike
+        return [f"cannot read modelDescription.xml: {error}"]
+    return variable_name_problems(md) + runnable_problems(path, md)
+
+
+def _check_fmu_files(system: System, interfaces: Mapping[str, FMUInterface], covered: Iterable[str],
+                     validate: bool) -> list[str]:
+    """Missing files, what keeps an FMU from running here (:func:`runnable_problems`), with
+    ``validate`` every problem of :func:`fmu_file_problems`, module collisions."""
     given = set(covered)
     paths: dict[str, Path] = {}
     problems = []
@@ -433,14 +521,13 @@ def _check_fmu_files(system: System, covered: Iterable[str], validate: bool) -> 
         elif name in given and validate:
             problems.append(f"component '{name}': FMU not found: {path}")
     users = _users(paths)
-    if validate:
-        for path, components in users.items():
-            try:
-                check_fmu(path)
-            except ArchiveError as error:
-                problems.append(f"{_who(path, components)}: {str(error).removeprefix(f'{path}: ')}")
-                continue
-            problems += [f"{_who(path, components)}: {p}" for p in validate_fmu(str(path))]
+    for path, components in users.items():
+        if validate:
+            problems += [f"{_who(path, components)}: {p}" for p in fmu_file_problems(path)]
+            continue
+        interface = next((interfaces[c] for c in components if c in interfaces and c not in given), None)
+        if interface is not None:
+            problems += [f"{_who(path, components)}: {p}" for p in runnable_problems(path, interface.model_description)]
     return problems + _check_module_collisions(users)
 
 
@@ -467,7 +554,7 @@ def check(system: System, model_descriptions: Mapping[str, ModelDescription] | N
     """
     interfaces, problems = system.load_interfaces(model_descriptions)
     if wiring:
-        problems += _check_fmu_files(system, (model_descriptions or {}).keys(), validate_fmus)
+        problems += _check_fmu_files(system, interfaces, (model_descriptions or {}).keys(), validate_fmus)
         problems += _check_connections(system, interfaces)
         problems += _check_drivers(system)
         problems += _check_bindings(system, interfaces)

@@ -10,7 +10,7 @@ the page with z increasing downwards, so the picture is not mirrored and a desce
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -360,19 +360,25 @@ def save_figure(figure: Figure, path: Path | str) -> Path:
     return path
 
 
-def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None) -> list[Path]:
+def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None,
+             stop: Callable[[], bool] | None = None) -> list[Path]:
     """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir``.
 
     ``title`` (e.g. ``"co-simulation, h = 0.05 s, gauss-seidel"``) is added under each heading.
-    The directory is created if needed. Returns the paths in the order of :data:`FIGURE_FILES`.
+    The directory is created if needed. Returns the paths written, in the order of
+    :data:`FIGURE_FILES`: all of them, or those drawn before ``stop()`` said to stop (it is
+    asked before each figure).
     """
     require_columns(result, TRACKING_COLUMNS, "plot_all")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     makers: Sequence = (trajectory_figure, errors_figure, controls_figure)
-    return [
-        save_figure(make(result, title=title), out_dir / name) for make, name in zip(makers, FIGURE_FILES)
-    ]
+    written = []
+    for make, name in zip(makers, FIGURE_FILES):
+        if stop is not None and stop():
+            break
+        written.append(save_figure(make(result, title=title), out_dir / name))
+    return written
 
 
 __all__ = [

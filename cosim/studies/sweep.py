@@ -12,7 +12,6 @@ batched, how workers reuse instances and what happens when one fails or dies:
 
 from __future__ import annotations
 
-import fcntl
 import json
 import math
 import os
@@ -33,7 +32,7 @@ from tqdm import tqdm
 from cosim.engine.params import settable_parameter_kinds
 from cosim.engine.system import System
 from cosim.errors import CosimError
-from cosim.files import atomic_write
+from cosim.files import FolderLock, atomic_write
 from cosim.spiral.summary import TRANSIENT_END_S, write_summary
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import Case, SweepSettings, check_steps, unique_cases
@@ -50,7 +49,6 @@ from cosim.version import package_version
 #: Files of a sweep folder.
 MANIFEST = "sweep.json"
 RESULTS_DIR = "results"
-LOCK_FILE = ".sweep.lock"
 
 
 #: Communication steps a batch of cases aims at (about a quarter of a second of the spiral's
@@ -224,24 +222,6 @@ def batches(case_ids: Sequence[str], steps: Mapping[str, int], workers: int,
     return out
 
 
-class _FolderLock:
-    """An exclusive lock on a sweep folder while a sweep writes it."""
-
-    def __init__(self, folder: Path) -> None:
-        self.path = folder / LOCK_FILE
-        self.handle = open(self.path, "a+")
-        try:
-            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.handle.close()
-            raise SweepError(f"another sweep is writing {folder} (it holds {self.path}); wait for it to end "
-                             f"or give another --out") from None
-
-    def release(self) -> None:
-        fcntl.flock(self.handle, fcntl.LOCK_UN)
-        self.handle.close()
-
-
 def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSettings, folder: Path, *,
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
               executor: str | None = None, keep_results: bool = False, retry_failed: bool = False,
@@ -266,8 +246,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
     executor = resolve_executor(workers, scheduler, executor)
     started = time.perf_counter()
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    lock = _FolderLock(folder)
+    lock = FolderLock(folder, "sweep")
     try:
         by_id = unique_cases(cases, settings)
         names = list(dict.fromkeys(n for c in by_id.values() for n in (*c.labels, *c.values)))
