@@ -9,7 +9,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from cosim.studies import store as store_module
-from cosim.studies.store import CASES_DIR, TABLE, CaseStore, read_cases, read_table, rows_table, schema_for
+from cosim.studies.store import (CASES_DIR, TABLE, CaseStore, DamagedStoreWarning, read_cases, read_table, rows_table,
+                                 schema_for)
 from cosim.studies.sweep import column_types, metric_columns, table_columns
 
 NAMES = ["reference.radius"]
@@ -80,8 +81,76 @@ def test_a_damaged_table_is_rebuilt_from_the_parts(tmp_path):
     store.append(batch(5, 5))
     (tmp_path / TABLE).write_bytes(b"PAR1 not a parquet file")
     again = CaseStore(tmp_path, TYPES)
-    assert len(again.load()) == 10
+    with pytest.warns(DamagedStoreWarning, match=f"{tmp_path / TABLE}: cut short or overwritten: no Parquet magic "
+                                                 f"at its end; the record is rebuilt from the parts"):
+        assert len(again.load()) == 10
     assert again.table().num_rows == 10
+
+
+def _cut(path, keep: float = 0.5) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+def test_a_cut_part_whose_rows_are_in_the_table_is_set_aside_and_its_rows_recorded_again(tmp_path):
+    store = CaseStore(tmp_path, TYPES)
+    for k in range(3):
+        store.append(batch(10 * k, 10))
+    store.write_table()
+    second = parts(tmp_path)[1]
+    _cut(second)
+    again = CaseStore(tmp_path, TYPES)
+    with pytest.warns(DamagedStoreWarning) as caught:
+        assert len(again.load()) == 30
+    [message] = [str(w.message) for w in caught]
+    assert message.startswith(f"{second}: cut short") and "its cases are in the table; moved to " \
+        f"{tmp_path / CASES_DIR / 'damaged' / second.name}" in message
+    assert (tmp_path / CASES_DIR / "damaged" / second.name).exists() and second not in parts(tmp_path)
+    # the parts hold every case again: the table can be lost
+    (tmp_path / TABLE).unlink()
+    assert sorted(r["case_id"] for r in read_cases(tmp_path)) == [f"{i:016x}" for i in range(30)]
+
+
+def test_a_damaged_part_without_the_table_loses_only_its_cases_and_says_so(tmp_path):
+    store = CaseStore(tmp_path, TYPES)
+    for k in range(3):
+        store.append(batch(10 * k, 10))
+    store.write_table()
+    second = parts(tmp_path)[1]
+    _cut(second)
+    (tmp_path / TABLE).write_bytes(b"garbage")
+    kept = [f"{i:016x}" for i in (*range(10), *range(20, 30))]
+    for attempt in range(2):  # a rerun neither fails nor needs the part deleted by hand
+        with pytest.warns(DamagedStoreWarning) as caught:
+            assert sorted(CaseStore(tmp_path, TYPES).load()) == kept
+        messages = [str(w.message) for w in caught]
+        assert any(m.startswith(f"{tmp_path / TABLE}: ") and "rebuilt from the parts" in m for m in messages)
+        assert any(m.startswith(f"{second}: cut short") and "its cases are missing from the record and run again"
+                   in m for m in messages) == (attempt == 0), messages
+    again = CaseStore(tmp_path, TYPES)
+    with pytest.warns(DamagedStoreWarning):
+        again.load()
+    again.append(batch(10, 10))  # the sweep runs them again, and writes the table when it ends
+    again.write_table()
+    assert len(CaseStore(tmp_path, TYPES).load()) == 30
+
+
+@pytest.mark.parametrize("where", [0.5, 0.97])
+def test_garbage_inside_a_part_is_found_by_its_checksums_and_named(tmp_path, where):
+    store = CaseStore(tmp_path, TYPES)
+    store.append(batch(0, 10))
+    store.append(batch(10, 10))
+    first = parts(tmp_path)[0]
+    data = bytearray(first.read_bytes())
+    for k in range(int(len(data) * where) - 8, int(len(data) * where) + 8):
+        data[k] ^= 0x5A
+    first.write_bytes(bytes(data))
+    with pytest.warns(DamagedStoreWarning, match=f"^{first}: (unreadable \\(.*\\)|cut short.*): its cases are missing "
+                                                 f"from the record and run again$"):
+        table = read_table(tmp_path)  # a reader moves nothing
+    assert table.num_rows == 10 and first.exists()
+    with pytest.warns(DamagedStoreWarning, match=f"moved to {tmp_path / CASES_DIR / 'damaged' / first.name}"):
+        assert sorted(CaseStore(tmp_path, TYPES).load()) == [f"{i:016x}" for i in range(10, 20)]
 
 
 def test_temporaries_of_a_killed_writer_are_removed_by_the_sweep_not_by_a_reader(tmp_path):
@@ -148,3 +217,25 @@ def test_batches_hold_a_target_of_steps_and_shrink_towards_the_end(count, worker
     assert [len(b) for b in got] == want
     assert [i for b in got for i in b] == ids
     assert all(sum(steps[i] for i in b) <= 5000 or len(b) == 1 for b in got)
+
+
+def test_a_sweep_rerun_over_a_damaged_record_runs_the_lost_cases_again(spiral_ssp, tmp_path, capsys):
+    from cosim.cli import main
+
+    out = tmp_path / "sweep"
+    args = ["sweep", "--system", str(spiral_ssp), "--vary", "reference.radius=18,20,22", "--stop-time", "1",
+            "--workers", "1", "--no-progress", "--no-plot", "--out", str(out)]
+    assert main(args) == 0
+    capsys.readouterr()
+    part = parts(out)[0]
+    _cut(part)
+    (out / TABLE).write_bytes(b"PAR1 garbage")
+    assert main(args) == 0
+    _, err = capsys.readouterr()
+    assert f"auv-cosim: warning: {out / TABLE}: cut short or overwritten" in err
+    assert f"auv-cosim: warning: {part}: cut short" in err and "its cases are missing from the record and run " \
+        "again; moved to" in err
+    assert "Traceback" not in err and "thrift" not in err
+    table = read_table(out)
+    assert sorted(table.column("reference.radius").to_pylist()) == [18.0, 20.0, 22.0]
+    assert set(table.column("status").to_pylist()) == {"ok"}

@@ -7,13 +7,21 @@ id. The table is rewritten only after :data:`CONSOLIDATE_AFTER_PARTS` parts (and
 tenth of the time since), when a sweep ends or is interrupted, never by a reader; a killed
 writer loses no part, and :meth:`CaseStore.load` removes its temporaries and rebuilds a damaged
 table (``docs/sweeps.md``, "The sweep folder").
+
+Every file is written with page checksums, so damage inside one is found when it is read, not
+taken for data. A damaged part (cut short, or not matching its checksums) is set aside in
+``cases/damaged/`` with a :class:`DamagedStoreWarning` naming it: if the table holds its rows (the
+parts it covers are checked for a whole footer at every load), a new part records them again;
+otherwise its cases are missing from the record, and the sweep runs them again.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import secrets
 import time
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,8 +44,58 @@ _REWRITE_SHARE = 0.1
 #: Key of the consolidated table's metadata: the highest part number it includes.
 _THROUGH = b"auv_cosim.parts_through"
 
+#: Where damaged parts are set aside (inside the cases folder).
+DAMAGED_DIR = "damaged"
+
+#: How the store writes and reads Parquet: with page checksums, checked.
+_WRITE_OPTIONS = {"write_page_checksum": True}
+_READ_OPTIONS = {"page_checksum_verification": True}
+
 _PART = re.compile(r"^part-(\d+)-[0-9a-f]+\.parquet$")
 _LEGACY = re.compile(r"^[0-9a-f]{16}\.parquet$")
+
+
+class DamagedStoreWarning(UserWarning):
+    """A file of a sweep's record that cannot be read; the message names it and what follows."""
+
+
+def _footer_problem(path: Path) -> str | None:
+    """Why the Parquet file ``path`` is not whole (its head, its footer and their magic), or None;
+    reads 12 bytes, not the file."""
+    try:
+        with open(path, "rb") as file:
+            size = os.fstat(file.fileno()).st_size
+            if size < 12:
+                return f"cut short: {size} bytes"
+            head = file.read(4)
+            file.seek(size - 8)
+            tail = file.read(8)
+    except OSError as error:
+        return f"cannot be read: {error.strerror or error}"
+    footer = int.from_bytes(tail[:4], "little")
+    if head != b"PAR1" or tail[4:] != b"PAR1":
+        return "cut short or overwritten: no Parquet magic at its " + ("start" if head != b"PAR1" else "end")
+    if footer > size - 12:
+        return f"cut short: its footer of {footer} bytes does not fit in its {size} bytes"
+    return None
+
+
+def _read(path: Path) -> pa.Table:
+    """A Parquet file of the store, its page checksums checked; :class:`_Damaged` if it cannot be read."""
+    problem = _footer_problem(path)
+    if problem is not None:
+        raise _Damaged(path, problem)
+    try:
+        return pq.read_table(path, **_READ_OPTIONS)
+    except (OSError, pa.ArrowException) as error:
+        text = " ".join(str(error).replace(f"Could not open Parquet input source '{path}': ", "").split())
+        raise _Damaged(path, f"unreadable ({text})") from None
+
+
+class _Damaged(Exception):
+    def __init__(self, path: Path, problem: str) -> None:
+        super().__init__(f"{path}: {problem}")
+        self.path, self.problem = path, problem
 
 
 def _infer_type(values: Iterable[Any]):
@@ -124,12 +182,14 @@ class CaseStore:
 
     def _read_table(self) -> tuple[pa.Table | None, int]:
         """The consolidated table and the highest part it includes; (None, 0) if there is
-        none or it is damaged (then the parts are the record)."""
+        none or it is damaged (then the parts are the record, and a warning says so)."""
         if not self.table_path.is_file():
             return None, 0
         try:
-            table = pq.read_table(self.table_path)
-        except (OSError, pa.ArrowException):
+            table = _read(self.table_path)
+        except _Damaged as damage:
+            warnings.warn(f"{damage}; the record is rebuilt from the parts in {self.cases_dir}",
+                          DamagedStoreWarning, stacklevel=3)
             return None, 0
         through = (table.schema.metadata or {}).get(_THROUGH)
         if through is None:  # an earlier version's table: its per-case files are the record
@@ -146,15 +206,22 @@ class CaseStore:
         parts, legacy = self._part_files()
         table, through = self._read_table()
         tables = [] if table is None else [table]
-        if table is None and legacy:
-            tables += [pq.read_table(p) for p in legacy]
-        newer = [(seq, p) for seq, p in parts if seq > through]
-        tables += [pq.read_table(p) for _, p in newer]
+        # a part the table covers is not read, but it must be whole: it is the record if the
+        # table is lost; a part the table lacks is read, its checksums checked
+        covered = [_Damaged(p, problem) for seq, p in parts if table is not None and seq <= through
+                   if (problem := _footer_problem(p)) is not None]
+        lost = []
+        for path in ([] if table is not None else legacy) + [p for seq, p in parts if seq > through]:
+            try:
+                tables.append(_read(path))
+            except _Damaged as damage:
+                lost.append(damage)
         self._through = max([through, *(seq for seq, _ in parts)])
         self._next_seq = self._through + 1
-        self._unconsolidated = len(newer) + (len(legacy) if table is None else 0)
+        self._unconsolidated = sum(seq > through for seq, _ in parts) + (len(legacy) if table is None else 0)
         self._pending = []
         self._merged = _latest(_concat(tables)) if tables else None
+        self._set_aside(covered, lost, clean)
         for name in (self._merged.column_names if self._merged is not None else ()):
             self.types.setdefault(name, self._merged.schema.field(name).type)
         self.status = {}
@@ -164,6 +231,22 @@ class CaseStore:
                         else [None] * len(ids))
             self.status = dict(zip(ids, statuses))
         return self.status
+
+    def _set_aside(self, covered: Sequence[_Damaged], lost: Sequence[_Damaged], clean: bool) -> None:
+        """Say what the damaged parts mean and, for the sweep that owns the folder (``clean``),
+        move them to ``cases/damaged/``; the rows of covered ones are written again as a new part."""
+        for damage, what in [(d, "its cases are in the table") for d in covered] + \
+                            [(d, "its cases are missing from the record and run again") for d in lost]:
+            moved = ""
+            if clean:
+                target = self.cases_dir / DAMAGED_DIR / damage.path.name
+                target.parent.mkdir(exist_ok=True)
+                os.replace(damage.path, target)
+                moved = f"; moved to {target}"
+            warnings.warn(f"{damage}: {what}{moved}", DamagedStoreWarning, stacklevel=4)
+        if clean and covered and self._merged is not None:
+            self._write_part(self._merged)  # the record of the parts is whole again
+            self._unconsolidated += 1
 
     def table(self, *, order: Sequence[str] = (), column_order: Sequence[str] = ()) -> pa.Table:
         """Every finished case once: the cases of ``order`` (case ids) first, in that order, then
@@ -198,19 +281,24 @@ class CaseStore:
             return None
         for field in table.schema:
             self.types.setdefault(field.name, field.type)
-        seq = self._next_seq
-        self._next_seq += 1
-        path = self.cases_dir / f"part-{seq:08d}-{secrets.token_hex(4)}.parquet"
-        with atomic_path(path) as temporary:
-            pq.write_table(table, temporary)
+        path = self._write_part(table)
         self._pending.append(table)
-        self._through = seq  # only now: a table written from memory must not claim a part it lacks
         statuses = table.column("status").to_pylist() if "status" in table.column_names else [None] * table.num_rows
         self.status.update(zip(table.column(ID).to_pylist(), statuses))
         self._unconsolidated += 1
         if (self._unconsolidated >= CONSOLIDATE_AFTER_PARTS
                 and time.monotonic() - self._last_rewrite >= self._rewrite_cost / _REWRITE_SHARE):
             self.write_table(order=order, column_order=column_order)
+        return path
+
+    def _write_part(self, table: pa.Table) -> Path:
+        """``table`` as the next part, durable when this returns."""
+        seq = self._next_seq
+        self._next_seq += 1
+        path = self.cases_dir / f"part-{seq:08d}-{secrets.token_hex(4)}.parquet"
+        with atomic_path(path) as temporary:
+            pq.write_table(table, temporary, **_WRITE_OPTIONS)
+        self._through = seq  # only now: a table written from memory must not claim a part it lacks
         return path
 
     def add_rows(self, rows: Sequence[Mapping[str, Any]], *, order: Sequence[str] = (),
@@ -227,7 +315,7 @@ class CaseStore:
         table = self.table(order=order, column_order=column_order)
         metadata = {_THROUGH: str(self._through).encode()}
         with atomic_path(self.table_path) as temporary:
-            pq.write_table(table.replace_schema_metadata(metadata), temporary)
+            pq.write_table(table.replace_schema_metadata(metadata), temporary, **_WRITE_OPTIONS)
         self._unconsolidated = 0
         self._last_rewrite = time.monotonic()
         self._rewrite_cost = self._last_rewrite - started
