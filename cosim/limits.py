@@ -1,13 +1,13 @@
 """How much of the machine a command may take: the memory limit, and what the machine has.
 
-Everything a command holds in memory in proportion to its request -- a run's results, the rows
-of a continuous-time run, a sweep's cases and their table -- is estimated before it is made and
-compared with one limit, :func:`memory_limit`:
-``$AUV_COSIM_MAX_MEMORY_MB`` megabytes when set, else the smaller of
-:data:`DEFAULT_MEMORY_LIMIT_MB` and half the memory the machine has available when the command
-asks (``MemAvailable`` of ``/proc/meminfo``, within the limit of the control group the process
-runs in). A request beyond it is refused (or, for a run's results, streamed to disk) with a
-message giving the estimate, the limit, how the limit was set and how to set another.
+Everything a command holds in memory in proportion to its request -- a run's results kept in
+memory, the rows of a continuous-time run, a sweep's cases and their table -- is estimated
+before it is made and compared with one limit, :func:`memory_limit`: ``$AUV_COSIM_MAX_MEMORY_MB``
+megabytes when set, else half the memory the machine has available when the command asks
+(``MemAvailable`` of ``/proc/meminfo``, within the limit of the control group the process runs
+in). A request beyond it is refused with a message giving the estimate, the limit, how the limit
+was set and how to set another. A run's results stream to disk beyond
+:func:`streaming_threshold` (:data:`DEFAULT_MEMORY_LIMIT_MB`, or less on a machine with less).
 
 An XML document (an SSD, a model description) is measured before it is parsed against
 :func:`xml_limit`: its tree must fit in half the memory available, unless
@@ -24,9 +24,10 @@ from cosim.errors import CosimError
 
 __all__ = ["DEFAULT_MEMORY_LIMIT_MB", "DEFAULT_XML_LIMIT_MB", "Limit", "LimitError", "MEMORY_LIMIT_ENV",
            "XML_LIMIT_ENV", "XML_PARSE_FACTOR", "available_memory", "count_text", "memory_limit", "size_text",
-           "xml_limit"]
+           "streaming_threshold", "xml_limit"]
 
-#: The memory limit (MB, 10^6 bytes) when the machine has at least twice as much available.
+#: Results up to this size (MB, 10^6 bytes) are kept in memory, larger ones streamed to disk; the
+#: memory limit where the machine does not say how much memory it has.
 DEFAULT_MEMORY_LIMIT_MB = 1000
 #: The environment variable that sets another memory limit (MB).
 MEMORY_LIMIT_ENV = "AUV_COSIM_MAX_MEMORY_MB"
@@ -124,12 +125,21 @@ def memory_limit() -> Limit:
     given = _megabytes(MEMORY_LIMIT_ENV)
     if given is not None:
         return Limit(given, f"set by {MEMORY_LIMIT_ENV}")
-    default = DEFAULT_MEMORY_LIMIT_MB * 10**6
     available = available_memory()
-    if available is None or available // 2 >= default:
-        return Limit(default, f"the default; {MEMORY_LIMIT_ENV} sets another")
-    return Limit(available // 2, f"half the {size_text(available)} of memory available; "
-                                 f"{MEMORY_LIMIT_ENV} sets another")
+    if available is None:
+        return Limit(DEFAULT_MEMORY_LIMIT_MB * 10**6, f"the default where the machine does not say how much memory "
+                                                      f"it has; {MEMORY_LIMIT_ENV} sets another")
+    return Limit(available // 2, f"half the {size_text(available)} of memory available; {MEMORY_LIMIT_ENV} sets another")
+
+
+def streaming_threshold() -> Limit:
+    """The size beyond which a run's results are streamed to disk rather than kept in memory:
+    ``$AUV_COSIM_MAX_MEMORY_MB`` when set, else the smaller of :data:`DEFAULT_MEMORY_LIMIT_MB` and
+    :func:`memory_limit`."""
+    limit = memory_limit()
+    if os.environ.get(MEMORY_LIMIT_ENV, "").strip() or limit.bytes <= DEFAULT_MEMORY_LIMIT_MB * 10**6:
+        return limit
+    return Limit(DEFAULT_MEMORY_LIMIT_MB * 10**6, f"the default; {MEMORY_LIMIT_ENV} sets another")
 
 
 def xml_limit() -> Limit:

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from cosim.engine.results import read_csv
-from cosim.files import SCRATCH_ENV
+from cosim.files import LOCK_FILE, SCRATCH_ENV
 
 REPO = Path(__file__).resolve().parent.parent
 OUTPUTS = ("results.csv", "summary.json", "trajectory.png", "errors.png", "controls.png")
@@ -99,7 +99,8 @@ def test_a_run_killed_while_it_writes_leaves_the_previous_results_whole(system, 
         previous = {name: (out / name).read_bytes() for name in OUTPUTS}
     assert any(code == -signal.SIGKILL for _, code, _ in kills), kills
     leftovers = [p.name for p in out.iterdir() if p.name not in OUTPUTS]
-    assert all(name.endswith(".tmp") for name in leftovers), leftovers
+    # a killed run leaves its temporaries and its lock file (which the next command takes over)
+    assert all(name.endswith(".tmp") or name == LOCK_FILE for name in leftovers), leftovers
 
 
 def start_on_a_terminal(args, tmp_path):

@@ -22,7 +22,7 @@ import pytest
 from cosim.cli import main
 from cosim.engine.master import Master, RunSettings, SimulationError
 from cosim.errors import CosimError
-from cosim.limits import DEFAULT_MEMORY_LIMIT_MB, memory_limit
+from cosim.limits import DEFAULT_MEMORY_LIMIT_MB, memory_limit, streaming_threshold
 from cosim.ssp.archive import read_system
 
 CLI = [sys.executable, "-c", "import sys; from cosim.cli import main; sys.exit(main())"]
@@ -59,17 +59,20 @@ def run_cli(args, capsys):
 # ----------------------------------------------------------------------------- the limit itself
 
 
-def test_the_memory_limit_is_the_default_or_half_the_memory_available(monkeypatch):
+def test_the_memory_limit_is_half_the_memory_available_and_results_stream_beyond_1000_mb(monkeypatch):
     monkeypatch.delenv("AUV_COSIM_MAX_MEMORY_MB", raising=False)
     monkeypatch.setattr("cosim.limits.available_memory", lambda: 64 * 10**9)
-    assert memory_limit().bytes == DEFAULT_MEMORY_LIMIT_MB * 10**6
+    assert memory_limit().bytes == 32 * 10**9
+    assert str(memory_limit()) == ("the memory limit of 32 GB (half the 64 GB of memory available; "
+                                   "AUV_COSIM_MAX_MEMORY_MB sets another)")
+    assert streaming_threshold().bytes == DEFAULT_MEMORY_LIMIT_MB * 10**6
     monkeypatch.setattr("cosim.limits.available_memory", lambda: 600 * 10**6)
-    limit = memory_limit()
-    assert limit.bytes == 300 * 10**6
-    assert str(limit) == ("the memory limit of 300 MB (half the 600 MB of memory available; "
-                          "AUV_COSIM_MAX_MEMORY_MB sets another)")
+    assert memory_limit().bytes == streaming_threshold().bytes == 300 * 10**6
+    monkeypatch.setattr("cosim.limits.available_memory", lambda: None)
+    assert memory_limit().bytes == DEFAULT_MEMORY_LIMIT_MB * 10**6
     monkeypatch.setenv("AUV_COSIM_MAX_MEMORY_MB", "2500")
-    assert memory_limit().bytes == 2500 * 10**6 and "set by AUV_COSIM_MAX_MEMORY_MB" in str(memory_limit())
+    assert memory_limit().bytes == streaming_threshold().bytes == 2500 * 10**6
+    assert "set by AUV_COSIM_MAX_MEMORY_MB" in str(memory_limit())
     monkeypatch.setenv("AUV_COSIM_MAX_MEMORY_MB", "lots")
     with pytest.raises(CosimError, match="AUV_COSIM_MAX_MEMORY_MB='lots': expected a number of megabytes > 0"):
         memory_limit()

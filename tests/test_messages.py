@@ -161,7 +161,7 @@ FMU_PROBLEMS = {
                             "a model-exchange FMU without a co-simulation interface (no <CoSimulation> element in "
                             "modelDescription.xml); this master runs co-simulation FMUs"),
     "FMI 1.0": (lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'),
-                'fmiVersion="1.0": FMI 1.0 FMUs are not supported (FMI 2.0 and 3.0 are)'),
+                "FMI 1.0 FMUs are not supported (FMI 2.0 and 3.0 are)"),
 }
 
 

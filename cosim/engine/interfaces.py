@@ -32,8 +32,9 @@ def unsupported_fmi_version(version: str | None) -> str | None:
     """Why an FMU of ``fmiVersion`` ``version`` cannot be read or run here, or None."""
     if version is not None and version.split(".")[0] in SUPPORTED_FMI_VERSIONS:
         return None
-    shown = "no fmiVersion" if version is None else f'fmiVersion="{version}"'
-    return f"{shown}: FMI {version or '?'} FMUs are not supported (FMI 2.0 and 3.0 are)"
+    if version is None:
+        return "no fmiVersion in modelDescription.xml (FMI 2.0 and 3.0 FMUs are supported)"
+    return f"FMI {version} FMUs are not supported (FMI 2.0 and 3.0 are)"
 
 
 #: The variable types the master exchanges and records (float64 in both FMI versions).

@@ -25,7 +25,8 @@ from numpy.lib import recfunctions
 
 from cosim.errors import CosimError
 from cosim.files import AtomicFile, atomic_path
-from cosim.limits import DEFAULT_MEMORY_LIMIT_MB, MEMORY_LIMIT_ENV, count_text, memory_limit, size_text
+from cosim.limits import (DEFAULT_MEMORY_LIMIT_MB, MEMORY_LIMIT_ENV, count_text, memory_limit, size_text,
+                          streaming_threshold)
 
 TIME = "time"
 
@@ -101,8 +102,9 @@ CSV_BYTES_PER_VALUE = 20
 
 
 def memory_limit_bytes() -> int:
-    """The in-memory limit of a run's results (:func:`cosim.limits.memory_limit`), in bytes."""
-    return memory_limit().bytes
+    """The size beyond which a run's results are streamed to disk
+    (:func:`cosim.limits.streaming_threshold`), in bytes."""
+    return streaming_threshold().bytes
 
 
 def check_in_memory(rows: int, columns: int, what: str = "the run", *, bytes_per_row: int | None = None,
