@@ -383,17 +383,88 @@ def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_els
     assert not [p for p in _children(os.getpid()) if p.pid not in before]  # all ended with the sweep
 
 
+def test_a_stopped_local_worker_is_found_killed_and_its_batch_runs_again(spiral_ssp, tmp_path):
+    """SIGSTOP to a worker mid-batch: the command sees it stopped, kills it after
+    STOPPED_GRACE_S, and its batch runs on the worker started in its place."""
+    from cosim.studies.local import STOPPED_GRACE_S
+
+    folder = tmp_path / "stopped"
+    args = ["sweep", "--system", spiral_ssp, "--vary", _radii(6), "--stop-time", "300", "--workers", "2",
+            "--no-plot", "--no-progress", "--out", folder]
+    before = {p.pid for p in _children(os.getpid())}
+    stopped: dict[str, float] = {}
+
+    def stop_a_worker():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            done = len(list((folder / "cases").glob("part-*.parquet"))) if (folder / "cases").is_dir() else 0
+            ours = [p for p in _children(os.getpid()) if p.pid not in before]
+            if done >= 1 and ours:
+                stopped["pid"], stopped["at"] = ours[0].pid, time.monotonic()
+                os.kill(ours[0].pid, signal.SIGSTOP)
+                return
+            time.sleep(0.05)
+
+    code, _, err = sweep_while(args, stop_a_worker, timeout=300)
+    assert stopped, "no worker was stopped"
+    assert code == 0, err
+    assert (f"worker local 1 (pid {stopped['pid']}) was killed: it was stopped for " in err
+            or f"(pid {stopped['pid']}) was killed: it was stopped for " in err), err
+    assert "(SIGSTOP or the like); running its batch again" in err
+    rows = table(folder)
+    assert sorted(r["reference.radius"] for r in rows) == [20.0 + i for i in range(6)]
+    assert all(r["status"] == "ok" and r["steps"] == 6000 for r in rows)
+    assert not [p for p in _children(os.getpid()) if p.pid not in before]
+    assert STOPPED_GRACE_S == 10.0
+
+
+def test_a_batch_past_its_deadline_is_killed_and_after_three_recorded_as_failed(spiral_ssp, tmp_path, monkeypatch):
+    import re
+
+    monkeypatch.setenv("AUV_COSIM_BATCH_DEADLINE_S", "1")
+    folder = tmp_path / "deadline"
+    code, out, err = sweep(["sweep", "--system", spiral_ssp, "--vary", "step=0.05,0.00002", "--stop-time", "1",
+                            "--workers", "1", "--no-plot", "--no-progress", "--out", folder])
+    assert code == 0, err
+    rows = {r["step_s"]: r for r in table(folder)}
+    assert rows[0.05]["status"] == "ok"
+    slow = rows[0.00002]  # 50000 steps: several seconds
+    assert slow["status"] == "failed"
+    assert re.search(r"3 worker processes died running it, the last one \(local \d \(pid \d+\)\) was killed: it "
+                     r"ran its batch for \d s, past its deadline of 1 s \(set by AUV_COSIM_BATCH_DEADLINE_S\)",
+                     slow["error"]), slow["error"]
+    assert err.count("past its deadline of 1 s (set by AUV_COSIM_BATCH_DEADLINE_S); running its batch again") == 2
+
+
+def test_a_batch_deadline_follows_the_rate_measured_in_the_sweep(spiral_ssp, tmp_path):
+    from cosim.studies.local import DEADLINE_FACTOR, DEADLINE_FLOOR_S, LocalWorkers, _Worker
+    from cosim.studies.shared import SystemPackage
+
+    pool = LocalWorkers(SystemPackage.from_path(spiral_ssp), 1)
+    try:
+        worker = _Worker(process=None, conn=None, name="w", steps=6000)
+        assert pool.deadline(worker) is None  # nothing measured yet: only a stopped worker is found
+        pool._measure(0.36, 6000)  # 60 us a step
+        assert pool.deadline(worker) == DEADLINE_FLOOR_S  # 20 x 0.36 s is below the floor
+        pool._measure(30.0, 6000)  # a slower batch: 5 ms a step
+        assert pool.deadline(worker) == pytest.approx(DEADLINE_FACTOR * 30.0)
+        pool._measure(0.1, 6000)  # the slowest rate stands
+        assert pool.deadline(worker) == pytest.approx(600.0)
+    finally:
+        pool.close()
+
+
 def _crash_on_radius(monkeypatch, radius: float) -> None:
     """Worker processes forked from here crash (SIGSEGV) when they start the case of ``radius``."""
     from cosim.studies import worker
 
     real = worker.run_case
 
-    def run_case(job, name=""):
+    def run_case(job, name="", progress=None):
         if job.columns.get("reference.radius") == radius:
             faulthandler.disable()  # pytest's: no traceback of the injected crash on the terminal
             os.kill(os.getpid(), signal.SIGSEGV)
-        return real(job, name)
+        return real(job, name, progress)
 
     monkeypatch.setattr(worker, "run_case", run_case)
 

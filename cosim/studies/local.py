@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import math
 import multiprocessing
 import multiprocessing.connection
 import os
 import signal
 import sys
+import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,7 +27,7 @@ from pathlib import Path
 
 from cosim.files import scratch_dir
 from cosim.studies.shared import SweepError, SystemPackage
-from cosim.studies.worker import BatchJob, BatchOutcome, install_system, run_batch, store_package
+from cosim.studies.worker import BatchJob, BatchOutcome, install_system, job_steps, run_batch, store_package
 
 #: How worker processes are started: forked from the command where that is safe (Linux), fresh
 #: interpreters elsewhere.
@@ -43,6 +45,21 @@ _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 #: What a worker sends once it has read the system (or could not); batches sent before wait in its pipe.
 _READY, _UNREADY = "auv-cosim-worker-ready", "auv-cosim-worker-unready"
+#: What a worker sends as its batch goes: the communication steps of the batch done so far.
+_PROGRESS = "auv-cosim-worker-progress"
+#: Seconds between two progress reports of a worker, at least.
+PROGRESS_INTERVAL_S = 1.0
+
+#: A batch may take this many times what its steps take at the slowest rate (seconds per step)
+#: measured in the sweep so far, and at least :data:`DEADLINE_FLOOR_S` seconds.
+DEADLINE_FACTOR = 20
+DEADLINE_FLOOR_S = 60.0
+#: The environment variable that gives every batch a deadline of this many seconds instead.
+DEADLINE_ENV = "AUV_COSIM_BATCH_DEADLINE_S"
+#: A worker process found stopped (SIGSTOP, SIGTSTP, a debugger) this long is taken for lost (s).
+STOPPED_GRACE_S = 10.0
+#: How often the command looks at the running batches while it waits for one (s).
+_WATCH_INTERVAL_S = 1.0
 
 
 class WorkerLost(RuntimeError):
@@ -57,6 +74,39 @@ class _Worker:
     key: str | None = None  # the batch it runs
     ready: bool = False  # it has read the system
     ending: bool = False  # it ends by itself (damaged interpreter); its replacement is started by restart()
+    started: float = 0.0  # when it was sent its batch (time.monotonic)
+    steps: int = 0  # the communication steps of its batch
+    stopped_since: float | None = None  # when it was first seen stopped
+    killed_for: str | None = None  # why the command killed it (it took too long, it was stopped)
+
+
+def batch_steps(job: BatchJob) -> int:
+    """The communication steps of the cases of a batch."""
+    return sum(job_steps(case) for case in job.cases)
+
+
+def deadline_override() -> float | None:
+    """``$AUV_COSIM_BATCH_DEADLINE_S`` as seconds, if it is set; a :class:`SweepError` if it is
+    not a number of seconds > 0."""
+    text = os.environ.get(DEADLINE_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = math.nan
+    if not 0 < seconds < math.inf:
+        raise SweepError(f"{DEADLINE_ENV}={text!r}: expected a number of seconds > 0")
+    return seconds
+
+
+def _stopped(pid: int) -> bool:
+    """Whether the process ``pid`` is stopped (Linux: its state in /proc is T or t)."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return text[text.rindex(")") + 2:][:1] in ("T", "t")
 
 
 def _exit_description(code: int | None) -> str:
@@ -91,6 +141,8 @@ class LocalWorkers:
         self._pool: list[_Worker] = []
         self._serial = 0
         self._unready = 0  # workers in a row that ended before they were ready
+        self._fixed_deadline = deadline_override()
+        self._rate: float | None = None  # the slowest seconds per communication step measured so far
         # the archive in the command's scratch folder, where the workers make theirs: a worker
         # gets its path, not its bytes. With "spawn", multiprocessing writes the arguments into a
         # pipe whose reading end it still holds (CPython gh-118981, fixed in later releases), so
@@ -180,7 +232,7 @@ class LocalWorkers:
                 return
             if worker.key is None and not worker.ending:
                 key, job = self._queue.popleft()
-                worker.key = key
+                worker.key, worker.started, worker.steps = key, time.monotonic(), batch_steps(job)
                 try:
                     worker.conn.send((key, job))
                 except OSError:  # it died idle: its death is seen by next_result
@@ -194,12 +246,55 @@ class LocalWorkers:
             busy = [w for w in self._pool if w.key is not None]
             if not busy:
                 raise RuntimeError("no batch is running or waiting")
-            ready = set(multiprocessing.connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            ready = set(multiprocessing.connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy],
+                                                        timeout=_WATCH_INTERVAL_S))
             for worker in busy:
                 if worker.conn in ready or worker.process.sentinel in ready:
                     result = self._receive(worker)
                     if result is not None:
                         return result
+                else:
+                    self._watch(worker)
+
+    # ---------------------------------------------------------------- stuck batches
+
+    def deadline(self, worker: _Worker) -> float | None:
+        """The seconds the batch of ``worker`` may take: :data:`DEADLINE_FACTOR` times its steps at
+        the slowest rate measured so far, at least :data:`DEADLINE_FLOOR_S` (``$AUV_COSIM_BATCH_DEADLINE_S``
+        instead, if set); None while no rate is measured (a stopped worker is still found)."""
+        if self._fixed_deadline is not None:
+            return self._fixed_deadline
+        if self._rate is None:
+            return None
+        return max(DEADLINE_FLOOR_S, DEADLINE_FACTOR * worker.steps * self._rate)
+
+    def _measure(self, seconds: float, steps: int) -> None:
+        if steps > 0 and seconds > 0:
+            rate = seconds / steps
+            self._rate = rate if self._rate is None else max(self._rate, rate)
+
+    def _watch(self, worker: _Worker) -> None:
+        """Kill the worker of a batch that is stopped or past its deadline (its death is then seen
+        like any other, and its batch runs again)."""
+        now = time.monotonic()
+        if _stopped(worker.process.pid):
+            worker.stopped_since = worker.stopped_since or now
+            if now - worker.stopped_since >= STOPPED_GRACE_S:
+                self._kill(worker, f"was stopped for {now - worker.stopped_since:.0f} s (SIGSTOP or the like)")
+            return
+        worker.stopped_since = None
+        deadline = self.deadline(worker)
+        if deadline is not None and now - worker.started > deadline:
+            how = (f"set by {DEADLINE_ENV}" if self._fixed_deadline is not None else
+                   f"{DEADLINE_FACTOR} times its {worker.steps} steps at the slowest {self._rate * 1e3:.3g} ms a step "
+                   f"measured in this sweep, at least {DEADLINE_FLOOR_S:g} s; {DEADLINE_ENV} sets another")
+            self._kill(worker, f"ran its batch for {now - worker.started:.0f} s, past its deadline of {deadline:.0f} s "
+                               f"({how})")
+
+    def _kill(self, worker: _Worker, why: str) -> None:
+        worker.killed_for = why
+        worker.process.kill()  # a stopped process is killed too
+        worker.process.join(_END_TIMEOUT_S)
 
     def _receive(self, worker: _Worker) -> tuple[str, BatchOutcome | BaseException] | None:
         key = worker.key
@@ -210,9 +305,12 @@ class LocalWorkers:
                     worker.ready, self._unready = True, 0
                 elif sent_key == _UNREADY:
                     raise SweepError(outcome)
+                elif sent_key == _PROGRESS:
+                    self._measure(time.monotonic() - worker.started, outcome)
                 elif sent_key == key:
                     worker.key = None
                     self._jobs.pop(key, None)
+                    self._measure(time.monotonic() - worker.started, worker.steps)
                     if isinstance(outcome, BatchOutcome) and outcome.poisoned:
                         worker.ending = True
                     self._dispatch()
@@ -223,7 +321,7 @@ class LocalWorkers:
             return None
         # the process died while running the batch ``key``, or before it could start it
         worker.key = None
-        cause = _exit_description(worker.process.exitcode)
+        cause = worker.killed_for or _exit_description(worker.process.exitcode)
         if not worker.ready:  # not the batch's fault
             self._unready += 1
             if self._unready >= ALLOWED_FAILURES:
@@ -234,11 +332,12 @@ class LocalWorkers:
             self._deaths[key] += 1
             if self._deaths[key] >= ALLOWED_FAILURES:
                 self._jobs.pop(key, None)
+                ended = f"was killed: it {cause}" if worker.killed_for else f"died with {cause}"
                 self._lost.append((key, WorkerLost(f"{self._deaths[key]} worker processes died running it, the "
-                                                   f"last one ({worker.name}) with {cause}")))
+                                                   f"last one ({worker.name}) {ended}")))
             else:
-                print(f"auv-cosim sweep: worker {worker.name} died with {cause}; running its batch again",
-                      file=sys.stderr)
+                ended = f"was killed: it {cause}" if worker.killed_for else f"died with {cause}"
+                print(f"auv-cosim sweep: worker {worker.name} {ended}; running its batch again", file=sys.stderr)
                 self._queue.appendleft((key, self._jobs[key]))
         self._replace(worker)
         self._dispatch()
@@ -302,8 +401,17 @@ def _serve(conn: multiprocessing.connection.Connection, serial: int, digest: str
         if message is None:
             return
         key, job = message
+        last = time.monotonic()
+
+        def progress(steps: int) -> None:  # at most one report a second
+            nonlocal last
+            now = time.monotonic()
+            if now - last >= PROGRESS_INTERVAL_S:
+                last = now
+                conn.send((_PROGRESS, steps))
+
         try:
-            outcome: BatchOutcome | BaseException = run_batch(job, name)
+            outcome: BatchOutcome | BaseException = run_batch(job, name, progress)
         except Exception as exc:  # what a case does not catch itself (its rows could not be built)
             outcome = RuntimeError(f"{type(exc).__name__}: {exc}")
         conn.send((key, outcome))
@@ -311,4 +419,5 @@ def _serve(conn: multiprocessing.connection.Connection, serial: int, digest: str
             return
 
 
-__all__ = ["ALLOWED_FAILURES", "LOCAL_START_METHOD", "LocalWorkers", "WorkerLost"]
+__all__ = ["ALLOWED_FAILURES", "DEADLINE_ENV", "DEADLINE_FACTOR", "DEADLINE_FLOOR_S", "LOCAL_START_METHOD", "LocalWorkers",
+           "STOPPED_GRACE_S", "WorkerLost", "batch_steps", "deadline_override"]

@@ -12,7 +12,7 @@ import os
 import tempfile
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -138,15 +138,16 @@ def poisoned() -> bool:
     return any(ws.pool.poisoned for ws in _WORKER_SYSTEMS.values())
 
 
-def _simulate(job: CaseJob) -> Outcome:
-    """One co-simulation case on this worker (:func:`cosim.runs.simulate`), its instances from the pool."""
+def _simulate(job: CaseJob, progress: Callable[[float], None] | None = None) -> Outcome:
+    """One co-simulation case on this worker (:func:`cosim.runs.simulate`), its instances from the
+    pool; ``progress`` is called with the time reached now and then."""
     context = _worker_system(job.system_digest)
     try:
         key = _binding_key(job.parameters)
         check = key not in context.checked
         outcome = simulate(context.system.with_parameters(job.parameters),
                            RunSettings(step=job.step, stop_time=job.stop_time, algorithm=job.algorithm),
-                           instance_factory=context.pool, check=check, order=context.order)
+                           instance_factory=context.pool, check=check, order=context.order, progress=progress)
         context.checked.add(key)
         context.order = outcome.order
         return outcome
@@ -154,16 +155,29 @@ def _simulate(job: CaseJob) -> Outcome:
         context.pool.settle()
 
 
-def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
-    """Run one case on the worker named ``worker`` and summarise it. Every error of the case itself (a bad value, an FMU
-    that fails, a diverging run) is the case's result, recorded with its message."""
+def job_steps(job: CaseJob) -> int:
+    """The communication steps of a case, as the command counts them for its batches
+    (:func:`cosim.studies.sweep.case_steps`)."""
+    return max(1, round(job.stop_time / job.step))
+
+
+def run_case(job: CaseJob, worker: str = "", progress: Callable[[int], None] | None = None) -> CaseOutcome:
+    """Run one case on the worker named ``worker`` and summarise it; ``progress`` is called with
+    the steps done now and then. Every error of the case itself (a bad value, an FMU that fails,
+    a diverging run) is the case's result, recorded with its message."""
     started = time.perf_counter()
     result, error, summary, missing = None, None, None, ()
     try:
         if job.algorithm == CONTINUOUS:
             result, error, summary = continuous(job.parameters, stop_time=job.stop_time, step=job.step)
         else:
-            outcome = _simulate(job)
+            report = None
+            if progress is not None:
+                start, total = _worker_system(job.system_digest).system.start_time, job_steps(job)
+
+                def report(t: float) -> None:
+                    progress(min(total, max(0, round((t - start) / job.step))))
+            outcome = _simulate(job, report)
             result, error, summary, missing = outcome.run.result, outcome.error, outcome.summary, outcome.missing
     except Exception as exc:  # the task boundary: whatever stopped the case is its recorded error
         error = str(exc).strip() or type(exc).__name__
@@ -190,15 +204,22 @@ def run_case(job: CaseJob, worker: str = "") -> CaseOutcome:
     return CaseOutcome(row, csv, summary, poisoned())
 
 
-def run_batch(batch: BatchJob, worker: str = "") -> BatchOutcome:
+def run_batch(batch: BatchJob, worker: str = "", progress: Callable[[int], None] | None = None) -> BatchOutcome:
     """Run the cases of ``batch`` in order on the worker named ``worker``; their rows as one
-    table of ``batch.schema``. A case that leaves the interpreter damaged ends the batch: the
-    cases after it are returned unrun, and the outcome says ``poisoned``."""
+    table of ``batch.schema``. ``progress`` is called with the communication steps of the batch
+    done so far, now and then (when each case ends, and as the master reports its progress). A
+    case that leaves the interpreter damaged ends the batch: the cases after it are returned
+    unrun, and the outcome says ``poisoned``."""
     worker = worker or f"pid {os.getpid()}"
     rows, kept = [], {}
     poisoned = False
+    done = 0
     for job in batch.cases:
-        outcome = run_case(job, worker)
+        within = None if progress is None else (lambda steps, before=done: progress(before + steps))
+        outcome = run_case(job, worker, within)
+        done += job_steps(job)
+        if progress is not None:
+            progress(done)
         rows.append(outcome.row)
         if job.keep_results and (outcome.results_csv is not None or outcome.summary is not None):
             kept[job.case_id] = (outcome.results_csv, outcome.summary)
@@ -209,5 +230,5 @@ def run_batch(batch: BatchJob, worker: str = "") -> BatchOutcome:
     return BatchOutcome(rows_table(rows, batch.schema), kept, unrun, poisoned, worker)
 
 
-__all__ = ["BatchJob", "BatchOutcome", "CaseJob", "CaseOutcome", "install_system", "installed", "poisoned",
-           "run_batch", "run_case", "store_package", "uninstall_system"]
+__all__ = ["BatchJob", "BatchOutcome", "CaseJob", "CaseOutcome", "install_system", "installed",
+           "job_steps", "poisoned", "run_batch", "run_case", "store_package", "uninstall_system"]
