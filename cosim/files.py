@@ -295,12 +295,23 @@ def staged_files(folder: str | PathLike[str], *, durable: bool = True) -> Iterat
     """A hidden staging folder inside ``folder`` for a tool that writes files by itself (an FMU
     builder); when the block ends normally, every file written there is moved over the file of
     the same name in ``folder`` (each rename atomic, links replaced), and the staging folder is
-    removed, also when the block raises."""
+    removed, also when the block raises. An ``OSError`` of the block (a full disk) becomes an
+    :class:`OutputError` naming the file of ``folder`` it was writing (its ``filename``)."""
     folder = Path(folder)
     check_output_dir(folder, option="")
     staging = Path(tempfile.mkdtemp(prefix=".staging-", suffix=TEMPORARY_SUFFIX, dir=folder))
     try:
-        yield staging
+        try:
+            yield staging
+        except OutputError:
+            raise
+        except OSError as error:  # the tool's own write failed (a full disk): name the file it was writing
+            name = Path(error.filename) if error.filename else None
+            if name is not None and name.is_relative_to(staging):
+                name = folder / name.relative_to(staging)
+            what = name if name is not None else f"the files being made in {folder}"
+            raise OutputError(error.errno, f"cannot write {what}: {_reason(error)} (the previous file, if any, "
+                                           f"is kept)") from None
         for path in sorted(staging.rglob("*")):
             if path.is_file() and not path.is_symlink():
                 target = folder / path.relative_to(staging)

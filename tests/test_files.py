@@ -274,3 +274,20 @@ def test_a_link_planted_as_the_lock_file_is_replaced_not_followed(tmp_path):
     with FolderLock(folder, "run"):
         assert not (folder / LOCK_FILE).is_symlink()
     assert target.read_text() == "keep me\n"
+
+
+def test_a_full_disk_while_the_fmus_are_built_names_the_fmu(tmp_path):
+    """RLIMIT_FSIZE (128 kB) stops the first FMU (about 400 kB) as a full disk would."""
+    out = tmp_path / "fmus"
+    script = textwrap.dedent(f"""
+        import resource, signal, sys
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (131072, resource.RLIM_INFINITY))
+        from cosim.cli import main
+        sys.exit(main(["build", "--no-native", "--out", {str(out)!r}]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.splitlines() == [f"auv-cosim build: error: cannot write {out / 'AUVPlant.fmu'}: file too large "
+                                        f"(the previous file, if any, is kept)"]
+    assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]

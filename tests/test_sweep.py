@@ -498,10 +498,10 @@ def test_a_worker_left_damaged_by_an_fmu_ends_and_the_rest_of_its_batch_runs_on_
     real = worker.run_case
     damaged = []
 
-    def run_case(job, name=""):
+    def run_case(job, name="", progress=None):
         if job.columns.get("reference.radius") == 25.0:
             damaged.append(True)  # in the worker process that runs it
-        return real(job, name)
+        return real(job, name, progress)
 
     monkeypatch.setattr(worker, "run_case", run_case)
     monkeypatch.setattr(worker, "poisoned", lambda: bool(damaged))

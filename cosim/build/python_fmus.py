@@ -232,13 +232,17 @@ def complete_fmu(fmu: Path, spec: AdapterSpec, start_values: Mapping[str, object
     """Rewrite a pythonfmu or pythonfmu3 FMU's modelDescription.xml in place (see
     :func:`complete_model_description`), compressing every member."""
     tmp = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = complete_model_description(data, spec, start_values)
-            item.compress_type = zipfile.ZIP_DEFLATED
-            dst.writestr(item, data)
+    try:
+        with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+            for item in src.infolist():
+                data = src.read(item.filename)
+                if item.filename == "modelDescription.xml":
+                    data = complete_model_description(data, spec, start_values)
+                item.compress_type = zipfile.ZIP_DEFLATED
+                dst.writestr(item, data)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     tmp.replace(fmu)
 
 
@@ -295,13 +299,18 @@ def build_fmu(model_name: str, out_dir: Path, start_values: Mapping[str, object]
             staged.append(overrides)
         try:
             fmu = _run_builder(fmi_version, script, out_dir / f"{model_name}.fmu", staged)
+        except OSError as exc:  # a full disk, say: the FMU being written is the file to name
+            raise OSError(exc.errno, exc.strerror or str(exc), str(out_dir / f"{model_name}.fmu")) from None
         except Exception as exc:
             tool = "pythonfmu" if fmi_version == 2 else "pythonfmu3"
             raise BuildError(f"{tool} could not build {model_name}: {exc}") from exc
     fmu = Path(fmu)
-    complete_fmu(fmu, spec, start_values)
-    if native_layer:
-        install_layer(fmu)
+    try:
+        complete_fmu(fmu, spec, start_values)
+        if native_layer:
+            install_layer(fmu)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(fmu)) from None
     return fmu
 
 

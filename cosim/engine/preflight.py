@@ -17,7 +17,7 @@ import math
 import re
 import zipfile
 import zlib
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,8 +135,20 @@ def _drivers(system: System) -> dict[str, list[str]]:
     return drivers
 
 
+#: Names a message lists at most (a system of 10^5 repeated connections makes no 1-MB line).
+_LISTED = 10
+
+
+def _listed(names: Iterable[str]) -> str:
+    """``names`` for a message: each once with how often it comes, at most :data:`_LISTED` of them."""
+    counts = Counter(names)
+    shown = [name if n == 1 else f"{name} ({n} times)" for name, n in list(counts.items())[:_LISTED]]
+    more = len(counts) - len(shown)
+    return ", ".join(shown) + (f" and {more} more" if more else "")
+
+
 def _check_drivers(system: System) -> list[str]:
-    return [f"input {end} is driven {len(starts)} times: by {', '.join(starts)}"
+    return [f"input {end} is driven {len(starts)} times: by {_listed(starts)}"
             for end, starts in _drivers(system).items() if len(starts) > 1]
 
 
@@ -160,7 +172,7 @@ def _check_binding(component: Component, name: str, value: ParameterValue,
                         f"is {_describe(variable)}")
     elif dotted in drivers:
         problems.append(f"{subject}: has no effect, the input is driven by "
-                        f"{', '.join(drivers[dotted])}")
+                        f"{_listed(drivers[dotted])}")
     if not _value_fits(value_kind(variable), value):
         article = "an" if variable.type[0] in "AEIOU" else "a"
         problems.append(f"{subject}: expected {article} {variable.type} value, "
