@@ -194,29 +194,27 @@ def test_a_model_description_that_is_not_utf8_is_named_inside_its_fmu(fmu_dir, t
 
 
 def test_a_zip_member_with_a_wrong_checksum_is_refused_by_validate_as_by_run(spiral_ssp, fmu_dir, tmp_path, capsys):
-    data = bytearray((fmu_dir / "AUVPlant.fmu").read_bytes())
     import zipfile
 
-    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as archive:
-        info = archive.getinfo("modelDescription.xml")
-    crc = info.header_offset + 14  # the CRC-32 field of the member's local header
-    data[crc:crc + 4] = bytes(b ^ 0xFF for b in data[crc:crc + 4])
-    (tmp_path / "Bad.fmu").write_bytes(bytes(data))
-    with zipfile.ZipFile(tmp_path / "Bad.fmu") as archive:  # the central directory's CRC too
-        assert archive.testzip() is None  # only the local header is damaged: zipfile checks the central one
-    data = bytearray((fmu_dir / "AUVPlant.fmu").read_bytes())
-    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as archive:
-        name = next(i for i in archive.infolist() if i.filename.endswith(".py"))
-    start = name.header_offset + 30 + len(name.filename.encode()) + len(name.extra)
-    data[start + name.compress_size // 2] ^= 0xFF  # a byte of the compressed data
-    (tmp_path / "Bad.fmu").write_bytes(bytes(data))
-    code, _, err = run_cli(["run", "--system", spiral_ssp, "--replace", f"plant={tmp_path / 'Bad.fmu'}",
-                            "--stop-time", "1", "--out", tmp_path / "o"], capsys)
-    assert code == 1 and "Traceback" not in err
-    code, out, _ = run_cli(["validate", tmp_path / "Bad.fmu"], capsys)
-    assert code == 1, out
-    assert (f"  - not a valid FMU: the member {name.filename} does not match its checksum (a corrupt archive)"
-            in out.splitlines()) or "corrupt zip archive" in out, out
+    bad = tmp_path / "Bad.fmu"
+    with zipfile.ZipFile(fmu_dir / "AUVPlant.fmu") as old, zipfile.ZipFile(bad, "w", zipfile.ZIP_STORED) as new:
+        for info in old.infolist():
+            data = old.read(info)
+            info.compress_type = zipfile.ZIP_STORED
+            new.writestr(info, data)
+    with zipfile.ZipFile(bad) as archive:
+        member = archive.getinfo("resources/fmu_src/interface.py")
+    data = bytearray(bad.read_bytes())
+    start = member.header_offset + 30 + len(member.filename.encode()) + len(member.extra)
+    data[start + member.file_size // 2] ^= 0x20  # one bit of the stored text: its CRC-32 no longer matches
+    bad.write_bytes(bytes(data))
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--replace", f"plant={bad}", "--stop-time", "1",
+                            "--out", tmp_path / "o"], capsys)
+    assert code == 1 and "Traceback" not in err and "Bad CRC-32" in err, err
+    code, out, _ = run_cli(["validate", bad], capsys)
+    assert code == 1
+    assert out.splitlines() == [f"{bad}: 1 problem(s)", "  - not a valid FMU: the member "
+                                "resources/fmu_src/interface.py does not match its checksum (a corrupt archive)"]
 
 
 @pytest.mark.parametrize("value", ["NaN", "INF", "-INF"])
