@@ -5,7 +5,8 @@ and the cause, a file that is not a zip archive or is truncated or corrupt, a me
 path is absolute or leaves the archive (``/x``, ``../x``, ``C:x``, a backslash path), and an
 archive whose members expand to more than :func:`max_extract_bytes` (default
 :data:`DEFAULT_MAX_EXTRACT_MB` MB; the environment variable ``AUV_COSIM_MAX_EXTRACT_MB`` sets
-another limit). :func:`extract` unpacks a checked archive and counts the bytes it writes, so an
+another limit). :func:`extract` unpacks a checked archive, refused first if its members would
+not fit in the free space of the folder it unpacks to, and counts the bytes it writes, so an
 archive whose members lie about their size is stopped at the limit too.
 
 :func:`parse_xml` parses the XML of an FMU or SSP file with a parser that refuses a document
@@ -20,6 +21,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import shutil
 import stat
 import zipfile
 import zlib
@@ -163,6 +165,12 @@ def extract(archive: zipfile.ZipFile, destination: str | PathLike[str], path: Pa
     destination = Path(destination)
     label = path or Path(archive.filename or "archive")
     limit = max_extract_bytes()
+    declared = sum(info.file_size for info in archive.infolist())
+    destination.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(destination).free
+    if declared > free:
+        raise ArchiveError(f"{label}: expands to {_megabytes(declared)} MB, more than the {_megabytes(free)} MB "
+                           f"free in {destination}")
     written = 0
     try:
         for info in archive.infolist():

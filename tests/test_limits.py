@@ -221,3 +221,27 @@ def test_a_sweep_step_whose_cases_would_not_fit_in_memory_is_refused_before_any_
     assert f"--step: step 1e-300 s: each case (to 1 s) would hold 1e+300 rows of {width} columns in memory" in line
     assert "above the memory limit of" in line
     assert not (tmp_path / "s").exists()
+
+
+def test_an_archive_that_would_not_fit_in_the_free_space_is_refused_before_it_is_unpacked(spiral_ssp, tmp_path,
+                                                                                         monkeypatch):
+    import shutil
+    import zipfile
+    from collections import namedtuple
+
+    real = shutil.disk_usage
+    usage = namedtuple("usage", "total used free")
+
+    def little_room(path):  # the disk of the unpacked archive has 1 MB free
+        return usage(real(path).total, real(path).used, 10**6) if Path(path).is_relative_to(tmp_path) else real(path)
+
+    monkeypatch.setattr("cosim.archives.shutil.disk_usage", little_room)
+    with zipfile.ZipFile(spiral_ssp) as archive:
+        size = sum(i.file_size for i in archive.infolist())
+    with pytest.raises(CosimError) as error:
+        from cosim.ssp.archive import read_ssp
+
+        read_ssp(spiral_ssp, tmp_path / "unpacked")
+    assert str(error.value) == (f"{spiral_ssp}: expands to {size / 1e6:.4g} MB, more than the 1 MB free in "
+                                f"{tmp_path / 'unpacked'}")
+    assert not list((tmp_path / "unpacked").rglob("*.fmu"))
