@@ -334,3 +334,19 @@ def test_a_negative_seed_is_refused_naming_the_option(spiral_ssp, tmp_path, caps
                             "--stop-time", "1", "--out", out], capsys)
     assert code == 1 and "--seed -3: expected a whole number >= 0" in err
     assert not out.exists()
+
+
+def test_validate_reports_what_only_the_master_refuses(fmi3_dir, tmp_path, capsys):
+    """A pythonfmu3 FMU receives no start time: a system that starts later is refused by run, and
+    validate says the same."""
+    from dataclasses import replace
+
+    from cosim.ssp.archive import read_system, write_ssp
+
+    later = write_ssp(replace(read_system(fmi3_dir / "spiral.ssp"), start_time=1.0), tmp_path / "later.ssp")
+    code, out, _ = run_cli(["validate", later], capsys)
+    assert code == 1
+    problems = [line for line in out.splitlines() if line.startswith("  - ")]
+    assert problems and all("start time 1.0 s, but PythonFMU3" in p for p in problems), out
+    code, _, err = run_cli(["run", "--system", later, "--stop-time", "2", "--out", tmp_path / "o"], capsys)
+    assert code == 1 and problems[0][4:] in err

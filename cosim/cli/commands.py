@@ -18,7 +18,7 @@ from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import sweep as sweep_cli
 from cosim.cli.parser import parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
-from cosim.engine.master import RunSettings
+from cosim.engine.master import RunSettings, unsupported
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
 from cosim.engine.preflight import check_system, fmu_file_problems
 from cosim.engine.provenance import now, provenance
@@ -298,7 +298,8 @@ def cmd_validate(args) -> int:
             problems = fmu_file_problems(path)
         else:
             try:
-                problems = check_system(read_system(path), validate_fmus=True)
+                system = read_system(path).with_interfaces()
+                problems = check_system(system, validate_fmus=True) + unsupported(system, system.start_time)
             except CosimError as exc:
                 problems = [str(exc)]
         if problems:

@@ -122,6 +122,32 @@ class RunSettings:
                        stop_time=system.stop_time if self.stop_time is None else self.stop_time)
 
 
+def unsupported(system: System, start_time: float) -> list[str]:
+    """What the master cannot run in ``system`` (carrying its interfaces) started at
+    ``start_time`` although the system is valid: an FMI version it does not run, a start time
+    a pythonfmu3 FMU would not receive, a connection of a type other than Real."""
+    interfaces = system.interfaces
+    problems = []
+    for name, interface in interfaces.items():
+        tool = interface.model_description.generationTool or ""
+        if start_time != 0.0 and tool.startswith("PythonFMU3"):
+            problems.append(
+                f"component '{name}': start time {start_time!r} s, but {tool} FMUs do not "
+                "receive the start time (their outputs before the first step are those of t = 0); "
+                "start at 0 s"
+            )
+        reason = unsupported_version(interface.model_description)
+        if reason is not None:
+            problems.append(f"component '{name}': {reason}")
+    for c in system.connections:
+        interface = interfaces.get(c.start_component)
+        v = interface.variables.get(c.start_variable) if interface is not None else None
+        if v is not None and v.type not in REAL_TYPES:
+            problems.append(f"connection {c}: only Real/Float64 connections are supported, "
+                            f"{c.start_variable} is {v.type}")
+    return problems
+
+
 def step_count(start_time: float, stop_time: float, step: float) -> int:
     """The number of steps n with t0 + n h = stop time; a :class:`CosimError` if that is not a
     whole number (:func:`auv_model.timegrid.step_count`)."""
@@ -217,27 +243,8 @@ class Master:
         self.settings = replace(self.settings, stream_to=Path(path))
 
     def _unsupported(self) -> list[str]:
-        """What this master cannot run although the system is valid."""
-        interfaces = self.system.interfaces
-        problems = []
-        for name, interface in interfaces.items():
-            tool = interface.model_description.generationTool or ""
-            if self.t0 != 0.0 and tool.startswith("PythonFMU3"):
-                problems.append(
-                    f"component '{name}': start time {self.t0!r} s, but {tool} FMUs do not "
-                    "receive the start time (their outputs before the first step are those of t = 0); "
-                    "start at 0 s"
-                )
-            reason = unsupported_version(interface.model_description)
-            if reason is not None:
-                problems.append(f"component '{name}': {reason}")
-        for c in self.system.connections:
-            interface = interfaces.get(c.start_component)
-            v = interface.variables.get(c.start_variable) if interface is not None else None
-            if v is not None and v.type not in REAL_TYPES:
-                problems.append(f"connection {c}: only Real/Float64 connections are supported, "
-                                f"{c.start_variable} is {v.type}")
-        return problems
+        """What this master cannot run although the system is valid (:func:`unsupported`)."""
+        return unsupported(self.system, self.t0)
 
     # -- set-up -----------------------------------------------------------------------
 
