@@ -421,9 +421,9 @@ class FolderLock:
     sweep it runs take it both.
     """
 
-    #: (process id, folder) -> [descriptor, holders, whether the lock made the folder] of the
-    #: locks this process holds
-    _held: dict[tuple[int, str], list[int]] = {}
+    #: (process id, folder) -> [descriptor, holders, the highest folder the lock made or None] of
+    #: the locks this process holds
+    _held: dict[tuple[int, str], list] = {}
 
     def __init__(self, folder: str | PathLike[str], command: str, option: str = "--out") -> None:
         self.folder = Path(folder)
@@ -435,15 +435,17 @@ class FolderLock:
             held[1] += 1
             return
         label = f"{option} {self.folder}" if option else str(self.folder)
-        made = not self.folder.is_dir()
-        if made:
+        made = None  # the highest folder the lock makes
+        if not self.folder.is_dir():
+            made = self.folder
+            while not made.parent.exists() and made.parent != made:
+                made = made.parent
             _make_folder(self.folder, lambda file: f"{label}: cannot make the folder: {file} is a file",
                          lambda reason: f"{label}: cannot make the folder ({reason})")
         try:
             handle = self._acquire(label, option)
         except BaseException:
-            if made:
-                self._remove_empty_folder()
+            self._remove_empty_folders(made)
             raise
         os.ftruncate(handle, 0)
         os.write(handle, f"{command} (pid {os.getpid()})\n".encode())
@@ -492,11 +494,19 @@ class FolderLock:
             text = ""
         return text or "command"
 
-    def _remove_empty_folder(self) -> None:
-        try:
-            self.folder.rmdir()  # only if empty
-        except OSError:
-            pass
+    def _remove_empty_folders(self, made: Path | None) -> None:
+        """Remove the folder and the parents the lock made, as far as they are empty."""
+        if made is None:
+            return
+        folder = self.folder
+        while True:
+            try:
+                folder.rmdir()  # only if empty
+            except OSError:
+                return
+            if folder == made:
+                return
+            folder = folder.parent
 
     def release(self) -> None:
         """Give the lock up (nothing if given up already); the last holder in this process removes
@@ -517,8 +527,7 @@ class FolderLock:
             pass
         finally:
             os.close(held[0])  # closing the descriptor releases the flock
-        if held[2]:
-            self._remove_empty_folder()
+        self._remove_empty_folders(held[2])
 
     def __enter__(self) -> FolderLock:
         return self

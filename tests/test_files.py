@@ -251,14 +251,14 @@ def test_a_folder_locked_by_another_process_is_refused_naming_it_and_its_holder(
 def test_the_lock_is_reentrant_and_leaves_no_file_nor_a_folder_it_made_empty(tmp_path):
     from cosim.files import LOCK_FILE, FolderLock
 
-    folder = tmp_path / "new"
+    folder = tmp_path / "new" / "er"
     outer = FolderLock(folder, "sweep")
     inner = FolderLock(folder, "sweep")  # the sweep a sweep command runs
     inner.release()
     assert (folder / LOCK_FILE).exists()
     outer.release()
     outer.release()
-    assert not folder.exists()  # made by the lock, left empty
+    assert not (tmp_path / "new").exists()  # made by the lock with its parent, left empty
     with FolderLock(folder, "run"):
         (folder / "results.csv").write_text("t\n")
     assert sorted(p.name for p in folder.iterdir()) == ["results.csv"]
