@@ -573,6 +573,9 @@ class ControllerAdapter(AdapterCore):
         self._last: tuple | None = None  # DigitalController.output for the current inputs
         self._fresh = True  # inputs set since the last step
         self._stale: tuple | None = None  # the output computed from inputs not set since the last step
+        # what each of them was computed from: (the input values, stale), for a saved FMU state
+        self._last_from: tuple[list[float], bool] | None = None
+        self._stale_from: tuple[list[float], bool] | None = None
 
     def _initialize(self, keep_state: bool = False) -> None:
         params = from_values(ControllerParameters, self.parameter_values(CONTROLLER_NAMES))
@@ -596,8 +599,9 @@ class ControllerAdapter(AdapterCore):
         """DigitalController.output for the current inputs, computed once per input change."""
         if self._dirty or self._last is None:
             self._last = self.digital.output(self.time, *self._inputs(), stale=not self._fresh)
+            self._last_from = (list(self._values[self._in]), not self._fresh)
             if not self._fresh and self._stale is None:
-                self._stale = self._last
+                self._stale, self._stale_from = self._last, self._last_from
             self._dirty = False
         return self._last
 
@@ -619,17 +623,44 @@ class ControllerAdapter(AdapterCore):
             self.digital.step(h, self._last, self._inputs())
         else:
             self.digital.step(h, self._last)
-        self._last = self._stale = None
+        self._last = self._stale = self._last_from = self._stale_from = None
         self._fresh = False
 
     def _internal_state(self):
-        return {"digital": None if self.digital is None else self.digital.state(), "fresh": self._fresh}
+        # the outputs given since the last step are part of the state: the step holds one of
+        # them (a master that rolls back takes the state after reading the outputs, then sets
+        # the inputs and steps); each is kept as the inputs it was computed from
+        return {"digital": None if self.digital is None else self.digital.state(), "fresh": self._fresh,
+                "dirty": self._dirty, "last": self._last_from,
+                "stale": None if self._stale is None else ("last" if self._stale is self._last else self._stale_from)}
 
     def _restore_internal_state(self, state) -> None:
         if state["digital"] is not None:
             self.digital.restore(state["digital"])
         self._fresh = state["fresh"]
-        self._last = self._stale = None
+        self._last = self._stale = self._last_from = self._stale_from = None
+        if self.digital is None:
+            return
+        last, stale = state.get("last"), state.get("stale")
+        if last is not None:
+            self._last, self._last_from = self._output_from(*last), (list(last[0]), bool(last[1]))
+        if stale == "last":
+            self._stale, self._stale_from = self._last, self._last_from
+        elif stale is not None:
+            self._stale, self._stale_from = self._output_from(*stale), (list(stale[0]), bool(stale[1]))
+        self._dirty = bool(state.get("dirty", True)) or self._last is None
+
+    def _output_from(self, inputs: Sequence[float], stale: bool):
+        """DigitalController.output for the input values ``inputs`` (as saved with a state): the
+        output is a function of the controller's state and its inputs, and computing it again
+        changes nothing (the observer's correction is pure, the divergence watch notes the same
+        error at the same time)."""
+        current = list(self._values[self._in])
+        self._values[self._in] = [float(x) for x in inputs]
+        try:
+            return self.digital.output(self.time, *self._inputs(), stale=bool(stale))
+        finally:
+            self._values[self._in] = current
 
 
 # ============================================================================ reference

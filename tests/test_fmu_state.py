@@ -19,10 +19,6 @@ import pytest
 from cosim.engine.fmi import RealBuffer, instance_for
 from cosim.ssp.archive import read_system
 
-#: The controller's restore drops the output it gave before the state was taken (the fix comes
-#: with the controller's current estimation and integral action, whose state it must keep too).
-pytestmark = pytest.mark.xfail(strict=True, reason="the controller's restore drops the output it last gave")
-
 #: Steps before the state is taken, and steps compared after it.
 BEFORE, AFTER = 40, 101
 STEP = 0.05
@@ -112,7 +108,8 @@ def _fmi2(fmu) -> bool:
     return hasattr(fmu, "getFMUstate")
 
 
-def check_round_trips(system) -> None:
+def check_round_trips(system) -> dict[str, np.ndarray]:
+    """Drive ``system`` as the module doc says; the first pass after the state, by column."""
     first = JacobiSystem(system)
     try:
         read = first.read()
@@ -122,6 +119,7 @@ def check_round_trips(system) -> None:
             read = first.read()
         states = first.get_states()  # after the outputs at t_k were read
         blobs = first.serialize(states)
+        columns = [f"{c}.{v}" for c, v in read]
         once = first.run(BEFORE, read, AFTER)
         first.set_states(states)
         again = first.run(BEFORE, read, AFTER)
@@ -137,6 +135,7 @@ def check_round_trips(system) -> None:
     assert np.array_equal(once, elsewhere), \
         f"serialized into a new instance: differs by up to {np.max(np.abs(once - elsewhere)):.3g}"
     assert np.all(np.isfinite(once)) and np.ptp(once, axis=0).max() > 0  # the system moved
+    return dict(zip(columns, once.T))
 
 
 @pytest.fixture(scope="module")
@@ -173,3 +172,18 @@ def test_the_waypoint_reference_restores_its_trajectory_from_a_state_taken_after
         fmu_dir, fmi3_dir, waypoint_references, version):
     system = read_system((fmu_dir if version == 2 else fmi3_dir) / "spiral.ssp")
     check_round_trips(system.replace_component("reference", waypoint_references[version]))
+
+
+#: A current that turns and wanders (its Gauss-Markov part drawn from its seeded generator, whose
+#: state the saved FMU state must hold), so that the current FMU's outputs move in the passes.
+WANDERING_CURRENT = {"current.speed": 0.3, "current.rotation_period": 120.0, "current.speed_sigma": 0.1,
+                     "current.direction_sigma": 0.5, "current.time_constant": 4.0, "current.seed": 7}
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_current_and_the_controller_estimating_it_restore_their_trajectory(fmu_dir, fmi3_dir, version):
+    system = read_system((fmu_dir if version == 2 else fmi3_dir) / "spiral.ssp")
+    assert "current" in system.component_names
+    passed = check_round_trips(system.with_parameters(WANDERING_CURRENT))
+    for name in ("current.v_c.x", "current.v_c.y", "controller.v_c_hat.x"):
+        assert np.ptp(passed[name]) > 1e-3, name  # they move over the 101 steps
