@@ -34,7 +34,7 @@ from fmpy.model_description import ValidationError
 from lxml import etree
 
 from cosim.errors import CosimError
-from cosim.limits import XML_PARSE_FACTOR, xml_limit, size_text
+from cosim.limits import XML_PARSE_FACTOR, setting, size_text, xml_limit
 
 __all__ = [
     "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu",
@@ -57,16 +57,8 @@ class ArchiveError(CosimError, ValueError):
 
 def max_extract_bytes() -> int:
     """The extraction bound in bytes: ``$AUV_COSIM_MAX_EXTRACT_MB`` MB, else the default."""
-    text = os.environ.get(MAX_EXTRACT_ENV, "").strip()
-    if not text:
-        return DEFAULT_MAX_EXTRACT_MB * 10**6
-    try:
-        megabytes = float(text)
-    except ValueError:
-        megabytes = float("nan")
-    if not megabytes > 0 or megabytes == float("inf"):
-        raise ArchiveError(f"{MAX_EXTRACT_ENV}={text!r}: expected a number of megabytes > 0")
-    return int(megabytes * 10**6)
+    megabytes = setting(MAX_EXTRACT_ENV, "megabytes")
+    return int((DEFAULT_MAX_EXTRACT_MB if megabytes is None else megabytes) * 10**6)
 
 
 def not_a_file(path: str | PathLike[str]) -> str | None:

@@ -23,8 +23,8 @@ from pathlib import Path
 from cosim.errors import CosimError
 
 __all__ = ["DEFAULT_MEMORY_LIMIT_MB", "DEFAULT_XML_LIMIT_MB", "Limit", "LimitError", "MEMORY_LIMIT_ENV",
-           "XML_LIMIT_ENV", "XML_PARSE_FACTOR", "available_memory", "count_text", "memory_limit", "size_text",
-           "streaming_threshold", "xml_limit"]
+           "XML_LIMIT_ENV", "XML_PARSE_FACTOR", "available_memory", "count_text", "memory_limit", "setting",
+           "size_text", "streaming_threshold", "xml_limit"]
 
 #: Results up to this size (MB, 10^6 bytes) are kept in memory, larger ones streamed to disk; the
 #: memory limit where the machine does not say how much memory it has.
@@ -104,19 +104,25 @@ class Limit:
         return f"{self.name} of {size_text(self.bytes)} ({self.origin})"
 
 
-def _megabytes(variable: str) -> int | None:
-    """``$variable`` in bytes if it is set; a :class:`LimitError` if it is not a number of
-    megabytes > 0."""
+def setting(variable: str, unit: str) -> float | None:
+    """The number ``$variable`` sets (a limit in ``unit``, "megabytes" or "seconds"), None if it is
+    not set; a :class:`LimitError` if it is not a finite number > 0."""
     text = os.environ.get(variable, "").strip()
     if not text:
         return None
     try:
-        megabytes = float(text)
+        value = float(text)
     except ValueError:
-        megabytes = float("nan")
-    if not 0 < megabytes < float("inf"):
-        raise LimitError(f"{variable}={text!r}: expected a number of megabytes > 0")
-    return int(megabytes * 10**6)
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise LimitError(f"{variable}={text!r}: expected a number of {unit} > 0")
+    return value
+
+
+def _megabytes(variable: str) -> int | None:
+    """``$variable`` in bytes if it is set (:func:`setting` in megabytes)."""
+    megabytes = setting(variable, "megabytes")
+    return None if megabytes is None else int(megabytes * 10**6)
 
 
 def memory_limit() -> Limit:

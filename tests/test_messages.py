@@ -73,12 +73,17 @@ def test_reference_refuses_a_stop_time_that_is_not_a_finite_positive_number(tmp_
     assert "t = nan" not in line
 
 
-def test_a_diverging_gain_fails_in_one_line_with_the_log_in_the_summary(spiral_ssp, tmp_path, capsys):
-    out = tmp_path / "o"
-    code, _, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", "5", "--param", "controller.K.x=1e12",
+def failed_run_line(spiral_ssp, out, capsys, param: str, stop_time: str) -> str:
+    """The one line of a run with ``--param param`` that fails (exit status 1)."""
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", stop_time, "--param", param,
                             "--out", out], capsys)
     assert code == 1
-    line = one_error_line(err)
+    return one_error_line(err)
+
+
+def test_a_diverging_gain_fails_in_one_line_with_the_log_in_the_summary(spiral_ssp, tmp_path, capsys):
+    out = tmp_path / "o"
+    line = failed_run_line(spiral_ssp, out, capsys, "controller.K.x=1e12", "5")
     assert "component '" in line and "returned fmi2" in line and "at t = " in line
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["error"].splitlines()[0] in line
@@ -273,10 +278,7 @@ def test_validate_reports_an_illegal_structured_name(fmu_dir, tmp_path, capsys):
 
 def test_an_fmu_refusal_ends_in_the_fmus_own_words_not_a_traceback(spiral_ssp, tmp_path, capsys):
     out = tmp_path / "o"
-    code, _, err = run_cli(["run", "--system", spiral_ssp, "--param", "plant.m=-1", "--stop-time", "1",
-                            "--out", out], capsys)
-    assert code == 1
-    line = one_error_line(err)
+    line = failed_run_line(spiral_ssp, out, capsys, "plant.m=-1", "1")
     assert line.endswith("vehicle parameter m must be > 0, got -1.0 (rows up to the failure in results.csv; "
                          "the full message in summary.json)"), line
     assert "Traceback" not in line and " | " not in line

@@ -92,13 +92,19 @@ def _cut(path, keep: float = 0.5) -> None:
     path.write_bytes(data[: int(len(data) * keep)])
 
 
-def test_a_cut_part_whose_rows_are_in_the_table_is_set_aside_and_its_rows_recorded_again(tmp_path):
-    store = CaseStore(tmp_path, TYPES)
+def _three_parts_consolidated_and_the_second_cut(folder):
+    """A record of three parts of 10 cases, consolidated, then the second part cut in half."""
+    store = CaseStore(folder, TYPES)
     for k in range(3):
         store.append(batch(10 * k, 10))
     store.write_table()
-    second = parts(tmp_path)[1]
+    second = parts(folder)[1]
     _cut(second)
+    return second
+
+
+def test_a_cut_part_whose_rows_are_in_the_table_is_set_aside_and_its_rows_recorded_again(tmp_path):
+    second = _three_parts_consolidated_and_the_second_cut(tmp_path)
     again = CaseStore(tmp_path, TYPES)
     with pytest.warns(DamagedStoreWarning) as caught:
         assert len(again.load()) == 30
@@ -112,12 +118,7 @@ def test_a_cut_part_whose_rows_are_in_the_table_is_set_aside_and_its_rows_record
 
 
 def test_a_damaged_part_without_the_table_loses_only_its_cases_and_says_so(tmp_path):
-    store = CaseStore(tmp_path, TYPES)
-    for k in range(3):
-        store.append(batch(10 * k, 10))
-    store.write_table()
-    second = parts(tmp_path)[1]
-    _cut(second)
+    second = _three_parts_consolidated_and_the_second_cut(tmp_path)
     (tmp_path / TABLE).write_bytes(b"garbage")
     kept = [f"{i:016x}" for i in (*range(10), *range(20, 30))]
     for attempt in range(2):  # a rerun neither fails nor needs the part deleted by hand

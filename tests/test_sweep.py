@@ -353,25 +353,28 @@ def test_local_workers_and_a_local_dask_cluster_give_the_same_rows(spiral_ssp, t
         assert row["status"] == "ok" and row["final_error_m"] > 0
 
 
+def _signal_a_busy_worker(folder: Path, before: set[int], signum: int, seen: dict[str, int]) -> None:
+    """Once the sweep into ``folder`` has written a part, send ``signum`` to one of its worker
+    processes (a child of this process not among ``before``); ``seen`` gets its pid and the parts
+    written by then."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        done = len(list((folder / "cases").glob("part-*.parquet"))) if (folder / "cases").is_dir() else 0
+        ours = [p for p in _children(os.getpid()) if p.pid not in before]
+        if done >= 1 and ours:
+            seen["pid"], seen["done"] = ours[0].pid, done
+            os.kill(ours[0].pid, signum)
+            return
+        time.sleep(0.05)
+
+
 def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_elsewhere(spiral_ssp, tmp_path):
     folder = tmp_path / "killed-local"
     args = ["sweep", "--system", spiral_ssp, "--vary", _radii(8), "--stop-time", "300", "--workers", "2",
             "--no-plot", "--no-progress", "--out", folder]
     before = {p.pid for p in _children(os.getpid())}
     killed: dict[str, int] = {}
-
-    def kill_a_worker():
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            done = len(list((folder / "cases").glob("part-*.parquet"))) if (folder / "cases").is_dir() else 0
-            ours = [p for p in _children(os.getpid()) if p.pid not in before]
-            if done >= 1 and ours:
-                killed["pid"], killed["done"] = ours[0].pid, done
-                os.kill(ours[0].pid, signal.SIGKILL)
-                return
-            time.sleep(0.05)
-
-    code, _, err = sweep_while(args, kill_a_worker)
+    code, _, err = sweep_while(args, lambda: _signal_a_busy_worker(folder, before, signal.SIGKILL, killed))
     assert killed, "no worker was killed"
     assert code == 0, err
     assert f"(pid {killed['pid']}) died with signal SIGKILL; running its batch again" in err
@@ -394,20 +397,9 @@ def test_a_stopped_local_worker_is_found_killed_and_its_batch_runs_again(spiral_
     args = ["sweep", "--system", spiral_ssp, "--vary", _radii(6), "--stop-time", "300", "--workers", "2",
             "--no-plot", "--no-progress", "--out", folder]
     before = {p.pid for p in _children(os.getpid())}
-    stopped: dict[str, float] = {}
-
-    def stop_a_worker():
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            done = len(list((folder / "cases").glob("part-*.parquet"))) if (folder / "cases").is_dir() else 0
-            ours = [p for p in _children(os.getpid()) if p.pid not in before]
-            if done >= 1 and ours:
-                stopped["pid"], stopped["at"] = ours[0].pid, time.monotonic()
-                os.kill(ours[0].pid, signal.SIGSTOP)
-                return
-            time.sleep(0.05)
-
-    code, _, err = sweep_while(args, stop_a_worker, timeout=300)
+    stopped: dict[str, int] = {}
+    code, _, err = sweep_while(args, lambda: _signal_a_busy_worker(folder, before, signal.SIGSTOP, stopped),
+                               timeout=300)
     assert stopped, "no worker was stopped"
     assert code == 0, err
     assert (f"worker local 1 (pid {stopped['pid']}) was killed: it was stopped for " in err

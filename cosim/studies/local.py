@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import ctypes
 import gc
-import math
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -26,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.files import scratch_dir
+from cosim.limits import setting
 from cosim.studies.shared import SweepError, SystemPackage
 from cosim.studies.worker import BatchJob, BatchOutcome, install_system, job_steps, run_batch, store_package
 
@@ -86,18 +86,8 @@ def batch_steps(job: BatchJob) -> int:
 
 
 def deadline_override() -> float | None:
-    """``$AUV_COSIM_BATCH_DEADLINE_S`` as seconds, if it is set; a :class:`SweepError` if it is
-    not a number of seconds > 0."""
-    text = os.environ.get(DEADLINE_ENV, "").strip()
-    if not text:
-        return None
-    try:
-        seconds = float(text)
-    except ValueError:
-        seconds = math.nan
-    if not 0 < seconds < math.inf:
-        raise SweepError(f"{DEADLINE_ENV}={text!r}: expected a number of seconds > 0")
-    return seconds
+    """``$AUV_COSIM_BATCH_DEADLINE_S`` as seconds, if it is set (:func:`cosim.limits.setting`)."""
+    return setting(DEADLINE_ENV, "seconds")
 
 
 def _stopped(pid: int) -> bool:
