@@ -5,7 +5,8 @@ and the cause, a file that is not a zip archive or is truncated or corrupt, a me
 path is absolute or leaves the archive (``/x``, ``../x``, ``C:x``, a backslash path), and an
 archive whose members expand to more than :func:`max_extract_bytes` (default
 :data:`DEFAULT_MAX_EXTRACT_MB` MB; the environment variable ``AUV_COSIM_MAX_EXTRACT_MB`` sets
-another limit). :func:`extract` unpacks a checked archive and counts the bytes it writes, so an
+another limit). :func:`extract` unpacks a checked archive, refused first if its members would
+not fit in the free space of the folder it unpacks to, and counts the bytes it writes, so an
 archive whose members lie about their size is stopped at the limit too.
 
 :func:`parse_xml` parses the XML of an FMU or SSP file with a parser that refuses a document
@@ -17,8 +18,11 @@ with fmpy.
 
 from __future__ import annotations
 
+import io
 import os
 import re
+import shutil
+import stat
 import zipfile
 import zlib
 from os import PathLike
@@ -30,10 +34,12 @@ from fmpy.model_description import ValidationError
 from lxml import etree
 
 from cosim.errors import CosimError
+from cosim.limits import XML_PARSE_FACTOR, setting, size_text, xml_limit
 
 __all__ = [
-    "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu", "extract",
-    "max_extract_bytes", "open_archive", "parse_xml", "read_model_description",
+    "ArchiveError", "DEFAULT_MAX_EXTRACT_MB", "MAX_EXTRACT_ENV", "check_fmu",
+    "check_xml_size", "extract", "max_extract_bytes", "not_a_file", "open_archive", "parse_xml",
+    "read_model_description",
 ]
 
 #: The default bound on the bytes an archive may expand to (MB, 10^6 bytes).
@@ -44,22 +50,41 @@ MAX_EXTRACT_ENV = "AUV_COSIM_MAX_EXTRACT_MB"
 _KINDS = {".fmu": "FMU", ".ssp": "SSP archive"}
 
 
+
 class ArchiveError(CosimError, ValueError):
     """An FMU or SSP archive that is unsafe or unreadable; the message names file and cause."""
 
 
 def max_extract_bytes() -> int:
     """The extraction bound in bytes: ``$AUV_COSIM_MAX_EXTRACT_MB`` MB, else the default."""
-    text = os.environ.get(MAX_EXTRACT_ENV, "").strip()
-    if not text:
-        return DEFAULT_MAX_EXTRACT_MB * 10**6
+    megabytes = setting(MAX_EXTRACT_ENV, "megabytes")
+    return int((DEFAULT_MAX_EXTRACT_MB if megabytes is None else megabytes) * 10**6)
+
+
+def not_a_file(path: str | PathLike[str]) -> str | None:
+    """What ``path`` is if it exists and is not a regular file (``"a FIFO"``, ``"a character
+    device"``, ``"a folder"``, ...), else None. A FIFO or a device is never opened: reading one
+    may block for ever or never end."""
     try:
-        megabytes = float(text)
-    except ValueError:
-        megabytes = float("nan")
-    if not megabytes > 0 or megabytes == float("inf"):
-        raise ArchiveError(f"{MAX_EXTRACT_ENV}={text!r}: expected a number of megabytes > 0")
-    return int(megabytes * 10**6)
+        mode = os.stat(path).st_mode
+    except OSError:
+        return None
+    for test, kind in ((stat.S_ISREG, None), (stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a regular file"
+
+
+def check_xml_size(size: int, display: str) -> None:
+    """Refuse an XML document of ``size`` bytes above :func:`cosim.limits.xml_limit` (its tree
+    takes about :data:`~cosim.limits.XML_PARSE_FACTOR` times the text); the
+    :class:`ArchiveError` names ``display``."""
+    limit = xml_limit()
+    if size > limit.bytes:
+        raise ArchiveError(f"{display}: an XML document of {size_text(size)} (about "
+                           f"{size_text(size * XML_PARSE_FACTOR)} once parsed), above {limit}")
 
 
 def _limit_text(limit: int) -> str:
@@ -87,8 +112,9 @@ def open_archive(path: str | PathLike[str], kind: str | None = None) -> zipfile.
     path = Path(path)
     kind = kind or _kind(path)
     if not path.is_file():
-        raise ArchiveError(f"{path}: no such file" if not path.exists()
-                           else f"{path}: not a file, expected an {kind}")
+        what = not_a_file(path)
+        raise ArchiveError(f"{path}: no such file" if what is None
+                           else f"{path}: {what}, not a file; expected an {kind}")
     try:
         archive = zipfile.ZipFile(path)
     except zipfile.BadZipFile as error:
@@ -131,6 +157,12 @@ def extract(archive: zipfile.ZipFile, destination: str | PathLike[str], path: Pa
     destination = Path(destination)
     label = path or Path(archive.filename or "archive")
     limit = max_extract_bytes()
+    declared = sum(info.file_size for info in archive.infolist())
+    destination.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(destination).free
+    if declared > free:
+        raise ArchiveError(f"{label}: expands to {_megabytes(declared)} MB, more than the {_megabytes(free)} MB "
+                           f"free in {destination}")
     written = 0
     try:
         for info in archive.infolist():
@@ -204,9 +236,10 @@ def parse_xml(source: str | PathLike[str] | IO[bytes], display: str, kind: str =
     return tree
 
 
-def check_fmu(path: str | PathLike[str]) -> None:
+def check_fmu(path: str | PathLike[str]) -> str | None:
     """Raise :class:`ArchiveError` for an FMU that is not a safe zip archive with a
-    well-formed ``modelDescription.xml`` at its root."""
+    well-formed ``modelDescription.xml`` at its root; else its ``fmiVersion`` (None if it
+    names none)."""
     path = Path(path)
     with open_archive(path, "FMU") as archive:
         try:
@@ -217,12 +250,15 @@ def check_fmu(path: str | PathLike[str]) -> None:
         except (zipfile.BadZipFile, zlib.error, EOFError) as error:
             raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
                                f"{error})") from None
+        check_xml_size(archive.getinfo("modelDescription.xml").file_size, f"{path}: modelDescription.xml")
         with data:
             try:
-                parse_xml(data, f"{path}: modelDescription.xml")
+                text = data.read()  # parsed from memory: lxml would name a file it took the stream for
             except (zipfile.BadZipFile, zlib.error, EOFError) as error:
                 raise ArchiveError(f"{path}: not a valid FMU (truncated or corrupt zip archive: "
                                    f"{error})") from None
+        tree = parse_xml(io.BytesIO(text), f"{path}: modelDescription.xml")
+        return tree.getroot().get("fmiVersion")
 
 
 def read_model_description(path: str | PathLike[str]):

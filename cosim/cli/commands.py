@@ -13,25 +13,25 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from auv_model import timegrid
-from fmpy.validation import validate_fmu
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.cli import mission as missions
 from cosim.cli import sweep as sweep_cli
 from cosim.cli.parser import interface_settings, parser
 from cosim.engine.interrupts import STOP, exit_status, signal_name, stop_on_signals
-from cosim.engine.master import RunSettings
+from cosim.engine.master import RunSettings, unsupported
 from cosim.engine.params import settable_parameter_kinds, split_assignments, typed_parameters
-from cosim.engine.preflight import check_system, initialization_problems
+from cosim.engine.preflight import check_system, fmu_file_problems, initialization_problems
 from cosim.engine.provenance import now, provenance
 from cosim.engine.results import write_csv
 from cosim.errors import CosimError
-from cosim.files import check_output_dir, remove_temporaries
+from cosim.files import FolderLock, check_output_dir, remove_temporaries
 from cosim.spiral.build import build_project
 from cosim.spiral.mission import default_stop_time, prepare_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.runs import COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, continuous, simulate
+from cosim.runs import (COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, check_continuous_size, continuous,
+                        simulate)
 from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
 from cosim.ssp.archive import read_system
 
@@ -135,8 +135,9 @@ def cmd_build(args) -> int:
 
     start_values = typed_parameters(split_assignments(args.param), PARAMETER_KINDS)
     versions = (2,) if args.fmi == "2" else (2, 3)
-    report = build_project(args.out, native=not args.no_native, start_values=start_values,
-                           fmi_versions=versions, cross_check=args.cross_check)
+    with FolderLock(check_output_dir(args.out, create=False), "build"):
+        report = build_project(args.out, native=not args.no_native, start_values=start_values,
+                               fmi_versions=versions, cross_check=args.cross_check)
     for path in report.paths:
         print(f"wrote {path}")
     if report.native_note:
@@ -149,7 +150,7 @@ def _replace(system, replacements: Sequence[str]):
     replaced: dict[str, str] = {}
     for item in replacements:
         comp, path = next(iter(split_assignments([item], "--replace").items()))
-        if not Path(path).is_file():
+        if not Path(path).exists():
             raise CosimError(f"--replace {item}: FMU file {path} not found")
         try:
             check_fmu(path)
@@ -162,8 +163,15 @@ def _replace(system, replacements: Sequence[str]):
 
 def cmd_run(args) -> int:
     _check_seconds(args)
+    out = check_output_dir(args.out, create=False)
+    with FolderLock(out, "run"):  # one command writes a folder at a time
+        return _run(args, out)
+
+
+def _run(args, out: Path) -> int:
     started = now()
     table = missions.read_table(args.waypoints)
+    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
     system = missions.fly(system, table, sweep_cli.mission_fmu, replaced)  # --waypoints: the reference flies it
@@ -200,18 +208,23 @@ def cmd_run(args) -> int:
     write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
                   out / "summary.json")
     figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
-    if not args.no_plot and figures:
+    drawn: list[Path] = []
+    if not args.no_plot and figures and not STOP.requested:
         from cosim.spiral.figures import plot_all
 
-        plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced),
-                 waypoints=None if mission is None else mission.table.rows)
+        drawn = plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed,
+                                                       replaced), stop=lambda: STOP.requested,
+                         waypoints=None if mission is None else mission.table.rows)
+    if outcome.status == COMPLETED and STOP.requested:  # a stop request after the last communication point
+        _stopped_while_writing(outcome.summary, record, out, STOP.signum, drawn if not args.no_plot and figures
+                               else None)
     if outcome.status == INTERRUPTED:
-        raise Interrupted(f"{outcome.error}; results up to there in {results_path}, summary.json says "
-                          f"\"status\": \"interrupted\"", outcome.signum)
+        detail = "; the FMU's whole log in summary.json" if outcome.brief != outcome.error else ""
+        raise Interrupted(f"{outcome.brief}; results up to there in {results_path}, summary.json says "
+                          f"\"status\": \"interrupted\"{detail}", outcome.signum)
     if outcome.status == FAILED:
-        first, *more = outcome.error.splitlines()  # an FMU's log may hold a whole traceback
-        detail = "; the full message in summary.json" if more else ""
-        raise CosimError(f"{first} (rows up to the failure in {results_path.name}{detail})")
+        detail = "; the full message in summary.json" if outcome.brief != outcome.error else ""
+        raise CosimError(f"{outcome.brief} (rows up to the failure in {results_path.name}{detail})")
     what = system.name if table is None else f"the mission {args.waypoints}"
     print(f"co-simulated {what}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
     if not outcome.tracking:
@@ -221,6 +234,23 @@ def cmd_run(args) -> int:
             print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
         _print_summary(outcome.summary)
     return 0
+
+
+def _stopped_while_writing(metrics, record, out: Path, signum: int, drawn: Sequence[Path] | None) -> None:
+    """A stop requested after the last communication point, while the outputs were written:
+    ``summary.json`` says so (the results and the metrics are complete; the figures not among
+    ``drawn`` were not drawn, None: none were asked for), and :class:`Interrupted` ends the
+    command with the signal's status."""
+    undrawn: list[str] = []
+    if drawn is not None:
+        from cosim.spiral.figures import FIGURE_FILES
+
+        undrawn = [name for name in FIGURE_FILES if out / name not in drawn]
+    error = (f"interrupted by signal {signal_name(signum)} after the last communication point, while the "
+             f"outputs were written: results.csv and the metrics are complete"
+             + (f"; not drawn: {', '.join(undrawn)}" if undrawn else ""))
+    write_summary(summary_record(metrics, status=INTERRUPTED, error=error, provenance=record), out / "summary.json")
+    raise Interrupted(f"{error}; summary.json says \"status\": \"interrupted\"", signum)
 
 
 def _announce(prepared: PreparedRun) -> None:
@@ -238,10 +268,17 @@ def _start_values(system) -> dict[str, object]:
 
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
+    _check_seconds(args)
+    check_continuous_size(args.stop_time, args.step)
+    out = check_output_dir(args.out, create=False)
+    with FolderLock(out, "reference"):  # one command writes a folder at a time
+        return _reference(args, out)
+
+
+def _reference(args, out: Path) -> int:
     from cosim.spiral.continuous import (MISSION_PARAMETER_KINDS, MISSION_PARAMETER_TABLES,  # scipy
                                          PARAMETER_KINDS, PARAMETER_TABLES)
 
-    _check_seconds(args)
     started = now()
     table = missions.read_table(args.waypoints)
     tables, kinds = (PARAMETER_TABLES, PARAMETER_KINDS) if table is None else \
@@ -254,7 +291,7 @@ def cmd_continuous(args) -> int:
         bindings, trajectory = missions.continuous_mission(table, bindings, defaults)
         stop = stop if stop is not None else default_stop_time(trajectory, args.step)
     stop = stop if stop is not None else DEFAULT_STOP_TIME
-    out = check_output_dir(args.out)
+    check_continuous_size(stop, args.step)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None)
     record = provenance(argv=args.argv, started=started, ended=now(), parameters=given,
@@ -262,13 +299,20 @@ def cmd_continuous(args) -> int:
     if table is not None:
         record["mission"] = table.provenance(trajectory)
     write_csv(result, out / RESULTS_FILE)
-    write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
-                                 provenance=record), out / "summary.json")
-    if not args.no_plot and error is None and len(result) > 1:
-        from cosim.spiral.figures import plot_all
+    figures = not args.no_plot and error is None and len(result) > 1
+    drawn: list[Path] = []
+    try:
+        write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
+                                     provenance=record), out / "summary.json")
+        if figures:
+            from cosim.spiral.figures import plot_all
 
-        plot_all(result, out, title=_title("continuous-time reference", changed),
-                 waypoints=None if table is None else table.rows)
+            drawn = plot_all(result, out, title=_title("continuous-time reference", changed),
+                             waypoints=None if table is None else table.rows)
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see main), once the results were written
+        if error is not None:
+            raise
+        _stopped_while_writing(metrics, record, out, STOP.signum or signal.SIGINT, drawn if figures else None)
     if error is not None:
         raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
     what = "" if table is None else f" of the mission {args.waypoints}"
@@ -285,16 +329,13 @@ def cmd_validate(args) -> int:
         elif path.is_dir():
             problems = check_cross_check(path).problems
         elif path.suffix.lower() == ".fmu":
-            try:
-                check_fmu(path)
-                problems = validate_fmu(str(path))
-            except ArchiveError as exc:
-                problems = [str(exc)]
+            problems = fmu_file_problems(path)
             if not problems:  # what a run does first: instantiate and initialize with the FMU's own values
                 problems = initialization_problems(path)
         else:
             try:
-                problems = check_system(read_system(path), validate_fmus=True)
+                system = read_system(path).with_interfaces()
+                problems = check_system(system, validate_fmus=True) + unsupported(system, system.start_time)
             except CosimError as exc:
                 problems = [str(exc)]
         if problems:
@@ -330,7 +371,12 @@ def _sigterm_as_keyboard_interrupt(signum, frame):
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("auv-cosim: interrupted by signal SIGINT before the command started; nothing was written",
+              file=sys.stderr)
+        return exit_status(signal.SIGINT)
     args.argv = argv
     command = args.command
     try:
@@ -373,9 +419,19 @@ def console() -> None:
     Before it exits, the objects the command made are frozen out of the garbage collector
     (``gc.freeze``): the interpreter's last collection then skips them, which saves the 0.2 to
     0.3 s that a collection over Dask's, pyarrow's and matplotlib's objects takes. Every output
-    is closed, synced and renamed into place by then; the exit handlers (``atexit``) still run.
+    is closed, synced and renamed into place by then; the exit handlers (``atexit``) still run,
+    and a Ctrl-C no longer interrupts them.
     """
-    code = main()
+    try:
+        code = main()
+    except KeyboardInterrupt:  # outside a command (while it starts or ends): nothing half-written
+        signum = STOP.signum or signal.SIGINT
+        print(f"auv-cosim: interrupted by signal {signal_name(signum)}", file=sys.stderr)
+        code = exit_status(signum)
+    # the command is over and its outputs are in place: a Ctrl-C from here on interrupts nothing
+    # (it would only print a traceback from the exit handlers)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     gc.freeze()
     sys.exit(code)
 

@@ -24,7 +24,7 @@ import numpy as np
 from auv_model import timegrid
 from fmpy.model_description import ModelDescription
 
-from cosim.errors import CosimError, FMUError, SystemCheckError
+from cosim.errors import CosimError, FMUError, SystemCheckError, brief
 from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine import preflight
 from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, FmiInstance, RealBuffer, instance_for, unsupported_version
@@ -71,6 +71,11 @@ class SimulationError(CosimError, RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.cause = cause
+
+    @property
+    def brief(self) -> str:
+        """The message in one line (:func:`cosim.errors.brief` of the cause)."""
+        return brief(self.cause) if self.cause is not None else brief(Exception(str(self)))
 
 
 class RunInterrupted(SimulationError):
@@ -132,6 +137,32 @@ class RunSettings:
             raise CosimError(f"system '{system.name}': no {' and no '.join(missing)}")
         return replace(self, step=system.step if self.step is None else self.step,
                        stop_time=system.stop_time if self.stop_time is None else self.stop_time)
+
+
+def unsupported(system: System, start_time: float) -> list[str]:
+    """What the master cannot run in ``system`` (carrying its interfaces) started at
+    ``start_time`` although the system is valid: an FMI version it does not run, a start time
+    a pythonfmu3 FMU would not receive, a connection of a type other than Real."""
+    interfaces = system.interfaces
+    problems = []
+    for name, interface in interfaces.items():
+        tool = interface.model_description.generationTool or ""
+        if start_time != 0.0 and tool.startswith("PythonFMU3"):
+            problems.append(
+                f"component '{name}': start time {start_time!r} s, but {tool} FMUs do not "
+                "receive the start time (their outputs before the first step are those of t = 0); "
+                "start at 0 s"
+            )
+        reason = unsupported_version(interface.model_description)
+        if reason is not None:
+            problems.append(f"component '{name}': {reason}")
+    for c in system.connections:
+        interface = interfaces.get(c.start_component)
+        v = interface.variables.get(c.start_variable) if interface is not None else None
+        if v is not None and v.type not in REAL_TYPES:
+            problems.append(f"connection {c}: only Real/Float64 connections are supported, "
+                            f"{c.start_variable} is {v.type}")
+    return problems
 
 
 def step_count(start_time: float, stop_time: float, step: float) -> int:
@@ -247,28 +278,11 @@ class Master:
         self.settings = replace(self.settings, stream_to=Path(path))
 
     def _unsupported(self) -> list[str]:
-        """What this master cannot run although the system is valid."""
+        """What this master cannot run although the system is valid (:func:`unsupported`), and
+        the interfaces the settings ask for that the FMUs do not offer."""
         interfaces = self.system.interfaces
-        problems = interface_problems({name: i.model_description for name, i in interfaces.items()},
-                                      self.settings.interfaces)
-        for name, interface in interfaces.items():
-            tool = interface.model_description.generationTool or ""
-            if self.t0 != 0.0 and tool.startswith("PythonFMU3"):
-                problems.append(
-                    f"component '{name}': start time {self.t0!r} s, but {tool} FMUs do not "
-                    "receive the start time (their outputs before the first step are those of t = 0); "
-                    "start at 0 s"
-                )
-            reason = unsupported_version(interface.model_description)
-            if reason is not None:
-                problems.append(f"component '{name}': {reason}")
-        for c in self.system.connections:
-            interface = interfaces.get(c.start_component)
-            v = interface.variables.get(c.start_variable) if interface is not None else None
-            if v is not None and v.type not in REAL_TYPES:
-                problems.append(f"connection {c}: only Real/Float64 connections are supported, "
-                                f"{c.start_variable} is {v.type}")
-        return problems
+        return interface_problems({name: i.model_description for name, i in interfaces.items()},
+                                  self.settings.interfaces) + unsupported(self.system, self.t0)
 
     # -- set-up -----------------------------------------------------------------------
 
@@ -486,7 +500,7 @@ class Master:
                                              NONFINITE_STATE: NONFINITE}[f.status])
                 if f.status == TERMINATED:
                     raise FMUError(inst.component, function, "fmi3OK with terminateSimulation = true", inst.time,
-                                   inst.last_log, fmu=inst.fmu_path.name)
+                                   inst.last_log, fmu=inst.fmu_path.name, messages=inst.last_messages)
                 inst.note_status(f.status)
                 raise inst.error(function, f.status)
             recorder.commit(written)

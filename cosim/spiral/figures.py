@@ -14,7 +14,7 @@ figure of its own, a plan view and a depth profile with the waypoints marked
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -555,13 +555,15 @@ def save_figure(figure: Figure, path: Path | str) -> Path:
 
 
 def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None,
-             waypoints: Sequence[Sequence[float]] | None = None) -> list[Path]:
+             waypoints: Sequence[Sequence[float]] | None = None, stop: Callable[[], bool] | None = None) -> list[Path]:
     """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir``.
 
     ``title`` (e.g. ``"co-simulation, h = 0.05 s, gauss-seidel"``) is added under each heading.
     A mission's result (with :data:`~cosim.spiral.summary.SEGMENT_COLUMN`) or one given its
     ``waypoints`` gets :func:`mission_trajectory_figure` as its trajectory figure.
-    The directory is created if needed. Returns the paths in the order of :data:`FIGURE_FILES`.
+    The directory is created if needed. Returns the paths written, in the order of
+    :data:`FIGURE_FILES`: all of them, or those drawn before ``stop()`` said to stop (it is
+    asked before each figure).
     """
     require_columns(result, TRACKING_COLUMNS, "plot_all")
     out_dir = Path(out_dir)
@@ -571,9 +573,12 @@ def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = Non
         def trajectory(result, *, title=None):
             return mission_trajectory_figure(result, waypoints=waypoints, title=title)
     makers: Sequence = (trajectory, errors_figure, controls_figure)
-    return [
-        save_figure(make(result, title=title), out_dir / name) for make, name in zip(makers, FIGURE_FILES)
-    ]
+    written = []
+    for make, name in zip(makers, FIGURE_FILES):
+        if stop is not None and stop():
+            break
+        written.append(save_figure(make(result, title=title), out_dir / name))
+    return written
 
 
 __all__ = [

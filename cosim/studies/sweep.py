@@ -12,7 +12,6 @@ batched, how workers reuse instances and what happens when one fails or dies:
 
 from __future__ import annotations
 
-import fcntl
 import json
 import math
 import os
@@ -33,7 +32,7 @@ from tqdm import tqdm
 from cosim.engine.params import settable_parameter_kinds
 from cosim.engine.system import System
 from cosim.errors import CosimError
-from cosim.files import atomic_write
+from cosim.files import FolderLock, atomic_write
 from cosim.spiral.summary import TRANSIENT_END_S, write_summary
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import Case, SweepSettings, check_steps, unique_cases
@@ -50,7 +49,6 @@ from cosim.version import package_version
 #: Files of a sweep folder.
 MANIFEST = "sweep.json"
 RESULTS_DIR = "results"
-LOCK_FILE = ".sweep.lock"
 
 
 #: Communication steps a batch of cases aims at (about a quarter of a second of the spiral's
@@ -89,16 +87,17 @@ class SweepReport:
 
 
 def study_system(system_path: Path, study: str, *, stop_time: float, steps: Sequence[float],
-                 needs: Sequence[str] = (), steady: bool = False) -> tuple[System, dict[str, dict[str, str]]]:
+                 needs: Sequence[str] = (), steady: bool = False, step_option: str = "--step",
+                 ) -> tuple[System, dict[str, dict[str, str]]]:
     """The system a built-in study runs, with what ``--param`` may set in it ({component:
-    {variable: FMI type}}), after the checks every study makes: each of ``steps`` divides the run
-    into whole steps, the system has the parameters the study ``needs``, and with ``steady`` the
+    {variable: FMI type}}), after the checks every study makes: each of ``steps`` (the option
+    ``step_option``) divides the run into whole steps with cases that fit in memory, the system has the parameters the study ``needs``, and with ``steady`` the
     run reaches the steady state its metrics are measured in."""
     if steady and stop_time < TRANSIENT_END_S:
         raise CosimError(f"the {study} study measures after {TRANSIENT_END_S:g} s: the stop time must be "
                          f"at least that, got {stop_time:g} s")
     system = read_system(system_path).with_interfaces()
-    check_steps(system.start_time, stop_time, steps)
+    check_steps(system, stop_time, steps, step_option)
     kinds = settable_parameter_kinds(system)
     missing = [name for name in needs if name.partition(".")[2] not in kinds.get(name.partition(".")[0], {})]
     if missing:
@@ -224,24 +223,6 @@ def batches(case_ids: Sequence[str], steps: Mapping[str, int], workers: int,
     return out
 
 
-class _FolderLock:
-    """An exclusive lock on a sweep folder while a sweep writes it."""
-
-    def __init__(self, folder: Path) -> None:
-        self.path = folder / LOCK_FILE
-        self.handle = open(self.path, "a+")
-        try:
-            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.handle.close()
-            raise SweepError(f"another sweep is writing {folder} (it holds {self.path}); wait for it to end "
-                             f"or give another --out") from None
-
-    def release(self) -> None:
-        fcntl.flock(self.handle, fcntl.LOCK_UN)
-        self.handle.close()
-
-
 def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSettings, folder: Path, *,
               kinds: Mapping[str, str] | None = None, workers: int | None = None, scheduler: str | None = None,
               executor: str | None = None, keep_results: bool = False, retry_failed: bool = False,
@@ -269,8 +250,7 @@ def run_sweep(package: SystemPackage, cases: Sequence[Case], settings: SweepSett
     executor = resolve_executor(workers, scheduler, executor)
     started = time.perf_counter()
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    lock = _FolderLock(folder)
+    lock = FolderLock(folder, "sweep")
     try:
         by_id = unique_cases(cases, settings)
         names = list(dict.fromkeys(n for c in by_id.values() for n in (*c.labels, *c.values)))
