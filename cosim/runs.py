@@ -95,8 +95,10 @@ class PreparedRun:
             if self.plan.stream:
                 master.stream_to(self.results_path)
 
-    def run(self) -> Outcome:
-        """Run it; an error while it runs is the outcome's (``status``, ``error``), not raised."""
+    def run(self, ended: Callable[[RunResult, str], None] | None = None) -> Outcome:
+        """Run it; an error while it runs is the outcome's (``status``, ``error``), not raised.
+        ``ended(run, status)`` is called once the loop has ended, before the results are written
+        (to start what can run beside the writing: the figures)."""
         stop = self.stop
         status, error, signum, brief = COMPLETED, None, None, None
         try:
@@ -109,6 +111,8 @@ class PreparedRun:
                 status, signum = INTERRUPTED, stop.signum
                 error = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc}"
                 brief = f"interrupted by signal {signal_name(signum)} during an FMU call: {exc.brief}"
+        if ended is not None:
+            ended(run, status)
         if self.results_path is not None and run.results_path is None:
             write_csv(run.result, self.results_path)
         s = self.master.settings
@@ -138,16 +142,18 @@ def check_continuous_size(stop_time: float, step: float, start_time: float = 0.0
 
 
 def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float, mission: bool = False,
-               ) -> tuple[np.ndarray, str | None, dict[str, Any]]:
+               progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, str | None, dict[str, Any]]:
     """The continuous-time run of the spiral scenario with these bindings, sampled every ``step``:
     its result, its error (None if it completed) and its summary, as ``auv-cosim reference``
     and a sweep's continuous-time case make it; with ``mission``, of the mission the bindings
-    give (:func:`cosim.spiral.continuous.run_continuous`). A run whose rows would not fit in
-    memory is refused first (:func:`check_continuous_size`)."""
+    give (:func:`cosim.spiral.continuous.run_continuous`; ``progress`` is called with the time the
+    solver reached now and then). A run whose rows would not fit in memory is refused first
+    (:func:`check_continuous_size`)."""
     from cosim.spiral.continuous import run_continuous  # scipy
 
     check_continuous_size(stop_time, step)
-    result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step, mission=mission)
+    result, record, wall = run_continuous(bindings, stop_time=stop_time, output_step=step, mission=mission,
+                                          progress=progress)
     error = None if record.completed else f"reference run failed: {record.error}"
     summary = run_summary(result.dtype.names[1:], lambda columns: [result], stop_time=stop_time, step=step,
                           algorithm=CONTINUOUS_ALGORITHM, wall_time_s=wall, steps=len(result) - 1,
@@ -158,16 +164,18 @@ def continuous(bindings: Mapping[str, Any], *, stop_time: float, step: float, mi
 def simulate(system: System, settings: RunSettings, *, out: Path | None = None, stop: StopRequest | None = None,
              progress: Callable[[float], None] | None = None, instance_factory: InstanceFactory | None = None,
              check: bool = True, order: Sequence[str] | None = None,
-             announce: Callable[[PreparedRun], None] | None = None) -> Outcome:
+             announce: Callable[[PreparedRun], None] | None = None,
+             ended: Callable[[RunResult, str], None] | None = None) -> Outcome:
     """Run ``system`` and summarise it: :class:`PreparedRun`, then its :meth:`~PreparedRun.run`.
 
     With ``out`` the results go to ``out/results.csv``, streamed there as the run goes when they
     would not fit in memory. ``stop``, ``progress``, ``instance_factory``, ``check`` and
     ``order`` are the :class:`~cosim.engine.master.Master`'s; ``announce`` is called with the
-    prepared run before it starts (to say how its rows will be recorded, say).
+    prepared run before it starts (to say how its rows will be recorded, say); ``ended`` as for
+    :meth:`PreparedRun.run`.
     """
     prepared = PreparedRun(system, settings, out=out, stop=stop, progress=progress,
                            instance_factory=instance_factory, check=check, order=order)
     if announce is not None:
         announce(prepared)
-    return prepared.run()
+    return prepared.run(ended)

@@ -10,6 +10,7 @@ import threading
 import time
 import warnings
 from collections.abc import Mapping, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 
 from auv_model import timegrid
@@ -30,9 +31,10 @@ from cosim.spiral.build import build_project
 from cosim.spiral.mission import default_stop_time, prepare_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
+from cosim.spiral.drawing import FigureDrawer
 from cosim.runs import (COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, check_continuous_size, continuous,
                         simulate)
-from cosim.spiral.summary import TRANSIENT_END_S, summary_record, write_summary
+from cosim.spiral.summary import TRANSIENT_END_S, missing_tracking_columns, summary_record, write_summary
 from cosim.ssp.archive import read_system
 
 # deferred below, for start-up time: cosim.spiral.figures (matplotlib) and
@@ -103,23 +105,32 @@ def _title(base: str, changed: Mapping[str, object], replaced: Mapping[str, str]
 STALE_TEMPORARY_S = 600.0
 
 
-class _Progress:
-    """The time reached, rewritten in place on stderr when it is a terminal (else nothing)."""
+#: A run expected to take longer than this (s of wall time) shows its progress on a terminal.
+LONG_RUN_S = 2.0
 
-    def __init__(self, start: float, stop: float, stream=None) -> None:
+
+class _Progress:
+    """The time reached, rewritten in place on stderr when it is a terminal (else nothing), for a
+    run that will take longer than :data:`LONG_RUN_S`: judged from its rate after half a second."""
+
+    def __init__(self, start: float, stop: float, stream=None, enabled: bool = True) -> None:
         self.stream = stream or sys.stderr
         self.start, self.stop = start, stop
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = enabled and bool(getattr(self.stream, "isatty", lambda: False)())
         self.shown = False
-        self._last = -math.inf
+        self._began = self._last = time.monotonic()
 
     def __call__(self, t: float) -> None:
+        if not self.enabled:
+            return
         now = time.monotonic()
-        if not self.enabled or now - self._last < 0.5:
+        if now - self._last < 0.5:
             return
         self._last = now
-        share = 100.0 * (t - self.start) / (self.stop - self.start)
-        self.stream.write(f"\r  t = {t:.1f} s of {self.stop:g} s ({share:.0f} %)\033[K")
+        share = (t - self.start) / (self.stop - self.start) if self.stop > self.start else 1.0
+        if not self.shown and (share <= 0.0 or (now - self._began) / share < LONG_RUN_S):
+            return  # it ends within LONG_RUN_S: no need to say how far it is
+        self.stream.write(f"\r  t = {t:.1f} s of {self.stop:g} s ({100.0 * share:.0f} %)\033[K")
         self.stream.flush()
         self.shown = True
 
@@ -192,48 +203,63 @@ def _run(args, out: Path) -> int:
         step, stop = run_defaults(system, args.step, args.stop_time)
     out = check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    progress = _Progress(system.start_time, stop)
-    try:
-        outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm,
-                                               **interface_settings(args)), out=out,
-                           stop=STOP, progress=progress, announce=_announce)
-    finally:
-        progress.close()
-    run, results_path = outcome.run, outcome.results_path
-    record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
-                        parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
-                        stop_time=stop, model_exchange=outcome.model_exchange)
-    if mission is not None:
-        record["mission"] = mission.table.provenance(mission.trajectory)
-    write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
-                  out / "summary.json")
-    figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
-    drawn: list[Path] = []
-    if not args.no_plot and figures and not STOP.requested:
-        from cosim.spiral.figures import plot_all
+    title = _title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced)
+    with _drawer(args) as drawer:
+        def ended(run, status: str) -> None:  # the loop has ended: the figures are drawn as the results are written
+            if drawer is not None and _figures_wanted(run, status):
+                drawer.draw(run.result, out, title=title, waypoints=None if mission is None else mission.table.rows)
 
-        drawn = plot_all(run.result, out, title=_title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed,
-                                                       replaced), stop=lambda: STOP.requested,
-                         waypoints=None if mission is None else mission.table.rows)
-    if outcome.status == COMPLETED and STOP.requested:  # a stop request after the last communication point
-        _stopped_while_writing(outcome.summary, record, out, STOP.signum, drawn if not args.no_plot and figures
-                               else None)
-    if outcome.status == INTERRUPTED:
-        detail = "; the FMU's whole log in summary.json" if outcome.brief != outcome.error else ""
-        raise Interrupted(f"{outcome.brief}; results up to there in {results_path}, summary.json says "
-                          f"\"status\": \"interrupted\"{detail}", outcome.signum)
-    if outcome.status == FAILED:
-        detail = "; the full message in summary.json" if outcome.brief != outcome.error else ""
-        raise CosimError(f"{outcome.brief} (rows up to the failure in {results_path.name}{detail})")
-    what = system.name if table is None else f"the mission {args.waypoints}"
-    print(f"co-simulated {what}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
-    if not outcome.tracking:
-        print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
-    else:
-        if outcome.streamed and not args.no_plot:
-            print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
-        _print_summary(outcome.summary)
-    return 0
+        progress = _Progress(system.start_time, stop, enabled=not args.no_progress)
+        try:
+            outcome = simulate(system, RunSettings(step=step, stop_time=stop, algorithm=args.algorithm,
+                                                   **interface_settings(args)), out=out,
+                               stop=STOP, progress=progress, announce=_announce, ended=ended)
+        finally:
+            progress.close()
+        run, results_path = outcome.run, outcome.results_path
+        record = provenance(argv=args.argv, started=started, ended=now(), system=system_path, system_note=note,
+                            parameters=parameters, replacements=replaced, algorithm=args.algorithm, step=step,
+                            stop_time=stop, model_exchange=outcome.model_exchange)
+        if mission is not None:
+            record["mission"] = mission.table.provenance(mission.trajectory)
+        write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
+                      out / "summary.json")
+        figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
+        drawn: list[Path] = []
+        if drawer is not None:
+            drawn = drawer.wait(stop=lambda: STOP.requested)
+        if outcome.status == COMPLETED and STOP.requested:  # a stop request after the last communication point
+            _stopped_while_writing(outcome.summary, record, out, STOP.signum, drawn if not args.no_plot and figures
+                                   else None)
+        if outcome.status == INTERRUPTED:
+            detail = "; the FMU's whole log in summary.json" if outcome.brief != outcome.error else ""
+            raise Interrupted(f"{outcome.brief}; results up to there in {results_path}, summary.json says "
+                              f"\"status\": \"interrupted\"{detail}", outcome.signum)
+        if outcome.status == FAILED:
+            detail = "; the full message in summary.json" if outcome.brief != outcome.error else ""
+            raise CosimError(f"{outcome.brief} (rows up to the failure in {results_path.name}{detail})")
+        what = system.name if table is None else f"the mission {args.waypoints}"
+        print(f"co-simulated {what}: {run.steps} steps of {step:g} s ({args.algorithm}); results in {out}")
+        if not outcome.tracking:
+            print(f"  no metrics or figures: the system has no {', '.join(outcome.missing)}")
+        else:
+            if outcome.streamed and not args.no_plot:
+                print(f"  no figures: the {outcome.plan.rows} rows were streamed to disk, not kept in memory")
+            _print_summary(outcome.summary)
+        return 0
+
+
+def _drawer(args) -> FigureDrawer | nullcontext:
+    """The process that draws the figures (forked now, it imports matplotlib while the loop
+    runs), or nothing with ``--no-plot``."""
+    return nullcontext() if args.no_plot else FigureDrawer()
+
+
+def _figures_wanted(run, status: str) -> bool:
+    """Whether a run's figures are drawn: it completed, with the spiral's columns, in memory
+    (not streamed to disk), and no stop was asked."""
+    return (status == COMPLETED and not missing_tracking_columns(run.columns) and run.results_path is None
+            and len(run.result) > 1 and not STOP.requested)
 
 
 def _stopped_while_writing(metrics, record, out: Path, signum: int, drawn: Sequence[Path] | None) -> None:
@@ -269,7 +295,8 @@ def _start_values(system) -> dict[str, object]:
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
     _check_seconds(args)
-    check_continuous_size(args.stop_time, args.step)
+    if args.stop_time is not None:  # else the mission's or the default, checked once known
+        check_continuous_size(args.stop_time, args.step)
     out = check_output_dir(args.out, create=False)
     with FolderLock(out, "reference"):  # one command writes a folder at a time
         return _reference(args, out)
@@ -293,26 +320,34 @@ def _reference(args, out: Path) -> int:
     stop = stop if stop is not None else DEFAULT_STOP_TIME
     check_continuous_size(stop, args.step)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
-    result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None)
-    record = provenance(argv=args.argv, started=started, ended=now(), parameters=given,
-                        algorithm=metrics["algorithm"], step=args.step, stop_time=stop)
-    if table is not None:
-        record["mission"] = table.provenance(trajectory)
-    write_csv(result, out / RESULTS_FILE)
-    figures = not args.no_plot and error is None and len(result) > 1
-    drawn: list[Path] = []
-    try:
-        write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
-                                     provenance=record), out / "summary.json")
-        if figures:
-            from cosim.spiral.figures import plot_all
-
-            drawn = plot_all(result, out, title=_title("continuous-time reference", changed),
-                             waypoints=None if table is None else table.rows)
-    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see main), once the results were written
-        if error is not None:
-            raise
-        _stopped_while_writing(metrics, record, out, STOP.signum or signal.SIGINT, drawn if figures else None)
+    with _drawer(args) as drawer:
+        progress = _Progress(0.0, stop, enabled=not args.no_progress)
+        try:
+            result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None,
+                                                progress=progress)
+        finally:
+            progress.close()
+        record = provenance(argv=args.argv, started=started, ended=now(), parameters=given,
+                            algorithm=metrics["algorithm"], step=args.step, stop_time=stop)
+        if table is not None:
+            record["mission"] = table.provenance(trajectory)
+        figures = drawer is not None and error is None and len(result) > 1
+        written = False
+        try:
+            if figures:  # drawn while the results are written
+                drawer.draw(result, out, title=_title("continuous-time reference", changed),
+                            waypoints=None if table is None else table.rows)
+            write_csv(result, out / RESULTS_FILE)
+            written = True
+            write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
+                                         provenance=record), out / "summary.json")
+            if figures:
+                drawer.wait()
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see main), once the results were written
+            if error is not None or not written:
+                raise
+            _stopped_while_writing(metrics, record, out, STOP.signum or signal.SIGINT,
+                                   drawer.drawn if figures else None)
     if error is not None:
         raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
     what = "" if table is None else f" of the mission {args.waypoints}"

@@ -88,6 +88,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="set a parameter, e.g. plant.m=200 or controller.K.x=0.3 (repeatable)")
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: ./results)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG figures")
+    p.add_argument("--no-progress", action="store_true",
+                   help="do not show the time reached on a terminal (shown for a run that takes over 2 s)")
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:

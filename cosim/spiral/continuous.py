@@ -15,7 +15,7 @@ FMU's ``reference.mission.segment`` column.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -97,12 +97,28 @@ def record_to_result(record: LoopRecord, trajectory: object = None) -> np.ndarra
     return from_arrays(record.time, columns)
 
 
+class _Reporting:
+    """A closed loop whose right-hand side also reports the time the solver reached."""
+
+    def __init__(self, loop, progress: Callable[[float], None]) -> None:
+        self._loop, self._progress = loop, progress
+
+    def __getattr__(self, name: str):
+        return getattr(self._loop, name)
+
+    def rhs(self, t, x):
+        self._progress(t)
+        return self._loop.rhs(t, x)
+
+
 def run_continuous(bindings: Mapping[str, ParameterValue] | None = None, *,
                    stop_time: float = DEFAULT_STOP_TIME, output_step: float = DEFAULT_STEP,
-                   mission: bool = False) -> tuple[np.ndarray, LoopRecord, float]:
+                   mission: bool = False, progress: Callable[[float], None] | None = None,
+                   ) -> tuple[np.ndarray, LoopRecord, float]:
     """(result, record, wall time of the integration) of the continuous-time spiral scenario, or
     with ``mission`` of the mission the ``reference.*`` bindings give (its plant start among the
-    bindings: :func:`cosim.spiral.mission.start_bindings`)."""
+    bindings: :func:`cosim.spiral.mission.start_bindings`). ``progress(t)`` is called at every
+    evaluation of the right-hand side (it must be cheap)."""
     if mission:  # the mission's own checks (a start from rest, turns, slopes) replace check_feasible
         loop, eta0, nu0 = build_loop(bindings or {}, mission=True)
     else:
@@ -110,6 +126,7 @@ def run_continuous(bindings: Mapping[str, ParameterValue] | None = None, *,
         c = loop.controller.params
         check_feasible(loop.trajectory, 0.0, stop_time, u_min=c.u_min, theta_max=c.theta_max)
     started = time.perf_counter()
-    record = simulate_continuous(loop, eta0, nu0, stop_time=stop_time, output_step=output_step)
+    solved = loop if progress is None else _Reporting(loop, progress)
+    record = simulate_continuous(solved, eta0, nu0, stop_time=stop_time, output_step=output_step)
     wall = time.perf_counter() - started
     return record_to_result(record, loop.trajectory), record, wall

@@ -14,6 +14,7 @@ figure of its own, a plan view and a depth profile with the waypoints marked
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,11 +26,13 @@ from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import LogFormatter
 
 from fmu_src.interface import SEGMENT_CODES, UNITS
 
 from cosim.engine.results import TIME, ResultsError, require_columns
 from cosim.files import atomic_path
+from cosim.spiral.drawing import CURRENT_COLUMNS, ESTIMATE_COLUMNS, ROLL_COLUMN
 from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
@@ -56,10 +59,6 @@ THRESHOLD_COLOR = "#8c6d1f"
 CURRENT_COLOR = "#2a9d8f"  # the water's velocity
 ESTIMATE_COLOR = "#e76f51"  # the controller's estimate of it
 
-#: The current the plant is in (the current component's outputs, NED) and the controller's
-#: estimate of it, north and east: what the plan view draws as arrows when the result has them.
-CURRENT_COLUMNS = ("current.v_c.x", "current.v_c.y")
-ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
 
 #: The current's field in the plan view: arrows on a CURRENT_GRID x CURRENT_GRID grid, the
 #: longest one this share of the plan view's span.
@@ -85,7 +84,14 @@ STYLE = {
     "axes.spines.right": False,
     "legend.framealpha": 0.9,
     "savefig.dpi": DPI,
+    # axes titles at a fixed height: matplotlib otherwise measures every axis's tick labels at
+    # each draw to move the title clear of top ticks, which no figure of the project has
+    "axes.titley": 1.0,
 }
+
+#: Height of a line of the figure's title (11 pt) and of an axes title (10 pt), in inches.
+SUPTITLE_LINE_IN = 0.19
+AXES_TITLE_IN = 0.27
 
 
 def _unit(name: str) -> str:
@@ -93,11 +99,36 @@ def _unit(name: str) -> str:
     return UNITS[name].replace(".", " ")
 
 
-def new_figure(width_in: float, height_in: float) -> Figure:
-    """A figure of the project's layout and resolution, drawn without a GUI backend."""
-    figure = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+def new_figure(width_in: float, height_in: float, *, layout: str | None = "constrained") -> Figure:
+    """A figure of the project's resolution, drawn without a GUI backend; ``layout=None`` for a
+    fixed layout (:func:`fixed_layout`), which costs nothing to draw where matplotlib's
+    constrained layout measures every text of every axes."""
+    figure = Figure(figsize=(width_in, height_in), dpi=DPI, layout=layout)
     FigureCanvasAgg(figure)
     return figure
+
+
+def fixed_layout(figure: Figure, *, title_lines: int = 0, axes_title_lines: int = 1, left: float = 0.8,
+                 right: float = 0.25, bottom: float = 0.55, hspace: float = 0.35, wspace: float = 0.75) -> None:
+    """Place the axes of a figure of :func:`new_figure` ``(..., layout=None)`` by margins in
+    inches: ``left``, ``right`` and ``bottom`` to the figure's edges, room above the top row for
+    ``title_lines`` lines of the figure's title and ``axes_title_lines`` of an axes title, and
+    ``hspace`` / ``wspace`` inches between rows / columns (besides a one-line axes title over each
+    row below the first). Margins are the same for every run, whatever its numbers: drawing does
+    no layout."""
+    width, height = figure.get_size_inches()
+    axes_title = AXES_TITLE_IN if axes_title_lines else 0.0
+    top = 0.12 + SUPTITLE_LINE_IN * title_lines + AXES_TITLE_IN * max(axes_title_lines, 0) + 0.04
+    gridspecs = {ax.get_subplotspec().get_gridspec() for ax in figure.axes if ax.get_subplotspec() is not None}
+    rows = max((g.nrows for g in gridspecs), default=1)
+    cols = max((g.ncols for g in gridspecs), default=1)
+    free_h = height - top - bottom
+    free_w = width - left - right
+    gap_h = hspace + axes_title
+    cell_h = (free_h - (rows - 1) * gap_h) / rows
+    cell_w = (free_w - (cols - 1) * wspace) / cols
+    figure.subplots_adjust(left=left / width, right=1.0 - right / width, bottom=bottom / height,
+                           top=1.0 - top / height, hspace=gap_h / cell_h, wspace=wspace / cell_w)
 
 
 @contextmanager
@@ -105,6 +136,40 @@ def styled_figure(width_in: float, height_in: float) -> Iterator[Figure]:
     """:func:`new_figure`, with the project's :data:`STYLE` in force while it is drawn."""
     with matplotlib.rc_context(STYLE):
         yield new_figure(width_in, height_in)
+
+
+_SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+class PowerOfTenFormatter(LogFormatter):
+    """Tick labels of a log axis as ``10⁻⁵`` and ``2×10⁻⁵``: matplotlib's look, in plain text
+    instead of mathtext, whose parser costs about 0.1 s the first time a process draws it."""
+
+    def _num_to_string(self, x, vmin, vmax):
+        exponent = math.floor(math.log10(x) + 1e-9)
+        mantissa = x / 10.0 ** exponent
+        power = "10" + str(exponent).translate(_SUPERSCRIPTS)
+        return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}×{power}"
+
+
+def log_scale(axis, which: str = "y") -> None:
+    """Put ``which`` axis ("x" or "y") of ``axis`` on a log scale labelled by :class:`PowerOfTenFormatter`."""
+    getattr(axis, f"set_{which}scale")("log", nonpositive="mask")
+    scale = getattr(axis, f"{which}axis")
+    scale.set_major_formatter(PowerOfTenFormatter())
+    scale.set_minor_formatter(PowerOfTenFormatter(labelOnlyBase=False))
+
+
+#: Units in which a length is drawn, by its size: (smallest size in m, factor from m, unit).
+LENGTH_UNITS = ((0.1, 1.0, "m"), (1e-4, 1e3, "mm"), (1e-7, 1e6, "µm"), (0.0, 1e9, "nm"))
+
+
+def length_unit(peak: float) -> tuple[float, str]:
+    """(factor from m, unit) in which lengths up to ``peak`` m read as plain numbers."""
+    for smallest, factor, unit in LENGTH_UNITS:
+        if peak >= smallest:
+            return factor, unit
+    return 1.0, "m"  # NaN
 
 
 def _check_rows(result: np.ndarray, what: str) -> None:
@@ -116,8 +181,14 @@ def _steady(time: np.ndarray) -> np.ndarray:
     return time >= TRANSIENT_END_S - 1e-9
 
 
-def _suptitle(figure: Figure, title: str, subtitle: str | None) -> None:
-    figure.suptitle(title if not subtitle else f"{title}\n{subtitle}", fontsize=11)
+def _suptitle(figure: Figure, title: str, subtitle: str | None) -> int:
+    """The figure's title, ``subtitle`` (the run's settings) under it; returns its number of lines."""
+    text = title if not subtitle else f"{title}\n{subtitle}"
+    if figure.get_layout_engine() is None:  # a fixed layout: the title hangs from the top edge
+        figure.suptitle(text, fontsize=11, y=1.0 - 0.1 / figure.get_size_inches()[1], va="top")
+    else:
+        figure.suptitle(text, fontsize=11)
+    return text.count("\n") + 1
 
 
 def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
@@ -128,7 +199,8 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
     north_d, east_d, down_d = (np.asarray(result[name], dtype=float) for name in REFERENCE_COLUMNS)
 
     with matplotlib.rc_context(STYLE):
-        figure = new_figure(11.0, 6.2 if _in_a_current(result) else 5.2)
+        current = _in_a_current(result)
+        figure = new_figure(11.0, 6.2 if current else 5.2, layout=None)
         grid = figure.add_gridspec(1, 2, width_ratios=(1.35, 1.0))
         ax3 = figure.add_subplot(grid[0], projection="3d")
         ax3.plot(east_d, north_d, down_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
@@ -159,7 +231,8 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
 
         # with the current's field drawn, the legend goes under the plan view, off the arrows
         _plan_legend(ax2, result, water, below=bool(water))
-        _suptitle(figure, "Trajectory", title)
+        lines = _suptitle(figure, "Trajectory", title)
+        fixed_layout(figure, title_lines=lines, left=0.3, bottom=1.45 if water else 0.55, wspace=0.9)
     return figure
 
 
@@ -298,7 +371,7 @@ def mission_trajectory_figure(result: np.ndarray, *, waypoints: Sequence[Sequenc
     points = np.asarray([tuple(w)[:3] for w in waypoints or ()], dtype=float).reshape(-1, 3)
 
     with matplotlib.rc_context(STYLE):
-        figure = new_figure(11.0, 6.0)
+        figure = new_figure(11.0, 6.0, layout=None)
         grid = figure.add_gridspec(1, 2, width_ratios=(1.0, 1.15))
         plan = figure.add_subplot(grid[0])
         plan.plot(east_d, north_d, color=REFERENCE_COLOR, linestyle="--", linewidth=1.1)
@@ -339,7 +412,8 @@ def mission_trajectory_figure(result: np.ndarray, *, waypoints: Sequence[Sequenc
         depth.set_xlabel("time t [s]")
         depth.set_ylabel(f"depth z [{_unit('eta.z')}] (down)")
         depth.set_title("depth profile")
-        _suptitle(figure, "Mission trajectory", title)
+        lines = _suptitle(figure, "Mission trajectory", title)
+        fixed_layout(figure, title_lines=lines, bottom=1.45, wspace=0.9)
     return figure
 
 
@@ -371,7 +445,7 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
     show_steady = int(np.count_nonzero(steady)) >= 2
 
     with matplotlib.rc_context(STYLE):
-        figure = new_figure(8.5, 8.0 if show_steady else 6.0)
+        figure = new_figure(8.5, 8.0 if show_steady else 6.0, layout=None)
         rows = 3 if show_steady else 2
         axes = figure.subplots(rows, 1, height_ratios=(1.25, 1.0, 1.0)[:rows])
         ax_norm, ax_comp = axes[0], axes[1]
@@ -379,7 +453,7 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
         positive = norm[np.isfinite(norm) & (norm > 0)]
         ax_norm.plot(time, norm, color="black", linewidth=1.3, label="|e|")
         if positive.size:
-            ax_norm.set_yscale("log", nonpositive="mask")
+            log_scale(ax_norm)
         settle_drawn = False
         for (key, threshold), style in zip(SETTLE_THRESHOLDS_M.items(), ("--", ":")):
             label = f"{threshold * 100:g} cm"
@@ -390,7 +464,7 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
                                 label=None if settle_drawn else "settle time (|e| stays below from then on)")
                 settle_drawn = True
                 ax_norm.annotate(
-                    f"< {label} from {settled:.3g} s", xy=(settled, threshold), xytext=(4, 3),
+                    f"< {label} from {settled:.6g} s", xy=(settled, threshold), xytext=(4, 3),
                     textcoords="offset points", fontsize=7.5, color=THRESHOLD_COLOR,
                 )
         ax_norm.set_ylabel("|e| [m]")
@@ -421,25 +495,27 @@ def errors_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
 
         if show_steady:
             ax_zoom = axes[2]
+            late = e[steady]
+            finite = np.abs(late[np.isfinite(late)])
+            factor, unit = length_unit(float(finite.max()) if finite.size else 1.0)
             for i, axis in enumerate("xyz"):
-                ax_zoom.plot(time[steady], e[steady, i], color=COMPONENT_COLORS[i], linewidth=1.2,
+                ax_zoom.plot(time[steady], factor * late[:, i], color=COMPONENT_COLORS[i], linewidth=1.2,
                              label=f"e_{axis}")
             ax_zoom.axhline(0.0, color="black", linewidth=0.6)
             ax_zoom.set_xlim(time[steady][0], time[-1])
-            ax_zoom.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3), useMathText=True)
-            ax_zoom.set_ylabel("e [m]")
+            ax_zoom.ticklabel_format(axis="y", useOffset=False)
+            ax_zoom.set_ylabel(f"e [{unit}]")
             ax_zoom.set_title(f"components for t ≥ {TRANSIENT_END_S:g} s")
             ax_zoom.legend(loc="best", ncols=3)
             ax_comp.tick_params(labelbottom=True)
         axes[-1].set_xlabel("time t [s]")
         if not show_steady:
             ax_comp.set_xlabel("time t [s]")
-        _suptitle(figure, "Tracking error", title)
+        lines = _suptitle(figure, "Tracking error", title)
+        fixed_layout(figure, title_lines=lines, axes_title_lines=heading.count("\n") + 1, hspace=0.3)
     return figure
 
 
-#: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
-ROLL_COLUMN = "plant.eta.phi"
 
 #: A signal counts as steady for t >= 100 s when its range there is below this fraction of its
 #: size (the larger of |mean| and 1 % of its peak over the run).
@@ -486,7 +562,7 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
     drift = roll_drift(result, steady)
 
     with matplotlib.rc_context(STYLE):
-        figure = new_figure(11.0 if show_steady else 7.5, 7.0)
+        figure = new_figure(11.0 if show_steady else 7.5, 7.0, layout=None)
         columns = 2 if show_steady else 1
         axes = np.asarray(figure.subplots(3, columns, squeeze=False,
                                           width_ratios=(1.4, 1.0)[:columns]))
@@ -541,7 +617,8 @@ def controls_figure(result: np.ndarray, *, title: str | None = None) -> Figure:
             heading += (f"\nthe roll angle φ drifts from {drift[0]:.3g} to {drift[1]:.3g} rad over "
                         f"t ≥ {TRANSIENT_END_S:g} s (p ≈ 0, no restoring moment), and M and N drift with it: "
                         "see docs/model.md")
-        _suptitle(figure, heading, title)
+        lines = _suptitle(figure, heading, title)
+        fixed_layout(figure, title_lines=lines, hspace=0.12, wspace=0.8)
     return figure
 
 
@@ -555,7 +632,8 @@ def save_figure(figure: Figure, path: Path | str) -> Path:
 
 
 def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None,
-             waypoints: Sequence[Sequence[float]] | None = None, stop: Callable[[], bool] | None = None) -> list[Path]:
+             waypoints: Sequence[Sequence[float]] | None = None, stop: Callable[[], bool] | None = None,
+             written: Callable[[Path], None] | None = None) -> list[Path]:
     """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir``.
 
     ``title`` (e.g. ``"co-simulation, h = 0.05 s, gauss-seidel"``) is added under each heading.
@@ -563,7 +641,7 @@ def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = Non
     ``waypoints`` gets :func:`mission_trajectory_figure` as its trajectory figure.
     The directory is created if needed. Returns the paths written, in the order of
     :data:`FIGURE_FILES`: all of them, or those drawn before ``stop()`` said to stop (it is
-    asked before each figure).
+    asked before each figure). ``written(path)`` is called as each one is in place.
     """
     require_columns(result, TRACKING_COLUMNS, "plot_all")
     out_dir = Path(out_dir)
@@ -573,12 +651,14 @@ def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = Non
         def trajectory(result, *, title=None):
             return mission_trajectory_figure(result, waypoints=waypoints, title=title)
     makers: Sequence = (trajectory, errors_figure, controls_figure)
-    written = []
+    paths: list[Path] = []
     for make, name in zip(makers, FIGURE_FILES):
         if stop is not None and stop():
             break
-        written.append(save_figure(make(result, title=title), out_dir / name))
-    return written
+        paths.append(save_figure(make(result, title=title), out_dir / name))
+        if written is not None:
+            written(paths[-1])
+    return paths
 
 
 __all__ = [

@@ -1,0 +1,251 @@
+"""A run's figures drawn beside the command: in a process forked before the run, which imports
+matplotlib while the co-simulation runs and draws while the command writes the results.
+
+:class:`FigureDrawer` is made before the run, given the result once
+the run has ended (:meth:`FigureDrawer.draw`) and waited for (:meth:`FigureDrawer.wait`), which
+returns the paths written, as :func:`cosim.spiral.figures.plot_all` does. Where a child process
+cannot be forked safely (no ``fork``, or the process runs other threads, which a forked child
+would inherit half-way through what they do), or cannot be forked at all, it draws them in the
+command's own process when waited for: the figures are the same either way.
+
+A stop asked while the figures are drawn (``stop()`` true, or ``KeyboardInterrupt`` in the
+command) ends the child at once: the figure being drawn is not written (its temporary file is
+removed), those written stay, and :attr:`FigureDrawer.drawn` lists them.
+
+This module does not import matplotlib: the command imports it only if it draws in its own
+process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import CosimError
+from cosim.spiral.summary import SEGMENT_COLUMN, TRACKING_COLUMNS
+
+#: The current the plant is in (the current component's outputs, NED) and the controller's
+#: estimate of it, north and east: what the plan view draws as arrows when the result has them.
+CURRENT_COLUMNS = ("current.v_c.x", "current.v_c.y")
+ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
+
+#: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
+ROLL_COLUMN = "plant.eta.phi"
+
+#: Every column the figures read besides time: all a child process is sent of a result.
+DRAWN_COLUMNS = (*TRACKING_COLUMNS, ROLL_COLUMN, *CURRENT_COLUMNS, *ESTIMATE_COLUMNS, SEGMENT_COLUMN)
+
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+class _Stopped(BaseException):
+    """Raised in the child by SIGTERM: the command asked it to stop."""
+
+
+def drawn_columns(result: np.ndarray) -> np.ndarray:
+    """``result`` with only its time and the :data:`DRAWN_COLUMNS` it has (a copy)."""
+    names = result.dtype.names or ()
+    keep = [names[0], *(name for name in DRAWN_COLUMNS if name in names)]
+    return np.ascontiguousarray(result[keep]) if len(keep) < len(names) else result
+
+
+def can_fork() -> bool:
+    """Whether a child forked now would be sound: Linux, and no thread but this one."""
+    return sys.platform.startswith("linux") and threading.active_count() == 1
+
+
+class FigureDrawer:
+    """Draws one run's figures (see the module doc). ``fork=False`` draws in this process."""
+
+    def __init__(self, fork: bool = True) -> None:
+        self._process = None
+        self._conn = None
+        self._job: tuple | None = None
+        self._sent = False
+        self.drawn: list[Path] = []
+        if fork and can_fork():
+            try:
+                self._start()
+            except OSError:  # no memory or too many processes: drawn here
+                self._process = self._conn = None
+
+    @property
+    def forked(self) -> bool:
+        return self._process is not None
+
+    def _start(self) -> None:
+        context = multiprocessing.get_context("fork")
+        ours, theirs = context.Pipe(duplex=True)
+        process = context.Process(target=_serve, args=(theirs, os.getpid()), name="auv-cosim-figures", daemon=True)
+        # the child starts with SIGINT and SIGTERM blocked, and sets its own handlers before it
+        # unblocks them: the command's handlers must never run in it
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        theirs.close()
+        self._process, self._conn = process, ours
+
+    def draw(self, result: np.ndarray, out: Path | str, *, title: str | None = None,
+             waypoints: Sequence[Sequence[float]] | None = None) -> None:
+        """Have the figures of ``result`` drawn into ``out`` (at once in the child; here, when waited for)."""
+        self._job = (drawn_columns(result), str(out), title,
+                     None if waypoints is None else [tuple(map(float, w)) for w in waypoints])
+        if self._process is not None:
+            try:
+                self._conn.send(self._job)
+                self._sent = True
+            except OSError:  # the child is gone: drawn here
+                self._abandon()
+
+    def wait(self, stop: Callable[[], bool] | None = None) -> list[Path]:
+        """The figures, once drawn: the paths written, in the order of ``FIGURE_FILES``; fewer
+        when ``stop()`` became true (asked every few milliseconds) or on ``KeyboardInterrupt``."""
+        if self._job is None:
+            return self.drawn
+        if not self._sent:
+            from cosim.spiral.figures import plot_all  # matplotlib
+
+            result, out, title, waypoints = self._job
+            self._job = None
+            for path in plot_all(result, out, title=title, waypoints=waypoints, stop=stop):
+                self.drawn.append(path)
+            return self.drawn
+        stopped = False
+        try:
+            while True:
+                if not stopped and stop is not None and stop():
+                    self._terminate()
+                    stopped = True
+                if not self._conn.poll(0.01):
+                    continue
+                kind, value = self._conn.recv()
+                if kind == "path":
+                    self.drawn.append(Path(value))
+                elif kind == "error":
+                    raise CosimError(f"drawing the figures failed: {value}")
+                else:  # "done", or "stopped"
+                    break
+        except (EOFError, OSError):
+            if not stopped:
+                raise CosimError(f"the process drawing the figures ended ({_ending(self._process)})") from None
+        except BaseException:
+            self._terminate()
+            self._collect()
+            raise
+        finally:
+            self._job = None
+        self._sent = False
+        return self.drawn
+
+    def _terminate(self) -> None:
+        if self._process is not None and self._process.is_alive():
+            try:
+                os.kill(self._process.pid, signal.SIGTERM)
+            except OSError:
+                pass
+
+    def _collect(self) -> None:
+        """After a stop: the paths the child reports until it ends."""
+        deadline = time.monotonic() + 10.0
+        try:
+            while time.monotonic() < deadline and self._conn.poll(max(0.0, deadline - time.monotonic())):
+                kind, value = self._conn.recv()
+                if kind == "path":
+                    self.drawn.append(Path(value))
+                elif kind != "error":
+                    break
+        except (EOFError, OSError):
+            pass
+
+    def _abandon(self) -> None:
+        self._terminate()
+        self.close()
+        self._sent = False
+
+    def close(self) -> None:
+        """End the child (asked if idle, else terminated: its figure is not written) and reap it."""
+        process, conn = self._process, self._conn
+        if process is None:
+            return
+        if self._sent:  # drawing, never waited for (the command failed or was stopped)
+            self._terminate()
+        self._process = self._conn = None
+        self._sent = False
+        try:
+            conn.send(None)
+        except OSError:
+            pass
+        process.join(5.0)
+        if process.is_alive():
+            process.kill()
+            process.join()
+        conn.close()
+
+    def __enter__(self) -> FigureDrawer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _ending(process) -> str:
+    code = None if process is None else process.exitcode
+    if code is not None and code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
+
+
+def _raise_stopped(signum, frame) -> None:
+    raise _Stopped()
+
+
+def _serve(conn, parent: int) -> None:
+    """The child: import matplotlib, then draw the one job the command sends (None: nothing)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's to handle
+    signal.signal(signal.SIGTERM, _raise_stopped)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+    try:
+        from cosim.spiral import figures  # matplotlib, while the command runs its loop
+
+        while True:
+            if not conn.poll(1.0):
+                if os.getppid() != parent:  # the command is gone
+                    return
+                continue
+            job = conn.recv()
+            if job is None:
+                return
+            result, out, title, waypoints = job
+            for path in figures.plot_all(result, out, title=title, waypoints=waypoints,
+                                         written=lambda path: conn.send(("path", str(path)))):
+                pass
+            conn.send(("done", None))
+    except _Stopped:
+        try:
+            conn.send(("stopped", None))
+        except OSError:
+            pass
+    except (EOFError, OSError, KeyboardInterrupt):
+        return
+    except Exception as exc:  # noqa: BLE001 - reported to the command, which raises it
+        try:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        except OSError:
+            pass
+
+
+__all__ = ["CURRENT_COLUMNS", "DRAWN_COLUMNS", "ESTIMATE_COLUMNS", "FigureDrawer", "ROLL_COLUMN", "can_fork",
+           "drawn_columns"]
