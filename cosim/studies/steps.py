@@ -22,6 +22,7 @@ from cosim.errors import CosimError
 from cosim.files import atomic_path
 from cosim.studies.cases import CONTINUOUS, STEP, Case, SweepSettings, kind_of
 from cosim.spiral.scenario import DEFAULT_STOP_TIME
+from cosim.studies.controllers import system_setting
 from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
 
 STUDY_TABLE = "sampling.parquet"
@@ -106,8 +107,12 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-def step_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> Path:
-    from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
+def step_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str, controller: str | None = None) -> Path:
+    """The final error against h, log-log, for both settings; the steps are the x ticks, in plain
+    decimals. ``controller`` (what the controller ran with) goes under the title."""
+    from matplotlib.ticker import FixedLocator, NullLocator
+
+    from cosim.spiral.figures import log_scale, save_figure, styled_figure  # matplotlib
 
     with styled_figure(6.8, 4.6) as figure:
         ax = figure.subplots()
@@ -128,9 +133,16 @@ def step_figure(rows: Sequence[dict[str, Any]], path: Path, algorithm: str) -> P
         if steps:
             h = np.array(steps)
             ax.loglog(h, 0.67 * h, color="grey", linestyle="--", linewidth=0.8, label="0.67 h m")
+        log_scale(ax, "x")
+        log_scale(ax, "y")
+        if steps:  # the steps run, written as they were asked for
+            ax.xaxis.set_major_locator(FixedLocator(steps))
+            ax.xaxis.set_major_formatter(lambda value, _: f"{value:g}")
+            ax.xaxis.set_minor_locator(NullLocator())
         ax.set_xlabel("controller step h [s]")
         ax.set_ylabel("|e| at the stop time [m]")
-        ax.set_title(f"Tracking error against the controller's step ({algorithm})")
+        ax.set_title(f"Tracking error against the controller's step ({algorithm})"
+                     + (f"\n{controller}" if controller else ""), fontsize=9)
         ax.legend(loc="best", fontsize=7)
         return save_figure(figure, path)
 
@@ -143,8 +155,9 @@ def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = 
     steps = sorted({float(h) for h in steps})
     if not steps or not all(h > 0.0 and np.isfinite(h) for h in steps):
         raise CosimError(f"--steps: expected finite steps > 0 s, got {', '.join(f'{h:g}' for h in steps) or 'none'}")
-    _, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE], steady=True,
-                            step_option="--steps")
+    system, kinds = study_system(system_path, "step", stop_time=stop_time, steps=steps, needs=[COMPENSATE],
+                                 steady=True, step_option="--steps")
+    controller = system_setting(system)
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, min(steps), algorithm, {})
     report = run_sweep(package, step_cases(steps), settings, Path(folder),
@@ -152,5 +165,5 @@ def run_step_study(system_path: Path, folder: Path, *, steps: Sequence[float] = 
                        scheduler=scheduler, executor=executor, progress=progress)
     rows = step_table(report)
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
-    figure = step_figure(rows, Path(folder) / STUDY_FIGURE, algorithm) if plot else None
-    return Study.written(report, rows, format_table(rows), table_path, figure)
+    figure = step_figure(rows, Path(folder) / STUDY_FIGURE, algorithm, controller) if plot else None
+    return Study.written(report, rows, f"{controller}\n{format_table(rows)}", table_path, figure)
