@@ -162,7 +162,8 @@ def test_figures_of_the_metrics_against_each_varied_parameter(grid_2x2):
     folder = grid_2x2[0]
     for name in ("metrics_vs_step.png", "metrics_vs_reference.radius.png"):
         assert (folder / "figures" / name).stat().st_size > 10_000
-    assert log_fits([0.05, 0.1]) and log_fits([0.0335, 0.0698])  # error against step: log-log
+    assert log_fits([0.01, 0.5]) and log_fits([1e-6, 0.0335])  # error against step: log-log
+    assert not log_fits([0.05, 0.1]) and not log_fits([0.186, 0.392])  # within a factor of 20: linear
     assert not log_fits([20.0, 30.0]) and not log_fits([0.0, 1.0]) and not log_fits([1.0, None])
 
 

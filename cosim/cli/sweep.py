@@ -23,7 +23,7 @@ from cosim.spiral.mission import MISSION_MODEL, prepare_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import STEP, SweepSettings, check_steps, define_cases, kind_of
-from cosim.studies.controllers import parse_controllers
+from cosim.studies.controllers import ESTIMATION, INTEGRAL, parse_controllers, system_setting
 from cosim.studies.report import (MISSION_TABLE_METRICS, TABLE_METRICS, parameter_units, preload_figures,
                                   summary_table, sweep_figures)
 from cosim.studies.shared import mission_metric_columns
@@ -102,7 +102,9 @@ def cmd_sweep(args) -> int:
                               metrics=TABLE_METRICS if mission is None else TABLE_METRICS + MISSION_TABLE_METRICS)
         atomic_write(args.out / "summary.txt", table + "\n")
         if not args.no_plot:
-            sweep_figures(report.rows, names, args.out, parameter_units(system, names))
+            varied = {ESTIMATION, INTEGRAL} & set(names)  # then the legend or the axes name the setting
+            sweep_figures(report.rows, names, args.out, parameter_units(system, names),
+                          subtitle=None if varied else system_setting(system.with_parameters(fixed)))
     print(_report_line(report))
     print(table)
     if report.interrupted:

@@ -83,19 +83,34 @@ def setting_of(values: Mapping[str, object]) -> str | None:
     return None
 
 
-def system_setting(system) -> str:
-    """What the controller of ``system`` runs with: the setting's name and description, from
-    the system's bindings, else the controller FMU's start values; ``"unknown"`` for a system
-    without the two switches."""
+COMPENSATION = "controller.compensate_sampling"
+
+
+def _switches(system, names: Sequence[str]) -> dict[str, bool]:
+    """{name: value} of the controller's Boolean parameters ``names`` in ``system``: its
+    bindings, else the controller FMU's start values (names it has neither of are left out)."""
     system = system.with_interfaces()
     interface = system.interfaces.get("controller")
-    values: dict[str, object] = {}
+    values: dict[str, bool] = {}
     if interface is not None:
-        for name in (ESTIMATION, INTEGRAL):
+        for name in names:
             variable = interface.variables.get(name.partition(".")[2])
             if variable is not None and variable.start is not None:
                 values[name] = str(variable.start).lower() in ("true", "1")
     bound = system.parameters()
-    values.update({name: bool(bound[name]) for name in (ESTIMATION, INTEGRAL) if name in bound})
-    name = setting_of(values)
+    values.update({name: bool(bound[name]) for name in names if name in bound})
+    return values
+
+
+def sampling_compensation(system) -> bool | None:
+    """Whether the controller of ``system`` compensates its sampling
+    (``controller.compensate_sampling``); None for a controller without the switch."""
+    return _switches(system, [COMPENSATION]).get(COMPENSATION)
+
+
+def system_setting(system) -> str:
+    """What the controller of ``system`` runs with: the setting's name and description, from
+    the system's bindings, else the controller FMU's start values; ``"unknown"`` for a system
+    without the two switches."""
+    name = setting_of(_switches(system, (ESTIMATION, INTEGRAL)))
     return f"controller: {name} = {SETTINGS[name].description}" if name else "controller: unknown setting"

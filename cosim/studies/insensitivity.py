@@ -12,6 +12,7 @@ the two error vectors add (``docs/sweeps.md``, "The insensitivity study").
 from __future__ import annotations
 
 import csv
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,7 +26,8 @@ from cosim.files import AtomicFile
 from cosim.spiral.summary import POSITION_COLUMNS, REFERENCE_COLUMNS, TRANSIENT_END_S, position_error
 from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
 from cosim.studies.controllers import (
-    CONTROLLER, DEFAULT_CONTROLLERS, ESTIMATION, INTEGRAL, describe, parse_controllers, with_controllers,
+    CONTROLLER, DEFAULT_CONTROLLERS, ESTIMATION, INTEGRAL, describe, parse_controllers, sampling_compensation,
+    with_controllers,
 )
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.report import wrapped_title
@@ -132,7 +134,7 @@ def format_table(rows: Sequence[dict[str, float | str | None]]) -> str:
 
 
 def _format_rows(rows: Sequence[dict[str, float | str | None]]) -> str:
-    header = ("scale", "reference max |e|", "co-sim max |e|", "sampled-data bias", "sum of biases",
+    header = ("scale", "reference max |e|", "co-sim max |e|", "sampled-data bias", "sum of the maxima",
               "predicted (vectors)", "residual")
     keys = (SCALE, "reference_max_error_m", "cosim_max_error_m", "sampled_data_bias_m", "sum_of_biases_m",
             "predicted_cosim_max_error_m", "superposition_residual_m")
@@ -165,13 +167,14 @@ def _mm(value: float | None) -> float:
 
 
 def insensitivity_figure(rows: Sequence[dict[str, float | str | None]], path: Path, step: float, *,
-                         title: str = "") -> Path:
+                         title: str = "", note: str = "") -> Path:
     """Left: the coupling bias of the continuous-time loop; right: the co-simulated error; a
-    colour per controller setting (rows without one are drawn as one setting)."""
+    colour per controller setting (rows without one are drawn as one setting); ``note`` (what
+    the residual is, :func:`residual_note`) under the panels."""
     from cosim.spiral.figures import save_figure, styled_figure  # matplotlib
 
     settings = list(dict.fromkeys(r.get(CONTROLLER) for r in rows))
-    with styled_figure(10.5, 4.4) as figure:
+    with styled_figure(10.5, 4.9 if note else 4.4) as figure:
         left, right = figure.subplots(1, 2)
         values = []
         for index, c in enumerate(settings):
@@ -186,7 +189,7 @@ def insensitivity_figure(rows: Sequence[dict[str, float | str | None]], path: Pa
             right.plot(s, [_mm(r["predicted_cosim_max_error_m"]) for r in group], linestyle="--", color=color,
                        marker="+", markersize=8, label=f"{prefix}sampled-data bias + coupling bias (vectors)")
             right.plot(s, [_mm(r["sum_of_biases_m"]) for r in group], linestyle=":", color=color,
-                       label=f"{prefix}sum of the two maxima")
+                       label=f"{prefix}sum of the maxima")
             values += [v for r in group for k in ("reference_max_error_m", "cosim_max_error_m") if (v := r.get(k))]
         left.plot([1.0, 3.0], [3.3, 4.4], linestyle="none", marker="x", markersize=8, color="black",
                   label="the paper's law, independent simulation, s = 1 and 3 (docs/control.md)")
@@ -203,7 +206,23 @@ def insensitivity_figure(rows: Sequence[dict[str, float | str | None]], path: Pa
         right.legend(loc="best", fontsize=7)
         figure.suptitle("Insensitivity to off-diagonal mass and damping terms"
                         + (f"\n{wrapped_title(title)}" if title else ""), fontsize=9)
+        if note:
+            figure.supxlabel(wrapped_title(note, 170), fontsize=7.5, style="italic")
         return save_figure(figure, path)
+
+
+def residual_note(compensation: bool | None) -> str:
+    """What the superposition check can say with the controller's sampling compensation on or off."""
+    if compensation is None:
+        return ""
+    if not compensation:
+        return ("controller.compensate_sampling = false: the sampled-data bias is the law's, the same at every "
+                "scale, and the residual is what the two biases leave unexplained")
+    return ("controller.compensate_sampling = true: the controller predicts the vehicle over each step with its "
+            "own model, which is diagonal, so the couplings make that prediction wrong and the sampled-data error "
+            "changes with s; the superposition assumes the s = 0 one, and the residual is that change. The check "
+            "of the two biases adding is made with the compensation off: a system binding "
+            "controller.compensate_sampling = false (docs/sweeps.md)")
 
 
 def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float] = (0, 0.5, 1, 1.5, 2, 2.5, 3),
@@ -215,8 +234,9 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     controllers = parse_controllers(controllers)
     scales = sorted({0.0, *(float(s) for s in scales)})
     fixed = coupling_bindings(0.0, "controller")  # the controller's model stays diagonal
-    _, kinds = study_system(system_path, "insensitivity", stop_time=stop_time, steps=[step],
-                            needs=[*fixed, *coupling_bindings(1.0), ESTIMATION, INTEGRAL], steady=True)
+    system, kinds = study_system(system_path, "insensitivity", stop_time=stop_time, steps=[step],
+                                 needs=[*fixed, *coupling_bindings(1.0), ESTIMATION, INTEGRAL], steady=True)
+    note = residual_note(sampling_compensation(system))
     package = SystemPackage.from_path(system_path)
     settings = SweepSettings(package.digest, stop_time, step, "gauss-seidel", fixed)
     cases = insensitivity_cases(scales, controllers)
@@ -226,5 +246,6 @@ def run_insensitivity(system_path: Path, folder: Path, *, scales: Sequence[float
     rows = insensitivity_table(report, scales, controllers)
     heading = f"Insensitivity study: h = {step:g} s, gauss-seidel, {stop_time:g} s\n{describe(controllers)}"
     table_path = write_table(rows, Path(folder) / STUDY_TABLE)
-    figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step, title=heading) if plot else None
-    return Study.written(report, rows, heading + "\n" + format_table(rows), table_path, figure)
+    figure = insensitivity_figure(rows, Path(folder) / STUDY_FIGURE, step, title=heading, note=note) if plot else None
+    text = heading + "\n" + format_table(rows) + (f"\n{textwrap.fill(note, 100)}" if note else "")
+    return Study.written(report, rows, text, table_path, figure)
