@@ -303,3 +303,123 @@ def test_a_varying_current_gives_its_range_of_speeds():
                                             estimate=False))
     (label,) = legend_labels(figure.axes[1])[-1:]
     assert label.startswith("current v_c: mean ") and "(speed 0.2 to 0.4 m/s)" in label
+
+
+# ------------------------------------------------------------- fixed layouts, and what they cost
+
+
+def layout_problems(figure) -> list[str]:
+    """Axes (with their tick labels, labels, titles and legends) that leave the figure or overlap
+    another's, and figure texts that overlap an axes: what a layout engine would have prevented."""
+    figure.canvas.draw()
+    renderer = figure.canvas.get_renderer()
+    page = figure.bbox
+    boxes = [(ax, ax.get_tightbbox(renderer)) for ax in figure.axes if ax.get_label() != "<colorbar>"]
+    problems = []
+    for ax, box in boxes:
+        if box.x0 < page.x0 - 1 or box.y0 < page.y0 - 1 or box.x1 > page.x1 + 1 or box.y1 > page.y1 + 1:
+            problems.append(f"{ax.get_ylabel() or ax.get_title()!r} leaves the figure: {box} in {page}")
+    for i, (a, box_a) in enumerate(boxes):
+        for b, box_b in boxes[i + 1:]:
+            if a.name == b.name == "rectilinear" and box_a.overlaps(box_b):
+                overlap = box_a.intersection(box_a, box_b)
+                if overlap is not None and overlap.width > 2 and overlap.height > 2:
+                    problems.append(f"{a.get_ylabel()!r} and {b.get_ylabel()!r} overlap by {overlap}")
+    for text in {figure._suptitle, *figure.texts} - {None}:
+        if not text.get_text():
+            continue
+        extent = text.get_window_extent(renderer)
+        for ax in figure.axes:
+            if extent.overlaps(ax.get_window_extent(renderer)):
+                problems.append(f"the figure text {text.get_text()[:40]!r} covers an axes")
+    return problems
+
+
+@pytest.mark.parametrize("make", [trajectory_figure, errors_figure, controls_figure])
+@pytest.mark.parametrize("stop", [300.0, 60.0])
+def test_the_fixed_layouts_keep_every_text_inside_and_apart(make, stop):
+    figure = make(with_roll_drift(spiral(stop=stop)), title="co-simulation, h = 0.05 s, gauss-seidel; plant.m = 250")
+    assert figure.get_layout_engine() is None  # nothing to measure when it is drawn
+    assert layout_problems(figure) == []
+
+
+def test_the_fixed_layouts_hold_in_a_current_and_for_a_mission():
+    from cosim.spiral.figures import mission_trajectory_figure
+
+    assert layout_problems(trajectory_figure(in_a_current(spiral(), 0.1, 0.5))) == []
+    waypoints = [(0.0, 20.0, 0.0), (20.0, 0.0, 10.0), (0.0, -20.0, 20.0)]
+    assert layout_problems(mission_trajectory_figure(spiral(), waypoints=waypoints, title="mission")) == []
+
+
+def test_log_axes_are_labelled_without_mathtext():
+    figure = errors_figure(spiral())
+    figure.canvas.draw()
+    labels = [t.get_text() for t in figure.axes[0].get_yticklabels() if t.get_text()]
+    assert "10⁻²" in labels and "10⁰" in labels and not any("$" in label for label in labels)
+    zoom = figure.axes[2]  # the steady-state components of 0.0335 m: in mm, no offset text
+    assert zoom.get_ylabel() == "e [mm]" and zoom.yaxis.get_offset_text().get_text() == ""
+
+
+def random_sample_rows(n: int = 24) -> list[dict]:
+    """Random samples of the plant's surge damping and mass: no two share a value."""
+    generator = np.random.default_rng(1)
+    rows = []
+    for x_u, m in zip(generator.uniform(-80.0, -60.0, n), generator.uniform(150.0, 250.0, n)):
+        rows.append({"status": "ok", "step_s": 0.05, "plant.X_u": x_u, "plant.m": m,
+                     "final_error_m": 0.19 + 0.01 * (-60.0 - x_u), "max_error_after_100s_m": 0.2 + 0.01 * (-60.0 - x_u),
+                     "settle_time_10cm_s": None, "peak_abs_tau.X": 600.0 + m})
+    return rows
+
+
+def sweep_figures_of(rows, names, tmp_path, monkeypatch, **kwargs):
+    from cosim.spiral import figures as figure_module
+    from cosim.studies import report as sweep_report
+
+    figures = []
+    monkeypatch.setattr(figure_module, "save_figure", lambda figure, path: figures.append(figure) or Path(path))
+    sweep_report.sweep_figures(rows, names, tmp_path, **kwargs)
+    return figures
+
+
+def test_random_samples_are_one_series_on_linear_axes_coloured_by_the_other_parameter(tmp_path, monkeypatch):
+    by_damping, _ = sweep_figures_of(random_sample_rows(), ["plant.X_u", "plant.m"], tmp_path, monkeypatch,
+                                     units={"plant.X_u": "kg/s", "plant.m": "kg"})
+    panels = [ax for ax in by_damping.axes if ax.get_label() != "<colorbar>"]
+    bars = [ax for ax in by_damping.axes if ax.get_label() == "<colorbar>"]
+    assert len(panels) == 3 == len(bars)  # no settle-time panel: no case settled below 10 cm
+    assert all(ax.get_xscale() == ax.get_yscale() == "linear" for ax in panels)  # 0.19 to 0.39 m: linear
+    assert all(len(ax.collections) == 1 for ax in panels)  # one set of points, not one colour per sample
+    assert bars[0].get_ylabel() == "colour: plant.m [kg]"
+    assert legend_labels(panels[0]) == ["successful cases"]
+    [note] = [t.get_text() for t in by_damping.texts if t is not by_damping._suptitle]
+    assert note == "no panel for |e| < 10 cm from: no case stays below 10 cm (settled: never)"
+    assert layout_problems(by_damping) == []
+
+
+def test_the_settle_time_panel_is_no_narrower_than_the_step_and_lines_stay_apart(tmp_path, monkeypatch):
+    rows = [{**r, "step_s": r["step"], "settle_time_10cm_s": 20.55 + (0.05 if r["step"] == 0.2 else 0.0)}
+            for r in sweep_rows(300.0)]
+    by_step, _ = sweep_figures_of(rows, ["step", "reference.radius"], tmp_path, monkeypatch,
+                                  units={"reference.radius": "m"}, subtitle="controller: default = the defaults")
+    settle = by_step.axes[2]
+    low, high = settle.get_ylim()
+    assert high - low >= 2 * 0.2  # the largest step of the cases
+    lines = by_step.axes[0].lines
+    assert len({(line.get_marker(), line.get_linestyle()) for line in lines}) == len(lines) == 2
+    assert by_step.get_suptitle().endswith("\ncontroller: default = the defaults")
+    labels = legend_labels(by_step.axes[0])
+    assert len(labels) == len(set(labels)) == 2
+    assert all(ax.get_xscale() == "linear" for ax in by_step.axes)  # steps 0.02 to 0.2: a factor of 10
+    assert [t for t in by_step.texts if t is not by_step._suptitle] == [] and layout_problems(by_step) == []
+
+
+def test_sweep_table_says_never_and_n_a_as_run_does():
+    from cosim.studies.report import summary_table
+
+    rows = [{"status": "ok", "step": 0.05, "final_error_m": 1e-3, "max_error_after_100s_m": None,
+             "settle_time_10cm_s": 20.5, "settle_time_1cm_s": None, "peak_abs_tau.X": 680.0},
+            {"status": "failed", "step": 0.5, "error": "diverged", "case_id": "c1"}]
+    lines = summary_table(rows, ["step"]).splitlines()
+    ok, failed = lines[3].split(), lines[4].split()
+    assert ok == ["0.05", "ok", "0.001", "n/a", "20.5", "never", "680"]
+    assert failed == ["0.5", "failed", "-", "-", "-", "-", "-"]

@@ -53,7 +53,10 @@ def test_table_figure_and_printed_summary(sampling_study):
     assert "the closed loop diverged" in diverged["error"] and "h = 0.5 s is likely too large" in diverged["error"]
     assert (folder / "sampling.png").stat().st_size > 10_000
     assert "continuous design: final" in out and "diverged" in out
-    assert (folder / "summary.txt").read_text().lstrip().startswith("h   off: final")
+    # the table names the controller setting the system binds (here the paper's law), then the steps
+    heading, table = (folder / "summary.txt").read_text().split("\n", 1)
+    assert heading == "controller: paper = the paper's law (no current estimation, no integral action)"
+    assert table.lstrip().startswith("h   off: final") and heading in out
 
 
 def test_a_rerun_recomputes_nothing(sampling_study):
@@ -68,3 +71,21 @@ def test_bad_steps_are_refused(spiral_ssp, tmp_path):
     assert code != 0 and "step 0.07 s" in err and "not a whole number of steps" in err
     code, _, err = study(["study", "sampling", "--system", spiral_ssp, "--steps", "0.1,x", "--out", tmp_path / "s"])
     assert code != 0 and "--steps '0.1,x': expected comma-separated numbers" in err
+
+
+def test_the_figure_names_the_controller_and_labels_the_steps_in_decimals(tmp_path, monkeypatch):
+    from cosim.studies.steps import step_figure
+
+    figures = []
+    monkeypatch.setattr("cosim.spiral.figures.save_figure", lambda figure, path: figures.append(figure) or path)
+    rows = [{"step_s": h, "compensate_sampling": on, "status": "ok", "final_error_m": (0.67 if not on else 1e-3) * h,
+             "max_error_after_100s_m": None, "error": None} for h in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
+            for on in (False, True)]
+    step_figure(rows, tmp_path / "sampling.png", "gauss-seidel", "controller: default = the controller's defaults")
+    (figure,) = figures
+    ax = figure.axes[0]
+    figure.canvas.draw()
+    assert ax.get_title().endswith("\ncontroller: default = the controller's defaults")
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0.01", "0.02", "0.05", "0.1", "0.2", "0.5"]
+    assert not any(t.get_text() for t in ax.get_xticklabels(minor=True))
+    assert ax.get_xscale() == ax.get_yscale() == "log"

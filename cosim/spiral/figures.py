@@ -232,7 +232,7 @@ def trajectory_figure(result: np.ndarray, *, title: str | None = None) -> Figure
         # with the current's field drawn, the legend goes under the plan view, off the arrows
         _plan_legend(ax2, result, water, below=bool(water))
         lines = _suptitle(figure, "Trajectory", title)
-        fixed_layout(figure, title_lines=lines, left=0.3, bottom=1.45 if water else 0.55, wspace=0.9)
+        fixed_layout(figure, title_lines=lines, left=0.3, bottom=1.9 if water else 0.55, wspace=0.9)
     return figure
 
 
@@ -320,8 +320,9 @@ def _plan_legend(ax, result: np.ndarray, extra: Sequence[tuple[object, str]] = (
     ]
     labels = ["vehicle p", "reference p_d", f"start (t = {result[TIME][0]:g} s)",
               f"end (t = {result[TIME][-1]:g} s)", *(label for _, label in extra)]
-    place = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncols": 2, "fontsize": 7.5} if below \
-        else {"loc": "best"}
+    wide = max(len(label) for label in labels) > 40  # two columns of these would be wider than the axes
+    place = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncols": 1 if wide else 2, "fontsize": 7.5} \
+        if below else {"loc": "best"}
     legend = ax.legend(handles=handles, labels=labels, handler_map={tuple: HandlerTuple(ndivide=None)}, **place)
     legend.set_title("markers: vehicle filled, reference hollow", prop={"size": 7.5})
 
