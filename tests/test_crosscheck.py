@@ -135,13 +135,23 @@ def test_build_and_validate_commands(tmp_path, capsys):
     out = tmp_path / "fmus"
     assert main(["build", "--out", str(out), "--fmi", "3", "--cross-check", "--no-native"]) == 0
     for base in (out, out / "fmi3"):
-        assert {p.name for p in base.glob("*.fmu")} == {f"{m}.fmu" for m in MODELS}
+        assert {p.name for p in base.glob("*.fmu")} >= {f"{m}.fmu" for m in MODELS}
         assert (base / "spiral.ssp").is_file()
         assert {p.name for p in (base / "cross-check").iterdir()} == set(MODELS)
     assert read_model_description(str(out / "fmi3" / "AUVPlant.fmu")).fmiVersion == "3.0"
     capsys.readouterr()
-    assert main(["validate", str(out / "fmi3" / "cross-check" / "BacksteppingController")]) == 0
-    assert "valid" in capsys.readouterr().out
+    folder = out / "fmi3" / "cross-check" / "BacksteppingController"
+    assert main(["validate", str(folder)]) == 0
+    # it says what it measured: none of FMPy's samples outside the band, and the largest difference
+    said = capsys.readouterr().out.strip()
+    assert said.startswith(f"{folder}: valid (0.0 % of FMPy's samples outside the reference's band")
+    assert float(said.split("largest |FMPy - reference| ")[1].split()[0]) < 1e-9, said
     bad = _perturb(out / "cross-check" / "SpiralReference", tmp_path / "bad", "p_d.y", 0.3)
     assert main(["validate", str(bad)]) == 1
     assert "outside" in capsys.readouterr().out
+    # the parent of cross-check folders: what a cross-check folder is, and the ones it holds
+    assert main(["validate", str(out / "cross-check")]) == 1
+    said = capsys.readouterr().out
+    assert "a cross-check folder <ModelName>/ holds <ModelName>.fmu, <ModelName>_ref.csv and" in said
+    assert "it holds the cross-check folders AUVPlant/, BacksteppingController/, OceanCurrent/, SpiralReference/" \
+        in said

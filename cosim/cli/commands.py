@@ -359,10 +359,12 @@ def _reference(args, out: Path) -> int:
 def cmd_validate(args) -> int:
     failed = 0
     for path in args.files:
+        found = ""  # what a cross-check measured
         if not path.exists():
             problems = [f"no such file: {path}"]
         elif path.is_dir():
-            problems = check_cross_check(path).problems
+            checked = check_cross_check(path)
+            problems, found = checked.problems, checked.measured()
         elif path.suffix.lower() == ".fmu":
             problems = fmu_file_problems(path)
             if not problems:  # what a run does first: instantiate and initialize with the FMU's own values
@@ -379,7 +381,7 @@ def cmd_validate(args) -> int:
             for p in problems:
                 print(f"  - {p}")
         else:
-            print(f"{path}: valid")
+            print(f"{path}: valid" + (f" ({found})" if found else ""))
     return 1 if failed else 0
 
 

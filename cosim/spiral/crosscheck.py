@@ -93,6 +93,15 @@ class CrossCheckResult:
     def passed(self) -> bool:
         return not self.problems
 
+    def measured(self) -> str:
+        """What the comparison with the reference measured, in words."""
+        parts = []
+        if self.rel_out is not None:
+            parts.append(f"{100 * self.rel_out:.1f} % of FMPy's samples outside the reference's band")
+        if self.max_abs_difference is not None:
+            parts.append(f"largest |FMPy - reference| {self.max_abs_difference:.3g} over the outputs")
+        return "; ".join(parts) or "nothing compared"
+
 
 # ================================================================================= writing
 
@@ -289,7 +298,14 @@ def check_cross_check(folder: Path) -> CrossCheckResult:
     problems = report.problems
     fmu = folder / f"{model}.fmu"
     if not fmu.is_file():
-        problems.append(f"{fmu} is missing")
+        inside = sorted(child.name for child in folder.iterdir()
+                        if child.is_dir() and (child / f"{child.name}.fmu").is_file())
+        expected = (f"a cross-check folder <ModelName>/ holds <ModelName>.fmu, <ModelName>_ref.csv and "
+                    f"<ModelName>_ref.opt: {fmu.name} is not in {folder}")
+        if inside:
+            expected += (f"; it holds the cross-check folders {', '.join(f'{n}/' for n in inside)}: validate "
+                         f"those (auv-cosim validate {folder / '*'}/)")
+        problems.append(expected)
         return report
     for path in folder.iterdir():
         limit = MAX_FMU_BYTES if path.suffix == ".fmu" else MAX_CSV_BYTES
