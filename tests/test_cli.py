@@ -198,3 +198,53 @@ def test_build_refuses_a_default_its_fmu_refuses_with_the_message_run_gives(tmp_
     assert main(["run", "--system", str(spiral_ssp), "--param", "reference.radius=-1", "--out", str(tmp_path / "r"),
                  "--no-plot"]) == 1
     assert "reference parameter radius must be >= 0 m, got -1.0" in capsys.readouterr().err
+
+
+def test_the_readme_reference_command_runs_the_spiral_without_a_stop_time(tmp_path, capsys):
+    """``auv-cosim reference --out DIR``, as the README gives it: the spiral's 300 s."""
+    out = tmp_path / "results-reference"
+    code, printed, err = run_cli(["reference", "--out", out, "--no-plot"], capsys)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["time_reached_s"] == 300.0 and summary["final_error_m"] < 1e-5
+    assert "continuous-time reference (solve_ivp RK45)" in printed and "never" not in printed
+
+
+def test_figures_are_drawn_beside_the_run_as_they_would_be_in_it(spiral_ssp, tmp_path, capsys):
+    """The figures the forked drawer writes are those of plot_all in the command's process,
+    byte for byte; --no-plot forks nothing and draws nothing."""
+    from cosim.spiral.drawing import FigureDrawer
+    from cosim.spiral.figures import FIGURE_FILES
+
+    out = tmp_path / "run"
+    code, _, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", out], capsys)
+    assert code == 0, err
+    result = read_csv(out / "results.csv")
+    for fork in (True, False):
+        with FigureDrawer(fork=fork) as drawer:
+            assert drawer.forked == fork or not fork
+            drawer.draw(result, tmp_path / f"fork-{fork}", title="co-simulation, h = 0.05 s, gauss-seidel")
+            paths = drawer.wait()
+        assert [p.name for p in paths] == list(FIGURE_FILES)
+    for name in FIGURE_FILES:
+        assert (tmp_path / "fork-True" / name).read_bytes() == (tmp_path / "fork-False" / name).read_bytes()
+        assert (out / name).read_bytes() == (tmp_path / "fork-True" / name).read_bytes()
+    bare = tmp_path / "bare"
+    assert run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", bare, "--no-plot"], capsys)[0] == 0
+    assert not list(bare.glob("*.png"))
+
+
+def test_a_stopped_drawer_writes_no_more_figures_and_says_which_it_wrote(spiral_ssp, tmp_path, capsys):
+    from cosim.spiral.drawing import FigureDrawer
+
+    out = tmp_path / "run"
+    assert run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", out, "--no-plot"], capsys)[0] == 0
+    result = read_csv(out / "results.csv")
+    with FigureDrawer() as drawer:
+        if not drawer.forked:
+            pytest.skip("this process runs other threads: the figures are drawn in it, not forked")
+        drawer.draw(result, tmp_path / "stopped")
+        drawn = drawer.wait(stop=lambda: True)  # stopped at once
+    written = sorted(p.name for p in (tmp_path / "stopped").glob("*"))
+    assert written == sorted(p.name for p in drawn)  # no temporary file left, none unreported
+    assert len(drawn) < 3
