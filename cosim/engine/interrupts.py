@@ -19,7 +19,7 @@ import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
-__all__ = ["STOP", "StopRequest", "exit_status", "signal_name", "stop_on_signals"]
+__all__ = ["STOP", "StopRequest", "exit_status", "signal_name", "start_child", "stop_on_signals"]
 
 #: The signals that request a stop.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -68,6 +68,19 @@ class StopRequest:
 
 #: The process-wide stop request the master checks.
 STOP = StopRequest()
+
+
+def start_child(process, signals: Sequence[int] = SIGNALS) -> None:
+    """Start a forked ``multiprocessing`` process with ``signals`` blocked for the instant of the
+    fork. A forked child inherits the command's handlers of SIGINT and SIGTERM: a signal right
+    after the fork, before the child's own code has set its handlers, would run the command's
+    handler (or raise KeyboardInterrupt) in the child. So the child starts with them blocked and
+    unblocks them (``signal.pthread_sigmask(signal.SIG_UNBLOCK, ...)``) once its handlers are set."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, set(signals))
+    try:
+        process.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @contextmanager

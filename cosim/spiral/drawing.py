@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.engine.interrupts import start_child
 from cosim.errors import CosimError
 from cosim.spiral.summary import SEGMENT_COLUMN, TRACKING_COLUMNS
 
@@ -85,13 +86,7 @@ class FigureDrawer:
         context = multiprocessing.get_context("fork")
         ours, theirs = context.Pipe(duplex=True)
         process = context.Process(target=_serve, args=(theirs, os.getpid()), name="auv-cosim-figures", daemon=True)
-        # the child starts with SIGINT and SIGTERM blocked, and sets its own handlers before it
-        # unblocks them: the command's handlers must never run in it
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            process.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        start_child(process, _SIGNALS)  # the command's handlers of SIGINT and SIGTERM never run in it
         theirs.close()
         self._process, self._conn = process, ours
 

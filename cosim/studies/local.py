@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from cosim.engine.interrupts import start_child
 from cosim.files import scratch_dir
 from cosim.limits import setting
 from cosim.studies.shared import SweepError, SystemPackage
@@ -158,17 +159,11 @@ class LocalWorkers:
         process = self._context.Process(target=_serve,
                                         args=(theirs, self._serial, self._digest, str(self._archive), os.getpid()),
                                         name=f"auv-cosim-worker-{self._serial}", daemon=True)
-        # A forked child inherits the command's handlers of SIGINT and SIGTERM, which raise
-        # KeyboardInterrupt: a signal in the instant after the fork, before multiprocessing's
-        # child code is inside its try block (a worker terminated as soon as it is started,
-        # Ctrl-C at that moment), would raise it into the command's own code, running in the
-        # child. So the child starts with both blocked, and unblocks them in _serve once its own
-        # handlers are set; here they are blocked for the instant of the fork only.
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
-        try:
-            process.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        # the command's handlers of SIGINT and SIGTERM raise KeyboardInterrupt: a signal in the
+        # instant after the fork (a worker terminated as soon as it is started, Ctrl-C at that
+        # moment) would raise it into the command's own code, running in the child; the child
+        # unblocks them in _serve once its own handlers are set
+        start_child(process, _STOP_SIGNALS)
         theirs.close()
         return _Worker(process, ours, _worker_name(self._serial, process.pid))
 
