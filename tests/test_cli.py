@@ -20,6 +20,7 @@ def run_cli(args, capsys):
     return code, out, err
 
 
+@pytest.mark.slow
 def test_plain_run_builds_the_fmus_on_demand(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("AUV_COSIM_CACHE", str(tmp_path / "cache"))
     code, out, err = run_cli(["run", "--stop-time", "2", "--out", tmp_path / "r", "--no-plot"], capsys)
@@ -33,6 +34,7 @@ def test_plain_run_builds_the_fmus_on_demand(tmp_path, monkeypatch, capsys):
     assert code == 0 and "building" not in err  # the cache is reused
 
 
+@pytest.mark.slow
 def test_run_writes_results_summary_and_figures(spiral_ssp, tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = run_cli(["run", "--system", spiral_ssp, "--stop-time", "120", "--out", out], capsys)
@@ -62,6 +64,7 @@ def test_run_without_sampling_compensation_has_the_sampled_data_bias(spiral_ssp,
     assert summary["settle_time_10cm_s"] == pytest.approx(23.0, abs=1.0)
 
 
+@pytest.mark.slow
 def test_reference_command_matches_scenario_A(tmp_path, capsys):
     out = tmp_path / "ref"
     code, stdout, err = run_cli(["reference", "--out", out, "--no-plot"], capsys)
@@ -150,6 +153,7 @@ def test_shipped_spiral_ssp_is_valid_and_reads_back_as_the_spiral_system(spiral_
     assert read_system(spiral_ssp) == spiral_system(fmu_dir)
 
 
+@pytest.mark.slow
 def test_build_command_writes_the_fmus_and_the_system(tmp_path, capsys):
     code, out, err = run_cli(["build", "--out", tmp_path, "--no-native"], capsys)
     assert code == 0, err
@@ -180,6 +184,7 @@ def test_run_of_a_system_without_the_tracking_columns_writes_its_results(tmp_pat
     assert not list((tmp_path / "o").glob("*.png"))
 
 
+@pytest.mark.slow
 def test_a_build_time_initial_state_is_not_overridden_by_the_system(tmp_path, capsys):
     code, _, err = run_cli(["build", "--out", tmp_path / "b", "--no-native", "--param", "plant.eta0.x=5"], capsys)
     assert code == 0, err

@@ -260,6 +260,7 @@ def test_anti_windup_stops_the_integral_that_would_push_the_demand_further_out()
     assert off.integral_rate(errors, demand) == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_integral_action_rejects_a_wrong_surge_damping():
     """X_u = -63.45 kg/s in the plant, -49 in the controller's model: the paper's law keeps
     0.18 m, integral action 2.6 um (h = 0.05 s, max after 100 s); the integral then holds the

@@ -83,6 +83,7 @@ def test_the_current_study_cases():
 
 # -- the current study ----------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_the_current_study_puts_the_two_settings_side_by_side(spiral_ssp, tmp_path, monkeypatch):
     """0.5 m/s toward the east: the default controller within 1 cm after 100 s (measured 4.2
     mm in 120 s), the paper's law near a metre off (measured 1.0 m), with the continuous-time
@@ -150,6 +151,7 @@ def test_a_symmetric_hull_draws_its_pairs_with_one_factor():
         Uncertainty(damping_spread=1.2)
 
 
+@pytest.mark.slow
 def test_the_monte_carlo_study_reports_both_settings_side_by_side(spiral_ssp, tmp_path):
     """Three drawn vehicles (damping +-30 %, added masses +-20 %, symmetric hull), 120 s: the
     default controller's worst max error after 100 s below 1 mm, the paper's law's median above

@@ -24,6 +24,7 @@ def folder_of(cross_check_dirs, version, model):
     return cross_check_dirs[version] / model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("model", MODELS)
 def test_folder_has_the_cross_check_layout(cross_check_dirs, version, model):
@@ -129,6 +130,7 @@ def test_missing_input_file_is_reported(cross_check_dirs, tmp_path):
     assert any("AUVPlant_in.csv" in p for p in check_cross_check(copy).problems)
 
 
+@pytest.mark.slow
 def test_build_and_validate_commands(tmp_path, capsys):
     """``auv-cosim build --fmi 3 --cross-check`` writes both FMU sets and their cross-check
     folders; ``auv-cosim validate`` passes a cross-check folder and fails a perturbed one."""

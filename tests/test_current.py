@@ -139,6 +139,7 @@ def test_constant_and_rotating_currents_are_exact(current_fmus, version):
 GM = {"speed": 0.3, "speed_sigma": 0.1, "direction": 0.5, "direction_sigma": 0.2, "time_constant": 300.0, "seed": 11}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_gauss_markov_current_is_the_same_at_any_step(current_fmus, version):
     """The realization depends on the seed and the time only: h = 0.01 and 0.1 give the same

@@ -131,6 +131,7 @@ def test_a_constant_current_of_half_a_metre_per_second(fmus, direction):
     assert paper == pytest.approx(continuous(current, paper=True), rel=0.1)
 
 
+@pytest.mark.slow
 def test_a_current_with_a_vertical_part(fmus):
     """0.3 m/s toward north-east and 0.05 m/s down: <= 1 cm (measured 2.0 mm), against 0.70 m."""
     current = {"speed": 0.3, "direction": math.pi / 4, "vertical": 0.05}
@@ -139,6 +140,7 @@ def test_a_current_with_a_vertical_part(fmus):
     assert max_after(cosim(in_current(fmus, current, PAPER))) > 0.3
 
 
+@pytest.mark.slow
 def test_a_turning_current(fmus):
     """0.3 m/s turning once in 600 s: <= 1 cm (measured 4.8 mm), also with a Jacobi master."""
     current = {"speed": 0.3, "rotation_period": 600.0}
@@ -178,6 +180,7 @@ def test_couplings_the_controller_does_not_know_in_a_current(fmus, tmp_path_fact
 
 # -- model error ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_wrong_surge_damping(fmus):
     """plant.X_u = -63.45 kg/s (the controller's model: -49): <= 1 mm (measured 2.6 um), the
     paper's law 0.19 m; the continuous-time loop 0.8 um and 0.18 m."""
@@ -209,6 +212,7 @@ def test_fifty_drawn_vehicles(fmus):
     assert np.percentile(apart, 95) <= 3e-2
 
 
+@pytest.mark.slow
 def test_a_drawn_damping_in_a_current(fmus):
     """A current of 0.5 m/s and a +-30 % damping draw at once: <= 1 cm (measured 6.0 mm; four
     more draws 3.8 to 7.9 mm)."""
@@ -218,6 +222,7 @@ def test_a_drawn_damping_in_a_current(fmus):
     assert new == pytest.approx(continuous({"speed": 0.5}, plant=plant), rel=0.1)
 
 
+@pytest.mark.slow
 def test_saturation_with_a_ten_metre_offset(fmus):
     """saturate_tau = true, the vehicle 10 m behind the start of the path: it does not overshoot
     the reference more than the paper's law (by how far the along-track error e.x, -10 m at the

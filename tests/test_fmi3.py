@@ -195,6 +195,7 @@ SUBPROCESS = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_processes_that_load_fmi3_and_fmi2_fmus_exit_cleanly(fmu_dir, fmi3_dir):
     """The clean exit with pythonfmu3 libraries (and a pythonfmu one in the same process): twenty
     fresh processes load, simulate and free the FMUs; all exit with 0."""
@@ -250,6 +251,7 @@ def cosim(system, key, h=0.05, algorithm="gauss-seidel"):
     return _runs[key, h, algorithm]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h, algorithm", [(0.05, "gauss-seidel"), (0.1, "jacobi")])
 def test_spiral_with_fmi3_fmus_matches_the_fmi2_run(fmu_dir, fmi3_dir, h, algorithm):
     """Measured: identical to the last bit in both algorithms (the same Python runs behind

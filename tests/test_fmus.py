@@ -131,6 +131,7 @@ def test_plant_reproduces_the_reference_trajectory_under_recorded_tau(fmu_dir):
     assert d_05 / d_025 == pytest.approx(4.0, rel=0.12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compensate", [False, True])
 def test_controller_matches_the_pure_controller(fmu_dir, reference_run, compensate):
     """Fed a recorded plant trajectory and reference, the controller FMU's tau equals the pure
@@ -366,6 +367,7 @@ SUBPROCESS = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_processes_that_load_the_fmus_exit_cleanly(fmu_dir):
     """The clean exit: twenty fresh processes load, simulate and free the FMUs; all exit with 0."""
     from pathlib import Path

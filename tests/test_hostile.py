@@ -218,6 +218,7 @@ def test_an_archive_that_expands_beyond_the_limit_is_refused(spiral_ssp, world, 
     assert not [p for p in cache.rglob("padding.bin")] if cache.exists() else True
 
 
+@pytest.mark.slow
 def test_the_default_extraction_limit_is_a_few_hundred_megabytes(spiral_ssp, world, capsys):
     assert 200 <= DEFAULT_MAX_EXTRACT_MB <= 1000
     work, _ = world

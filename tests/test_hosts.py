@@ -159,6 +159,7 @@ def test_building_with_a_python_without_shared_libpython_warns(fmu_dir, tmp_path
         assert archive.read("resources/auv_cosim_python.txt").decode().startswith("library=\n")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("version", (2, 3))
 @pytest.mark.parametrize("model", MODELS)
 def test_c_host_runs_each_fmu_twenty_times_and_exits_cleanly(c_hosts, unpacked, version, model):
@@ -353,6 +354,7 @@ def numpy_probe(tmp_path_factory) -> Path:
     return interop_setup.build_test_fmus(tmp_path_factory.mktemp("probe"))["InteropProbe"]
 
 
+@pytest.mark.slow
 def test_c_host_runs_an_fmu_that_imports_numpy_and_scipy_twenty_times(c_hosts, numpy_probe, tmp_path):
     fmu = unpack(numpy_probe, tmp_path / "probe")
     for _ in range(RUNS):
@@ -361,6 +363,7 @@ def test_c_host_runs_an_fmu_that_imports_numpy_and_scipy_twenty_times(c_hosts, n
         assert printed_values(proc.stdout) == [[3.0], [3.0]]  # y = sqrt(a), twice
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 @pytest.mark.parametrize("version", (2, 3))
 def test_valgrind_sees_no_invalid_access(c_hosts, unpacked, version):
@@ -449,6 +452,7 @@ def test_c_host_is_told_which_module_is_missing(c_hosts, needs_missing_module, t
     assert "[error logStatusError]" in proc.stderr  # with status and category
 
 
+@pytest.mark.slow
 def test_fmpy_is_told_which_module_is_missing(fmpy_venv, needs_missing_module, tmp_path):
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps([{"fmu": str(needs_missing_module), "outputs": ["y"]}]))
@@ -458,6 +462,7 @@ def test_fmpy_is_told_which_module_is_missing(fmpy_venv, needs_missing_module, t
     _assert_names_module_interpreter_and_fix(proc.stdout)  # printed by FMPy's logger callback
 
 
+@pytest.mark.slow
 def test_fmpy_threads_instantiating_one_fmu_at_once_both_run(fmpy_venv, unpacked):
     """FMPy in a Python program: two threads instantiate one FMU at the same moment (the
     Python of the process, loads of the FMU's modules racing on sys.modules): both run."""
@@ -581,6 +586,7 @@ def alone(fmpy_venv, collision_fmus, tmp_path_factory) -> dict[str, dict]:
     return {name: run_plan(fmpy_venv, [item], tmp)[0] for name, item in collision_fmus.items()}
 
 
+@pytest.mark.slow
 def test_the_fmus_run_alone_in_a_python_without_scipy_or_the_project(alone):
     assert alone["plant2"] == alone["plant3"]  # FMI 2.0 and FMI 3.0: the same model
     assert alone["plant2"]["nu.u"] > 0.25 and alone["plant2"]["nu.r"] > 0.0  # the thrust moved it (1 s)
@@ -672,6 +678,7 @@ def _minor(version: str) -> int:
     return int(version.split(".")[1])
 
 
+@pytest.mark.slow
 def test_an_fmu_in_a_python_older_than_3_11_is_refused_with_the_versions_named(unpacked):
     """A process whose Python is older than 3.11 (it lacks C-API functions the layer uses) gets
     NULL from fmi2Instantiate and one fatal message naming both versions and the fix; it does
@@ -692,6 +699,7 @@ def test_an_fmu_in_a_python_older_than_3_11_is_refused_with_the_versions_named(u
             (version, done.stdout)
 
 
+@pytest.mark.slow
 def test_an_fmu_instantiates_in_a_python_of_every_later_minor_version(unpacked):
     """A process of any other Python from 3.11 on gets an instance (the FMU's modules are
     compiled from the sources it ships beside the bytecode of the Python it was built with)."""

@@ -228,6 +228,7 @@ def test_in_process_runs_match(libcosim_runtime, ecos_runtime, chain, tmp_path):
         assert_exact(data["ec"], expected("ecos"))
 
 
+@pytest.mark.slow
 def test_project_master_in_jacobi_mode_matches_both_tools_on_the_spiral(
         libcosim_runtime, ecos_runtime, spiral_ssp, tmp_path):
     """At every communication point: the plant in all three; the controller with libcosim.
@@ -387,6 +388,7 @@ def in_process_script(ssp: Path) -> str:
     """)
 
 
+@pytest.mark.slow
 def test_a_process_that_ran_both_tools_in_process_exits_cleanly(libcosim_runtime, ecos_runtime,
                                                                 probe_ssp):
     """No crash at exit (docs/fmi-notes.md): the exit status after in-process runs."""

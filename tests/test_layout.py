@@ -146,6 +146,7 @@ def _heavy_loaded(module: str) -> list[str]:
     return json.loads(done.stdout)
 
 
+@pytest.mark.slow
 def test_imports_inside_functions_defer_heavy_dependencies_only():
     deferred = [i for i in IMPORTS if i.deferred]
     assert deferred, "expected the heavy optional imports to be deferred"

@@ -44,6 +44,7 @@ def errors(result):
     return e[-1], e[t >= 100 - 1e-9].max()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
 def test_sampled_data_bias_gauss_seidel(fmu_dir, h):
     """Without sampling compensation the paper's law's held output costs about 0.67 h m."""
@@ -55,6 +56,7 @@ def test_sampled_data_bias_gauss_seidel(fmu_dir, h):
     assert max_after == pytest.approx(want_max, rel=0.15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h", sorted(SAMPLED_DATA_BIAS, reverse=True))
 def test_sampled_data_bias_jacobi(fmu_dir, h):
     """Jacobi adds one step of delay through the controller. On this loop the delay partly
@@ -146,6 +148,7 @@ def distances_to_the_reference(fmu_dir, steps, compensate):
     return dist
 
 
+@pytest.mark.slow
 def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir):
     dist = distances_to_the_reference(fmu_dir, (0.2, 0.1, 0.05, 0.02), compensate=False)
     assert dist[0.2] / dist[0.1] == pytest.approx(2.0, rel=0.15)
@@ -153,6 +156,7 @@ def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir)
     assert dist[0.05] / dist[0.02] == pytest.approx(2.5, rel=0.1)
 
 
+@pytest.mark.slow
 def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
     """The fitted order of the distance to the continuous loop (t >= 100 s) is 2 below 0.1 s
     (measured 2.05, 2.02, 2.01 from 0.1 to 0.01 s), and the distance is ~1.6e-3 h^2 m."""
@@ -180,6 +184,7 @@ def coupled_plant(tmp_path_factory, fmu_dir):
     return build_fmu("AUVPlant", out, dict(COUPLINGS))
 
 
+@pytest.mark.slow
 def test_replace_plant_with_another_vehicle_changes_the_result_as_the_physics_says(fmu_dir, coupled_plant):
     """A plant FMU built with the test couplings, under the diagonal controller: the result is
     the pure sampled-data loop of that plant; the couplings cost a few millimetres under the

@@ -286,6 +286,7 @@ def test_an_fmu_refusal_ends_in_the_fmus_own_words_not_a_traceback(spiral_ssp, t
 # ----------------------------------------------------------------------------- one writer per folder
 
 
+@pytest.mark.slow
 def test_a_second_run_into_a_folder_in_use_is_refused_naming_it(spiral_ssp, tmp_path):
     import subprocess
     import sys

@@ -129,6 +129,7 @@ def test_a_table_that_cannot_be_flown_is_not_written(args, lines, tmp_path, caps
 # ------------------------------------------------------------------- run --waypoints
 
 
+@pytest.mark.slow
 def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     """The survey through the FMUs (h = 0.05 s, Gauss-Seidel, default controller), started at
     rest 3 m to port of waypoint 0: 1.67 cm after 100 s (in the U-turns), 0.71 cm on the legs."""
@@ -214,6 +215,7 @@ def test_run_system_flies_a_mission_ssp_like_run_waypoints(survey_run, fmu_dir, 
     assert summary[MISSION_KEY]["legs"] == json.loads((survey_run[0] / "summary.json").read_text())[MISSION_KEY]["legs"]
 
 
+@pytest.mark.slow
 def test_a_mission_system_without_a_stop_time_runs_to_the_mission_end(fmu_dir, tables, tmp_path, capsys):
     from dataclasses import replace
 
@@ -228,6 +230,7 @@ def test_a_mission_system_without_a_stop_time_runs_to_the_mission_end(fmu_dir, t
     assert summary[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.00196, abs=5e-5)
 
 
+@pytest.mark.slow
 def test_reference_parameters_and_the_stop_time_change_the_run(fmu_dir, tables, tmp_path, capsys):
     """--param reference.speed=1.25 flies faster (the default stop time follows the mission),
     --stop-time overrides it; the spiral's parameter names are unknown to a mission."""
@@ -379,6 +382,7 @@ def test_the_mission_metrics_split_legs_and_turns_after_100_s(tmp_path):
     assert MISSION_KEY not in spiral and {k: v for k, v in s.items() if k != MISSION_KEY} == spiral
 
 
+@pytest.mark.slow
 def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tmp_path, monkeypatch, capsys):
     """A run whose rows go to the disk as it runs is summarised from the file a block at a time,
     the segment column with it: the same metrics as in memory."""
@@ -401,6 +405,7 @@ EAST = math.pi / 2  # the survey's lines run north and south: a current toward t
 IN_CURRENT = ["--param", "current.speed=0.3", "--param", f"current.direction={EAST!r}"]
 
 
+@pytest.mark.slow
 def test_the_survey_in_a_cross_current_stays_within_5_cm(cache, tables, tmp_path, capsys):
     """0.3 m/s across the lines (toward the east), the default controller (current estimation,
     integral action): 1.95 cm after 100 s, in the U-turns; 0.74 cm on the legs."""

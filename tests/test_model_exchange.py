@@ -62,6 +62,7 @@ def test_rk4_with_the_plants_own_substep_retraces_the_co_simulation_plant_to_the
     assert np.array_equal(me.result["controller.tau.X"], co_simulation.result["controller.tau.X"])
 
 
+@pytest.mark.slow
 def test_the_model_exchange_plant_tracks_the_spiral_like_the_co_simulation_plant(system, co_simulation):
     """The default RK4 (substeps of 0.01 s) and RK45 at its default tolerance: the tracking error
     within 1e-4 m of the co-simulation plant's at every point. Measured (max position difference
@@ -325,6 +326,7 @@ def model_exchange_instance_for(fmu):
     return inst
 
 
+@pytest.mark.slow
 def test_run_interface_plant_me_tracks_the_spiral_like_the_co_simulation_plant(spiral_ssp, tmp_path):
     """The default spiral (the Python plant) as model exchange: within 1e-4 m of the co-simulation
     plant's tracking error at every point (measured 7.0e-8 m in position with RK4 in 0.01-s

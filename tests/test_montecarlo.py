@@ -58,6 +58,7 @@ def test_percentiles_count_a_case_that_never_settles_as_never():
     assert by["max_error_after_100s_m"]["cases"] == 0 and by["max_error_after_100s_m"]["p50"] is None
 
 
+@pytest.mark.slow
 def test_a_study_of_short_runs_writes_percentiles_and_the_distribution_figure_and_grows(spiral_ssp, tmp_path):
     folder = tmp_path / "mc"
     args = ["study", "montecarlo", "--system", spiral_ssp, "--samples", "6", "--seed", "2", "--stop-time", "40",

@@ -637,6 +637,7 @@ def test_runs_in_other_importers(fmu_path, importer):
     assert z == 2.0
 
 
+@pytest.mark.slow
 def test_replaces_the_python_plant_in_the_spiral_system(tmp_path):
     """The closed spiral loop (project master, Gauss-Seidel, h = 0.05 s, 300 s) with AUVPlantC as
     ``plant`` gives the same plant trajectory as with the pythonfmu AUVPlant."""

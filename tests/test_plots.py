@@ -115,6 +115,7 @@ def test_missing_columns_and_empty_results_are_errors(tmp_path):
         trajectory_figure(result[:0])
 
 
+@pytest.mark.slow
 def test_plotting_does_not_import_pyplot(tmp_path):
     script = (
         "import sys\n"

@@ -95,6 +95,7 @@ def folder(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_introduction_builds_and_shows_the_recorded_python(folder):
     record = (folder / "fmus" / "AUVPlant.fmu").is_file()
     assert record
@@ -109,6 +110,7 @@ def _last_row(path: Path) -> dict[str, float]:
     return {k.strip('"'): float(v) for k, v in rows[-1].items()}
 
 
+@pytest.mark.slow
 def test_fmpy_commands(folder):
     for language, code in subsections()["FMPy"]:
         run_block(language, code, folder)
@@ -118,12 +120,14 @@ def test_fmpy_commands(folder):
     assert round(c["eta.x"], 3) == 301.709 and round(c["nu.u"], 5) == 1.01477
 
 
+@pytest.mark.slow
 def test_libcosim_snippets(folder):
     setup.require(setup.ensure_libcosim_runtime)
     for language, code in subsections()["libcosim (Open Simulation Platform)"]:
         run_block(language, code, folder)
 
 
+@pytest.mark.slow
 def test_ecos_snippets_and_command_line(folder):
     setup.require(setup.ensure_ecos_runtime)
     for language, code in subsections()["ecos (Vico)"]:

@@ -93,6 +93,7 @@ def old_sampled_loop(loop, eta0, nu0, stop_time, step):
     return np.array(taus), np.array(states)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h", [0.01, 0.05, 0.2, 0.5])
 def test_compensation_off_is_the_old_law_bit_for_bit(h):
     loop = loop_of("nominal", OFF)
@@ -108,6 +109,7 @@ def test_compensation_off_is_the_old_law_bit_for_bit(h):
 # -- targets ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["nominal", "tight_fast", "wide_climbing", "small_steep", "offset", "psi180",
                                   "saturated"])
 def test_targets_on_several_spirals_and_start_poses(name):
@@ -138,6 +140,7 @@ def test_nominal_figures():
     assert errors(sampled("nominal", 0.05, compensate=False)) == pytest.approx((0.96e-3, 0.96e-3), rel=0.05)
 
 
+@pytest.mark.slow
 def test_error_falls_as_h_squared():
     """The distance to the continuous loop (t >= 100 s, on a 0.1 s grid) has a fitted order of
     at least 2 below 0.1 s."""
@@ -157,6 +160,7 @@ def test_error_falls_as_h_squared():
 # -- robustness ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["couplings", "couplings3"])
 def test_couplings_unknown_to_the_controller_cost_no_more_than_in_the_continuous_design(name):
     """The diagonal controller model on a coupled plant (x1, x3): continuous 3.3 and 4.4 mm;
@@ -243,6 +247,7 @@ def test_non_finite_inputs_are_named():
 # -- Jacobi (one step of input delay) -----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_jacobi_delay_is_detected_and_compensated():
     """Outputs computed from inputs one step old: detected (input_delay_steps = -1, the default)
     or given (1), 9.3e-5 m at h = 0.05 s and 1.3 mm at 0.2 s; taken as current (0) the

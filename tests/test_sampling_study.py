@@ -36,6 +36,7 @@ def sampling_study(fmu_dir, tmp_path_factory):
     return folder, args, out
 
 
+@pytest.mark.slow
 def test_table_figure_and_printed_summary(sampling_study):
     folder, _, out = sampling_study
     rows = pq.read_table(folder / "sampling.parquet").to_pylist()

@@ -66,6 +66,7 @@ def metrics(r):
     )
 
 
+@pytest.mark.slow
 def test_A_nominal():
     r = run("A")
     m = metrics(r)
@@ -95,6 +96,7 @@ def test_A_nominal():
     assert r.eta[-1, 3] == pytest.approx(1.44, abs=0.03)
 
 
+@pytest.mark.slow
 def test_A5_five_dof():
     r = run("A5")
     m = metrics(r)
@@ -107,6 +109,7 @@ def test_A5_five_dof():
     assert np.all(r.eta[:, 3] == 0.0) and np.all(r.nu[:, 3] == 0.0)
 
 
+@pytest.mark.slow
 def test_B_lambda_added_masses_in_the_plant():
     """The paper's law keeps a bias of 0.71 mm from the added masses it does not know; integral
     action takes it down to 11 um by 300 s."""
@@ -118,6 +121,7 @@ def test_B_lambda_added_masses_in_the_plant():
     assert m["settle10"] == pytest.approx(20.4, abs=0.5) and m["settle1"] == pytest.approx(32.2, abs=0.5)
 
 
+@pytest.mark.slow
 def test_C_couplings_known_to_the_controller():
     m = metrics(run("C"))
     assert m["final"] < 1e-6 and m["max_after"] < 1e-6  # independent solve_ivp: 3.2e-7, 5.7e-7
@@ -126,6 +130,7 @@ def test_C_couplings_known_to_the_controller():
     assert m["mean"][0] == pytest.approx(66.0, abs=1.5)
 
 
+@pytest.mark.slow
 def test_D_couplings_ignored_by_the_controller():
     """The insensitivity claim: the paper's law with a diagonal controller model on a coupled
     plant keeps a few-mm bias (3.3 mm at scale 1, 4.4 mm at scale 3); integral action leaves
@@ -143,6 +148,7 @@ def test_D_couplings_ignored_by_the_controller():
         assert m["settle1"] == pytest.approx(32.2, abs=0.5)
 
 
+@pytest.mark.slow
 def test_F_command_filtered_lag():
     m = metrics(run("F"))
     assert m["final"] == pytest.approx(0.122, rel=0.05) and m["max_after"] == pytest.approx(0.122, rel=0.05)
@@ -153,6 +159,7 @@ def test_F_command_filtered_lag():
     assert m8["settle10"] == pytest.approx(17.6, abs=1.0) and m8["settle1"] is None
 
 
+@pytest.mark.slow
 def test_G_actuator_saturation():
     m = metrics(run("G"))
     assert m["final"] < 1e-6 and m["max_after"] < 1e-6
@@ -161,6 +168,7 @@ def test_G_actuator_saturation():
     assert m["peak"][1] == pytest.approx(94, rel=0.02)
 
 
+@pytest.mark.slow
 def test_robustness_heading_reversed():
     r = run("psi180")
     m = metrics(r)
@@ -168,6 +176,7 @@ def test_robustness_heading_reversed():
     assert m["peak"][2] == pytest.approx(1500, rel=0.2)
 
 
+@pytest.mark.slow
 def test_robustness_large_offset():
     m = metrics(run("offset"))
     assert m["final"] < 1e-4

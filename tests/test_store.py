@@ -179,6 +179,7 @@ def test_a_folder_of_an_earlier_version_one_file_per_case_is_read(tmp_path):
     assert len(again.load()) == 5 and again.table().num_rows == 5
 
 
+@pytest.mark.slow
 def test_ten_thousand_cases_in_batches_keep_a_bounded_record_to_read(tmp_path, monkeypatch):
     """10^4 cases, 200 batches of 50: the table is consolidated during the sweep whenever
     CONSOLIDATE_AFTER_PARTS parts have piled up, so a rerun reads the table and fewer than that

@@ -139,6 +139,7 @@ def grid_2x2(spiral_ssp, tmp_path_factory):
     return folder, args, out, err
 
 
+@pytest.mark.slow
 def test_2x2_sweep_on_a_local_cluster_gives_the_sampled_data_bias_for_radius_20(grid_2x2):
     folder, _, out, err = grid_2x2
     rows = table(folder)
@@ -183,6 +184,7 @@ def test_a_rerun_of_a_finished_sweep_recomputes_nothing(grid_2x2, monkeypatch):
     assert {p.name: p.stat().st_mtime_ns for p in (folder / "cases").iterdir()} == stamps
 
 
+@pytest.mark.slow
 def test_300_short_cases_run_in_batches_and_a_rerun_skips_them_without_a_cluster(spiral_ssp, tmp_path, monkeypatch):
     folder = tmp_path / "short"
     args = ["sweep", "--system", spiral_ssp, "--samples", "300", "--seed", "5", "--uniform", "reference.radius=18,22",
@@ -242,6 +244,7 @@ def _children(pid: int) -> list[psutil.Process]:
         return []
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_finished_cases_and_a_rerun_completes_the_table(spiral_ssp, tmp_path):
     folder = tmp_path / "interrupted"
     radii = [20.0, 21.0, 22.0, 23.0, 24.0, 25.0, 26.0, 27.0]
@@ -280,6 +283,7 @@ def test_an_interrupted_sweep_keeps_its_finished_cases_and_a_rerun_completes_the
     assert all(by_id[r["case_id"]] == r for r in done)  # the cases finished before were not run again
 
 
+@pytest.mark.slow
 def test_a_sweep_killed_with_sigkill_loses_no_finished_batch_and_the_rerun_runs_only_the_rest(spiral_ssp, tmp_path):
     folder = tmp_path / "killed9"
     radii = [20.0 + i for i in range(12)]
@@ -336,6 +340,7 @@ def test_local_workers_refuse_bad_settings_by_name(spiral_ssp, tmp_path):
     assert not any((tmp_path / name).exists() for name in "abc")
 
 
+@pytest.mark.slow
 def test_local_workers_and_a_local_dask_cluster_give_the_same_rows(spiral_ssp, tmp_path):
     base = ["sweep", "--system", spiral_ssp, "--vary", "reference.radius=20,30", "--vary", "step=0.05,0.1",
             "--stop-time", "20", "--workers", "2", "--no-plot", "--no-progress"]
@@ -369,6 +374,7 @@ def _signal_a_busy_worker(folder: Path, before: set[int], signum: int, seen: dic
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_elsewhere(spiral_ssp, tmp_path):
     folder = tmp_path / "killed-local"
     args = ["sweep", "--system", spiral_ssp, "--vary", _radii(8), "--stop-time", "300", "--workers", "2",
@@ -389,6 +395,7 @@ def test_a_local_worker_killed_mid_batch_is_replaced_and_its_batch_runs_once_els
     assert not [p for p in _children(os.getpid()) if p.pid not in before]  # all ended with the sweep
 
 
+@pytest.mark.slow
 def test_a_stopped_local_worker_is_found_killed_and_its_batch_runs_again(spiral_ssp, tmp_path):
     """SIGSTOP to a worker mid-batch: the command sees it stopped, kills it after
     STOPPED_GRACE_S, and its batch runs on the worker started in its place."""
@@ -413,6 +420,7 @@ def test_a_stopped_local_worker_is_found_killed_and_its_batch_runs_again(spiral_
     assert STOPPED_GRACE_S == 10.0
 
 
+@pytest.mark.slow
 def test_a_batch_past_its_deadline_is_killed_and_after_three_recorded_as_failed(spiral_ssp, tmp_path, monkeypatch):
     import re
 
@@ -464,6 +472,7 @@ def _crash_on_radius(monkeypatch, radius: float) -> None:
     monkeypatch.setattr(worker, "run_case", run_case)
 
 
+@pytest.mark.slow
 @forked
 def test_a_case_that_crashes_every_worker_is_isolated_and_recorded_as_failed(spiral_ssp, tmp_path, monkeypatch):
     _crash_on_radius(monkeypatch, 25.0)
@@ -482,6 +491,7 @@ def test_a_case_that_crashes_every_worker_is_isolated_and_recorded_as_failed(spi
     assert err.count("died with signal SIGSEGV; running its batch again") == 4
 
 
+@pytest.mark.slow
 @forked
 def test_a_worker_left_damaged_by_an_fmu_ends_and_the_rest_of_its_batch_runs_on_its_replacement(
         spiral_ssp, tmp_path, monkeypatch):
@@ -513,6 +523,7 @@ def test_a_worker_left_damaged_by_an_fmu_ends_and_the_rest_of_its_batch_runs_on_
     assert len({r["worker"] for r in rows}) == 3
 
 
+@pytest.mark.slow
 @forked
 def test_workers_that_cannot_start_or_read_the_system_stop_the_sweep_with_the_reason(spiral_ssp, tmp_path,
                                                                                         monkeypatch):
@@ -567,6 +578,7 @@ def test_worker_processes_start_with_ctrl_c_and_sigterm_blocked_until_they_set_t
     assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before  # the command's own mask is as it was
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_the_terminal_stops_the_command_and_its_workers_cleanly(spiral_ssp, tmp_path):
     """Ctrl-C reaches the whole foreground process group: the workers ignore it, the command
     stops, keeps its finished cases, ends its workers and says what to do."""
@@ -607,6 +619,7 @@ def loopback_cluster(tmp_path_factory):
     cluster.stop()
 
 
+@pytest.mark.slow
 def test_a_sweep_on_an_existing_cluster_ships_the_fmus_to_the_workers(spiral_ssp, loopback_cluster, tmp_path):
     from cosim.studies.sweep import SystemPackage
 
@@ -636,6 +649,7 @@ def _worker_addresses(cluster) -> set[str]:
         return set(client.nthreads())
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loopback_cluster, tmp_path):
     from distributed import Client
 
@@ -672,6 +686,7 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_case(spiral_ssp, loop
     assert lost and all(r["worker"] != killed["worker"] for r in rows if r["case_id"] in lost)
 
 
+@pytest.mark.slow
 def test_a_sweep_goes_on_while_a_worker_joins_and_another_leaves(spiral_ssp, tmp_path):
     """A cluster of one ``dask worker``; once the first batch is in, a second worker is started
     (as a user adds a node), and once it has finished a case, the first one is stopped with
@@ -723,6 +738,7 @@ def test_a_sweep_goes_on_while_a_worker_joins_and_another_leaves(spiral_ssp, tmp
     assert events["first"] <= workers and events["joined"] <= workers and len(workers) == 2
 
 
+@pytest.mark.slow
 def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
     from distributed import Client
 
@@ -741,6 +757,7 @@ def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
 # ------------------------------------------------------------------------ the insensitivity study
 
 
+@pytest.mark.slow
 def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
     """The default controller: the co-simulated error is no more than the continuous design's
     for the same unknown couplings plus 1 mm (measured 3.75 against 3.31 mm at x1, 3.97
@@ -758,6 +775,7 @@ def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
         assert rows[scale]["cosim_max_error_m"] <= rows[scale]["reference_max_error_m"] + 1e-3
 
 
+@pytest.mark.slow
 def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(fmu_dir, tmp_path):
     """Without sampling compensation (an SSP binding controller.compensate_sampling = false) the
     paper's law's sampled-data bias and coupling bias add as vectors."""

@@ -27,6 +27,7 @@ from controller import Spiral  # noqa: E402
 H = 0.05
 
 
+@pytest.mark.slow
 def test_the_parallel_container_is_the_jacobi_master_to_the_last_bit(spiral_ssp):
     container = run_toolbox(spiral_ssp, H, 120.0)
     master = Master(read_system(spiral_ssp), RunSettings(step=H, stop_time=120.0, algorithm="jacobi")).run()
@@ -37,6 +38,7 @@ def test_the_parallel_container_is_the_jacobi_master_to_the_last_bit(spiral_ssp)
     assert 1e-6 < error_norm(container)[-1] < 1e-5  # it did track: about 2.7e-6 m at h = 0.05 s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("order, shifted", [
     (("current", "plant", "reference", "controller"), False),
     (("controller", "plant", "current", "reference"), False),

@@ -184,6 +184,7 @@ def sampled_errors(pure, eta0):
     return simulate_sampled(loop, eta0, [0.0] * 6, stop_time=stop, step=0.05).position_error
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["survey", "transect"])
 def test_the_missions_co_simulated_through_the_fmus_meet_their_targets(fmu_dir, mission_fmus, name):
     """h = 0.05 s, Gauss-Seidel, the default controller: the errors of the pure sampled loop
