@@ -16,6 +16,9 @@ from cosim.spiral.crosscheck import MAX_CSV_BYTES, CrossCheckSettings, check_cro
 from cosim.engine.results import read_csv, write_csv
 from fmu_src import interface as io
 
+# slow: the cross-check folders of both FMI versions take seconds to write
+pytestmark = pytest.mark.slow
+
 MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference", "OceanCurrent")
 VERSIONS = (2, 3)
 
@@ -24,7 +27,6 @@ def folder_of(cross_check_dirs, version, model):
     return cross_check_dirs[version] / model
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("model", MODELS)
 def test_folder_has_the_cross_check_layout(cross_check_dirs, version, model):
@@ -130,7 +132,6 @@ def test_missing_input_file_is_reported(cross_check_dirs, tmp_path):
     assert any("AUVPlant_in.csv" in p for p in check_cross_check(copy).problems)
 
 
-@pytest.mark.slow
 def test_build_and_validate_commands(tmp_path, capsys):
     """``auv-cosim build --fmi 3 --cross-check`` writes both FMU sets and their cross-check
     folders; ``auv-cosim validate`` passes a cross-check folder and fails a perturbed one."""

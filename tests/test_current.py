@@ -168,6 +168,7 @@ def _autocorrelation_time(x: np.ndarray, dt: float, lag: float) -> float:
     return -lag / math.log(rho)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_gauss_markov_current_has_its_statistics(current_fmus, version):
     """20 seeds of 30 000 s (2000 correlation times in all), sampled every 5 s through the FMU:

@@ -115,6 +115,7 @@ def test_still_water_in_the_system_with_the_current_is_the_spiral_bit_for_bit(fm
 
 # -- the current ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("direction", ["north", pytest.param("east", marks=pytest.mark.slow),
                                        pytest.param("south", marks=pytest.mark.slow),
                                        pytest.param("west", marks=pytest.mark.slow)])
@@ -163,6 +164,7 @@ def test_a_gauss_markov_current_over_twenty_seeds(fmus):
     assert min(paper) > 5 * np.median(new)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [1.0, pytest.param(3.0, marks=pytest.mark.slow)])
 def test_couplings_the_controller_does_not_know_in_a_current(fmus, tmp_path_factory, scale):
     """The insensitivity study's couplings (x1, x3) in the plant, 0.5 m/s of current toward

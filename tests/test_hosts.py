@@ -43,7 +43,9 @@ MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference")
 STEPS = 200  # of 0.05 s
 RUNS = 20
 
-pytestmark = pytest.mark.skipif(not compiler.compiler_available(), reason="no C compiler (gcc) on the PATH")
+# slow: the C hosts and the unpacked FMUs they load take about 25 s to make
+pytestmark = [pytest.mark.skipif(not compiler.compiler_available(), reason="no C compiler (gcc) on the PATH"),
+              pytest.mark.slow]
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -48,6 +48,9 @@ from cosim.ssp.archive import write_ssp
 from fmu_src.interface import ETA, NU, TAU, V_C
 from cosim.build.native_plant import build_native_plant, native_compiler_available
 
+# slow: the third-party masters' runs and the native builds
+pytestmark = pytest.mark.slow
+
 STEP = 0.05
 STOP = 300.0
 STEPS = 6000
@@ -219,7 +222,6 @@ def ecos_native(ecos_runtime, native_ssp):
 # ---------------------------------------------------------------------- spiral.ssp unchanged
 
 
-@pytest.mark.slow
 def test_spiral_ssp_in_libcosim_agrees_with_the_jacobi_master_at_every_point(libcosim_python, project_runs):
     lc, ours = libcosim_python, project_runs["jacobi_python"]
     k = np.arange(ROWS)
@@ -242,7 +244,6 @@ def test_spiral_ssp_in_libcosim_agrees_with_the_jacobi_master_at_every_point(lib
     assert final_error(lc) == pytest.approx(2.62e-6, rel=0.02)  # Jacobi, the default controller
 
 
-@pytest.mark.slow
 def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_python, project_runs):
     ec, ours = ecos_python, project_runs["jacobi_python"]
     k = np.arange(ROWS)
@@ -262,7 +263,6 @@ def test_spiral_ssp_in_ecos_agrees_with_the_jacobi_master_at_every_point(ecos_py
     assert final_error(ec) == pytest.approx(final_error(ours), abs=POSITION_TOL)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("tool", ["libcosim", "ecos"])
 def test_the_same_file_in_a_current_runs_in_both_tools_as_in_the_jacobi_master(tool, request, project_runs):
     """The system in 0.5 m/s toward the east, from one SSP file: the current component's
@@ -282,7 +282,6 @@ def test_the_same_file_in_a_current_runs_in_both_tools_as_in_the_jacobi_master(t
 # ---------------------------------------------------------------------- the native C plant in the loop
 
 
-@pytest.mark.slow
 def test_controller_drives_the_native_plant_in_libcosim_as_in_the_master(libcosim_native, libcosim_python,
                                                                          project_runs):
     lc, ours = libcosim_native, project_runs["jacobi_native"]
@@ -294,7 +293,6 @@ def test_controller_drives_the_native_plant_in_libcosim_as_in_the_master(libcosi
     assert max_difference(ours, project_runs["jacobi_python"], PLANT_OUTPUTS) <= 1e-9
 
 
-@pytest.mark.slow
 def test_controller_drives_the_native_plant_in_ecos_as_in_the_master(ecos_native, ecos_python, project_runs):
     assert_every_point_agrees(ecos_native, project_runs["jacobi_native"], "ecos, AUVPlantC")
     assert max_difference(ecos_native, ecos_python, PLANT_OUTPUTS) <= 1e-9
@@ -331,7 +329,6 @@ def run_cli(args, capsys):
     return code, out, err
 
 
-@pytest.mark.slow
 def test_run_with_the_native_plant_gives_the_pythonfmu_plants_final_error(spiral_ssp, native_plant, tmp_path,
                                                                           capsys):
     common = ["run", "--system", spiral_ssp, "--no-plot"]
