@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from auv_model import ACTUATED, AUVModel, CANONICAL, VehicleParameters
 from auv_model.errors import NonFiniteError, ParameterError
-from auv_model.kinematics import body_to_ned, check_theta
+from auv_model.kinematics import check_theta
 
 from .guidance import command_rates, guidance, wrap
 from .parameters import NOMINAL, ControllerParameters
@@ -45,7 +45,7 @@ class ControlOutput(NamedTuple):
     #: the current estimate the guidance used (NED, m/s; zeros without current estimation)
     v_c_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: the commands' analytic rates (u_d_dot, theta_d_dot, psi_d_dot) the filters were fed
-    #: (zeros without command_feedforward)
+    #: (zeros without the feed-forward, ControllerParameters.feedforward)
     command_rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
@@ -146,8 +146,7 @@ class BacksteppingController:
         else:
             cmd = command
         f = self.model.hydrodynamic_forces(nu)
-        rates = self._command_rates(eta, nu, p_d_dot, p_d_ddot, v_c_hat, a_c_hat, cmd, f) \
-            if c.command_feedforward else None
+        rates = self._command_rates(eta, nu, p_d_ddot, a_c_hat, cmd, f) if c.feedforward else None
 
         z_dot = self.filter_derivative(z, cmd.theta_d, cmd.psi_d, cmd.u_d, rates)
         _, th_f_ddot, _, psi_f_ddot, u_f_dot = z_dot
@@ -212,26 +211,21 @@ class BacksteppingController:
             ZERO3 if rates is None else rates,
         )
 
-    def _command_rates(self, eta, nu, p_d_dot, p_d_ddot, v_c_hat, a_c_hat, cmd, f) -> tuple[float, float, float]:
+    def _command_rates(self, eta, nu, p_d_ddot, a_c_hat, cmd, f) -> tuple[float, float, float]:
         """(u_d_dot, theta_d_dot, psi_d_dot) of the guidance command ``cmd`` along the motion
-        (:func:`controller.guidance.command_rates`): the position moves with the law velocity
-        ``nu`` turned to NED plus the current estimate ``v_c_hat`` (what the controller knows of
-        the velocity over ground, also at a predicted state), the law velocity's sway and heave
-        with the model's accelerations M_hat^-1 f (the actuators' share of them, zero for a
-        diagonal model, is left out)."""
+        (:func:`controller.guidance.command_rates`): the law velocity's sway and heave move with
+        the model's accelerations M_hat^-1 f (the actuators' share of them, zero for a diagonal
+        model, is left out), the command with the current estimate's rate ``a_c_hat``."""
         c = self.params
-        phi, theta, psi = eta[3], eta[4], eta[5]
+        phi, theta = eta[3], eta[4]
         p_rate, q, r = nu[3], nu[4], nu[5]
         if c.five_dof:
             phi, p_rate = 0.0, 0.0
-        p_dot = body_to_ned(phi, theta, psi, nu[0], nu[1], nu[2])
-        if v_c_hat is not None:
-            p_dot = (p_dot[0] + v_c_hat[0], p_dot[1] + v_c_hat[1], p_dot[2] + v_c_hat[2])
         phi_dot = 0.0 if c.five_dof else p_rate + (math.sin(phi) * q + math.cos(phi) * r) * math.tan(theta)
         W = self.model.M_inv_entries
         v_dot = sum(W[1, k] * f[k] for k in (1, 5) if (1, k) in W)
         w_dot = sum(W[2, k] * f[k] for k in (2, 4) if (2, k) in W)
-        return command_rates(cmd, p_dot, p_d_dot, p_d_ddot, ZERO3 if a_c_hat is None else a_c_hat, phi, phi_dot,
+        return command_rates(cmd, p_d_ddot, ZERO3 if a_c_hat is None else a_c_hat, phi, phi_dot,
                              nu[1], nu[2], v_dot, w_dot, K=c.K, u_min=c.u_min, h_min=c.h_min,
                              theta_max=c.theta_max, e_sat=self._e_sat)
 

@@ -72,18 +72,20 @@ def guidance(
 
 
 def command_rates(
-    command: GuidanceCommand, p_dot, p_d_dot, p_d_ddot, a_c, phi: float, phi_dot: float, v: float, w: float,
+    command: GuidanceCommand, p_d_ddot, a_c, phi: float, phi_dot: float, v: float, w: float,
     v_dot: float, w_dot: float, *, K, u_min: float, h_min: float, theta_max: float, e_sat: float | None,
 ) -> tuple[float, float, float]:
     """(u_d_dot, theta_d_dot, psi_d_dot): the time derivative of :func:`guidance`'s command
-    along the motion, in closed form (docs/control.md, "Feed-forward of the command rates").
+    along the motion the guidance asks for, in closed form (docs/control.md, "Feed-forward of
+    the command rates").
 
-    xi_dot = p_d_ddot - K sigma'(e) (p_dot - p_d_dot) - a_c with ``p_dot`` the measured velocity
-    over ground, ``p_d_dot`` the reference's (without the current), ``a_c`` the current's rate
-    (zeros in still water) and sigma' = 1 - tanh^2(e / e_sat) with error saturation; the roll-free
-    sway and heave move with ``v_dot``, ``w_dot`` (the model's) and the roll rate ``phi_dot``. A
-    command held at a floor or a clip has the rate 0, and so has the heading where it is not
-    defined (below h_min).
+    xi = p_d_dot - K sigma(e) - v_c, so xi_dot = p_d_ddot - K sigma'(e) e_dot - a_c, with the
+    position error moving as the guidance makes it move, e_dot = -K sigma(e) (the kinematic
+    loop the backstepping steps make the vehicle fly), ``a_c`` the current's rate (zeros in
+    still water) and sigma' = 1 - tanh^2(e / e_sat) with error saturation (1 without). The
+    roll-free sway and heave move with ``v_dot``, ``w_dot`` (the model's) and the roll rate
+    ``phi_dot``. A command held at a floor or a clip has the rate 0, and so has the heading where
+    it is not defined (below h_min).
     """
     xi_x, xi_y, xi_z = command.xi
     rates = []

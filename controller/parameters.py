@@ -48,8 +48,9 @@ class ControllerParameters:
         False, "", "use the filter outputs as references (command-filtered mode) instead of the raw commands"
     )
     command_feedforward: bool = _g(
-        False, "", "feed the tracking differentiators the analytic rates of the guidance commands (no lag "
-        "behind a command that moves steadily; false: the filters alone)"
+        True, "", "with current_estimation: feed the tracking differentiators the analytic rates of the guidance "
+        "commands, which a current makes change around every turn (false, or without current estimation: the "
+        "filters alone)"
     )
     cross_term: bool = _g(True, "", "include the -G^-T z1 Lyapunov cross term in the rate laws")
     five_dof: bool = _g(False, "", "5-DOF controller: read phi = p = 0")
@@ -99,6 +100,13 @@ class ControllerParameters:
     @property
     def input_delay(self) -> int:
         return int(self.input_delay_steps)
+
+    @property
+    def feedforward(self) -> bool:
+        """The command rates are fed forward: ``command_feedforward`` with ``current_estimation``
+        (the rates take the current estimate's; with both switches of the paper's law off, the
+        law is the paper's exactly)."""
+        return self.command_feedforward and self.current_estimation
 
     @property
     def K(self) -> tuple[float, float, float]:

@@ -73,8 +73,8 @@ class SampledLaw:
         self._derivative = law.model.derivative_list
         self._transition = law.filter_transition
         # the filters' lag behind a ramp, per unit rate (none when they are fed the commands' rates)
-        self._lag = 0.0 if c.command_feedforward else 2.0 * c.zeta_f / c.omega_f
-        self._inv_omega_u = 0.0 if c.command_feedforward else 1.0 / c.omega_u
+        self._lag = 0.0 if c.feedforward else 2.0 * c.zeta_f / c.omega_f
+        self._inv_omega_u = 0.0 if c.feedforward else 1.0 / c.omega_u
         self.predicted: list[float] | None = None  # the state predicted for the middle of the last step
 
     # -- prediction ---------------------------------------------------------------------
@@ -437,7 +437,7 @@ class DigitalController:
         if self.sampled is None:
             if inputs is not None:
                 out = law.evaluate(*inputs[:5], z, nu_r=inputs[5], current=current, integral=self.chi)
-            rates = out.command_rate if law.params.command_feedforward else None
+            rates = out.command_rate if law.params.feedforward else None
             self.z = law.advance_filters(z, out.theta_d, out.psi_d, out.u_d, h, rates)
         else:
             if inputs is not None or ramp is None:  # (ramp None: the first output, before h was known)

@@ -43,6 +43,60 @@ def test_guidance_is_exact_on_feasible_states():
         checked += 1
 
 
+@pytest.mark.parametrize("e_sat", [None, 2.0])
+def test_the_command_rates_are_the_derivative_of_the_guidance_along_its_own_loop(e_sat):
+    """command_rates = d/dt of guidance's (u_d, theta_d, psi_d) to 1e-6 (central differences,
+    dt = 1e-4 s) along the motion it assumes: the error moving as e_dot = -K sigma(e), the
+    reference with its acceleration, the current with its rate, sway, heave and roll with theirs;
+    200 random states off the floors and clips."""
+    from controller.guidance import command_rates
+
+    K, limits = (0.2, 0.25, 0.3), dict(u_min=0.05, h_min=0.05, theta_max=math.radians(60))
+    sigma = (lambda e: e) if e_sat is None else (lambda e: e_sat * np.tanh(e / e_sat))
+    slope = (lambda e: np.ones(3)) if e_sat is None else (lambda e: 1.0 - np.tanh(e / e_sat) ** 2)
+    checked, dt = 0, 1e-4
+    while checked < 200:
+        e0, p_d0 = rng.uniform(-3, 3, 3), rng.uniform(-10, 10, 3)
+        p_d_dot, p_d_ddot = rng.uniform(-1.5, 1.5, 3), rng.uniform(-0.2, 0.2, 3)
+        v_c, a_c = rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.05, 0.05, 3)
+        phi, phi_dot = rng.uniform(-1, 1), rng.uniform(-0.2, 0.2)
+        (v, w), (v_dot, w_dot) = rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.1, 0.1, 2)
+        e_dot = -np.asarray(K) * sigma(e0)
+        e_ddot = -np.asarray(K) * slope(e0) * e_dot
+
+        def command(t):
+            p_d = p_d0 + p_d_dot * t + 0.5 * p_d_ddot * t * t
+            e = e0 + e_dot * t + 0.5 * e_ddot * t * t
+            return guidance(p_d + e, p_d, p_d_dot + p_d_ddot * t - (v_c + a_c * t), phi + phi_dot * t,
+                            v + v_dot * t, w + w_dot * t, K=K, e_sat=e_sat, psi_hold=0.0, **limits)
+
+        cmd, ahead, behind = command(0.0), command(dt), command(-dt)
+        if (cmd.xi[0] ** 2 + cmd.xi[1] ** 2 < 0.5 or cmd.u_d < 0.2 or abs(cmd.theta_d) > math.radians(50)
+                or abs(cmd.psi_d) > 3.0):
+            continue  # near a floor, the clip or the wrap of psi: the difference quotient does not apply
+        rates = command_rates(cmd, p_d_ddot, a_c, phi, phi_dot, v, w, v_dot, w_dot, K=K, e_sat=e_sat, **limits)
+        numeric = [(a - b) / (2 * dt) for a, b in zip((ahead.u_d, ahead.theta_d, ahead.psi_d),
+                                                     (behind.u_d, behind.theta_d, behind.psi_d))]
+        assert rates == pytest.approx(numeric, abs=1e-6), (rates, numeric)
+        checked += 1
+
+
+def test_command_feedforward_comes_with_current_estimation_and_the_papers_law_stays_exact():
+    """The feed-forward is on by default and acts only with the current estimation: with both of
+    the paper's switches off, command_feedforward true or false gives the same sampled loop bit
+    for bit; with estimation on, switching it off changes the loop."""
+    paper = NOMINAL.replace(current_estimation=False, integral_action=False)
+    assert NOMINAL.command_feedforward and NOMINAL.feedforward and not paper.feedforward
+    loops = {}
+    for name, params in (("paper", paper), ("paper without", paper.replace(command_feedforward=False)),
+                         ("default", NOMINAL), ("default without", NOMINAL.replace(command_feedforward=False))):
+        loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(params), Spiral())
+        loops[name] = simulate_sampled(loop, (-3.0, 17.0, 2.0, 0.0, 0.0, 0.0), (0.0,) * 6, step=0.05,
+                                       stop_time=30.0).position_error
+    assert np.array_equal(loops["paper"], loops["paper without"])
+    assert not np.array_equal(loops["default"], loops["default without"])
+
+
 def test_guidance_floors_clips_and_heading_hold():
     kw = dict(K=(0.2, 0.2, 0.2), u_min=0.05, h_min=0.05, theta_max=math.radians(60), e_sat=None)
     # reference velocity straight down: no heading, psi_d held; pitch clipped

@@ -119,16 +119,49 @@ def test_still_water_in_the_system_with_the_current_is_the_spiral_bit_for_bit(fm
                                        pytest.param("south", marks=pytest.mark.slow),
                                        pytest.param("west", marks=pytest.mark.slow)])
 def test_a_constant_current_of_half_a_metre_per_second(fmus, direction):
-    """<= 1 cm with the default controller (measured 4.2 to 4.3 mm, the lag of the command
-    filters behind a water speed and heading that change around every turn); the paper's law
-    about 1 m (measured 1.0 to 1.1 m); each within 5 % of the continuous-time loop."""
+    """<= 1 cm, and the aim of 1 mm, with the default controller (measured 0.095 mm; 4.3 mm
+    without the command feed-forward, the lag of the command filters behind a water speed and
+    heading that change around every turn); the paper's law about 1 m (measured 1.0 to 1.1 m);
+    each within 5 % of the continuous-time loop (the default's within 50 um: 0.080 mm there)."""
     current = {"speed": 0.5, "direction": DIRECTIONS[direction]}
     new = max_after(cosim(in_current(fmus, current)))
     paper = max_after(cosim(in_current(fmus, current, PAPER)))
-    assert new <= 1e-2 and 0.7 <= paper <= 1.5
-    assert new == pytest.approx(continuous(current), rel=0.05)
+    assert new <= 1e-3 and 0.7 <= paper <= 1.5
+    assert new == pytest.approx(continuous(current), rel=0.05, abs=5e-5)
+    assert max_after(cosim(in_current(fmus, current, {"controller.command_feedforward": False}))) > 3e-3
     # (the paper's law's compensation predicts without the current: 6 % above its continuous loop)
     assert paper == pytest.approx(continuous(current, paper=True), rel=0.1)
+
+
+#: The tighter and steeper spirals of the tests: the reference's parameters and the start pose.
+OTHER_SPIRALS = {
+    "R = 10 m, 0.1 rad/s": ({"radius": 10.0, "omega": 0.1, "climb_rate": 0.05}, ETA0),
+    "R = 5 m, 0.15 rad/s, steep": ({"radius": 5.0, "omega": 0.15, "climb_rate": 0.3}, (0.0, 0.0, 0.0, 0.0, 0.0, -2.0)),
+}
+
+
+@pytest.mark.parametrize("spiral,direction", [("R = 10 m, 0.1 rad/s", "north"),
+                                              pytest.param("R = 10 m, 0.1 rad/s", "east", marks=pytest.mark.slow),
+                                              ("R = 5 m, 0.15 rad/s, steep", "north"),
+                                              pytest.param("R = 5 m, 0.15 rad/s, steep", "east",
+                                                           marks=pytest.mark.slow)])
+def test_tighter_and_steeper_spirals_in_half_a_metre_per_second(fmus, spiral, direction):
+    """<= 1 cm (measured 0.75 mm on R = 10 m, 1.7 mm on R = 5 m; 14 mm and 37 mm without the
+    command feed-forward, where the commands the current makes change fastest); within half a
+    millimetre of the continuous-time loop (measured 0.44 mm and 1.9 to 2.0 mm there); the
+    paper's law about 1 m."""
+    shape, eta0 = OTHER_SPIRALS[spiral]
+    current = {"speed": 0.5, "direction": DIRECTIONS[direction]}
+    bindings = {**{f"reference.{k}": v for k, v in shape.items()},
+                **{f"plant.eta0.{k}": v for k, v in zip(("x", "y", "z", "phi", "theta", "psi"), eta0)}}
+    new = max_after(cosim(in_current(fmus, current, bindings)))
+    assert new <= 1e-2
+    loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(NOMINAL), Spiral(**shape),
+                      OceanCurrent(CurrentParameters(**current)))
+    r = simulate_continuous(loop, eta0, NU0, stop_time=300.0, output_step=0.05)
+    assert r.completed
+    assert new == pytest.approx(r.position_error[r.time >= 100.0].max(), abs=5e-4)
+    assert max_after(cosim(in_current(fmus, current, {**bindings, **PAPER}))) > 0.5
 
 
 def test_a_current_with_a_vertical_part(fmus):
