@@ -11,12 +11,13 @@ from fmpy import read_model_description
 from fmpy.util import read_ref_opt_file
 
 from controller import Spiral
+from cosim.spiral.build import BUILT_MODELS
 from cosim.cli.commands import main
 from cosim.spiral.crosscheck import MAX_CSV_BYTES, CrossCheckSettings, check_cross_check
 from cosim.engine.results import read_csv, write_csv
 from fmu_src import interface as io
 
-MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference", "OceanCurrent")
+MODELS = ("AUVPlant", "BacksteppingController", "SpiralReference", "OceanCurrent")  # the spiral system's
 VERSIONS = (2, 3)
 
 
@@ -135,7 +136,7 @@ def test_build_and_validate_commands(tmp_path, capsys):
     out = tmp_path / "fmus"
     assert main(["build", "--out", str(out), "--fmi", "3", "--cross-check", "--no-native"]) == 0
     for base in (out, out / "fmi3"):
-        assert {p.name for p in base.glob("*.fmu")} == {f"{m}.fmu" for m in MODELS}
+        assert {p.name for p in base.glob("*.fmu")} == {f"{m}.fmu" for m in BUILT_MODELS}
         assert (base / "spiral.ssp").is_file()
         assert {p.name for p in (base / "cross-check").iterdir()} == set(MODELS)
     assert read_model_description(str(out / "fmi3" / "AUVPlant.fmu")).fmiVersion == "3.0"

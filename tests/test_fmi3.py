@@ -265,7 +265,7 @@ def test_spiral_with_fmi3_fmus_matches_the_fmi2_run(fmu_dir, fmi3_dir, h, algori
 def test_mixed_system_fmi3_controller_fmi2_plant_gives_the_same_result(fmu_dir, fmi3_dir):
     mixed = spiral_system(fmu_dir).replace_component("controller", path(fmi3_dir, "BacksteppingController"))
     versions = {c.name: read_model_description(str(mixed.source_path(c.name))).fmiVersion for c in mixed.components}
-    assert versions == {"plant": "2.0", "controller": "3.0", "reference": "2.0"}
+    assert versions == {"plant": "2.0", "controller": "3.0", "reference": "2.0", "current": "2.0"}
     # one interpreter serves both kinds of FMU: they must ship identical packages
     assert check_system(mixed, validate_fmus=True) == []
     run = cosim(mixed, "mixed")

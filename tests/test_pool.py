@@ -19,10 +19,11 @@ def test_pooled_runs_equal_fresh_ones_bit_for_bit_and_reset_restores_the_default
     pool = InstancePool()
     try:
         runs = [Master(s, SHORT, instance_factory=pool).run().result for s in (system, other, system, other)]
-        assert pool.stats.instantiated == 3 and pool.stats.reset == 9 and pool.idle == 3
+        n = len(system.components)  # one instance each, reset before each of the three later runs
+        assert pool.stats.instantiated == n and pool.stats.reset == 3 * n and pool.idle == n
     finally:
         pool.close()
-    assert pool.stats.freed == 3 and pool.idle == 0
+    assert pool.stats.freed == n and pool.idle == 0
     assert not np.array_equal(fresh, fresh_other)
     for run, want in zip(runs, (fresh, fresh_other, fresh, fresh_other)):
         assert np.array_equal(run, want)  # the parameters of the run before never leak into the next
@@ -40,9 +41,12 @@ def test_an_instance_that_failed_is_freed_and_replaced_the_others_are_reused(fmu
         assert good.completed
         with pytest.raises(SimulationError, match="injected fault"):
             run(faulty)
-        assert pool.stats.freed == 1 and pool.idle == 2 and not pool.poisoned  # fmi2Discard, not fatal
+        n = len(faulty.components)
+        assert pool.stats.freed == 1 and pool.idle == n - 1 and not pool.poisoned  # fmi2Discard, not fatal
         again = run(faulty.with_parameters({"plant.fail_at": 100.0}))
-        assert pool.stats.instantiated == 4 and pool.stats.reset == 5
+        # every instance reset for the second run, the failed plant then instantiated anew and the
+        # others reset for the third
+        assert pool.stats.instantiated == n + 1 and pool.stats.reset == n + (n - 1)
         assert np.array_equal(again.result, good.result)
     finally:
         pool.close()

@@ -269,7 +269,8 @@ def _start_values(system) -> dict[str, object]:
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
     _check_seconds(args)
-    check_continuous_size(args.stop_time, args.step)
+    if args.stop_time is not None:  # a mission's default stop time is known once it is planned
+        check_continuous_size(args.stop_time, args.step)
     out = check_output_dir(args.out, create=False)
     with FolderLock(out, "reference"):  # one command writes a folder at a time
         return _reference(args, out)
@@ -291,7 +292,6 @@ def _reference(args, out: Path) -> int:
         bindings, trajectory = missions.continuous_mission(table, bindings, defaults)
         stop = stop if stop is not None else default_stop_time(trajectory, args.step)
     stop = stop if stop is not None else DEFAULT_STOP_TIME
-    check_continuous_size(stop, args.step)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     result, error, metrics = continuous(bindings, stop_time=stop, step=args.step, mission=table is not None)
     record = provenance(argv=args.argv, started=started, ended=now(), parameters=given,

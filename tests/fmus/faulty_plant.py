@@ -1,9 +1,9 @@
-"""Test FMU with the AUVPlant interface that holds its initial state and refuses every step
+"""Test FMU with the AUVPlant interface (its inputs: tau and the current) that holds its initial state and refuses every step
 from ``fail_at`` on, logging why: an FMU failing mid-run, for the master's error handling."""
 
 from pythonfmu.enums import Fmi2Causality
 
-from fmu_src.interface import ETA0, NU0, PLANT_OUTPUTS, TAU, described
+from fmu_src.interface import ETA0, NU0, PLANT_INPUTS, PLANT_OUTPUTS, described
 from fmu_src.slave import Fmi2Slave
 
 
@@ -11,7 +11,7 @@ class FaultyPlant(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.register_ports(TAU, Fmi2Causality.input)
+        self.register_ports(PLANT_INPUTS, Fmi2Causality.input)  # tau and the current, ignored
         self._out = self.register_ports(PLANT_OUTPUTS, Fmi2Causality.output)
         self._x0 = [self._register(n, 0.0, Fmi2Causality.parameter, described(n)) for n in ETA0 + NU0]
         self._fail = self._register("fail_at", 1.0, Fmi2Causality.parameter, "time of the injected fault [s]")
