@@ -414,6 +414,13 @@ class DigitalController:
             # a loop can leave any physical range within one long step: the prediction tells first
             xm = self.sampled.predicted
             self.watch.check(t, xm[:6], xm[6:], p_d, self.h, True, ahead=(delay + 0.5) * self.h)
+        if not math.isfinite(sum(out.tau)):  # the law overflowed: never hand a non-finite force on
+            names = ", ".join(f"tau.{n} = {x!r}" for n, x in zip("XMN", out.tau))
+            error = math.sqrt(sum(x * x for x in out.e))
+            raise NonFiniteError(f"the law's outputs are not finite ({names}) at a position error of "
+                                 f"{error:.3g} m: the closed loop has left the range the law can compute (gains, "
+                                 f"step or start far out; the divergence watch, divergence_speed, is "
+                                 f"{'off' if not self.law.params.divergence_speed else 'on'})")
         self.watch.record(t, out.e)
         return Given(z, out, ramp, inputs, t, observer)
 

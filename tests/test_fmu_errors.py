@@ -146,18 +146,36 @@ def test_cli_divergence_from_a_huge_gain_says_so_in_its_first_line(request, tmp_
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_cli_divergence_without_the_watch_is_named_by_the_plant(request, tmp_path, capsys, version):
-    """With the divergence watch off, the plant's step fails, and the first line says what
-    happened in a few numbers (the traceback follows)."""
+def test_cli_divergence_without_the_watch_is_refused_by_the_controller_not_handed_on(request, tmp_path, capsys,
+                                                                                    version):
+    """With the divergence watch off the law overflows within a step: the controller refuses to
+    hand on non-finite forces (it steps before the plant it drives), and the first line says so
+    in a few numbers."""
     ssp = folder(request, version) / "spiral.ssp"
     code = main(["run", "--system", str(ssp), "--stop-time", "1", "--param", "controller.K.x=1e12",
                  "--param", "controller.divergence_speed=0", "--param", "controller.compensate_sampling=false",
                  "--out", str(tmp_path), "--no-plot"])
     first = capsys.readouterr().err.splitlines()[0]
     assert code != 0
-    assert f"component 'plant' (AUVPlant.fmu): fmi{version}DoStep returned fmi{version}Discard at t = 0.05 s" in first
-    assert "state derivative is not finite: the state has left any physical range (largest: " in first
-    assert "(the inputs not 0: tau.X = " in first and len(first) < 500  # the inputs by their variables
+    assert (f"component 'controller' (BacksteppingController.fmu): fmi{version}DoStep returned "
+            f"fmi{version}Discard at t = 0.05 s") in first
+    assert "the law's outputs are not finite (tau.X = nan" in first and "divergence_speed, is off" in first
+    assert len(first) < 600
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_plant_driven_out_of_any_range_names_its_state_and_inputs(request, version):
+    """A finite but enormous force (tau.X = 1e200) takes the plant's state out of the floats within
+    one step: the step fails, and the log names the largest states and the inputs by their
+    variables."""
+    fmu = Standalone(folder(request, version) / "AUVPlant.fmu", "plant")
+    fmu.initialize()
+    fmu.set({"tau.X": 1e200})
+    with pytest.raises(FMUError) as info:
+        fmu.step(0.0, 0.05)
+    log = info.value.log
+    assert "state derivative is not finite: the state has left any physical range (largest: " in log, log
+    assert "(the inputs not 0: tau.X = 1e+200)" in log
 
 
 @pytest.mark.parametrize("version", [2, 3])

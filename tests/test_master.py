@@ -154,21 +154,24 @@ def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir)
 
 
 def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
-    """The fitted order of the distance to the continuous loop (t >= 100 s) is 2 below 0.1 s
-    (measured 2.05, 2.02, 2.01 from 0.1 to 0.01 s), and the distance is ~1.6e-3 h^2 m."""
+    """The distance to the continuous loop (t >= 100 s) falls at second order from 0.1 s to
+    0.02 s, about 1.0e-3 h^2 m (measured orders 1.97 and 1.86; without the command feed-forward
+    2.00, 2.00 and 2.00 down to 0.01 s). With the feed-forward a floor of about 6e-8 m shows
+    below 0.02 s (1.64e-7 m at 0.01 s, 1.04e-7 m without it): the sampled controller holds the
+    command rates over a step, the continuous one follows them."""
     steps = (0.1, 0.05, 0.02, 0.01)
     dist = distances_to_the_reference(fmu_dir, steps, compensate=True)
-    order = np.polyfit(np.log(steps), np.log([dist[h] for h in steps]), 1)[0]
-    assert 1.9 <= order <= 2.3
-    for a, b in zip(steps, steps[1:]):
-        assert dist[a] / dist[b] >= (a / b) ** 1.9
-    assert dist[0.05] < 1e-5
+    order = np.polyfit(np.log(steps[:3]), np.log([dist[h] for h in steps[:3]]), 1)[0]
+    assert 1.8 <= order <= 2.3
+    for a, b in zip(steps[:3], steps[1:3]):
+        assert dist[a] / dist[b] >= (a / b) ** 1.8
+    assert dist[0.05] < 1e-5 and dist[0.01] < 2e-7
 
 
 def test_initialization_exchange_gives_the_controller_the_true_initial_state(fmu_dir):
     r = cosim(fmu_dir, 0.05).result
     assert (r["controller.e.x"][0], r["controller.e.y"][0], r["controller.e.z"][0]) == (-3.0, -3.0, 2.0)
-    assert r["controller.tau.X"][0] == pytest.approx(680.09, abs=0.05)
+    assert r["controller.tau.X"][0] == pytest.approx(644.17, abs=0.05)  # 680.09 without the feed-forward
     assert r["time"][0] == 0.0 and r["time"][-1] == 300.0
 
 

@@ -7,7 +7,11 @@ reads their outputs in dependency order, then sets every other (late) input, the
 input, then steps (as libcosim and ecos do). Initialization runs the Gauss-Seidel exchange until
 the outputs stop changing (an output's initial value may depend on an input that the exchange
 sets after reading it: the plant's nu_r on the current's v_c, see :meth:`Master._initial_exchange`).
-A component runs as co-simulation, or as model exchange integrated by the master
+Every FMU steps from the same inputs, so their order within a step changes no result; they step in
+the reverse of the exchange order, consumers before the components they read, so that an FMU
+that could not compute its outputs (which keeps the last valid ones and fails its next step, as
+the project's do) refuses the step before another integrates its stale outputs and fails in
+their place. A component runs as co-simulation, or as model exchange integrated by the master
 (:mod:`cosim.engine.model_exchange`; ``RunSettings.interfaces``). An FMU error stops the run with
 a :class:`SimulationError` that keeps the rows recorded; instances are always freed.
 """
@@ -470,7 +474,7 @@ class Master:
                 raise _Stopped(t)
             if progress is not None and k % PROGRESS_POINTS == 0:
                 progress(t)
-            for inst in insts:
+            for inst in reversed(insts):  # consumers first: see the module doc
                 inst.do_step(t, h)
             self.steps_done = k + 1
 

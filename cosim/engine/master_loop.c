@@ -222,7 +222,8 @@ long run_points(Node* nodes, const int* order, int n_nodes, int jacobi, double t
         }
         if (k == last) break;
         if (stop && *stop) return k - k0 + 1;
-        for (i = 0; i < n_nodes; i++) CHECK(do_step(&nodes[order[i]], t, h), order[i], STEP);
+        /* consumers first (the reverse of the exchange order), as the Python loop */
+        for (i = n_nodes - 1; i >= 0; i--) CHECK(do_step(&nodes[order[i]], t, h), order[i], STEP);
     }
     return k1 - k0 + 1;
 }
