@@ -210,7 +210,8 @@ def with_member(spiral_ssp: Path, target: Path, member_zip: bytes) -> Path:
 def test_an_archive_that_expands_beyond_the_limit_is_refused(spiral_ssp, world, capsys, monkeypatch):
     work, _ = world
     hostile = with_member(spiral_ssp, work / "bomb.ssp", zeros_member(150))
-    assert hostile.stat().st_size < 2_000_000  # 150 MB of zeros compress to almost nothing
+    # 150 MB of zeros compress to almost nothing: the bomb adds a fraction of a megabyte
+    assert hostile.stat().st_size - Path(spiral_ssp).stat().st_size < 500_000
     monkeypatch.setenv("AUV_COSIM_MAX_EXTRACT_MB", "100")
     both_refuse(capsys, hostile, work / "out", "bomb.ssp", "expands to 15", "MB",
                 "above the limit of 100 MB", "AUV_COSIM_MAX_EXTRACT_MB")

@@ -311,11 +311,12 @@ def test_ctrl_c_while_the_program_starts_ends_it_in_one_line(system, tmp_path, d
 
 @pytest.mark.slow
 def test_a_second_ctrl_c_during_a_long_fmu_step_ends_in_one_line(system, tmp_path):
-    """The plant's step of 10^5 s takes tens of seconds; the second Ctrl-C breaks into it. The
-    command says so in one line; the FMU's traceback goes to summary.json only."""
+    """The plant's step of 10^5 s (2 million substeps, allowed by raising max_substeps) takes tens
+    of seconds; the second Ctrl-C breaks into it. The command says so in one line; the FMU's
+    traceback goes to summary.json only."""
     out = tmp_path / "out"
     proc = subprocess.Popen([*CLI, "run", "--system", str(system), "--step", "100000", "--stop-time", "200000",
-                             "--out", str(out)], env=env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--param", "plant.max_substeps=1e7", "--out", str(out)], env=env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     while proc.poll() is None and not catches(proc.pid, signal.SIGINT):
         time.sleep(0.01)

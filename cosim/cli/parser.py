@@ -15,6 +15,7 @@ from cosim.engine.model_exchange import SOLVERS, Integration, integration_proble
 from cosim.engine.params import split_assignments
 from cosim.errors import CosimError
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
+from cosim.studies.controllers import DEFAULT_CONTROLLERS, SETTINGS
 from cosim.version import package_version
 
 
@@ -197,8 +198,6 @@ def _add_sweep_and_study(sub) -> None:
 
 def add_controllers(p: argparse.ArgumentParser) -> None:
     """``--controllers``: the controller settings a study runs each case with."""
-    from cosim.studies.controllers import DEFAULT_CONTROLLERS, SETTINGS
-
     p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), metavar="NAME,...",
                    help="controller settings to run every case with, side by side (default "
                         f"{','.join(DEFAULT_CONTROLLERS)}): "
