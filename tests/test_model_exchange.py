@@ -115,9 +115,11 @@ def test_the_fmi3_plant_runs_as_model_exchange_in_the_fmi2_system(fmu_dir, nativ
 
 def test_the_interface_is_chosen_per_component_and_recorded(system):
     master = Master(system, RunSettings(step=H, stop_time=1.0, interfaces={"plant": "me"}))
-    assert master.interfaces == {"plant": MODEL_EXCHANGE, "controller": CO_SIMULATION, "reference": CO_SIMULATION}
+    assert master.interfaces == {"plant": MODEL_EXCHANGE, "controller": CO_SIMULATION, "reference": CO_SIMULATION,
+                                 "current": CO_SIMULATION}
     assert master.interface_record() == {
-        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange"},
+        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange",
+                       "current": "co-simulation"},
         "solver": "rk4", "substep_s": 0.01}
     assert Master(system, RunSettings(step=H, stop_time=1.0)).interface_record() is None
     rk45 = Master(system, RunSettings(step=H, stop_time=1.0, interfaces={"plant": "me"},
@@ -338,7 +340,8 @@ def test_run_interface_plant_me_tracks_the_spiral_like_the_co_simulation_plant(s
         runs[name] = read_csv(tmp_path / name / "results.csv")
     summary = json.loads((tmp_path / "me" / "summary.json").read_text())
     assert summary["provenance"]["model_exchange"] == {
-        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange"},
+        "components": {"reference": "co-simulation", "controller": "co-simulation", "plant": "model exchange",
+                       "current": "co-simulation"},
         "solver": "rk4", "substep_s": 0.01}
     assert summary["loop"] == "compiled" and summary["final_error_m"] < 1e-5
     assert np.abs(error_norm(runs["me"]) - error_norm(runs["cs"])).max() < 1e-4
@@ -359,24 +362,11 @@ from fmu_src.interface import V_C_DOT as _V_C_DOT  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def in_current(fmu_dir, native, tmp_path_factory):
-    """The spiral with an OceanCurrent component driving the plant's current inputs (the
-    controller reads the plant's nu_r): {plant kind: system}."""
-    from dataclasses import replace
-
-    from cosim.build.python_fmus import build_fmu
-    from cosim.engine.system import Component, Connection
-    from fmu_src.interface import CURRENT
-
-    current = build_fmu("OceanCurrent", tmp_path_factory.mktemp("current"))
-    systems = {}
-    for kind, plant in (("python", None), ("native", native[2])):
-        base = spiral_system(fmu_dir)
-        if plant is not None:
-            base = base.replace_component("plant", plant)
-        systems[kind] = replace(base, components=base.components + (Component("current", current, {}),),
-                                connections=base.connections + tuple(Connection("current", n, "plant", n)
-                                                                     for n in CURRENT))
+def in_current(fmu_dir, native):
+    """The spiral system (its current component drives the plant's current inputs; the
+    controller reads the plant's nu_r) with either plant: {plant kind: system}."""
+    systems = {"python": spiral_system(fmu_dir)}
+    systems["native"] = systems["python"].replace_component("plant", native[2])
     return systems
 
 
@@ -386,15 +376,16 @@ def test_in_a_current_the_plant_orders_before_the_controller_and_tracks_as_model
     current and before the controller, which drives its late input tau. In a steady current the
     model-exchange plant (RK4 in the co-simulation plant's substeps) retraces the co-simulation
     plant to the last bit; in a turning current it sees the current held over each step where the
-    co-simulation plant holds it first-order (measured 1.2e-4 m apart in position, the tracking
-    error after 100 s 8.87 mm against 8.90 mm)."""
+    co-simulation plant holds it first-order (measured 1.6e-4 m apart in position, the tracking
+    error after 100 s 3.20 mm against 3.24 mm)."""
     steady = in_current[kind].with_parameters({"current.speed": 0.5})
     master = Master(steady, RunSettings(step=H, stop_time=STOP))
     assert master.order == ["reference", "current", "plant", "controller"]
     cs = master.run()
     me = run(steady, interfaces={"plant": "me"}, integration=Integration(substep=H))
     assert np.array_equal(positions(me), positions(cs))
-    assert 4e-3 < error_norm(cs.result)[2000:].max() < 5e-3  # 4.3 mm: the observer and integral action at work
+    # 0.095 mm: the observer, integral action and the command feed-forward at work
+    assert 5e-5 < error_norm(cs.result)[2000:].max() < 2e-4
     turning = in_current[kind].with_parameters({"current.speed": 0.5, "current.rotation_period": 600.0})
     cs, me = run(turning), run(turning, interfaces={"plant": "me"}, integration=Integration(substep=H))
     assert 5e-5 < np.abs(positions(me) - positions(cs)).max() < 5e-4
