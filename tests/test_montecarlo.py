@@ -61,7 +61,7 @@ def test_percentiles_count_a_case_that_never_settles_as_never():
 def test_a_study_of_short_runs_writes_percentiles_and_the_distribution_figure_and_grows(spiral_ssp, tmp_path):
     folder = tmp_path / "mc"
     args = ["study", "montecarlo", "--system", spiral_ssp, "--samples", "6", "--seed", "2", "--stop-time", "40",
-            "--workers", "2", "--no-progress", "--out", folder]
+            "--workers", "2", "--no-progress", "--controllers", "default", "--out", folder]
     code, out, err = sweep(args)
     assert code == 0, err
     rows = table(folder)
