@@ -740,21 +740,33 @@ def test_a_damaged_worker_is_restarted_through_its_nanny(loopback_cluster):
 # ------------------------------------------------------------------------ the insensitivity study
 
 
-def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
-    """The default controller: the co-simulated error is no more than the continuous design's
-    for the same unknown couplings plus 1 mm (measured 3.75 against 3.31 mm at x1, 3.97
-    against 4.42 mm at x3), and without couplings the sampled-data bias is 4.0e-6 m."""
-    folder = tmp_path / "study"
-    code, out, err = sweep(["study", "insensitivity", "--system", spiral_ssp, "--scales", "1,3", "--stop-time", "300",
-                            "--workers", "2", "--no-progress", "--no-plot", "--out", folder])
-    assert code == 0, err
+def insensitivity_rows(folder, controller: str) -> dict[float, dict]:
+    """The study's table (insensitivity.csv) for one controller setting: scale -> row (numbers)."""
     import csv
 
+    def number(v):
+        return float(v) if v else None
+
     with open(folder / "insensitivity.csv", newline="") as f:
-        rows = {float(r["coupling_scale"]): {k: float(v) if v else None for k, v in r.items()} for r in csv.DictReader(f)}
+        return {float(r["coupling_scale"]): {k: v if k == "controller" else number(v) for k, v in r.items()}
+                for r in csv.DictReader(f) if r["controller"] == controller}
+
+
+def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
+    """The default controller: the co-simulated error is no more than the continuous design's
+    for the same unknown couplings plus 1 mm, and below half a millimetre (measured 0.080
+    against 0.050 mm at x1, 0.19 against 0.066 mm at x3: the integral action takes the
+    couplings' bias for a disturbance; the paper's law keeps 3.7 and 4.0 mm), and without
+    couplings the sampled-data bias is 2.7e-6 m."""
+    folder = tmp_path / "study"
+    code, out, err = sweep(["study", "insensitivity", "--system", spiral_ssp, "--scales", "1,3", "--stop-time", "300",
+                            "--controllers", "default", "--workers", "2", "--no-progress", "--no-plot", "--out", folder])
+    assert code == 0, err
+    rows = insensitivity_rows(folder, "default")
     assert rows[0.0]["sampled_data_bias_m"] < 1e-5
     for scale in (1.0, 3.0):
         assert rows[scale]["cosim_max_error_m"] <= rows[scale]["reference_max_error_m"] + 1e-3
+        assert rows[scale]["cosim_max_error_m"] < 5e-4
 
 
 def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(fmu_dir, tmp_path):
@@ -765,12 +777,9 @@ def test_insensitivity_study_reproduces_scenario_D_and_adds_the_two_biases(fmu_d
              "controller.integral_action": False}
     uncompensated = write_ssp(spiral_system(fmu_dir).with_parameters(paper), tmp_path / "uncompensated.ssp")
     code, out, err = sweep(["study", "insensitivity", "--system", uncompensated, "--scales", "1", "--stop-time", "300",
-                            "--workers", "2", "--no-progress", "--out", folder])
+                            "--controllers", "paper", "--workers", "2", "--no-progress", "--out", folder])
     assert code == 0, err
-    import csv
-
-    with open(folder / "insensitivity.csv", newline="") as f:
-        rows = {float(r["coupling_scale"]): {k: float(v) if v else None for k, v in r.items()} for r in csv.DictReader(f)}
+    rows = insensitivity_rows(folder, "paper")
     assert set(rows) == {0.0, 1.0}
     zero, one = rows[0.0], rows[1.0]
     assert zero["reference_max_error_m"] < 1e-5  # the diagonal plant: the continuous loop converges
