@@ -47,6 +47,10 @@ from .observer import CurrentObserver, ObserverState, water_track
 Vector3 = tuple[float, float, float]
 
 
+#: The longest step, as omega_f h, over which the command rates are fed forward (SampledLaw.feeds_forward).
+FEEDFORWARD_MAX_OMEGA_H = 2.0
+
+
 class Ramp(NamedTuple):
     """Raw commands along a step as a ramp: value at the step's start and rate of change."""
 
@@ -72,10 +76,21 @@ class SampledLaw:
         self._estimating = c.current_estimation
         self._derivative = law.model.derivative_list
         self._transition = law.filter_transition
-        # the filters' lag behind a ramp, per unit rate (none when they are fed the commands' rates)
-        self._lag = 0.0 if c.feedforward else 2.0 * c.zeta_f / c.omega_f
-        self._inv_omega_u = 0.0 if c.feedforward else 1.0 / c.omega_u
+        # how far the filters run off a ramp per unit of (rate input - ramp slope)
+        self._feedforward = c.feedforward
+        # the law without the feed-forward, for steps too long for it (feeds_forward)
+        self._plain = law if not c.feedforward else BacksteppingController(
+            c.replace(command_feedforward=False), law.model.params, diagonal_form=law.diagonal_form)
+        self._offset_gain = 2.0 * c.zeta_f / c.omega_f
+        self._inv_omega_u = 1.0 / c.omega_u
         self.predicted: list[float] | None = None  # the state predicted for the middle of the last step
+
+    def feeds_forward(self, h: float) -> bool:
+        """The command rates are fed forward over a step of ``h``: with the feed-forward on
+        (:attr:`ControllerParameters.feedforward`) and omega_f h <= :data:`FEEDFORWARD_MAX_OMEGA_H`.
+        Longer steps than that (0.5 s at the default omega_f = 4 rad/s) leave the rates predicted
+        for the middle of the step too far off: the filters alone track better there."""
+        return self._feedforward and self.law.params.omega_f * h <= FEEDFORWARD_MAX_OMEGA_H
 
     # -- prediction ---------------------------------------------------------------------
 
@@ -190,7 +205,8 @@ class SampledLaw:
         the middle of the step, except the position error e (the measured one) and v_c_hat
         (the estimate at t) and the velocity errors (those at t, which the integrals integrate).
         """
-        law = self.law
+        forward = self.feeds_forward(h)
+        law = self.law if forward else self._plain
         x = self._state(eta, nu, nu_r)
         e = (eta[0] - p_d[0], eta[1] - p_d[1], eta[2] - p_d[2])
         dynamics = self._dynamics(current if self._estimating else None, integral)
@@ -211,7 +227,7 @@ class SampledLaw:
         gm = law._guidance(eta_m, nu_m, pm, vm, z[2], v_c_m)
         g0 = law._guidance(x[:6], nu0, p_d, p_d_dot, z[2], v_c0)
         ramp = self._ramp(g0, gm, hh)
-        out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh), gm,
+        out = law.evaluate(eta_m, nu_m, pm, vm, p_d_ddot, self.advance_filters(z, ramp, hh, feedforward=forward), gm,
                            current=middle, integral=integral, lead=hh)
         # the implicit correction (a convex combination: within the actuator limits when the law
         # clips); an integral adds k_i h/2 to the rate at which the middle's error follows tau
@@ -243,32 +259,49 @@ class SampledLaw:
         gm = law._guidance(xm[:6], nu_m, pm, vm, z[2], v_c_m)
         return self._ramp(g0, gm, hh)
 
-    def advance_filters(self, z, ramp: Ramp, h: float) -> tuple[float, float, float, float, float]:
+    def advance_filters(self, z, ramp: Ramp, h: float, rates=None, *, feedforward: bool = True,
+                        ) -> tuple[float, float, float, float, float]:
         """z after h seconds driven by the ramp: the exact solution of the filter equations.
 
-        For an input c0 + c1 s the second-order filter's deviation from its ramp-following
-        steady state (lag 2 zeta c1 / w_f, rate c1) evolves by the same transition matrix as
-        with a held input, and the first-order one's deviation from its lag c1 / w_u decays by
-        exp(-w_u h).
+        For an input c0 + c1 s and a rate input rho (the command rate the filters are fed: 0
+        without the command feed-forward, else ``rates`` = (u_d_dot, theta_d_dot, psi_d_dot),
+        or the ramp's own slope c1 when None) the second-order filter follows c0 + c1 s + d with
+        d = 2 zeta (rho - c1) / w_f at the rate c1 (d = -2 zeta c1 / w_f, the lag behind a ramp,
+        without feed-forward), and its deviation from that evolves by the same transition matrix
+        as with a held input; the first-order one follows c0 + c1 s + (rho - c1) / w_u, its
+        deviation decaying by exp(-w_u h). ``feedforward`` false: rho = 0 whatever the
+        controller's setting (a step too long for the feed-forward). With the feed-forward, a step's rate input is the
+        command's rate at the middle of the step (its mean over the step to second order),
+        where the ramp's slope, through the commands at t and at the middle, is the rate a
+        quarter of a step in: fed to the filters over a whole step, that would bias them by
+        theta_d_ddot h / 4.
         """
         a00, a01, a10, a11, decay = self._transition(h)
         th_f, th_f_dot, psi_f, psi_f_dot, u_f = z
         (th0, psi0, u0), (r_th, r_psi, r_u) = ramp
-        lag = self._lag
-        # theta: y = theta_f - (th0 + r s) tends to -lag r, theta_f_dot to r
-        y = th_f - th0 + lag * r_th
+        if not (self._feedforward and feedforward):
+            rho_u = rho_th = rho_psi = 0.0
+        elif rates is None:
+            rho_u, rho_th, rho_psi = r_u, r_th, r_psi
+        else:
+            rho_u, rho_th, rho_psi = rates
+        gain = self._offset_gain
+        # theta: y = theta_f - (th0 + r s + d) tends to 0, theta_f_dot to r
+        d = gain * (rho_th - r_th)
+        y = th_f - th0 - d
         v = th_f_dot - r_th
-        th = th0 + r_th * h - lag * r_th + a00 * y + a01 * v
+        th = th0 + r_th * h + d + a00 * y + a01 * v
         th_dot = r_th + a10 * y + a11 * v
         # psi: towards the turn of psi_d nearest to psi_f
         p0 = psi_f + wrap(psi0 - psi_f)
-        y = psi_f - p0 + lag * r_psi
+        d = gain * (rho_psi - r_psi)
+        y = psi_f - p0 - d
         v = psi_f_dot - r_psi
-        ps = p0 + r_psi * h - lag * r_psi + a00 * y + a01 * v
+        ps = p0 + r_psi * h + d + a00 * y + a01 * v
         ps_dot = r_psi + a10 * y + a11 * v
-        # u: y = u_f - (u0 + r s) tends to -r / w_u
-        lag_u = r_u * self._inv_omega_u
-        uf = u0 + r_u * h - lag_u + decay * (u_f - u0 + lag_u)
+        # u: y = u_f - (u0 + r s + d_u) decays
+        d_u = (rho_u - r_u) * self._inv_omega_u
+        uf = u0 + r_u * h + d_u + decay * (u_f - u0 - d_u)
         return (th, th_dot, ps, ps_dot, uf)
 
 
@@ -451,7 +484,9 @@ class DigitalController:
                 source = seen if inputs is None else inputs  # (taken at t: the first output has no delay)
                 ramp = self.sampled.ramp(*source[:5], z, h, out.tau, nu_r=source[5], current=current,
                                          integral=self.chi)
-            self.z = self.sampled.advance_filters(z, ramp, h)
+            forward = self.sampled.feeds_forward(self.h if self.h is not None else h)  # as the output was made
+            rates = out.command_rate if forward else None  # at the middle of the step
+            self.z = self.sampled.advance_filters(z, ramp, h, rates, feedforward=forward)
         if self.chi is not None:
             errors = out.velocity_error
             if inputs is not None and self.sampled is not None:  # the errors of the current inputs

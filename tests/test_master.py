@@ -154,18 +154,15 @@ def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir)
 
 
 def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
-    """The distance to the continuous loop (t >= 100 s) falls at second order from 0.1 s to
-    0.02 s, about 1.0e-3 h^2 m (measured orders 1.97 and 1.86; without the command feed-forward
-    2.00, 2.00 and 2.00 down to 0.01 s). With the feed-forward a floor of about 6e-8 m shows
-    below 0.02 s (1.64e-7 m at 0.01 s, 1.04e-7 m without it): the sampled controller holds the
-    command rates over a step, the continuous one follows them."""
+    """The fitted order of the distance to the continuous loop (t >= 100 s) is 2 below 0.1 s
+    (measured 2.00, 2.00, 2.00 from 0.1 to 0.01 s), and the distance is ~1.0e-3 h^2 m."""
     steps = (0.1, 0.05, 0.02, 0.01)
     dist = distances_to_the_reference(fmu_dir, steps, compensate=True)
-    order = np.polyfit(np.log(steps[:3]), np.log([dist[h] for h in steps[:3]]), 1)[0]
-    assert 1.8 <= order <= 2.3
-    for a, b in zip(steps[:3], steps[1:3]):
-        assert dist[a] / dist[b] >= (a / b) ** 1.8
-    assert dist[0.05] < 1e-5 and dist[0.01] < 2e-7
+    order = np.polyfit(np.log(steps), np.log([dist[h] for h in steps]), 1)[0]
+    assert 1.9 <= order <= 2.3
+    for a, b in zip(steps, steps[1:]):
+        assert dist[a] / dist[b] >= (a / b) ** 1.9
+    assert dist[0.05] < 1e-5
 
 
 def test_initialization_exchange_gives_the_controller_the_true_initial_state(fmu_dir):
