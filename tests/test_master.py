@@ -159,7 +159,7 @@ def test_converges_to_the_reference_at_first_order_without_compensation(fmu_dir)
 @pytest.mark.slow
 def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
     """The fitted order of the distance to the continuous loop (t >= 100 s) is 2 below 0.1 s
-    (measured 2.05, 2.02, 2.01 from 0.1 to 0.01 s), and the distance is ~1.6e-3 h^2 m."""
+    (measured 2.00, 2.00, 2.00 from 0.1 to 0.01 s), and the distance is ~1.0e-3 h^2 m."""
     steps = (0.1, 0.05, 0.02, 0.01)
     dist = distances_to_the_reference(fmu_dir, steps, compensate=True)
     order = np.polyfit(np.log(steps), np.log([dist[h] for h in steps]), 1)[0]
@@ -172,7 +172,7 @@ def test_converges_to_the_reference_at_second_order_with_compensation(fmu_dir):
 def test_initialization_exchange_gives_the_controller_the_true_initial_state(fmu_dir):
     r = cosim(fmu_dir, 0.05).result
     assert (r["controller.e.x"][0], r["controller.e.y"][0], r["controller.e.z"][0]) == (-3.0, -3.0, 2.0)
-    assert r["controller.tau.X"][0] == pytest.approx(680.09, abs=0.05)
+    assert r["controller.tau.X"][0] == pytest.approx(644.17, abs=0.05)  # 680.09 without the feed-forward
     assert r["time"][0] == 0.0 and r["time"][-1] == 300.0
 
 

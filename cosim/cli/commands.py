@@ -295,7 +295,7 @@ def _start_values(system) -> dict[str, object]:
 def cmd_continuous(args) -> int:
     """``auv-cosim reference``: the continuous-time run."""
     _check_seconds(args)
-    if args.stop_time is not None:  # else the mission's or the default, checked once known
+    if args.stop_time is not None:  # a mission's default stop time is known once it is planned
         check_continuous_size(args.stop_time, args.step)
     out = check_output_dir(args.out, create=False)
     with FolderLock(out, "reference"):  # one command writes a folder at a time
@@ -318,7 +318,6 @@ def _reference(args, out: Path) -> int:
         bindings, trajectory = missions.continuous_mission(table, bindings, defaults)
         stop = stop if stop is not None else default_stop_time(trajectory, args.step)
     stop = stop if stop is not None else DEFAULT_STOP_TIME
-    check_continuous_size(stop, args.step)
     remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     with _drawer(args) as drawer:
         progress = _Progress(0.0, stop, enabled=not args.no_progress)
