@@ -769,6 +769,7 @@ def insensitivity_rows(folder, controller: str) -> dict[float, dict]:
                 for r in csv.DictReader(f) if r["controller"] == controller}
 
 
+@pytest.mark.slow
 def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
     """The default controller: the co-simulated error is no more than the continuous design's
     for the same unknown couplings plus 1 mm, and below half a millimetre (measured 0.080
