@@ -207,11 +207,62 @@ def _raise_stopped(signum, frame) -> None:
     raise _Stopped()
 
 
+class _Helper:
+    """``draw()`` in a process forked from the child; :meth:`wait` is the path it wrote (or
+    None), or raises what it raised."""
+
+    def __init__(self, draw: Callable[[], list[Path]]) -> None:
+        self._read, write = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # the helper: draw, say what came of it, and end without cleaning up
+            code = 1
+            try:
+                os.close(self._read)
+                paths = draw()
+                os.write(write, ("path\n" + (str(paths[0]) if paths else "")).encode())
+                code = 0
+            except _Stopped:
+                pass
+            except BaseException as exc:  # noqa: BLE001 - reported to the child, which raises it
+                try:
+                    os.write(write, f"error\n{type(exc).__name__}: {exc}".encode()[:4000])
+                except OSError:
+                    pass
+            finally:
+                os._exit(code)
+        os.close(write)
+
+    def wait(self) -> str | None:
+        chunks = []
+        while chunk := os.read(self._read, 4096):
+            chunks.append(chunk)
+        os.close(self._read)
+        os.waitpid(self.pid, 0)
+        kind, _, value = b"".join(chunks).decode().partition("\n")
+        if kind == "error":
+            raise RuntimeError(value)
+        return value or None
+
+    def stop(self) -> None:
+        try:
+            os.kill(self.pid, signal.SIGTERM)
+            os.waitpid(self.pid, 0)
+        except OSError:
+            pass
+
+
+#: The figure a second process draws, beside the other two: the costliest (about 40 % of the drawing).
+APART = "controls.png"
+
+
 def _serve(conn, parent: int) -> None:
-    """The child: import matplotlib, then draw the one job the command sends (None: nothing)."""
+    """The child: import matplotlib, then draw the one job the command sends (None: nothing):
+    :data:`APART` in a process forked from this one (matplotlib imported), the others here, so
+    that the drawing takes both cores once the command has written its results."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's to handle
     signal.signal(signal.SIGTERM, _raise_stopped)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+    helper = None
     try:
         from cosim.spiral import figures  # matplotlib, while the command runs its loop
 
@@ -224,11 +275,19 @@ def _serve(conn, parent: int) -> None:
             if job is None:
                 return
             result, out, title, waypoints = job
+            helper = _Helper(lambda: figures.plot_all(result, out, title=title, waypoints=waypoints, only=(APART,)))
             for path in figures.plot_all(result, out, title=title, waypoints=waypoints,
+                                         only=[n for n in figures.FIGURE_FILES if n != APART],
                                          written=lambda path: conn.send(("path", str(path)))):
                 pass
+            apart = helper.wait()
+            helper = None
+            if apart:
+                conn.send(("path", apart))
             conn.send(("done", None))
     except _Stopped:
+        if helper is not None:
+            helper.stop()
         try:
             conn.send(("stopped", None))
         except OSError:

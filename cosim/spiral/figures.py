@@ -634,8 +634,9 @@ def save_figure(figure: Figure, path: Path | str) -> Path:
 
 def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = None,
              waypoints: Sequence[Sequence[float]] | None = None, stop: Callable[[], bool] | None = None,
-             written: Callable[[Path], None] | None = None) -> list[Path]:
-    """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir``.
+             written: Callable[[Path], None] | None = None, only: Sequence[str] | None = None) -> list[Path]:
+    """Write ``trajectory.png``, ``errors.png`` and ``controls.png`` into ``out_dir`` (with
+    ``only``, those of these names).
 
     ``title`` (e.g. ``"co-simulation, h = 0.05 s, gauss-seidel"``) is added under each heading.
     A mission's result (with :data:`~cosim.spiral.summary.SEGMENT_COLUMN`) or one given its
@@ -654,6 +655,8 @@ def plot_all(result: np.ndarray, out_dir: Path | str, *, title: str | None = Non
     makers: Sequence = (trajectory, errors_figure, controls_figure)
     paths: list[Path] = []
     for make, name in zip(makers, FIGURE_FILES):
+        if only is not None and name not in only:
+            continue
         if stop is not None and stop():
             break
         paths.append(save_figure(make(result, title=title), out_dir / name))
