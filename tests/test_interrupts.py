@@ -334,9 +334,10 @@ def test_a_second_ctrl_c_during_a_long_fmu_step_ends_in_one_line(system, tmp_pat
     assert summary["status"] == "interrupted" and "Traceback (most recent call last)" in summary["error"]
 
 
-def _signal_once_summary_is_written(proc, out: Path, signum: int) -> None:
-    """Send ``signum`` to ``proc`` as soon as ``out/summary.json`` appears (the figures come next)."""
-    while proc.poll() is None and not (out / "summary.json").exists():
+def _signal_once_the_results_are_written(proc, out: Path, signum: int) -> None:
+    """Send ``signum`` to ``proc`` as soon as ``out/results.csv`` appears: the figures, drawn
+    beside the writing of the results, are not all drawn yet, summary.json comes next."""
+    while proc.poll() is None and not (out / "results.csv").exists():
         time.sleep(0.002)
     proc.send_signal(signum)
 
@@ -349,7 +350,7 @@ def test_a_stop_requested_while_the_figures_are_drawn_is_not_ignored(system, tmp
     args = ["run", "--system", str(system)] if command == "run" else ["reference"]
     proc = subprocess.Popen([*CLI, *args, "--stop-time", "300", "--out", str(out)], env=env(tmp_path),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _signal_once_summary_is_written(proc, out, signum)
+    _signal_once_the_results_are_written(proc, out, signum)
     _, err = proc.communicate(timeout=600)
     name = signal.Signals(signum).name
     assert proc.returncode == status, err

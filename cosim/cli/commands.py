@@ -31,7 +31,7 @@ from cosim.spiral.build import build_project
 from cosim.spiral.mission import default_stop_time, prepare_mission
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, NOMINAL_BINDINGS, run_defaults
 from cosim.spiral.crosscheck import check_cross_check
-from cosim.spiral.drawing import FigureDrawer
+from cosim.spiral.drawing import FigureDrawer, made_since
 from cosim.runs import (COMPLETED, FAILED, INTERRUPTED, RESULTS_FILE, PreparedRun, check_continuous_size, continuous,
                         simulate)
 from cosim.spiral.summary import TRANSIENT_END_S, missing_tracking_columns, summary_record, write_summary
@@ -331,22 +331,23 @@ def _reference(args, out: Path) -> int:
         if table is not None:
             record["mission"] = table.provenance(trajectory)
         figures = drawer is not None and error is None and len(result) > 1
-        written = False
+        since = time.time_ns()
         try:
             if figures:  # drawn while the results are written
                 drawer.draw(result, out, title=_title("continuous-time reference", changed),
                             waypoints=None if table is None else table.rows)
             write_csv(result, out / RESULTS_FILE)
-            written = True
             write_summary(summary_record(metrics, status=COMPLETED if error is None else FAILED, error=error,
                                          provenance=record), out / "summary.json")
             if figures:
                 drawer.wait()
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see main), once the results were written
-            if error is not None or not written:
+            if error is not None or not made_since(out / RESULTS_FILE, since):
+                if drawer is not None:
+                    drawer.abort()
                 raise
             _stopped_while_writing(metrics, record, out, STOP.signum or signal.SIGINT,
-                                   drawer.drawn if figures else None)
+                                   drawer.abort() if figures else None)
     if error is not None:
         raise CosimError(f"{error} (results so far in {out / 'results.csv'})")
     what = "" if table is None else f" of the mission {args.waypoints}"

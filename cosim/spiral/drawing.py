@@ -41,6 +41,9 @@ ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
 #: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
 ROLL_COLUMN = "plant.eta.phi"
 
+#: File names written by :func:`cosim.spiral.figures.plot_all`, in order.
+FIGURE_FILES = ("trajectory.png", "errors.png", "controls.png")
+
 #: Every column the figures read besides time: all a child process is sent of a result.
 DRAWN_COLUMNS = (*TRACKING_COLUMNS, ROLL_COLUMN, *CURRENT_COLUMNS, *ESTIMATE_COLUMNS, SEGMENT_COLUMN)
 
@@ -95,6 +98,7 @@ class FigureDrawer:
         """Have the figures of ``result`` drawn into ``out`` (at once in the child; here, when waited for)."""
         self._job = (drawn_columns(result), str(out), title,
                      None if waypoints is None else [tuple(map(float, w)) for w in waypoints])
+        self._out, self._since = Path(out), time.time_ns()
         if self._process is not None:
             try:
                 self._conn.send(self._job)
@@ -128,11 +132,15 @@ class FigureDrawer:
                     self.drawn.append(Path(value))
                 elif kind == "error":
                     raise CosimError(f"drawing the figures failed: {value}")
-                else:  # "done", or "stopped"
+                elif kind == "stopped":
+                    self._collect()
+                    break
+                else:  # "done"
                     break
         except (EOFError, OSError):
             if not stopped:
                 raise CosimError(f"the process drawing the figures ended ({_ending(self._process)})") from None
+            self._collect()
         except BaseException:
             self._terminate()
             self._collect()
@@ -140,6 +148,15 @@ class FigureDrawer:
         finally:
             self._job = None
         self._sent = False
+        return self.drawn
+
+    def abort(self) -> list[Path]:
+        """Stop drawing now (after a stop asked outside :meth:`wait`): the paths written so far."""
+        if self._sent:
+            self._terminate()
+            self._collect()
+            self._sent = False
+        self._job = None
         return self.drawn
 
     def _terminate(self) -> None:
@@ -150,17 +167,20 @@ class FigureDrawer:
                 pass
 
     def _collect(self) -> None:
-        """After a stop: the paths the child reports until it ends."""
+        """After a stop: wait for the child to end, then the figures it put in place. A figure
+        renamed into place in the instant before the stop may not have been reported: the
+        folder is what counts, every figure file made since :meth:`draw`."""
         deadline = time.monotonic() + 10.0
         try:
             while time.monotonic() < deadline and self._conn.poll(max(0.0, deadline - time.monotonic())):
-                kind, value = self._conn.recv()
-                if kind == "path":
-                    self.drawn.append(Path(value))
-                elif kind != "error":
+                kind, _ = self._conn.recv()
+                if kind not in ("path", "error"):
                     break
         except (EOFError, OSError):
             pass
+        if self._process is not None:
+            self._process.join(max(0.0, deadline - time.monotonic()))
+        self.drawn = [path for path in (self._out / name for name in FIGURE_FILES) if made_since(path, self._since)]
 
     def _abandon(self) -> None:
         self._terminate()
@@ -191,6 +211,14 @@ class FigureDrawer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def made_since(path: Path, since_ns: int) -> bool:
+    """Whether ``path`` was put in place at or after ``since_ns`` (``time.time_ns()``)."""
+    try:
+        return path.stat().st_mtime_ns >= since_ns - 10_000_000  # (the file system's clock, to 10 ms)
+    except OSError:
+        return False
 
 
 def _ending(process) -> str:
@@ -249,6 +277,10 @@ class _Helper:
             os.waitpid(self.pid, 0)
         except OSError:
             pass
+        try:
+            os.close(self._read)
+        except OSError:  # closed by wait()
+            pass
 
 
 #: The figure a second process draws, beside the other two: the costliest (about 40 % of the drawing).
@@ -301,5 +333,5 @@ def _serve(conn, parent: int) -> None:
             pass
 
 
-__all__ = ["CURRENT_COLUMNS", "DRAWN_COLUMNS", "ESTIMATE_COLUMNS", "FigureDrawer", "ROLL_COLUMN", "can_fork",
+__all__ = ["CURRENT_COLUMNS", "DRAWN_COLUMNS", "ESTIMATE_COLUMNS", "FIGURE_FILES", "FigureDrawer", "ROLL_COLUMN", "can_fork", "made_since",
            "drawn_columns"]

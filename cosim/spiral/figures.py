@@ -32,7 +32,7 @@ from fmu_src.interface import SEGMENT_CODES, UNITS
 
 from cosim.engine.results import TIME, ResultsError, require_columns
 from cosim.files import atomic_path
-from cosim.spiral.drawing import CURRENT_COLUMNS, ESTIMATE_COLUMNS, ROLL_COLUMN
+from cosim.spiral.drawing import CURRENT_COLUMNS, ESTIMATE_COLUMNS, FIGURE_FILES, ROLL_COLUMN
 from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,
@@ -47,8 +47,6 @@ from cosim.spiral.summary import (
     settle_time,
 )
 
-#: File names written by :func:`plot_all`, in order.
-FIGURE_FILES = ("trajectory.png", "errors.png", "controls.png")
 
 DPI = 150
 
