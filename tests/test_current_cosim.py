@@ -97,6 +97,7 @@ def continuous(current: dict, paper: bool = False, plant: dict | None = None, ch
 
 # -- still water ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_still_water_in_the_system_with_the_current_is_the_spiral_bit_for_bit(fmus, fmu_dir):
     """The current component at its defaults (still water): every output of the spiral's
     components is what the spiral system without it computes, bit for bit; the nominal error
@@ -141,6 +142,7 @@ OTHER_SPIRALS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spiral,direction", [("R = 10 m, 0.1 rad/s", "north"),
                                               pytest.param("R = 10 m, 0.1 rad/s", "east", marks=pytest.mark.slow),
                                               ("R = 5 m, 0.15 rad/s, steep", "north"),

@@ -372,6 +372,7 @@ def in_current(fmu_dir, native):
     return systems
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["python", "native"])
 def test_in_a_current_the_plant_orders_before_the_controller_and_tracks_as_model_exchange(in_current, kind):
     """nu_r depends on the current input (declared for model exchange): the plant goes after the
