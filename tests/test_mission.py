@@ -456,18 +456,18 @@ def test_the_mission_modules_run_without_numpy():
 # ------------------------------------------------------------------ the targets
 
 
-def fly(rows, *, continuous=False, offset=(0.0, -3.0, 0.0), settings=SETTINGS):
+def fly(rows, *, continuous=False, offset=(0.0, -3.0, 0.0), settings=SETTINGS, step=0.05, controller=NOMINAL):
     """The mission through the closed loop without FMI, starting at rest ``offset`` from the
     first waypoint, heading along the first leg; (max |e| after 100 s, on legs, in turns)."""
     tr = WaypointTrajectory(rows, settings)
-    loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(NOMINAL, CANONICAL), tr)
+    loop = ClosedLoop(AUVModel(CANONICAL), BacksteppingController(controller, CANONICAL), tr)
     w0 = tr.waypoints[0]
     eta0 = [w0.x + offset[0], w0.y + offset[1], w0.z + offset[2], 0.0, 0.0, tr.start_heading]
     stop = math.ceil(tr.end_time / 0.05) * 0.05
     if continuous:
         record = simulate_continuous(loop, eta0, [0.0] * 6, stop_time=stop, output_step=0.05)
     else:
-        record = simulate_sampled(loop, eta0, [0.0] * 6, stop_time=stop, step=0.05)
+        record = simulate_sampled(loop, eta0, [0.0] * 6, stop_time=stop, step=step)
     assert record.completed, record.error
     e, t = record.position_error, record.time
     kind = np.array([tr.segment_at(x).kind for x in t])
@@ -475,28 +475,58 @@ def fly(rows, *, continuous=False, offset=(0.0, -3.0, 0.0), settings=SETTINGS):
     return e[late].max(), e[late & (kind == "leg")].max(), e[late & (kind == "turn")].max()
 
 
-@pytest.mark.parametrize("continuous", [False, pytest.param(True, marks=pytest.mark.slow)])
-def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous):
-    """Measured: 1.67 cm (in the U-turns), 0.71 cm on the lines (the default controller; the
-    paper's law 1.70 and 0.67 cm); the sampled loop at h = 0.05 s and the continuous loop agree
-    to 0.01 mm."""
-    worst, legs, turns = fly(SURVEY, continuous=continuous)
+WITHOUT_FEEDFORWARD = NOMINAL.replace(command_feedforward=False)
+
+
+@pytest.mark.parametrize("continuous, controller, worst_m, legs_m", [
+    (False, NOMINAL, 0.000318, 0.000195),
+    pytest.param(True, NOMINAL, 0.000215, 0.000184, marks=pytest.mark.slow),
+    (False, WITHOUT_FEEDFORWARD, 0.01670, 0.00713),
+    pytest.param(True, WITHOUT_FEEDFORWARD, 0.01670, 0.00712, marks=pytest.mark.slow),
+], ids=["sampled", "continuous", "sampled-no-feedforward", "continuous-no-feedforward"])
+def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous, controller, worst_m, legs_m):
+    """Measured with the default controller (command feed-forward on): 0.32 mm after 100 s (in
+    the U-turns), 0.20 mm on the lines through the sampled loop at h = 0.05 s, 0.22 and 0.18 mm in
+    continuous time (the sampled loop's extra 0.1 mm falls with the step, below). Without the
+    feed-forward the filters' lag sets the error: 1.67 cm and 0.71 cm, both loops to 0.01 mm."""
+    worst, legs, turns = fly(SURVEY, continuous=continuous, controller=controller)
     assert worst <= 0.03 and legs <= 0.01
-    assert worst == pytest.approx(0.0167, abs=0.0005) and legs == pytest.approx(0.0071, abs=0.0005)
+    tolerance = 5e-5 if controller is WITHOUT_FEEDFORWARD else 5e-6
+    assert worst == pytest.approx(worst_m, abs=tolerance) and legs == pytest.approx(legs_m, abs=tolerance)
     assert turns == worst
 
 
-@pytest.mark.parametrize("continuous", [False, pytest.param(True, marks=pytest.mark.slow)])
-def test_the_transect_is_flown_within_1_cm(continuous):
-    worst, legs, turns = fly(TRANSECT, continuous=continuous)
+@pytest.mark.slow
+def test_the_sampled_loops_extra_error_on_the_survey_falls_with_the_step():
+    """The sampled loop's error above the continuous loop's (0.10 mm at h = 0.05 s) halves at
+    h = 0.025 s (0.266 mm) and settles 0.03 mm above it (0.250 mm at h = 0.0125 s, 0.248 mm at
+    0.00625 s; the continuous loop 0.215 mm at rtol 1e-8 and at 1e-10). Without the command
+    feed-forward the two loops agree to 0.01 mm."""
+    continuous = 0.000215
+    worst, legs, _ = fly(SURVEY, step=0.025)
+    assert worst == pytest.approx(0.000266, abs=5e-6) and legs == pytest.approx(0.000202, abs=5e-6)
+    assert (worst - continuous) / (0.000318 - continuous) == pytest.approx(0.5, abs=0.1)
+    finer, _, _ = fly(SURVEY, step=0.0125)
+    assert finer == pytest.approx(0.000250, abs=5e-6) and 0 < finer - continuous < 0.00004
+
+
+@pytest.mark.parametrize("continuous, worst_m, legs_m", [
+    (False, 0.000104, 0.000066), pytest.param(True, 0.000079, 0.000052, marks=pytest.mark.slow)])
+def test_the_transect_is_flown_within_1_cm(continuous, worst_m, legs_m):
+    """0.10 mm after 100 s (0.08 mm in continuous time), 0.07 mm on the legs; without the
+    command feed-forward 0.33 cm and 0.20 cm."""
+    worst, legs, _ = fly(TRANSECT, continuous=continuous)
     assert worst <= 0.01 and legs <= 0.01
-    assert worst == pytest.approx(0.0033, abs=0.0005) and legs == pytest.approx(0.0020, abs=0.0005)
+    assert worst == pytest.approx(worst_m, abs=3e-6) and legs == pytest.approx(legs_m, abs=3e-6)
 
 
-def test_a_slower_u_turn_brings_the_survey_within_1_cm_everywhere():
+def test_slower_u_turns_lower_the_surveys_error():
+    """U-turns at 0.8 m/s: 0.14 mm after 100 s, 0.08 mm on the lines (at 1 m/s 0.32 and 0.20 mm;
+    without the command feed-forward 0.90 and 0.35 cm)."""
     rows = LawnmowerSurvey(lines=4, line_length=100.0, spacing=20.0, depth=10.0, speed=1.0, turn_speed=0.8).waypoints()
     worst, legs, _ = fly(rows)
     assert worst <= 0.01 and legs <= 0.005
+    assert worst == pytest.approx(0.000141, abs=5e-6) and legs == pytest.approx(0.000081, abs=5e-6)
 
 
 def test_the_fmus_parameters_make_the_same_trajectory():
