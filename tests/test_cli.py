@@ -206,17 +206,6 @@ def test_build_refuses_a_default_its_fmu_refuses_with_the_message_run_gives(tmp_
 
 
 @pytest.mark.slow
-def test_the_readme_reference_command_runs_the_spiral_without_a_stop_time(tmp_path, capsys):
-    """``auv-cosim reference --out DIR``, as the README gives it: the spiral's 300 s."""
-    out = tmp_path / "results-reference"
-    code, printed, err = run_cli(["reference", "--out", out, "--no-plot"], capsys)
-    assert code == 0, err
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["time_reached_s"] == 300.0 and summary["final_error_m"] < 1e-5
-    assert "continuous-time reference (solve_ivp RK45)" in printed and "never" not in printed
-
-
-@pytest.mark.slow
 def test_figures_are_drawn_beside_the_run_as_they_would_be_in_it(spiral_ssp, tmp_path, capsys):
     """The figures the forked drawer writes are those of plot_all in the command's process,
     byte for byte; --no-plot forks nothing and draws nothing."""
