@@ -479,15 +479,15 @@ WITHOUT_FEEDFORWARD = NOMINAL.replace(command_feedforward=False)
 
 
 @pytest.mark.parametrize("continuous, controller, worst_m, legs_m", [
-    (False, NOMINAL, 0.000318, 0.000195),
+    (False, NOMINAL, 0.000287, 0.000195),
     pytest.param(True, NOMINAL, 0.000215, 0.000184, marks=pytest.mark.slow),
     (False, WITHOUT_FEEDFORWARD, 0.01670, 0.00713),
     pytest.param(True, WITHOUT_FEEDFORWARD, 0.01670, 0.00712, marks=pytest.mark.slow),
 ], ids=["sampled", "continuous", "sampled-no-feedforward", "continuous-no-feedforward"])
 def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous, controller, worst_m, legs_m):
-    """Measured with the default controller (command feed-forward on): 0.32 mm after 100 s (in
+    """Measured with the default controller (command feed-forward on): 0.29 mm after 100 s (in
     the U-turns), 0.20 mm on the lines through the sampled loop at h = 0.05 s, 0.22 and 0.18 mm in
-    continuous time (the sampled loop's extra 0.1 mm falls with the step, below). Without the
+    continuous time (the sampled loop's extra 0.07 mm falls with the step, below). Without the
     feed-forward the filters' lag sets the error: 1.67 cm and 0.71 cm, both loops to 0.01 mm."""
     worst, legs, turns = fly(SURVEY, continuous=continuous, controller=controller)
     assert worst <= 0.03 and legs <= 0.01
@@ -498,22 +498,24 @@ def test_the_survey_is_flown_within_3_cm_and_its_lines_within_1_cm(continuous, c
 
 @pytest.mark.slow
 def test_the_sampled_loops_extra_error_on_the_survey_falls_with_the_step():
-    """The sampled loop's error above the continuous loop's (0.10 mm at h = 0.05 s) halves at
-    h = 0.025 s (0.266 mm) and settles 0.03 mm above it (0.250 mm at h = 0.0125 s, 0.248 mm at
-    0.00625 s; the continuous loop 0.215 mm at rtol 1e-8 and at 1e-10). Without the command
-    feed-forward the two loops agree to 0.01 mm."""
-    continuous = 0.000215
+    """The sampled loop's error converges to the continuous loop's (0.2149 mm, the same at rtol
+    1e-8 and at 1e-10): 0.287, 0.244, 0.228 and 0.221 mm at h = 0.05, 0.025, 0.0125 and 0.00625 s,
+    0.072, 0.029, 0.013 and 0.006 mm above it, first order in h as h falls (the gap shrinks 2.5,
+    2.2 and 2.1 times per halving), and largest in the middle of the U-turns, not at their ends.
+    Without the command feed-forward the two loops agree to 0.01 mm."""
+    continuous = 0.0002149
     worst, legs, _ = fly(SURVEY, step=0.025)
-    assert worst == pytest.approx(0.000266, abs=5e-6) and legs == pytest.approx(0.000202, abs=5e-6)
-    assert (worst - continuous) / (0.000318 - continuous) == pytest.approx(0.5, abs=0.1)
+    assert worst == pytest.approx(0.000244, abs=3e-6) and legs == pytest.approx(0.000196, abs=3e-6)
+    assert (worst - continuous) / (0.000287 - continuous) == pytest.approx(0.40, abs=0.06)
     finer, _, _ = fly(SURVEY, step=0.0125)
-    assert finer == pytest.approx(0.000250, abs=5e-6) and 0 < finer - continuous < 0.00004
+    assert finer == pytest.approx(0.000228, abs=3e-6)
+    assert (finer - continuous) / (worst - continuous) == pytest.approx(0.45, abs=0.08)
 
 
 @pytest.mark.parametrize("continuous, worst_m, legs_m", [
-    (False, 0.000104, 0.000066), pytest.param(True, 0.000079, 0.000052, marks=pytest.mark.slow)])
+    (False, 0.0000968, 0.0000556), pytest.param(True, 0.0000790, 0.0000521, marks=pytest.mark.slow)])
 def test_the_transect_is_flown_within_1_cm(continuous, worst_m, legs_m):
-    """0.10 mm after 100 s (0.08 mm in continuous time), 0.07 mm on the legs; without the
+    """0.097 mm after 100 s (0.079 mm in continuous time), 0.056 mm on the legs (0.052 mm); without the
     command feed-forward 0.33 cm and 0.20 cm."""
     worst, legs, _ = fly(TRANSECT, continuous=continuous)
     assert worst <= 0.01 and legs <= 0.01
@@ -521,12 +523,12 @@ def test_the_transect_is_flown_within_1_cm(continuous, worst_m, legs_m):
 
 
 def test_slower_u_turns_lower_the_surveys_error():
-    """U-turns at 0.8 m/s: 0.14 mm after 100 s, 0.08 mm on the lines (at 1 m/s 0.32 and 0.20 mm;
+    """U-turns at 0.8 m/s: 0.13 mm after 100 s, 0.08 mm on the lines (at 1 m/s 0.29 and 0.20 mm;
     without the command feed-forward 0.90 and 0.35 cm)."""
     rows = LawnmowerSurvey(lines=4, line_length=100.0, spacing=20.0, depth=10.0, speed=1.0, turn_speed=0.8).waypoints()
     worst, legs, _ = fly(rows)
     assert worst <= 0.01 and legs <= 0.005
-    assert worst == pytest.approx(0.000141, abs=5e-6) and legs == pytest.approx(0.000081, abs=5e-6)
+    assert worst == pytest.approx(0.000128, abs=4e-6) and legs == pytest.approx(0.000082, abs=4e-6)
 
 
 def test_the_fmus_parameters_make_the_same_trajectory():

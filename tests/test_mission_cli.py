@@ -131,7 +131,7 @@ def test_a_table_that_cannot_be_flown_is_not_written(args, lines, tmp_path, caps
 
 def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     """The survey through the FMUs (h = 0.05 s, Gauss-Seidel, default controller), started at
-    rest 3 m to port of waypoint 0: 0.318 mm after 100 s (in the U-turns), 0.195 mm on the legs
+    rest 3 m to port of waypoint 0: 0.287 mm after 100 s (in the U-turns), 0.195 mm on the legs
     (without the command feed-forward 1.67 cm and 0.71 cm)."""
     out, stdout = survey_run
     summary = json.loads((out / "summary.json").read_text())
@@ -139,7 +139,7 @@ def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     mission = summary[MISSION_KEY]
     legs, turns = mission["legs"], mission["turns"]
     assert summary["max_error_after_100s_m"] <= 0.03 and legs["max_error_after_100s_m"] <= 0.01
-    assert summary["max_error_after_100s_m"] == pytest.approx(0.000318, abs=5e-6)
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.000287, abs=5e-6)
     assert turns["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
     assert legs["max_error_after_100s_m"] == pytest.approx(0.000195, abs=5e-6)
     assert legs["rms_error_after_100s_m"] < legs["max_error_after_100s_m"] / 3
@@ -190,7 +190,7 @@ def test_run_waypoints_writes_the_mission_figures(survey_run, tables):
     assert [t.get_text() for t in plan.texts] == [str(i) for i in range(len(rows))]
     assert depth.yaxis_inverted() and depth.get_xlabel() == "time t [s]"
     errors = errors_figure(result)
-    assert "max |e| for t ≥ 100 s: legs 0.000195 m, turns 0.000318 m" in errors.axes[0].get_title()
+    assert "max |e| for t ≥ 100 s: legs 0.000195 m, turns 0.000287 m" in errors.axes[0].get_title()
     spans = [p for p in errors.axes[0].patches if isinstance(p, (Polygon, Rectangle))]
     assert len(spans) == 3  # the three U-turns
     spiral = trajectory_figure(result)  # the spiral's figure is not the mission's
@@ -225,8 +225,8 @@ def test_a_mission_system_without_a_stop_time_runs_to_the_mission_end(fmu_dir, t
     assert code == 0, err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["stop_time_s"] == 357.65  # the transect's end, 357.623 s, and one step
-    assert summary["max_error_after_100s_m"] == pytest.approx(0.000104, abs=3e-6)
-    assert summary[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.0000655, abs=3e-6)
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.0000968, abs=3e-6)
+    assert summary[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.0000556, abs=3e-6)
 
 
 def test_reference_parameters_and_the_stop_time_change_the_run(fmu_dir, tables, tmp_path, capsys):
@@ -297,14 +297,14 @@ def test_a_reference_that_cannot_fly_tables_is_named(fmu_dir, tables, tmp_path, 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, worst, legs, agree", [("survey", 0.000215, 0.000184, 1.1e-4),
-                                                      ("transect", 0.0000790, 0.0000521, 3e-5)])
+@pytest.mark.parametrize("name, worst, legs, agree", [("survey", 0.000215, 0.000184, 8e-5),
+                                                      ("transect", 0.0000790, 0.0000521, 2e-5)])
 def test_reference_waypoints_is_the_yardstick_of_run_waypoints(name, worst, legs, agree, cache, tables, tmp_path,
                                                                capsys):
     """The same mission in continuous time: survey 0.215 mm after 100 s, 0.184 mm on the legs;
     transect 0.079 and 0.052 mm. The co-simulation (the sampled controller at h = 0.05 s) is
-    within ``agree`` of it, part by part: the sampling adds up to 0.10 mm in the survey's U-turns
-    (0.318 mm), 0.025 mm to the transect (without the command feed-forward, when the errors were
+    within ``agree`` of it, part by part: the sampling adds up to 0.072 mm in the survey's U-turns
+    (0.287 mm), 0.018 mm to the transect (without the command feed-forward, when the errors were
     1.67 cm and 0.33 cm, the two agreed to 0.02 mm)."""
     summaries = {}
     for command in ("run", "reference"):
@@ -398,7 +398,7 @@ def test_a_streamed_mission_run_has_the_same_mission_metrics(fmu_dir, tables, tm
     assert code == 0 and "streaming the results" in err, err
     memory, streamed = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("memory", "streamed"))
     assert streamed[MISSION_KEY] == memory[MISSION_KEY]
-    assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.000318, abs=5e-6)
+    assert streamed[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(0.000287, abs=5e-6)
 
 
 # ------------------------------------------------------------------ in a current
@@ -410,7 +410,7 @@ IN_CURRENT = ["--param", "current.speed=0.3", "--param", f"current.direction={EA
 
 def test_the_survey_in_a_cross_current_stays_within_5_cm(cache, tables, tmp_path, capsys):
     """0.3 m/s across the lines (toward the east), the default controller (current estimation,
-    integral action, command feed-forward): 0.341 mm after 100 s, in the U-turns; 0.132 mm on the
+    integral action, command feed-forward): 0.291 mm after 100 s, in the U-turns; 0.196 mm on the
     legs (without the feed-forward 1.95 cm and 0.74 cm)."""
     code, out, err = run_cli(["run", "--waypoints", tables["survey"], *IN_CURRENT, "--out", tmp_path / "r",
                               "--no-plot"], capsys)
@@ -418,8 +418,8 @@ def test_the_survey_in_a_cross_current_stays_within_5_cm(cache, tables, tmp_path
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     mission = summary[MISSION_KEY]
     assert summary["stop_time_s"] == 580.05 and summary["max_error_after_100s_m"] <= 0.05
-    assert summary["max_error_after_100s_m"] == pytest.approx(0.000341, abs=5e-6)
-    assert mission["legs"]["max_error_after_100s_m"] == pytest.approx(0.000132, abs=5e-6)
+    assert summary["max_error_after_100s_m"] == pytest.approx(0.000291, abs=5e-6)
+    assert mission["legs"]["max_error_after_100s_m"] == pytest.approx(0.000196, abs=5e-6)
     assert mission["turns"]["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
     assert mission["last_waypoint_time_s"] == pytest.approx(580.05)
     result = read_csv(tmp_path / "r" / "results.csv", ["current.v_c.x", "current.v_c.y"])
@@ -429,8 +429,8 @@ def test_the_survey_in_a_cross_current_stays_within_5_cm(cache, tables, tmp_path
 @pytest.mark.slow
 def test_the_survey_in_a_cross_current_is_its_continuous_time_loops(cache, tables, tmp_path, capsys):
     """reference --waypoints in the same current: 0.332 mm after 100 s, 0.201 mm on the legs;
-    the co-simulation's within 0.01 mm of it overall and in the turns (0.341 mm) and 0.07 mm
-    below it on the legs (0.132 mm). Without the command feed-forward (1.95 cm) the two agreed
+    the co-simulation's 0.04 mm below it overall and in the turns (0.291 mm) and within 0.01 mm
+    of it on the legs (0.196 mm). Without the command feed-forward (1.95 cm) the two agreed
     to 0.1 %; at these errors the sampling at h = 0.05 s is a part of the error."""
     summaries = {}
     for command in ("run", "reference"):
@@ -441,8 +441,7 @@ def test_the_survey_in_a_cross_current_is_its_continuous_time_loops(cache, table
     run, ref = summaries["run"], summaries["reference"]
     assert ref["max_error_after_100s_m"] == pytest.approx(0.000332, abs=5e-6)
     assert ref[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(0.000201, abs=5e-6)
-    assert abs(run["max_error_after_100s_m"] - ref["max_error_after_100s_m"]) < 1.5e-5
-    assert run[MISSION_KEY]["turns"]["max_error_after_100s_m"] == pytest.approx(
-        ref[MISSION_KEY]["turns"]["max_error_after_100s_m"], abs=1.5e-5)
+    assert run["max_error_after_100s_m"] == pytest.approx(ref["max_error_after_100s_m"] - 0.000041, abs=5e-6)
+    assert run[MISSION_KEY]["turns"]["max_error_after_100s_m"] == run["max_error_after_100s_m"]
     assert run[MISSION_KEY]["legs"]["max_error_after_100s_m"] == pytest.approx(
-        ref[MISSION_KEY]["legs"]["max_error_after_100s_m"] - 0.000069, abs=5e-6)
+        ref[MISSION_KEY]["legs"]["max_error_after_100s_m"], abs=1e-5)

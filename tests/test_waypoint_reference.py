@@ -187,8 +187,8 @@ def sampled_errors(pure, eta0):
 @pytest.mark.parametrize("name", ["survey", "transect"])
 def test_the_missions_co_simulated_through_the_fmus_meet_their_targets(fmu_dir, mission_fmus, name):
     """h = 0.05 s, Gauss-Seidel, the default controller (command feed-forward on): the errors of
-    the pure sampled loop to 1e-9 m (survey 0.318 mm after 100 s, 0.195 mm on the lines; transect
-    0.104 mm, 0.066 mm on the legs)."""
+    the pure sampled loop to 1e-9 m (survey 0.287 mm after 100 s, 0.195 mm on the lines; transect
+    0.097 mm, 0.056 mm on the legs)."""
     rows = LawnmowerSurvey(lines=4, line_length=100.0, spacing=20.0, depth=10.0).waypoints() if name == "survey" else TRANSECT
     pure = WaypointTrajectory(rows)
     stop = math.ceil(pure.end_time / 0.05) * 0.05
@@ -202,10 +202,10 @@ def test_the_missions_co_simulated_through_the_fmus_meet_their_targets(fmu_dir, 
     assert run.result["reference.mission.segment"][-1] == 2.0  # past the last waypoint at the end
     if name == "survey":
         assert worst <= 0.03 and legs <= 0.01
-        assert worst == pytest.approx(0.000318, abs=5e-6) and legs == pytest.approx(0.000195, abs=5e-6)
+        assert worst == pytest.approx(0.000287, abs=5e-6) and legs == pytest.approx(0.000195, abs=5e-6)
     else:
         assert worst <= 0.01 and legs <= 0.01
-        assert worst == pytest.approx(0.000104, abs=3e-6) and legs == pytest.approx(0.000066, abs=3e-6)
+        assert worst == pytest.approx(0.0000968, abs=3e-6) and legs == pytest.approx(0.0000556, abs=3e-6)
 
 
 def test_the_fmi3_reference_flies_the_survey_like_the_fmi2_one(fmu_dir, mission_fmus):
