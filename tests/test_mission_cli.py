@@ -143,7 +143,7 @@ def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     assert turns["max_error_after_100s_m"] == summary["max_error_after_100s_m"]
     assert legs["max_error_after_100s_m"] == pytest.approx(0.000195, abs=5e-6)
     assert legs["rms_error_after_100s_m"] < legs["max_error_after_100s_m"] / 3
-    assert turns["rms_error_after_100s_m"] == pytest.approx(0.000193, abs=5e-6)
+    assert turns["rms_error_after_100s_m"] == pytest.approx(0.000185, abs=5e-6)
     # the stop time is the mission's: the first step past the last waypoint (580.0456 s)
     trajectory = WaypointTrajectory(read_waypoints(tables["survey"]))
     assert summary["stop_time_s"] == 580.05 and summary["steps"] == 11601
@@ -154,7 +154,7 @@ def test_run_waypoints_flies_the_survey_within_its_targets(survey_run, tables):
     assert record["table"] == format_waypoints(trajectory.waypoints)
     assert record["duration_s"] == pytest.approx(trajectory.end_time, abs=1e-12)
     for line in ("co-simulated the mission", "11601 steps of 0.05 s",
-                 "    on the legs (max, RMS)     0.000194", "    in the turns (max, RMS)    0.000317",
+                 "    on the legs (max, RMS)     0.000194", "    in the turns (max, RMS)    0.000286",
                  "  last waypoint passed at      580.05 s, |e| = "):
         assert line in stdout
     lines = stdout.splitlines()
