@@ -54,6 +54,15 @@ def sampled(name, h, compensate=True, algorithm="gauss-seidel", stop=300.0):
 
 
 @cache
+def paper_at_the_samples(name, h):
+    """The paper's law evaluated at the samples (no compensation, current estimation, integral
+    action or feed-forward), with the case's actuator limits."""
+    params = OFF.replace(saturate_tau=CASES[name][3].saturate_tau)
+    return simulate_sampled(loop_of(name, params), CASES[name][1], NU0, stop_time=300.0, step=h,
+                            plant_substep=SUBSTEP)
+
+
+@cache
 def continuous(name):
     r = simulate_continuous(loop_of(name), CASES[name][1], NU0, stop_time=300.0, output_step=0.05)
     assert r.completed, r.error
@@ -111,31 +120,37 @@ def test_compensation_off_is_the_old_law_bit_for_bit(h):
 @pytest.mark.parametrize("name", ["nominal", "tight_fast", "wide_climbing", "small_steep", "offset", "psi180",
                                   "saturated"])
 def test_targets_on_several_spirals_and_start_poses(name):
-    """<= 1 mm at h = 0.05 s and <= 1 cm at h = 0.2 s (final and max after 100 s). Measured:
-    nominal 4.0e-6 / 6.9e-5 m; tight_fast 1.5e-5 / 2.6e-4; wide_climbing 5.3e-7 / 9.2e-6;
-    small_steep 2.9e-4 / 5.8e-4 (max after 100 s)."""
+    """<= 1 mm at h = 0.05 s and <= 1 cm at h = 0.2 s (final and max after 100 s), and at least
+    500 times below the paper's law at the samples (its final error; measured 770 to 33000
+    times). Measured, max after 100 s at 0.05 / 0.2 s: nominal (and offset, psi180, saturated)
+    2.6e-6 / 4.1e-5 m; tight_fast 1.0e-5 / 1.6e-4; wide_climbing 3.3e-7 / 5.2e-6; small_steep
+    2.6e-5 / 3.5e-4 (the paper's law at the samples: 3.4 cm / 15 cm on the nominal spiral)."""
     for h, limit in ((0.05, 1e-3), (0.2, 1e-2)):
         r = sampled(name, h)
         assert r.completed, r.error
         final, max_after = errors(r)
         assert final <= limit and max_after <= limit, (h, final, max_after)
-        off_final, _ = errors(sampled(name, h, compensate=False))
-        assert final < off_final / 20  # today's law: 0.67 h m on the nominal spiral
+        off_final, _ = errors(paper_at_the_samples(name, h))
+        assert final < off_final / 500  # the paper's law: 0.67 h m on the nominal spiral
 
 
 def test_nominal_figures():
-    """The default controller (current estimation and integral action on): 2.7e-6 m at
-    h = 0.05 s (within 1e-5 m of the 4.0e-6 m of the law without them) and 4.1e-5 m at 0.2 s."""
-    assert errors(sampled("nominal", 0.05)) == pytest.approx((2.59e-6, 2.74e-6), rel=0.05)
-    assert errors(sampled("nominal", 0.2)) == pytest.approx((4.13e-5, 4.14e-5), rel=0.05)
+    """The default controller (current estimation, integral action and the command
+    feed-forward): 2.6e-6 m at h = 0.05 s (within 1e-5 m of the 4.0e-6 m of the paper's law
+    with the compensation) and 4.1e-5 m at 0.2 s."""
+    assert errors(sampled("nominal", 0.05)) == pytest.approx((2.59e-6, 2.60e-6), rel=0.05)
+    assert errors(sampled("nominal", 0.2)) == pytest.approx((4.13e-5, 4.13e-5), rel=0.05)
     paper = CASES["nominal"][3].replace(current_estimation=False, integral_action=False)
     run = simulate_sampled(loop_of("nominal", paper), ETA0, NU0, stop_time=300.0, step=0.05, plant_substep=SUBSTEP)
     assert errors(run) == pytest.approx((4.0e-6, 4.0e-6), rel=0.05)
     assert abs(errors(sampled("nominal", 0.05))[1] - errors(run)[1]) < 1e-5
-    # the law at the sample instants: 0.67 h m of lag, which integral action takes as a disturbance
-    run = simulate_sampled(loop_of("nominal", OFF), ETA0, NU0, stop_time=300.0, step=0.05, plant_substep=SUBSTEP)
-    assert errors(run) == pytest.approx((0.0335, 0.0335), rel=0.01)
-    assert errors(sampled("nominal", 0.05, compensate=False)) == pytest.approx((0.96e-3, 0.96e-3), rel=0.05)
+    # the paper's law at the sample instants: 0.67 h m of lag, the held commands' (the filters
+    # follow a staircase); fed the command rates, the filters follow the commands between the
+    # samples and that lag is gone even without the compensation, which the loop still needs to
+    # stay stable at longer steps (it diverges at 0.2 s without it)
+    assert errors(paper_at_the_samples("nominal", 0.05)) == pytest.approx((0.0335, 0.0335), rel=0.01)
+    assert errors(sampled("nominal", 0.05, compensate=False)) == pytest.approx((2.60e-6, 2.60e-6), rel=0.05)
+    assert not sampled("nominal", 0.2, compensate=False).completed
 
 
 def test_error_falls_as_h_squared():
@@ -188,19 +203,21 @@ def test_stable_at_half_a_second(name):
 
 
 def test_nominal_is_stable_at_three_quarters_of_a_second():
-    """The compensated loop converges at h = 0.75 s: 3.0 mm with integral action (which takes
-    phase the long step does not have: with k_i.q = k_i.r = 0.5, 0.6 mm), 0.6 mm without it.
-    The large transients diverge at 0.75 s."""
-    def nominal(**changes):
+    """The compensated loop converges at h = 0.75 s, where the command rates are no longer fed
+    forward (omega_f h = 3 > 2): 2.75 mm with integral action (which takes phase the long step
+    does not have: with k_i.q = k_i.r = 0.5, 0.59 mm), 0.58 mm without it. At 0.6 s 0.37 mm,
+    with or without the feed-forward. The large transients diverge at 0.75 s."""
+    def nominal(h=0.75, **changes):
         params = CASES["nominal"][3].replace(**changes)
-        return simulate_sampled(loop_of("nominal", params), ETA0, NU0, stop_time=300.0, step=0.75,
+        return simulate_sampled(loop_of("nominal", params), ETA0, NU0, stop_time=300.0, step=h,
                                 plant_substep=SUBSTEP)
 
     r = sampled("nominal", 0.75)
-    assert r.completed and max(errors(r)) <= 5e-3  # measured 3.0 mm
+    assert r.completed and max(errors(r)) <= 4e-3  # measured 2.75 mm
     for changes in ({"integral_action": False}, {"k_i_q": 0.5, "k_i_r": 0.5}):
         r = nominal(**changes)
-        assert r.completed and max(errors(r)) <= 1e-3, changes  # measured 0.58 mm
+        assert r.completed and max(errors(r)) <= 1e-3, changes  # measured 0.58 and 0.59 mm
+    assert max(errors(nominal(0.6))) <= 5e-4  # measured 0.37 mm
     assert not sampled("offset", 0.75).completed  # where it ends: the large transients diverge
 
 
