@@ -122,8 +122,11 @@ def test_plant_reproduces_the_reference_trajectory_under_recorded_tau(fmu_dir):
     allows: measured over the first 10 s, 2.7 cm at h = 0.05 s and 0.68 cm at h = 0.025 s.
     (The uncontrolled vehicle is unstable through the Munk moments, so any open-loop replay
     drifts away after some tens of seconds; the horizon is chosen before that.) The FMU equals
-    the pure model stepped with the same held inputs to round-off."""
-    _, record, _ = run_continuous(stop_time=10.0, output_step=0.0125)
+    the pure model stepped with the same held inputs to round-off. The forces are the paper's
+    law's (the default controller's, with the command feed-forward, are smoother at the start:
+    0.78 cm and 0.15 cm, not yet at the asymptotic ratio of 4)."""
+    paper = {"controller.current_estimation": False, "controller.integral_action": False}
+    _, record, _ = run_continuous(paper, stop_time=10.0, output_step=0.0125)
     same_05, d_05 = _replay(fmu_dir, record, 0.05, 4)
     same_025, d_025 = _replay(fmu_dir, record, 0.025, 2)
     assert same_05 < 1e-12 and same_025 < 1e-12
@@ -182,7 +185,7 @@ def test_controller_output_follows_its_inputs_without_a_step(fmu_dir):
     ctrl.set({"nu.u": 1.0, "nu_r.u": 1.0})  # (the velocity over ground and through the water)
     x2 = ctrl.get(io.TAU)
     ctrl.free()
-    assert x1[0] == pytest.approx(680.09, abs=0.1)
+    assert x1[0] == pytest.approx(644.17, abs=0.1)  # (the paper's law, without the command feed-forward: 680.09 N)
     assert x2[0] != x1[0]
 
 
