@@ -754,10 +754,10 @@ def insensitivity_rows(folder, controller: str) -> dict[float, dict]:
 
 def test_insensitivity_study_with_sampling_compensation(spiral_ssp, tmp_path):
     """The default controller: the co-simulated error is no more than the continuous design's
-    for the same unknown couplings plus 1 mm, and below half a millimetre (measured 0.080
+    for the same unknown couplings plus 1 mm, and below half a millimetre (measured 0.083
     against 0.050 mm at x1, 0.19 against 0.066 mm at x3: the integral action takes the
     couplings' bias for a disturbance; the paper's law keeps 3.7 and 4.0 mm), and without
-    couplings the sampled-data bias is 2.7e-6 m."""
+    couplings the sampled-data bias is 2.6e-6 m."""
     folder = tmp_path / "study"
     code, out, err = sweep(["study", "insensitivity", "--system", spiral_ssp, "--scales", "1,3", "--stop-time", "300",
                             "--controllers", "default", "--workers", "2", "--no-progress", "--no-plot", "--out", folder])
