@@ -227,11 +227,12 @@ def test_a_wrong_surge_damping(fmus):
 @pytest.mark.slow
 def test_fifty_drawn_vehicles(fmus):
     """50 seeded draws, every damping coefficient +-30 % and every added mass +-20 % (the hull's
-    symmetry kept): the 95th percentile of the max error after 100 s <= 1 mm (measured 0.48 mm,
-    median 0.23 mm), the paper's law's median 9 cm; the worst draw within 0.15 mm of the
-    continuous-time loop (at this level the sampled and continuous loops differ by up to 0.1 mm). With the sway and heave added masses drawn apart the vehicle spins in
-    roll (see drawn_plants), a disturbance that no integral removes: <= 3 cm at the 95th
-    percentile (measured 1.7 cm; median 3.6 mm)."""
+    symmetry kept): the 95th percentile of the max error after 100 s <= 1 mm (measured 0.51 mm,
+    median 0.26 mm), the paper's law's median 7 cm (over the first ten); the worst draw within
+    0.15 mm of the continuous-time loop (measured 0.65 against 0.57 mm: at this level the
+    sampled and continuous loops differ by up to 0.1 mm). With the sway and heave added masses
+    drawn apart the vehicle spins in roll (see drawn_plants), a disturbance that no integral
+    removes: <= 3 cm at the 95th percentile (measured 1.6 cm; median 3.8 mm)."""
     draws = drawn_plants(50, seed=0)
     new = [max_after(cosim(in_current(fmus, {}, {f"plant.{k}": v for k, v in d.items()}))) for d in draws]
     paper = [max_after(cosim(in_current(fmus, {}, {**{f"plant.{k}": v for k, v in d.items()}, **PAPER})))
