@@ -39,7 +39,8 @@ PAPER = {"current_estimation": False, "integral_action": False}
 #: existed and run with it off; "compensated" was recorded when the compensation came; all
 #: three run the paper's law, and their numbers have not changed since. "estimating" runs the
 #: default controller (current estimation and integral action) in still water, "current" in a
-#: constant current the plant is given as inputs (recorded when those came).
+#: constant current the plant is given as inputs (recorded when those came; both recorded anew
+#: when the command feed-forward came, the three cases of the paper's law unchanged).
 CASES = {
     "canonical": ({"eta0.x": -3.0, "eta0.y": 17.0, "eta0.z": 2.0}, {"compensate_sampling": False, **PAPER}, {}),
     "coupled": (

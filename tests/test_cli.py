@@ -72,9 +72,9 @@ def test_reference_command_matches_scenario_A(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["algorithm"] == "reference" and list(s) == list(RECORD_KEYS)
     assert s["final_error_m"] < 1e-6 and s["max_error_after_100s_m"] < 1e-6
-    assert s["settle_time_10cm_s"] == pytest.approx(20.6, abs=0.5)
-    assert s["settle_time_1cm_s"] == pytest.approx(32.2, abs=0.5)
-    assert s["peak_abs_tau"]["X"] == pytest.approx(680, rel=0.02)
+    assert s["settle_time_10cm_s"] == pytest.approx(20.15, abs=0.5)  # docs/control.md, scenario A
+    assert s["settle_time_1cm_s"] == pytest.approx(31.7, abs=0.5)
+    assert s["peak_abs_tau"]["X"] == pytest.approx(644, rel=0.02)
     assert s["mean_tau_after_100s"]["X"] == pytest.approx(66.2, abs=1.5)
     assert s["wall_time_s"] < 60
 

@@ -61,8 +61,8 @@ def test_inputs_are_the_signals_of_the_spiral_cosimulation(cross_check_dirs):
     plant_in = read_csv(base / "AUVPlant" / "AUVPlant_in.csv")
     ctrl_in = read_csv(base / "BacksteppingController" / "BacksteppingController_in.csv")
     plant_ref = read_csv(base / "AUVPlant" / "AUVPlant_ref.csv")
-    # the plant gets the controller's tau: 680 N at t0 from the initial error (-3, -3, 2) m
-    assert plant_in["tau.X"][0] == pytest.approx(680.09, abs=0.05)
+    # the plant gets the controller's tau: 644 N at t0 from the initial error (-3, -3, 2) m
+    assert plant_in["tau.X"][0] == pytest.approx(644.17, abs=0.05)  # 680.09 without the feed-forward
     assert np.abs(plant_in["tau.X"]).max() > 100 and np.ptp(plant_in["tau.N"]) > 10
     # the controller gets the plant state (the plant's reference) and the analytic spiral
     for name in ("eta.x", "eta.psi", "nu.u"):

@@ -275,7 +275,7 @@ def test_the_same_file_in_a_current_runs_in_both_tools_as_in_the_jacobi_master(t
     assert np.abs(result["plant.v_c.x"]).max() < 1e-15
     e = np.sqrt(sum((result[p] - result[d]) ** 2 for p, d in zip(POSITION, P_D)))
     late = e[np.arange(ROWS) * STEP >= 100.0].max()
-    assert 1e-3 < late < 5e-3  # measured 4.3 mm, the Gauss-Seidel master's too
+    assert 2e-5 < late < 1e-4  # measured 37 um (the Gauss-Seidel master: 59 um; 4.3 mm without the feed-forward)
     assert final_error(result) == pytest.approx(final_error(ours), abs=POSITION_TOL)
 
 

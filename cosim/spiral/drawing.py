@@ -31,18 +31,9 @@ import numpy as np
 
 from cosim.engine.interrupts import start_child
 from cosim.errors import CosimError
-from cosim.spiral.summary import SEGMENT_COLUMN, TRACKING_COLUMNS
+from cosim.spiral.summary import (CURRENT_COLUMNS, ESTIMATE_COLUMNS, FIGURE_FILES, ROLL_COLUMN, SEGMENT_COLUMN,
+                                  TRACKING_COLUMNS)
 
-#: The current the plant is in (the current component's outputs, NED) and the controller's
-#: estimate of it, north and east: what the plan view draws as arrows when the result has them.
-CURRENT_COLUMNS = ("current.v_c.x", "current.v_c.y")
-ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
-
-#: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
-ROLL_COLUMN = "plant.eta.phi"
-
-#: File names written by :func:`cosim.spiral.figures.plot_all`, in order.
-FIGURE_FILES = ("trajectory.png", "errors.png", "controls.png")
 
 #: Every column the figures read besides time: all a child process is sent of a result.
 DRAWN_COLUMNS = (*TRACKING_COLUMNS, ROLL_COLUMN, *CURRENT_COLUMNS, *ESTIMATE_COLUMNS, SEGMENT_COLUMN)
@@ -97,7 +88,7 @@ class FigureDrawer:
              waypoints: Sequence[Sequence[float]] | None = None) -> None:
         """Have the figures of ``result`` drawn into ``out`` (at once in the child; here, when waited for)."""
         self._job = (drawn_columns(result), str(out), title,
-                     None if waypoints is None else [tuple(map(float, w)) for w in waypoints])
+                     None if waypoints is None else [tuple(float(x) for x in tuple(w)[:3]) for w in waypoints])  # x, y, z
         self._out, self._since = Path(out), time.time_ns()
         if self._process is not None:
             try:

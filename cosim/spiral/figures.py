@@ -32,7 +32,7 @@ from fmu_src.interface import SEGMENT_CODES, UNITS
 
 from cosim.engine.results import TIME, ResultsError, require_columns
 from cosim.files import atomic_path
-from cosim.spiral.drawing import CURRENT_COLUMNS, ESTIMATE_COLUMNS, FIGURE_FILES, ROLL_COLUMN
+from cosim.spiral.summary import CURRENT_COLUMNS, ESTIMATE_COLUMNS, FIGURE_FILES, ROLL_COLUMN
 from cosim.spiral.summary import (
     POSITION_COLUMNS,
     REFERENCE_COLUMNS,

@@ -26,6 +26,7 @@ from fmu_src.interface import ETA, MISSION_DIAGNOSTICS, P_D, SEGMENT_CODES, TAU
 from cosim.engine.results import TIME, column, read_csv_blocks, require_columns
 from cosim.files import atomic_write
 
+
 #: Component names of the spiral system.
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -358,7 +359,20 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+#: The current the plant is in (the current component's outputs, NED) and the controller's
+#: estimate of it, north and east: what the plan view draws as arrows when the result has them.
+CURRENT_COLUMNS = ("current.v_c.x", "current.v_c.y")
+ESTIMATE_COLUMNS = ("controller.v_c_hat.x", "controller.v_c_hat.y")
+
+#: The roll angle column: when it drifts after the transient, the moments M and N drift with it.
+ROLL_COLUMN = "plant.eta.phi"
+
+#: File names written by :func:`cosim.spiral.figures.plot_all`, in order (the figures' columns above).
+FIGURE_FILES = ("trajectory.png", "errors.png", "controls.png")
+
+
 __all__ = [
+    "CURRENT_COLUMNS", "ESTIMATE_COLUMNS", "FIGURE_FILES", "ROLL_COLUMN",
     "CONTROLLER", "MISSION_KEY", "MISSION_PARTS", "PLANT", "POSITION_COLUMNS", "REFERENCE", "REFERENCE_COLUMNS", "SETTLE_THRESHOLDS_M",
     "RECORD_KEYS", "SEGMENT_COLUMN", "STATUSES", "SUMMARY_KEYS", "TAU_COLUMNS", "TAU_KEYS", "TRANSIENT_END_S", "error_norm",
     "has_segments", "missing_tracking_columns", "position_error", "read_summary", "run_summary", "settle_time", "summarize",
