@@ -57,17 +57,19 @@ def time_direct(ssp: str, step: float, stop: float) -> tuple[float, int]:
     n = round(stop / step)
     rows = np.empty((n + 1, 33))
     derivative, advance = plant.derivative_list, law.advance_filters
+    feedforward = law.params.feedforward  # the filters fed the commands' rates, as the FMU's are
     started = time.perf_counter()
     for k in range(n + 1):
         t = k * step
         ref = spiral.evaluate(t)
         out = law.evaluate(x[:6], x[6:], *ref, z)
+        rates = out.command_rate if feedforward else None
         rows[k] = (t, *x, *out.tau, out.u_d, out.theta_d, out.psi_d, out.q_d, out.r_d, *out.e, *ref[0], *ref[1], *ref[2])
         if k == n:
             break
         tau, cmd = out.tau, (out.theta_d, out.psi_d, out.u_d)
         x = rk4_steps(lambda _t, s: derivative(s, tau), t, x, step, step)
-        z = advance(z, *cmd, step)
+        z = advance(z, *cmd, step, rates)
     return time.perf_counter() - started, n
 
 
