@@ -102,7 +102,7 @@ class SampledLaw:
         water), in which the plant's equations in a current are the still-water ones with the
         current v_c_hat + a_c_hat s (s the time since the estimate ``current`` = (v_c_hat,
         a_c_hat)) added to the position's rate (the force -m R^T a_c of the water's
-        acceleration is left to the integrals, as in the law); with ``integral`` the
+        acceleration is left to the integrals; the law includes it); with ``integral`` the
         disturbance estimate k_i chi is added to the surge, pitch and yaw accelerations.
         """
         integrating = integral is not None and self._integrating
