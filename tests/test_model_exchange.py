@@ -379,8 +379,8 @@ def test_in_a_current_the_plant_orders_before_the_controller_and_tracks_as_model
     current and before the controller, which drives its late input tau. In a steady current the
     model-exchange plant (RK4 in the co-simulation plant's substeps) retraces the co-simulation
     plant to the last bit; in a turning current it sees the current held over each step where the
-    co-simulation plant holds it first-order (measured 1.6e-4 m apart in position, the tracking
-    error after 100 s 3.20 mm against 3.24 mm)."""
+    co-simulation plant holds it first-order (measured 1.3e-4 m apart in position, the tracking
+    error after 100 s 3.21 mm against 3.25 mm)."""
     steady = in_current[kind].with_parameters({"current.speed": 0.5})
     master = Master(steady, RunSettings(step=H, stop_time=STOP))
     assert master.order == ["reference", "current", "plant", "controller"]
