@@ -122,6 +122,9 @@ class FigureDrawer:
                 if kind == "path":
                     self.drawn.append(Path(value))
                 elif kind == "error":
+                    if stopped:  # what the stop broke into (matplotlib's state, half drawn)
+                        self._collect()
+                        break
                     raise CosimError(f"drawing the figures failed: {value}")
                 elif kind == "stopped":
                     self._collect()
@@ -223,6 +226,9 @@ def _ending(process) -> str:
 
 
 def _raise_stopped(signum, frame) -> None:
+    """SIGTERM in the child: stop once (later ones are ignored: the command kills a child that
+    does not end), wherever the drawing is."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise _Stopped()
 
 
