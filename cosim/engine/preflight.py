@@ -545,9 +545,7 @@ def runnable_problems(path: Path, model_description: ModelDescription) -> list[s
     neither a co-simulation nor a model-exchange interface (the master integrates a
     model-exchange FMU itself), or no binary for this platform for an interface it offers."""
     md = model_description
-    offered = [(name, getattr(md, attr)) for attr, name in (("coSimulation", "co-simulation"),
-                                                             ("modelExchange", "model exchange"))
-               if getattr(md, attr) is not None]
+    offered = [(INTERFACE_NAMES[i], getattr(md, i)) for i in offered_interfaces(md)]
     if not offered:
         return ["an FMU with neither a co-simulation nor a model-exchange interface (no <CoSimulation> or "
                 "<ModelExchange> element in modelDescription.xml); this master runs one of those"]
