@@ -233,15 +233,28 @@ def _raise_stopped(signum, frame) -> None:
 
 
 class _Helper:
-    """``draw()`` in a process forked from the child; :meth:`wait` is the path it wrote (or
-    None), or raises what it raised."""
+    """``draw()`` in a process forked from the child (:meth:`start`); :meth:`wait` is the path
+    it wrote (or None), or raises what it raised; :meth:`stop` ends it."""
 
-    def __init__(self, draw: Callable[[], list[Path]]) -> None:
-        self._read, write = os.pipe()
-        self.pid = os.fork()
+    def __init__(self) -> None:
+        self.pid: int | None = None
+        self._read: int | None = None
+
+    def start(self, draw: Callable[[], list[Path]]) -> None:
+        """Fork the helper. SIGTERM is held while it forks, so that a stop that comes then is
+        raised once :attr:`pid` is known, and :meth:`stop` ends the helper (else it would go on
+        drawing, orphaned, and put its figure in place after the command ended)."""
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        try:
+            self._read, write = os.pipe()
+            self.pid = os.fork()
+        finally:
+            if self.pid != 0:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
         if self.pid == 0:  # the helper: draw, say what came of it, and end without cleaning up
             code = 1
             try:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
                 os.close(self._read)
                 paths = draw()
                 os.write(write, ("path\n" + (str(paths[0]) if paths else "")).encode())
@@ -263,12 +276,15 @@ class _Helper:
             chunks.append(chunk)
         os.close(self._read)
         os.waitpid(self.pid, 0)
+        self.pid = None  # reaped: nothing to stop
         kind, _, value = b"".join(chunks).decode().partition("\n")
         if kind == "error":
             raise RuntimeError(value)
         return value or None
 
     def stop(self) -> None:
+        if self.pid is None:
+            return
         try:
             os.kill(self.pid, signal.SIGTERM)
             os.waitpid(self.pid, 0)
@@ -304,7 +320,8 @@ def _serve(conn, parent: int) -> None:
             if job is None:
                 return
             result, out, title, waypoints = job
-            helper = _Helper(lambda: figures.plot_all(result, out, title=title, waypoints=waypoints, only=(APART,)))
+            helper = _Helper()
+            helper.start(lambda: figures.plot_all(result, out, title=title, waypoints=waypoints, only=(APART,)))
             for path in figures.plot_all(result, out, title=title, waypoints=waypoints,
                                          only=[n for n in figures.FIGURE_FILES if n != APART],
                                          written=lambda path: conn.send(("path", str(path)))):
