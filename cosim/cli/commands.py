@@ -175,15 +175,15 @@ def cmd_run(args) -> int:
     _check_seconds(args)
     out = check_output_dir(args.out, create=False)
     with FolderLock(out, "run"):  # one command writes a folder at a time
+        remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)  # what killed runs left, now that none writes
         return _run(args, out)
 
 
 def _run(args, out: Path) -> int:
     started = now()
-    table = missions.read_table(args.waypoints)
-    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     system_path, note = sweep_cli.system_file(args.system)
     system, replaced = _replace(read_system(system_path), args.replace)
+    table = missions.read_table(args.waypoints)
     system = missions.fly(system, table, sweep_cli.mission_fmu, replaced)  # --waypoints: the reference flies it
     # every component's interface is read once here; --param, pre-flight and the master use it
     system = system.with_interfaces()
@@ -201,7 +201,6 @@ def _run(args, out: Path) -> int:
     else:
         step, stop = run_defaults(system, args.step, args.stop_time)
     out = check_output_dir(args.out)  # after the input checks: bad input leaves no folder behind
-    remove_temporaries(out, older_than_s=STALE_TEMPORARY_S)
     title = _title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced)
     with _drawer(args) as drawer:
         def ended(run, status: str) -> None:  # the loop has ended: the figures are drawn as the results are written

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -96,6 +96,16 @@ class FMUInterface:
     dependencies: Mapping[str, frozenset[str]]
     undeclared: frozenset[str]
     """Outputs whose dependencies are not declared (assumed to depend on every input)."""
+    #: {variable: its :func:`value_kind`} and {variable: its :func:`variable_unit`}
+    kinds: Mapping[str, str] = field(init=False, repr=False, compare=False)
+    units: Mapping[str, str | None] = field(init=False, repr=False, compare=False)
+    #: The inputs' names, in model-description order.
+    inputs: tuple[str, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kinds", {n: value_kind(v) for n, v in self.variables.items()})
+        object.__setattr__(self, "units", {n: variable_unit(v) for n, v in self.variables.items()})
+        object.__setattr__(self, "inputs", tuple(n for n, v in self.variables.items() if v.causality == "input"))
 
     @classmethod
     def of(cls, model_description: ModelDescription, label: str) -> FMUInterface:

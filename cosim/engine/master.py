@@ -31,8 +31,8 @@ from fmpy.model_description import ModelDescription
 from cosim.errors import CosimError, FMUError, SystemCheckError, brief
 from cosim.engine.interrupts import StopRequest, signal_name
 from cosim.engine import preflight
-from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, FmiInstance, RealBuffer, instance_for, unsupported_version
-from cosim.engine.interfaces import REAL_TYPES
+from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, FmiInstance, RealBuffer, instance_for
+from cosim.engine.interfaces import REAL_TYPES, unsupported_fmi_version
 from cosim.engine.model_exchange import (INTERFACE_CHOICES, NONFINITE, STEP_EVENT as EVENT_ASKED, TERMINATE,
                                          Integration, interface_problems, model_exchange_instance, run_interfaces)
 from cosim.engine.loop import (NONFINITE_STATE, STEP, STEP_EVENT, TERMINATED, CompiledLoop, compiled_loop_library,
@@ -157,7 +157,7 @@ def unsupported(system: System, start_time: float) -> list[str]:
                 "receive the start time (their outputs before the first step are those of t = 0); "
                 "start at 0 s"
             )
-        reason = unsupported_version(interface.model_description)
+        reason = unsupported_fmi_version(interface.model_description.fmiVersion)
         if reason is not None:
             problems.append(f"component '{name}': {reason}")
     for c in system.connections:
@@ -243,21 +243,27 @@ class Master:
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
         self.n = timegrid.step_count(self.t0, settings.stop_time, settings.step, CosimError)
         # each component's interface is loaded once (or taken from the system) and handed down
-        system = self.system = system.with_interfaces(model_descriptions)
+        if model_descriptions or len(system.interfaces) < len(system.components):
+            system = self.system = system.with_interfaces(model_descriptions)
+        mds = self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
+        #: {component: "coSimulation" or "modelExchange"}: the interface each component runs as
+        self.interfaces = run_interfaces(mds, settings.interfaces)
+        # the interfaces the settings ask for that the FMUs do not offer or the master cannot integrate
+        interface_problems_found = interface_problems(mds, settings.interfaces, self.interfaces) if check else []
+        self._dependencies = None  # {component: {output: the connected inputs it depends on}}
         if check or order is None:
             # the execution order depends on the connections and the interfaces only: a caller
             # running many parameter sets of one system (a sweep's worker) passes the first order
             found = preflight.check(system, validate_fmus=validate_fmus, wiring=check)
-            problems = found.problems + (self._unsupported() if check else [])
+            problems = found.problems
+            if check:  # what this master cannot run although the system is valid
+                problems += interface_problems_found + unsupported(system, self.t0)
             if problems:
                 raise SystemCheckError(problems, system.name)
-            order = found.order
+            order, self._dependencies = found.order, found.dependencies
         elif len(system.interfaces) < len(system.components):
             raise SystemCheckError(system.load_interfaces()[1], system.name)
         self.order = list(order)
-        self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
-        #: {component: "coSimulation" or "modelExchange"}: the interface each component runs as
-        self.interfaces = run_interfaces(self.model_descriptions, settings.interfaces)
         self._outputs = {name: system.interfaces[name].real_outputs for name in self.order}
         #: the recorded columns after ``time``: every Real output, ``component.variable``, in execution order
         self.columns = tuple(f"{name}.{v.name}" for name, outputs in self._outputs.items() for v in outputs)
@@ -281,45 +287,40 @@ class Master:
         run's size (:attr:`n`, :attr:`columns`)."""
         self.settings = replace(self.settings, stream_to=Path(path))
 
-    def _unsupported(self) -> list[str]:
-        """What this master cannot run although the system is valid (:func:`unsupported`), and
-        the interfaces the settings ask for that the FMUs do not offer."""
-        interfaces = self.system.interfaces
-        return interface_problems({name: i.model_description for name, i in interfaces.items()},
-                                  self.settings.interfaces) + unsupported(self.system, self.t0)
-
     # -- set-up -----------------------------------------------------------------------
 
     def _build_nodes(self) -> list[_Node]:
         index = {name: i for i, name in enumerate(self.order)}
         outputs = self._outputs
         output_position = {(name, v.name): i for name, outs in outputs.items() for i, v in enumerate(outs)}
-        effective = preflight.effective_dependencies(self.system, self.system.interfaces)
+        effective = self._dependencies or preflight.effective_dependencies(self.system, self.system.interfaces)
         nodes: list[_Node] = []
         for name in self.order:
             md = self.model_descriptions[name]
+            source = self.system.sources[name]
             if self.interfaces[name] == MODEL_EXCHANGE:
-                inst = model_exchange_instance(name, self.system.source_path(name), md, self.settings.integration)
+                inst = model_exchange_instance(name, source, md, self.settings.integration)
             else:
-                inst = self.instance_factory(name, self.system.source_path(name), md)
+                inst = self.instance_factory(name, source, md)
             outs = outputs[name]
             deps = effective[name]
             early = frozenset().union(*(deps[v.name] for v in outs))
             into = [c for c in self.system.connections if c.end_component == name]
             into.sort(key=lambda c: c.end_variable not in early)  # the early inputs first (a stable sort)
+            n_early = sum(c.end_variable in early for c in into)
             variables = self.system.interfaces[name].variables
+            inputs = RealBuffer([variables[c.end_variable].valueReference for c in into])
             nodes.append(_Node(
                 name, inst,
                 outputs=RealBuffer([v.valueReference for v in outs]), output_names=tuple(v.name for v in outs),
-                inputs=RealBuffer([variables[c.end_variable].valueReference for c in into]),
-                input_names=tuple(c.end_variable for c in into),
+                inputs=inputs, input_names=tuple(c.end_variable for c in into),
                 feedthrough=any(deps[v.name] for v in outs), independent=any(not deps[v.name] for v in outs),
-                n_early=sum(c.end_variable in early for c in into),
+                n_early=n_early,
                 input_sources=tuple((index[c.start_component], output_position[(c.start_component, c.start_variable)])
                                     for c in into),
+                early=inputs.part(0, n_early), late=inputs.part(n_early, inputs.n),
             ))
-        return [replace(node, gather=_gather_plan(node.input_sources, nodes), early=node.inputs.part(0, node.n_early),
-                        late=node.inputs.part(node.n_early, node.inputs.n)) for node in nodes]
+        return [replace(node, gather=_gather_plan(node.input_sources, nodes)) for node in nodes]
 
     # -- data exchange ----------------------------------------------------------------
 
@@ -331,18 +332,21 @@ class Master:
 
     def _propagate(self, nodes: Sequence[_Node]) -> None:
         """Gauss-Seidel exchange at one communication point (see module doc)."""
-        gather = self._gather
         for node in nodes:  # outputs that depend on no input are final now (a mixed node is read again)
             if node.independent:
                 node.inst.get(node.outputs)
         for node in nodes:  # the early inputs, then the outputs that depend on them
             if node.feedthrough:
-                gather(node)
+                values = node.inputs.values
+                for src_values, src, dst in node.gather:
+                    values[dst] = src_values[src]
                 node.inst.set(node.early)
                 node.inst.get(node.outputs)
         for node in nodes:  # the late inputs, every output being read
             if node.late.n:
-                gather(node)
+                values = node.inputs.values
+                for src_values, src, dst in node.gather:
+                    values[dst] = src_values[src]
                 node.inst.set(node.late)
 
     def _initial_exchange(self, nodes: Sequence[_Node]) -> None:
@@ -373,13 +377,15 @@ class Master:
         self.loop = None  # the stepping loop, once chosen
         wall = 0.0
         try:
-            nodes = self._build_nodes()
+            lib = compiled_loop_library() if self.use_compiled_loop else None
             columns = self.columns
             recorder = Recorder(columns, self.n + 1, stream_to=s.stream_to, chunk_rows=s.chunk_rows)
+            nodes = self._build_nodes()
+            bindings = {c.name: c.parameters for c in self.system.components}
             for node in nodes:
                 node.inst.instantiate(logging_on=s.logging_on)
             for node in nodes:
-                node.inst.set_start_values(self.system.component(node.name).parameters)
+                node.inst.set_start_values(bindings[node.name])
                 node.inst.setup_experiment(self.t0, s.stop_time)
             for node in nodes:
                 node.inst.enter_initialization_mode()
@@ -387,7 +393,7 @@ class Master:
             for node in nodes:
                 node.inst.exit_initialization_mode()
 
-            loop = self._compiled_library(nodes)
+            loop = self._usable_loop(lib, nodes)
             self.loop = PYTHON_LOOP if loop is None else COMPILED_LOOP
             started = _time.perf_counter()
             try:
@@ -416,12 +422,11 @@ class Master:
                 recorder.finish()
         return self._result(recorder, columns, self.steps_done, wall)
 
-    def _compiled_library(self, nodes: Sequence[_Node]):
-        """The compiled loop library for this run, or None (saying why once, unless the caller
-        asked for the Python loop)."""
+    def _usable_loop(self, lib, nodes: Sequence[_Node]):
+        """The compiled loop library ``lib`` if it can run these instances (initialized), or None
+        (saying why once, unless the caller asked for the Python loop: ``lib`` is None)."""
         if not self.use_compiled_loop:
             return None
-        lib = compiled_loop_library()
         if lib is None:
             _warn_once(unavailable_reason() or "the compiled loop is unavailable")
             return None

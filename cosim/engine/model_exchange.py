@@ -102,9 +102,11 @@ def run_interfaces(interfaces: Mapping[str, ModelDescription], requested: Mappin
     return chosen
 
 
-def interface_problems(interfaces: Mapping[str, ModelDescription], requested: Mapping[str, str]) -> list[str]:
+def interface_problems(interfaces: Mapping[str, ModelDescription], requested: Mapping[str, str],
+                       chosen: Mapping[str, str] | None = None) -> list[str]:
     """What is wrong with ``requested`` ({component: "cs" or "me"}) for these FMUs, and the
-    model-exchange components the master cannot integrate (event indicators)."""
+    model-exchange components the master cannot integrate (event indicators); ``chosen`` is
+    :func:`run_interfaces` of the same arguments, if the caller has it."""
     problems = []
     for name, choice in requested.items():
         if name not in interfaces:
@@ -116,7 +118,7 @@ def interface_problems(interfaces: Mapping[str, ModelDescription], requested: Ma
             offered = " and ".join(INTERFACE_NAMES[i] for i in offered_interfaces(interfaces[name]))
             problems.append(f"component '{name}': its FMU offers no {INTERFACE_NAMES[INTERFACE_CHOICES[choice]]} "
                             f"(it offers {offered or 'no interface'})")
-    for name, interface in run_interfaces(interfaces, requested).items():
+    for name, interface in (run_interfaces(interfaces, requested) if chosen is None else chosen).items():
         md = interfaces[name]
         if interface == MODEL_EXCHANGE and (md.numberOfEventIndicators or 0) > 0:
             problems.append(

@@ -40,7 +40,7 @@ from cosim.build.units import SIUnit, si_unit
 
 from cosim.archives import ArchiveError, check_fmu
 from cosim.engine.fmi import INTERFACE_NAMES, MODEL_EXCHANGE, instance_for, offered_interfaces
-from cosim.engine.interfaces import FMUInterface, unsupported_fmi_version, value_kind, variable_unit
+from cosim.engine.interfaces import FMUInterface, unsupported_fmi_version, value_kind
 from cosim.engine.model_exchange import model_exchange_instance
 from cosim.errors import FMUError
 from cosim.engine.system import Component, Connection, ParameterValue, System
@@ -80,49 +80,43 @@ def _describe(variable: ModelVariable) -> str:
                 variable.causality, f"of causality '{variable.causality}'")
 
 
-def _endpoint(system: System, interfaces: Mapping[str, FMUInterface], subject: str,
+def _endpoint(system: System, interfaces: Mapping[str, FMUInterface], connection: Connection | None,
               component: str, variable: str) -> tuple[ModelVariable | None, list[str]]:
-    """Look up ``component.variable``; a problem if either is unknown."""
+    """Look up ``component.variable`` (an end of ``connection``); a problem if either is unknown."""
     if component not in system.component_names:
         names = ", ".join(system.component_names)
-        return None, [f"{subject}: unknown component '{component}' (components: {names})"]
+        return None, [f"connection {connection}: unknown component '{component}' (components: {names})"]
     interface = interfaces.get(component)
     if interface is None:  # its FMU could not be read: reported already
         return None, []
     found = interface.variables.get(variable)
     if found is None:
-        return None, [f"{subject}: component '{component}' ({interface.label}) has no "
+        return None, [f"connection {connection}: component '{component}' ({interface.label}) has no "
                       f"variable '{variable}'{interface.suggest(variable)}"]
     return found, []
 
 
-def _check_connection(connection: Connection, start: ModelVariable,
-                      end: ModelVariable) -> list[str]:
-    subject = f"connection {connection}"
+def _check_connection(connection: Connection, start: ModelVariable, end: ModelVariable,
+                      interfaces: Mapping[str, FMUInterface]) -> list[str]:
+    source, sink = interfaces[connection.start_component], interfaces[connection.end_component]
     problems = []
     if start.causality != "output":
-        problems.append(f"{subject}: the start must be an output, but {connection.start} "
-                        f"is {_describe(start)}")
+        problems.append(f"the start must be an output, but {connection.start} is {_describe(start)}")
     if end.causality != "input":
-        problems.append(f"{subject}: the end must be an input, but {connection.end} "
-                        f"is {_describe(end)}")
-    if value_kind(start) != value_kind(end):
-        problems.append(f"{subject}: type mismatch: {connection.start} is {start.type}, "
-                        f"{connection.end} is {end.type}")
-    start_unit, end_unit = variable_unit(start), variable_unit(end)
+        problems.append(f"the end must be an input, but {connection.end} is {_describe(end)}")
+    if source.kinds[start.name] != sink.kinds[end.name]:
+        problems.append(f"type mismatch: {connection.start} is {start.type}, {connection.end} is {end.type}")
+    start_unit, end_unit = source.units[start.name], sink.units[end.name]
     if start_unit and end_unit and not units_compatible(start_unit, end_unit):
-        problems.append(f"{subject}: unit mismatch: {connection.start} is in '{start_unit}', "
-                        f"{connection.end} in '{end_unit}'")
-    return problems
+        problems.append(f"unit mismatch: {connection.start} is in '{start_unit}', {connection.end} in '{end_unit}'")
+    return [f"connection {connection}: {problem}" for problem in problems]
 
 
 def _valid_connections(system: System, interfaces: Mapping[str, FMUInterface],
                        ) -> Iterator[tuple[Connection, ModelVariable, ModelVariable]]:
     for connection in system.connections:
-        start, _ = _endpoint(system, interfaces, "", connection.start_component,
-                             connection.start_variable)
-        end, _ = _endpoint(system, interfaces, "", connection.end_component,
-                           connection.end_variable)
+        start, _ = _endpoint(system, interfaces, None, connection.start_component, connection.start_variable)
+        end, _ = _endpoint(system, interfaces, None, connection.end_component, connection.end_variable)
         if start is not None and end is not None:
             yield connection, start, end
 
@@ -130,14 +124,13 @@ def _valid_connections(system: System, interfaces: Mapping[str, FMUInterface],
 def _check_connections(system: System, interfaces: Mapping[str, FMUInterface]) -> list[str]:
     problems = []
     for connection in system.connections:
-        subject = f"connection {connection}"
-        start, found_start = _endpoint(system, interfaces, subject, connection.start_component,
+        start, found_start = _endpoint(system, interfaces, connection, connection.start_component,
                                        connection.start_variable)
-        end, found_end = _endpoint(system, interfaces, subject, connection.end_component,
+        end, found_end = _endpoint(system, interfaces, connection, connection.end_component,
                                    connection.end_variable)
         problems += found_start + found_end
         if start is not None and end is not None:
-            problems += _check_connection(connection, start, end)
+            problems += _check_connection(connection, start, end, interfaces)
     return problems
 
 
@@ -176,8 +169,8 @@ def _value_fits(kind: str, value: ParameterValue) -> bool:
     return kind == "String"
 
 
-def _check_binding(component: Component, name: str, value: ParameterValue,
-                   variable: ModelVariable, drivers: Mapping[str, list[str]]) -> list[str]:
+def _check_binding(component: Component, name: str, value: ParameterValue, variable: ModelVariable,
+                   kind: str, drivers: Mapping[str, list[str]]) -> list[str]:
     dotted = f"{component.name}.{name}"
     subject = f"parameter binding {dotted} = {value!r}"
     problems = []
@@ -187,7 +180,7 @@ def _check_binding(component: Component, name: str, value: ParameterValue,
     elif dotted in drivers:
         problems.append(f"{subject}: has no effect, the input is driven by "
                         f"{_listed(drivers[dotted])}")
-    if not _value_fits(value_kind(variable), value):
+    if not _value_fits(kind, value):
         article = "an" if variable.type[0] in "AEIOU" else "a"
         problems.append(f"{subject}: expected {article} {variable.type} value, "
                         f"got {type(value).__name__}")
@@ -210,7 +203,7 @@ def _check_bindings(system: System, interfaces: Mapping[str, FMUInterface]) -> l
                                 f"component '{component.name}' ({interface.label}) has no "
                                 f"variable '{name}'{interface.suggest(name)}")
             else:
-                problems += _check_binding(component, name, value, variable, drivers)
+                problems += _check_binding(component, name, value, variable, interface.kinds[name], drivers)
     return problems
 
 
@@ -221,7 +214,7 @@ def _check_unset_inputs(system: System, interfaces: Mapping[str, FMUInterface]) 
         interface = interfaces.get(component.name)
         if interface is None:
             continue
-        for name in interface.names("input"):
+        for name in interface.inputs:
             dotted = f"{component.name}.{name}"
             if (dotted not in driven and name not in component.parameters
                     and interface.variables[name].start is None):
@@ -248,7 +241,7 @@ def _dataflow_graph(system: System, interfaces: Mapping[str, FMUInterface],
         interface = interfaces.get(component)
         if interface is None:
             continue
-        for name in interface.names("input"):
+        for name in interface.inputs:
             outputs = [o for o, inputs in interface.dependencies.items() if name in inputs]
             if outputs:
                 graph.setdefault((component, name), []).extend((component, o) for o in outputs)
@@ -355,10 +348,10 @@ def effective_dependencies(system: System, interfaces: Mapping[str, FMUInterface
 
 
 def _order(system: System, interfaces: Mapping[str, FMUInterface],
-           ) -> tuple[list[str], list[str]]:
-    """Component order and, if some components cannot be ordered, the problem."""
+            effective: Mapping[str, Mapping[str, frozenset[str]]]) -> tuple[list[str], list[str]]:
+    """Component order and, if some components cannot be ordered, the problem; ``effective`` is
+    :func:`effective_dependencies`."""
     names = system.component_names
-    effective = effective_dependencies(system, interfaces)
     early = {name: frozenset().union(*deps.values()) for name, deps in effective.items()}
     must_precede: dict[str, set[str]] = {n: set() for n in names}
     preferred: dict[str, set[str]] = {n: set() for n in names}  # the rule counting late inputs too
@@ -602,7 +595,7 @@ def _check_fmu_files(system: System, interfaces: Mapping[str, FMUInterface], cov
     paths: dict[str, Path] = {}
     problems = []
     for name in system.component_names:
-        path = system.source_path(name)
+        path = system.sources[name]
         if path.is_file():
             paths[name] = path
         elif name in given and validate:
@@ -628,6 +621,9 @@ class SystemCheck:
 
     problems: list[str]
     order: list[str]
+    #: {component: {output: the connected inputs it depends on}} (:func:`effective_dependencies`;
+    #: None when a problem left the order unlooked at)
+    dependencies: dict[str, dict[str, frozenset[str]]] | None = None
 
 
 def check(system: System, model_descriptions: Mapping[str, ModelDescription] | None = None, *,
@@ -639,7 +635,10 @@ def check(system: System, model_descriptions: Mapping[str, ModelDescription] | N
     ``fmpy.validation.validate_fmu`` on every FMU file. With ``wiring=False`` only what the
     order needs is looked at: the interfaces, algebraic loops and the ordering itself.
     """
-    interfaces, problems = system.load_interfaces(model_descriptions)
+    if model_descriptions is None and len(system.interfaces) == len(system.components):
+        interfaces, problems = dict(system.interfaces), []  # loaded already (System.with_interfaces)
+    else:
+        interfaces, problems = system.load_interfaces(model_descriptions)
     if wiring:
         problems += _check_fmu_files(system, interfaces, (model_descriptions or {}).keys(), validate_fmus)
         problems += _check_connections(system, interfaces)
@@ -651,8 +650,9 @@ def check(system: System, model_descriptions: Mapping[str, ModelDescription] | N
     loops = _algebraic_loops(system, interfaces)
     if loops:
         return SystemCheck(problems + loops, [])
-    order, unordered = _order(system, interfaces)
-    return SystemCheck(problems + unordered, [] if unordered else order)
+    effective = effective_dependencies(system, interfaces)
+    order, unordered = _order(system, interfaces, effective)
+    return SystemCheck(problems + unordered, [] if unordered else order, effective)
 
 
 def check_system(system: System,

@@ -104,19 +104,18 @@ class Connection:
     start_variable: str
     end_component: str
     end_variable: str
+    #: ``component.variable`` of the start and of the end
+    start: str = field(init=False, compare=False, repr=False)
+    end: str = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", f"{self.start_component}.{self.start_variable}")
+        object.__setattr__(self, "end", f"{self.end_component}.{self.end_variable}")
 
     @classmethod
     def between(cls, start: str, end: str) -> Connection:
         """``Connection.between("plant.eta.x", "controller.eta.x")``."""
         return cls(*split_name(start), *split_name(end))
-
-    @property
-    def start(self) -> str:
-        return f"{self.start_component}.{self.start_variable}"
-
-    @property
-    def end(self) -> str:
-        return f"{self.end_component}.{self.end_variable}"
 
     def __str__(self) -> str:
         return f"{self.start} -> {self.end}"
@@ -139,10 +138,15 @@ class System:
     #: pre-flight, the master and the ``--param`` check take them from here, so no model
     #: description is read twice.
     interfaces: Mapping[str, FMUInterface] = field(default_factory=dict, compare=False, repr=False)
+    #: The components' names, in order.
+    component_names: tuple[str, ...] = field(init=False, compare=False, repr=False)
+    #: {component: the absolute path of its FMU} (:meth:`source_path`), resolved when the system is made.
+    sources: Mapping[str, Path] = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "interfaces", MappingProxyType(dict(self.interfaces)))
         object.__setattr__(self, "components", tuple(self.components))
+        object.__setattr__(self, "component_names", tuple(c.name for c in self.components))
         object.__setattr__(self, "connections", tuple(self.connections))
         object.__setattr__(self, "start_time", float(self.start_time))
         if self.stop_time is not None:
@@ -159,10 +163,9 @@ class System:
                 problems.append(str(error))
         if problems:
             raise SystemCheckError(problems, self.name)
-
-    @property
-    def component_names(self) -> tuple[str, ...]:
-        return tuple(c.name for c in self.components)
+        base = self.base_dir or Path.cwd()
+        object.__setattr__(self, "sources", MappingProxyType(
+            {c.name: c.source if c.source.is_absolute() else (base / c.source).resolve() for c in self.components}))
 
     def component(self, name: str) -> Component:
         """The component called ``name``; an unknown name is an error listing the valid ones."""
@@ -172,11 +175,12 @@ class System:
         raise SystemCheckError([self._unknown_component(name)], self.name)
 
     def source_path(self, name: str) -> Path:
-        """Absolute path of the FMU of component ``name``."""
-        source = self.component(name).source
-        if source.is_absolute():
-            return source
-        return ((self.base_dir or Path.cwd()) / source).resolve()
+        """Absolute path of the FMU of component ``name`` (relative sources are taken relative to
+        ``base_dir``, or to the current directory when the system was made)."""
+        try:
+            return self.sources[name]
+        except KeyError:
+            raise SystemCheckError([self._unknown_component(name)], self.name) from None
 
     def replace_component(self, name: str, source: str | PathLike[str]) -> System:
         """A copy in which component ``name`` is another FMU with the same interface.
@@ -231,7 +235,7 @@ class System:
                 interfaces[component.name] = FMUInterface.of(given[component.name], label)
             elif component.name in self.interfaces:
                 interfaces[component.name] = self.interfaces[component.name]
-            elif not (path := self.source_path(component.name)).is_file():
+            elif not (path := self.sources[component.name]).is_file():
                 problems.append(f"component '{component.name}': FMU not found: {path}")
             else:
                 if path not in read:

@@ -720,20 +720,19 @@ def _read_ssd(path: str | PathLike[str]) -> SspModel:
 
 def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> System:
     """Read an ``.ssp`` archive; see :func:`read_model`."""
-    return _read_ssp(path, extract_dir).system
+    return _read_ssp(_regular_file(path), extract_dir, str(path)).system
 
 
-def _read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None = None) -> SspModel:
+def _read_ssp(file: Path, extract_dir: str | PathLike[str] | None, display: str) -> SspModel:
     """Read an ``.ssp`` archive; its FMUs are extracted and sources point at them.
 
     The archive is checked first (:func:`cosim.archives.open_archive`: no member outside it,
     at most ``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked) and extracted into ``extract_dir``
     (replacing what is there), by default into a folder of its own in this process's scratch
     folder (:func:`cosim.files.scratch_dir`), removed when the process ends. Every file the SSD
-    names must lie inside the archive.
+    names must lie inside the archive; ``file`` is checked to be a regular file (:func:`_regular_file`).
     """
-    file = _regular_file(path)
-    display = str(path)
+    scratch = scratch_dir() if extract_dir is None else None
     try:
         with open_archive(file, "SSP archive") as archive:
             names = archive.namelist()
@@ -741,8 +740,8 @@ def _read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None
                 found = ", ".join(n for n in names if n.endswith(".ssd")) or "no .ssd file"
                 raise SSPError(f"no {SSD_FILE_NAME} at the root of the archive (found: {found})",
                                path=display)
-            if extract_dir is None:
-                destination = Path(tempfile.mkdtemp(prefix=f"{file.stem}_", dir=scratch_dir()))
+            if scratch is not None:
+                destination = Path(tempfile.mkdtemp(prefix=f"{file.stem}_", dir=scratch))
             else:
                 destination = Path(extract_dir).resolve()
                 if destination.exists():
@@ -763,7 +762,7 @@ def read_model(path: str | PathLike[str]) -> SspModel:
         return _read_ssd(file / SSD_FILE_NAME)
     _regular_file(file)
     if file.suffix.lower() == ".ssp" or zipfile.is_zipfile(file):
-        return _read_ssp(file)
+        return _read_ssp(file, None, str(path))
     return _read_ssd(file)
 
 
