@@ -5,7 +5,10 @@ results.csv, summary.json and the three figures) and ``auv-cosim run --no-plot``
 process, alternating in each round so that both see the same machine, and reads the loop's own
 wall time from each run's summary.json. Prints the medians and the ratios of the whole command
 to the loop (the figures' cost is the difference of the two medians). The FMUs are built before
-the first round (a first use builds them; that is not what is timed).
+the first round (a first use builds them; that is not what is timed), and Python caches the
+modules' bytecode as it does by default (``PYTHONDONTWRITEBYTECODE`` is dropped from the runs'
+environment: with it every run compiles the project's modules anew, about 0.3 s here, which no
+user's second run pays).
 
 ``--before DIR`` times the code of another checkout (``DIR`` first on ``PYTHONPATH``, its FMUs
 built by it) in the same rounds, interleaved, for a before/after measured side by side.
@@ -31,6 +34,7 @@ def one(folder: Path, system: Path | None, plot: bool, tree: Path | None = None)
     command += ["--system", str(system)] if system is not None else []
     command += [] if plot else ["--no-plot"]
     env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # the warm-up run caches the bytecode, as Python does by default
     if tree is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     started = time.perf_counter()

@@ -19,7 +19,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,7 +29,9 @@ from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.cases import CONTINUOUS, Case, SweepSettings, kind_of
 from cosim.studies.controllers import CONTROLLER, DEFAULT_CONTROLLERS, describe, parse_controllers, with_controllers
 from cosim.studies.report import preload_figures, wrapped_title
-from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system
+
+if TYPE_CHECKING:
+    from cosim.studies.sweep import Study
 
 STUDY_TABLE = "current.csv"
 STUDY_FIGURE = "current.png"
@@ -244,6 +246,8 @@ def run_current_study(system_path: Path, folder: Path, *, speeds: Sequence[float
                       algorithm: str = "gauss-seidel", workers: int | None = None, scheduler: str | None = None,
                       executor: str | None = None, progress: bool = True, plot: bool = True) -> Study:
     """Run the study into ``folder`` (a sweep folder, rerunnable) and write its table and figure."""
+    from cosim.studies.sweep import Study, SystemPackage, run_sweep, study_system  # pyarrow, tqdm: not for parsing
+
     controllers = parse_controllers(controllers)
     cases = current_cases(speeds, directions_deg, gauss_markov, controllers, reference)
     names = list(dict.fromkeys(n for c in cases for n in c.values))
