@@ -150,6 +150,25 @@ def _check_members(archive: zipfile.ZipFile, path: Path, kind: str) -> None:
                            f"{_megabytes(biggest.file_size)} MB), above {_limit_text(limit)}")
 
 
+def unpack(path: str | PathLike[str], destination: str | PathLike[str], kind: str | None = None, *,
+           required: str | None = None, replace: bool = False) -> Path:
+    """Check the archive ``path`` (:func:`open_archive`) and unpack it into ``destination``
+    (:func:`extract`; with ``replace`` what is there is removed first, once the archive passed).
+    ``required``: a member the archive must hold at its root, else an :class:`ArchiveError`."""
+    path = Path(path)
+    with open_archive(path, kind) as archive:
+        if required is not None:
+            names = archive.namelist()
+            if required not in names:
+                suffix = PurePosixPath(required).suffix
+                found = ", ".join(n for n in names if n.endswith(suffix)) or f"no {suffix} file"
+                raise ArchiveError(f"{path}: no {required} at the root of the {kind or _kind(path)} (found: {found})")
+        destination = Path(destination)
+        if replace and destination.exists():
+            shutil.rmtree(destination)
+        return extract(archive, destination, path)
+
+
 def extract(archive: zipfile.ZipFile, destination: str | PathLike[str], path: Path | None = None) -> Path:
     """Unpack a checked ``archive`` into ``destination``, counting the bytes written against
     :func:`max_extract_bytes` (a member that expands beyond its declared size is cut off by

@@ -122,13 +122,13 @@ def add_interface_options(p: argparse.ArgumentParser) -> None:
 def interface_settings(args) -> dict[str, object]:
     """The :class:`~cosim.engine.master.RunSettings` fields ``interfaces`` and ``integration`` of
     ``--interface`` and ``--me-*``."""
+    interfaces = split_assignments(args.interface, "--interface")
     for option, name in (("--me-substep", "substep"), ("--me-tolerance", "tolerance")):
         value = getattr(args, f"me_{name}")
         problem = integration_problem(name, value)
         if problem is not None:
             raise CosimError(f"{option} {value!r}: {problem}")
-    return {"interfaces": split_assignments(args.interface, "--interface"),
-            "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
+    return {"interfaces": interfaces, "integration": Integration(args.me_solver, args.me_substep, args.me_tolerance)}
 
 
 def add_step(p: argparse.ArgumentParser, what: str = "communication step in s") -> None:

@@ -36,7 +36,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
-from cosim.archives import extract, open_archive
+from cosim.archives import unpack
 from cosim.engine.interfaces import unsupported_fmi_version
 from cosim.errors import FMUError, FMULoadError
 from cosim.files import scratch_dir
@@ -65,15 +65,12 @@ _extracted: dict[tuple[str, float], Path] = {}
 def extracted(fmu: Path) -> Path:
     """The FMU unpacked into this process's scratch folder (:func:`cosim.files.scratch_dir`,
     removed when the process ends), once per file and modification time; the archive is
-    checked first (:func:`cosim.archives.open_archive`: no member outside it, bounded size)."""
+    checked first (:func:`cosim.archives.unpack`: no member outside it, bounded size)."""
     fmu = Path(fmu).resolve()
     key = (str(fmu), fmu.stat().st_mtime)
     with _lock:
         if key not in _extracted:
-            target = scratch_dir() / f"fmu{len(_extracted)}_{fmu.stem}"
-            with open_archive(fmu, "FMU") as archive:
-                extract(archive, target, fmu)
-            _extracted[key] = target
+            _extracted[key] = unpack(fmu, scratch_dir() / f"fmu{len(_extracted)}_{fmu.stem}", "FMU")
         return _extracted[key]
 
 

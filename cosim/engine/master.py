@@ -296,12 +296,6 @@ class Master:
         effective = self._dependencies or preflight.effective_dependencies(self.system, self.system.interfaces)
         nodes: list[_Node] = []
         for name in self.order:
-            md = self.model_descriptions[name]
-            source = self.system.sources[name]
-            if self.interfaces[name] == MODEL_EXCHANGE:
-                inst = model_exchange_instance(name, source, md, self.settings.integration)
-            else:
-                inst = self.instance_factory(name, source, md)
             outs = outputs[name]
             deps = effective[name]
             early = frozenset().union(*(deps[v.name] for v in outs))
@@ -309,16 +303,23 @@ class Master:
             into.sort(key=lambda c: c.end_variable not in early)  # the early inputs first (a stable sort)
             n_early = sum(c.end_variable in early for c in into)
             variables = self.system.interfaces[name].variables
+            output_values = RealBuffer([v.valueReference for v in outs])
             inputs = RealBuffer([variables[c.end_variable].valueReference for c in into])
+            early_inputs, late_inputs = inputs.part(0, n_early), inputs.part(n_early, inputs.n)
+            md, source = self.model_descriptions[name], self.system.sources[name]
+            if self.interfaces[name] == MODEL_EXCHANGE:
+                inst = model_exchange_instance(name, source, md, self.settings.integration)
+            else:
+                inst = self.instance_factory(name, source, md)
             nodes.append(_Node(
                 name, inst,
-                outputs=RealBuffer([v.valueReference for v in outs]), output_names=tuple(v.name for v in outs),
+                outputs=output_values, output_names=tuple(v.name for v in outs),
                 inputs=inputs, input_names=tuple(c.end_variable for c in into),
                 feedthrough=any(deps[v.name] for v in outs), independent=any(not deps[v.name] for v in outs),
                 n_early=n_early,
                 input_sources=tuple((index[c.start_component], output_position[(c.start_component, c.start_variable)])
                                     for c in into),
-                early=inputs.part(0, n_early), late=inputs.part(n_early, inputs.n),
+                early=early_inputs, late=late_inputs,
             ))
         return [replace(node, gather=_gather_plan(node.input_sources, nodes)) for node in nodes]
 
@@ -359,12 +360,13 @@ class Master:
         anew. A chain of such dependencies through ``n`` components settles within ``n + 1``
         passes; more than that is a loop the system does not resolve, and the last values stand.
         """
-        self._propagate(nodes)
-        for _ in range(len(nodes)):
-            before = [node.outputs.values.copy() for node in nodes]
+        before = None
+        for _ in range(len(nodes) + 1):
             self._propagate(nodes)
-            if all(np.array_equal(b, node.outputs.values) for b, node in zip(before, nodes)):
+            after = [node.outputs.values.copy() for node in nodes]
+            if before is not None and all(np.array_equal(b, a) for b, a in zip(before, after)):
                 return
+            before = after
 
     # -- run --------------------------------------------------------------------------
 

@@ -31,8 +31,8 @@ from fmpy.model_description import BaseUnit, ModelDescription, ModelVariable
 from cosim.build.units import BASE_UNITS, si_unit
 from lxml import etree
 
-from cosim.archives import (ArchiveError, check_xml_size, extract, not_a_file, open_archive, refused_xml,
-                             safe_parser, syntax_error_text)
+from cosim.archives import (ArchiveError, check_xml_size, not_a_file, refused_xml, safe_parser, syntax_error_text,
+                             unpack)
 from cosim.errors import SSPError, SystemCheckError
 from cosim.files import atomic_write, scratch_dir
 from cosim.version import package_version
@@ -372,6 +372,7 @@ class _Document:
     def parse(self) -> etree._Element:
         """The document's root; a DOCTYPE or an entity reference is refused (SSP files have
         neither, and they are how entity-expansion attacks come in)."""
+        parser = safe_parser()
         try:
             check_xml_size(self.file.stat().st_size, self.display)
         except ArchiveError as error:
@@ -379,7 +380,7 @@ class _Document:
         except OSError as error:
             raise SSPError(f"cannot read file: {error}", path=self.display) from None
         try:
-            tree = etree.parse(str(self.file), safe_parser())
+            tree = etree.parse(str(self.file), parser)
         except etree.XMLSyntaxError as error:
             raise SSPError(f"malformed XML: {syntax_error_text(error)}", path=self.display,
                            line=error.lineno) from None
@@ -726,27 +727,18 @@ def read_ssp(path: str | PathLike[str], extract_dir: str | PathLike[str] | None 
 def _read_ssp(file: Path, extract_dir: str | PathLike[str] | None, display: str) -> SspModel:
     """Read an ``.ssp`` archive; its FMUs are extracted and sources point at them.
 
-    The archive is checked first (:func:`cosim.archives.open_archive`: no member outside it,
+    The archive is checked first (:func:`cosim.archives.unpack`: no member outside it,
     at most ``AUV_COSIM_MAX_EXTRACT_MB`` MB unpacked) and extracted into ``extract_dir``
     (replacing what is there), by default into a folder of its own in this process's scratch
     folder (:func:`cosim.files.scratch_dir`), removed when the process ends. Every file the SSD
     names must lie inside the archive; ``file`` is checked to be a regular file (:func:`_regular_file`).
     """
-    scratch = scratch_dir() if extract_dir is None else None
+    if extract_dir is None:
+        destination = Path(tempfile.mkdtemp(prefix=f"{file.stem}_", dir=scratch_dir()))
+    else:
+        destination = Path(extract_dir).resolve()
     try:
-        with open_archive(file, "SSP archive") as archive:
-            names = archive.namelist()
-            if SSD_FILE_NAME not in names:
-                found = ", ".join(n for n in names if n.endswith(".ssd")) or "no .ssd file"
-                raise SSPError(f"no {SSD_FILE_NAME} at the root of the archive (found: {found})",
-                               path=display)
-            if scratch is not None:
-                destination = Path(tempfile.mkdtemp(prefix=f"{file.stem}_", dir=scratch))
-            else:
-                destination = Path(extract_dir).resolve()
-                if destination.exists():
-                    shutil.rmtree(destination)
-            extract(archive, destination, file)
+        unpack(file, destination, "SSP archive", required=SSD_FILE_NAME, replace=extract_dir is not None)
     except ArchiveError as error:
         raise SSPError(str(error)) from None
     ssd = destination / SSD_FILE_NAME
