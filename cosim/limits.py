@@ -17,6 +17,7 @@ An XML document (an SSD, a model description) is measured before it is parsed ag
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,10 +87,21 @@ def _cgroup_room() -> int | None:
         return None
 
 
+#: How long a reading of the available memory stands, in s (a sweep's worker asks for every case,
+#: and each reading opens three files).
+MEMORY_READING_S = 0.5
+_reading: tuple[float, int | None] | None = None  # (time.monotonic() of the reading, the bytes)
+
+
 def available_memory() -> int | None:
-    """The bytes of memory the machine has available now (None if it does not say)."""
-    figures = [f for f in (_meminfo_available(), _cgroup_room()) if f is not None]
-    return min(figures) if figures else None
+    """The bytes of memory the machine has available now (None if it does not say), read at most
+    :data:`MEMORY_READING_S` ago."""
+    global _reading
+    now = time.monotonic()
+    if _reading is None or not 0.0 <= now - _reading[0] < MEMORY_READING_S:
+        figures = [f for f in (_meminfo_available(), _cgroup_room()) if f is not None]
+        _reading = (now, min(figures) if figures else None)
+    return _reading[1]
 
 
 @dataclass(frozen=True)

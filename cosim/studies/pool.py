@@ -12,6 +12,7 @@ of one FMU are not mixed), and a fatal error can leave the process unable to ins
 
 from __future__ import annotations
 
+import functools
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,13 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import FMUError
 from cosim.engine.fmi import Fmi2Instance, Fmi3Instance, State, instance_class
+
+
+@functools.lru_cache(maxsize=256)
+def _resolved(path: str) -> str:
+    """The absolute ``path`` with its links resolved, once per path (the key of every instance a
+    case asks for)."""
+    return str(Path(path).resolve())
 
 
 @dataclass
@@ -108,7 +116,9 @@ class InstancePool:
 
     @staticmethod
     def _key_of(component: str, fmu_path: Path, md: ModelDescription | None) -> tuple[str, str, str]:
-        return component, str(Path(fmu_path).resolve()), md.guid if md is not None else ""
+        path = Path(fmu_path)  # an absolute path's resolution is kept; a relative one depends on the directory
+        resolved = _resolved(str(path)) if path.is_absolute() else str(path.resolve())
+        return component, resolved, md.guid if md is not None else ""
 
     def __call__(self, component: str, fmu_path: Path, model_description: ModelDescription | None = None
                  ) -> PooledInstance:
