@@ -16,6 +16,7 @@ from cosim.engine.params import split_assignments
 from cosim.errors import CosimError
 from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME
 from cosim.studies.controllers import DEFAULT_CONTROLLERS, SETTINGS
+from cosim.studies.current import DEFAULT_DIRECTIONS_DEG, DEFAULT_SPEEDS, GaussMarkov
 from cosim.version import package_version
 
 
@@ -207,8 +208,6 @@ def add_controllers(p: argparse.ArgumentParser) -> None:
 
 
 def _add_current_study(studies) -> None:
-    from cosim.studies.current import DEFAULT_DIRECTIONS_DEG, DEFAULT_SPEEDS, GaussMarkov
-
     gm = GaussMarkov()
     c = studies.add_parser(
         "current",

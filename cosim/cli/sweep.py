@@ -24,6 +24,7 @@ from cosim.spiral.scenario import DEFAULT_STEP, DEFAULT_STOP_TIME, run_defaults
 from cosim.ssp.archive import read_system
 from cosim.studies.cases import STEP, SweepSettings, check_steps, define_cases, kind_of
 from cosim.studies.controllers import ESTIMATION, INTEGRAL, parse_controllers, system_setting
+from cosim.studies.current import GaussMarkov, run_current_study
 from cosim.studies.report import (MISSION_TABLE_METRICS, TABLE_METRICS, parameter_units, preload_figures,
                                   summary_table, sweep_figures)
 from cosim.studies.shared import mission_metric_columns
@@ -148,8 +149,6 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_current_study(args) -> int:
-    from cosim.studies.current import GaussMarkov, run_current_study
-
     gauss_markov = GaussMarkov(args.seeds, args.speed_sigma, args.direction_sigma, args.time_constant)
     study = run_current_study(system_file(args.system)[0], args.out, speeds=_numbers(args.speeds, "--speeds"),
                               directions_deg=_numbers(args.directions, "--directions"), gauss_markov=gauss_markov,
