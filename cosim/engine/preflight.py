@@ -348,7 +348,7 @@ def effective_dependencies(system: System, interfaces: Mapping[str, FMUInterface
 
 
 def _order(system: System, interfaces: Mapping[str, FMUInterface],
-            effective: Mapping[str, Mapping[str, frozenset[str]]]) -> tuple[list[str], list[str]]:
+           effective: Mapping[str, Mapping[str, frozenset[str]]]) -> tuple[list[str], list[str]]:
     """Component order and, if some components cannot be ordered, the problem; ``effective`` is
     :func:`effective_dependencies`."""
     names = system.component_names

@@ -740,6 +740,8 @@ def _read_ssp(file: Path, extract_dir: str | PathLike[str] | None, display: str)
     try:
         unpack(file, destination, "SSP archive", required=SSD_FILE_NAME, replace=extract_dir is not None)
     except ArchiveError as error:
+        if extract_dir is None:  # the folder made for it above
+            shutil.rmtree(destination, ignore_errors=True)
         raise SSPError(str(error)) from None
     ssd = destination / SSD_FILE_NAME
     return _read_document(_Document(ssd, f"{display}/{SSD_FILE_NAME}", destination, "the archive"))
