@@ -354,7 +354,9 @@ def test_a_stop_requested_while_the_figures_are_drawn_is_not_ignored(system, tmp
     _, err = proc.communicate(timeout=600)
     name = signal.Signals(signum).name
     assert proc.returncode == status, err
-    [line] = err.splitlines()
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    [line] = lines
     assert line.startswith(f"auv-cosim {command}: interrupted by signal {name} after the last communication "
                            f"point, while the outputs were written: results.csv and the metrics are complete"), line
     summary = json.loads((out / "summary.json").read_text())

@@ -225,11 +225,35 @@ def _ending(process) -> str:
     return f"exit code {code}"
 
 
+#: Set by SIGTERM in the child: the stop holds also where Python could not raise it (see :func:`_unraisable`).
+_stop_asked = False
+
+
 def _raise_stopped(signum, frame) -> None:
     """SIGTERM in the child: stop once (later ones are ignored: the command kills a child that
     does not end), wherever the drawing is."""
+    global _stop_asked
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _stop_asked = True
     raise _Stopped()
+
+
+def _stop_asked_now() -> bool:
+    return _stop_asked
+
+
+def _unraisable(hook) -> None:
+    """``sys.unraisablehook`` of the child: a stop raised where Python cannot raise it (in a
+    ``__del__``, a weakref callback, ...) is not printed; :data:`_stop_asked` keeps it, and the
+    drawing stops before its next figure."""
+    if not isinstance(hook.exc_value, _Stopped):
+        sys.__unraisablehook__(hook)
+
+
+def _check_stop() -> None:
+    """Raise the stop that was asked and swallowed where it came (see :func:`_unraisable`)."""
+    if _stop_asked:
+        raise _Stopped()
 
 
 class _Helper:
@@ -257,6 +281,7 @@ class _Helper:
                 signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
                 os.close(self._read)
                 paths = draw()
+                _check_stop()
                 os.write(write, ("path\n" + (str(paths[0]) if paths else "")).encode())
                 code = 0
             except _Stopped:
@@ -306,6 +331,7 @@ def _serve(conn, parent: int) -> None:
     that the drawing takes both cores once the command has written its results."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's to handle
     signal.signal(signal.SIGTERM, _raise_stopped)
+    sys.unraisablehook = _unraisable
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
     helper = None
     try:
@@ -321,11 +347,13 @@ def _serve(conn, parent: int) -> None:
                 return
             result, out, title, waypoints = job
             helper = _Helper()
-            helper.start(lambda: figures.plot_all(result, out, title=title, waypoints=waypoints, only=(APART,)))
+            helper.start(lambda: figures.plot_all(result, out, title=title, waypoints=waypoints, only=(APART,),
+                                                  stop=_stop_asked_now))
             for path in figures.plot_all(result, out, title=title, waypoints=waypoints,
                                          only=[n for n in figures.FIGURE_FILES if n != APART],
-                                         written=lambda path: conn.send(("path", str(path)))):
+                                         written=lambda path: conn.send(("path", str(path))), stop=_stop_asked_now):
                 pass
+            _check_stop()
             apart = helper.wait()
             helper = None
             if apart:
