@@ -239,15 +239,26 @@ static void unlock_python_file(int fd) {
 }
 
 /* Whether the Python of `handle` can run the FMUs (0), else `problem` says why: the version
- * first (Py_GetVersion is in every Python), since a missing C-API function of an old Python
- * would hide the real cause. `starting`: this layer would start it (its version must be the
+ * first, since a missing C-API function of an old Python would hide the real cause. The version
+ * comes from the constant Py_Version (Python 3.11 on), not from Py_GetVersion, which formats it
+ * anew into a static buffer at each call: another FMU's copy of this layer may be starting that
+ * Python in another thread and rewriting the buffer as it is read. Py_GetVersion (in every
+ * Python) names an older one. `starting`: this layer would start it (its version must be the
  * headers'). */
 static int version_fits(void *handle, int starting) {
     int missing = 0, major = 0, minor = 0;
-    *(void **)&py.GetVersion = symbol(handle, "Py_GetVersion", &missing);
-    if (missing) return -1;
-    const char *version = py.GetVersion();
-    if (sscanf(version, "%d.%d", &major, &minor) != 2) major = minor = 0;
+    char version[32];
+    const unsigned long *hex = (const unsigned long *)dlsym(handle, "Py_Version");
+    if (hex) {
+        major = (int)((*hex >> 24) & 0xff);
+        minor = (int)((*hex >> 16) & 0xff);
+        snprintf(version, sizeof version, "%d.%d.%d", major, minor, (int)((*hex >> 8) & 0xff));
+    } else {
+        *(void **)&py.GetVersion = symbol(handle, "Py_GetVersion", &missing);
+        if (missing) return -1;
+        snprintf(version, sizeof version, "%s", py.GetVersion());
+        if (sscanf(version, "%d.%d", &major, &minor) != 2) major = minor = 0;
+    }
     if (major != 3 || minor < PYTHON_MINIMUM_MINOR) {
         snprintf(problem, sizeof problem,
                  "this FMU was built for Python %d.%d, but %s is Python %.20s, and the FMU needs Python 3.%d or later "
