@@ -204,7 +204,7 @@ def _run(args, out: Path) -> int:
     title = _title(f"co-simulation, h = {step:g} s, {args.algorithm}", changed, replaced)
     with _drawer(args) as drawer:
         def ended(run, status: str) -> None:  # the loop has ended: the figures are drawn as the results are written
-            if drawer is not None and _figures_wanted(run, status):
+            if drawer is not None and _figures_wanted(run, status) and not STOP.requested:
                 drawer.draw(run.result, out, title=title, waypoints=None if mission is None else mission.table.rows)
 
         progress = _Progress(system.start_time, stop, enabled=not args.no_progress)
@@ -222,7 +222,7 @@ def _run(args, out: Path) -> int:
             record["mission"] = mission.table.provenance(mission.trajectory)
         write_summary(summary_record(outcome.summary, status=outcome.status, error=outcome.error, provenance=record),
                       out / "summary.json")
-        figures = outcome.status == COMPLETED and outcome.tracking and not outcome.streamed and len(run.result) > 1
+        figures = _figures_wanted(run, outcome.status)
         drawn: list[Path] = []
         if drawer is not None:
             drawn = drawer.wait(stop=lambda: STOP.requested)
@@ -254,10 +254,10 @@ def _drawer(args) -> FigureDrawer | nullcontext:
 
 
 def _figures_wanted(run, status: str) -> bool:
-    """Whether a run's figures are drawn: it completed, with the spiral's columns, in memory
-    (not streamed to disk), and no stop was asked."""
+    """Whether a run has figures to draw: it completed, with the spiral's columns, in memory
+    (not streamed to disk)."""
     return (status == COMPLETED and not missing_tracking_columns(run.columns) and run.results_path is None
-            and len(run.result) > 1 and not STOP.requested)
+            and len(run.result) > 1)
 
 
 def _stopped_while_writing(metrics, record, out: Path, signum: int, drawn: Sequence[Path] | None) -> None:

@@ -243,8 +243,7 @@ class Master:
         self.t0 = system.start_time if settings.start_time is None else settings.start_time
         self.n = timegrid.step_count(self.t0, settings.stop_time, settings.step, CosimError)
         # each component's interface is loaded once (or taken from the system) and handed down
-        if model_descriptions or len(system.interfaces) < len(system.components):
-            system = self.system = system.with_interfaces(model_descriptions)
+        system = self.system = system.with_interfaces(model_descriptions)
         mds = self.model_descriptions = {name: i.model_description for name, i in system.interfaces.items()}
         #: {component: "coSimulation" or "modelExchange"}: the interface each component runs as
         self.interfaces = run_interfaces(mds, settings.interfaces)
@@ -333,21 +332,18 @@ class Master:
 
     def _propagate(self, nodes: Sequence[_Node]) -> None:
         """Gauss-Seidel exchange at one communication point (see module doc)."""
+        gather = self._gather
         for node in nodes:  # outputs that depend on no input are final now (a mixed node is read again)
             if node.independent:
                 node.inst.get(node.outputs)
         for node in nodes:  # the early inputs, then the outputs that depend on them
             if node.feedthrough:
-                values = node.inputs.values
-                for src_values, src, dst in node.gather:
-                    values[dst] = src_values[src]
+                gather(node)
                 node.inst.set(node.early)
                 node.inst.get(node.outputs)
         for node in nodes:  # the late inputs, every output being read
             if node.late.n:
-                values = node.inputs.values
-                for src_values, src, dst in node.gather:
-                    values[dst] = src_values[src]
+                gather(node)
                 node.inst.set(node.late)
 
     def _initial_exchange(self, nodes: Sequence[_Node]) -> None:

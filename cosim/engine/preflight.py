@@ -635,10 +635,7 @@ def check(system: System, model_descriptions: Mapping[str, ModelDescription] | N
     ``fmpy.validation.validate_fmu`` on every FMU file. With ``wiring=False`` only what the
     order needs is looked at: the interfaces, algebraic loops and the ordering itself.
     """
-    if model_descriptions is None and len(system.interfaces) == len(system.components):
-        interfaces, problems = dict(system.interfaces), []  # loaded already (System.with_interfaces)
-    else:
-        interfaces, problems = system.load_interfaces(model_descriptions)
+    interfaces, problems = system.load_interfaces(model_descriptions)
     if wiring:
         problems += _check_fmu_files(system, interfaces, (model_descriptions or {}).keys(), validate_fmus)
         problems += _check_connections(system, interfaces)

@@ -115,8 +115,7 @@ def is_mission(system: System) -> bool:
     parameter ``waypoints`` and the output ``mission.segment`` (interfaces loaded if needed)."""
     if REFERENCE not in system.component_names:
         return False
-    if REFERENCE not in system.interfaces:
-        system = system.with_interfaces()
+    system = system.with_interfaces()
     found = system.interfaces.get(REFERENCE)
     if found is None:
         return False
