@@ -25,9 +25,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     (void)env;
     va_list args;
     va_start(args, message);
+    flockfile(stderr); /* one line per message: the two threads log at once */
     fprintf(stderr, "[%d %s] %s: ", (int)status, category ? category : "", instance ? instance : "");
     vfprintf(stderr, message, args);
     fputc('\n', stderr);
+    funlockfile(stderr);
     va_end(args);
 }
 
